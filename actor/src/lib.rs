@@ -1,0 +1,1 @@
+//! The actor: steps K envs, runs batched inference on the newest weights, fills rollouts.

@@ -1,0 +1,11 @@
+//! What the actor and the learner share.
+//!
+//! - [`env`]: the [`env::Env`] trait in Gymnasium's terms, spaces, the vector of envs with auto-reset,
+//!   and every environment (classic control first).
+//! - [`nn`]: networks as a spec plus one flat `f32` parameter slice; forward, backward, Adam,
+//!   orthogonal initialisation, action distributions.
+//!
+//! Later issues add the shared-memory message layouts, configuration types and metrics records here.
+
+pub mod env;
+pub mod nn;

@@ -1,0 +1,1 @@
+//! The `hive` command's library: every sub-command is a function here; `main.rs` only parses arguments.

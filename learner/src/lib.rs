@@ -1,0 +1,1 @@
+//! The learner: PPO, DQN, GAE, replay, checkpoints.
