@@ -7,5 +7,6 @@
 //!
 //! Later issues add the shared-memory message layouts, configuration types and metrics records here.
 
+pub mod config;
 pub mod env;
 pub mod nn;

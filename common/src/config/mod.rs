@@ -1,0 +1,343 @@
+//! Experiment configuration: one TOML file per experiment, every key documented with its default.
+//!
+//! ```toml
+//! algo = "ppo"
+//! env = "CartPole-v1"
+//! total_steps = 100000
+//! [ppo]
+//! learning_rate = 0.001
+//! ```
+//! [`load`] reads a file, applies `--set key=value` overrides, refuses unknown keys (naming the closest
+//! known one), wrong types and out-of-range values, and returns a [`Config`] whose sections are plain
+//! structs. `hive config keys` prints [`all_keys`].
+
+pub mod schema;
+
+use crate::config_section;
+use schema::{Check, ConfigError, Flat, KeyDoc};
+
+const ALGOS: &[&str] = &["ppo", "dqn"];
+const ACTIVATIONS: &[&str] = &["tanh", "relu", "elu"];
+const EPS_SCHEDULES: &[&str] = &["linear", "exponential", "step"];
+const LOSSES: &[&str] = &["huber", "mse"];
+const MAX: f64 = f64::MAX;
+
+config_section! {
+    /// What to run: the algorithm, the environment, the budget and the seed.
+    pub struct RunConfig in "" {
+        /// Name of the experiment; run directories are `runs/<name>-<timestamp>`. Empty: the config file's stem.
+        name: String = String::new(), Check::Any;
+        /// The learning algorithm.
+        algo: String = "ppo".into(), Check::OneOf(ALGOS);
+        /// Environment id, as `hive env list` prints it.
+        env: String = "CartPole-v1".into(), Check::Any;
+        /// Environment steps to train for (all envs together).
+        total_steps: u64 = 100_000, Check::Range(1.0, 1e12);
+        /// Seed of everything: env i of actor a is seeded with seed + 1000 a + i; networks with seed.
+        seed: u64 = 1, Check::Range(0.0, 4294967295.0);
+        /// Envs stepped together by each actor.
+        num_envs: usize = 8, Check::Range(1.0, 65536.0);
+        /// Actor threads (in-process run). 1 gives bit-identical runs for a seed.
+        actors: usize = 1, Check::Range(1.0, 256.0);
+        /// Deterministic evaluation episodes at the end of training.
+        eval_episodes: usize = 10, Check::Range(0.0, 100000.0);
+    }
+}
+
+config_section! {
+    /// PPO, with every detail of CleanRL's ppo.py / ppo_continuous_action.py as a key.
+    pub struct PpoConfig in "ppo" {
+        /// Steps per env per rollout (CleanRL num_steps, SB3 n_steps).
+        n_steps: usize = 128, Check::Range(1.0, 1e7);
+        /// Minibatch size in samples (SB3 batch_size). Must divide num_envs * n_steps.
+        minibatch_size: usize = 64, Check::Range(1.0, 1e9);
+        /// Passes over each rollout (CleanRL update_epochs, SB3 n_epochs).
+        epochs: usize = 10, Check::Range(1.0, 10000.0);
+        /// Adam learning rate at the start.
+        learning_rate: f64 = 3e-4, Check::AboveRange(0.0, 10.0);
+        /// Anneal the learning rate linearly to 0 over the run.
+        anneal_lr: bool = false, Check::Any;
+        /// Adam epsilon.
+        adam_eps: f64 = 1e-5, Check::AboveRange(0.0, 1.0);
+        /// Discount factor.
+        gamma: f64 = 0.99, Check::Range(0.0, 1.0);
+        /// GAE lambda.
+        gae_lambda: f64 = 0.95, Check::Range(0.0, 1.0);
+        /// Normalise advantages per minibatch.
+        norm_adv: bool = true, Check::Any;
+        /// Surrogate clip range at the start.
+        clip_coef: f64 = 0.2, Check::AboveRange(0.0, 10.0);
+        /// Anneal the clip range linearly to 0 over the run (SB3's lin_0.2).
+        anneal_clip: bool = false, Check::Any;
+        /// Clip the value loss around the old values (CleanRL clip_vloss).
+        clip_vloss: bool = false, Check::Any;
+        /// Value clip range when clip_vloss is on.
+        vf_clip_coef: f64 = 0.2, Check::AboveRange(0.0, MAX);
+        /// Entropy bonus coefficient.
+        ent_coef: f64 = 0.0, Check::Range(0.0, 10.0);
+        /// Value loss coefficient.
+        vf_coef: f64 = 0.5, Check::Range(0.0, 100.0);
+        /// Global gradient-norm clip.
+        max_grad_norm: f64 = 0.5, Check::AboveRange(0.0, MAX);
+        /// Stop an update's epochs early when approx-KL exceeds this (0: never).
+        target_kl: f64 = 0.0, Check::Range(0.0, MAX);
+        /// Hidden layer sizes of the policy and value MLPs.
+        hidden: Vec<usize> = vec![64, 64], Check::Any;
+        /// Hidden activation.
+        activation: String = "tanh".into(), Check::OneOf(ACTIVATIONS);
+        /// One trunk with two heads instead of separate policy and value networks.
+        shared_trunk: bool = false, Check::Any;
+        /// Initial log standard deviation of the Gaussian policy (continuous actions).
+        log_std_init: f64 = 0.0, Check::Range(-20.0, 2.0);
+        /// Running mean/std normalisation of observations (clipped to +-10).
+        norm_obs: bool = false, Check::Any;
+        /// Scale rewards by a running std of the discounted return (Gymnasium NormalizeReward).
+        norm_reward: bool = false, Check::Any;
+        /// Constant reward multiplier applied before anything else (skrl's reward scale; 1 = off).
+        reward_scale: f64 = 1.0, Check::AboveRange(0.0, MAX);
+        /// skrl KLAdaptiveLR: halve/double the learning rate when KL leaves [kl/2, 2 kl].
+        kl_adaptive_lr: bool = false, Check::Any;
+        /// KL threshold of the adaptive learning rate.
+        kl_threshold: f64 = 0.008, Check::AboveRange(0.0, MAX);
+    }
+}
+
+config_section! {
+    /// DQN: double DQN with a target network, replay, epsilon-greedy.
+    pub struct DqnConfig in "dqn" {
+        /// Adam learning rate.
+        learning_rate: f64 = 1e-4, Check::AboveRange(0.0, 10.0);
+        /// Adam epsilon (SB3 DQN uses torch's default 1e-8).
+        adam_eps: f64 = 1e-8, Check::AboveRange(0.0, 1.0);
+        /// Replay capacity in transitions.
+        buffer_size: usize = 100_000, Check::Range(1.0, 1e9);
+        /// Env steps of pure exploration before training starts.
+        learning_starts: u64 = 1000, Check::Range(0.0, 1e12);
+        /// Minibatch size.
+        batch_size: usize = 32, Check::Range(1.0, 1e7);
+        /// Discount factor.
+        gamma: f64 = 0.99, Check::Range(0.0, 1.0);
+        /// Copy the online network into the target every this many env steps (with tau).
+        target_update_interval: u64 = 10_000, Check::Range(1.0, 1e12);
+        /// Polyak factor of the target update (1 = hard copy).
+        tau: f64 = 1.0, Check::AboveRange(0.0, 1.0);
+        /// Train every this many env steps (all envs together).
+        train_freq: u64 = 4, Check::Range(1.0, 1e9);
+        /// Gradient steps each time it trains.
+        gradient_steps: usize = 1, Check::Range(1.0, 1e6);
+        /// Use the online network to pick the next action and the target to value it (double DQN).
+        double: bool = true, Check::Any;
+        /// TD loss.
+        loss: String = "huber".into(), Check::OneOf(LOSSES);
+        /// Global gradient-norm clip.
+        max_grad_norm: f64 = 10.0, Check::AboveRange(0.0, MAX);
+        /// Shape of the epsilon schedule over exploration_fraction of the run.
+        eps_schedule: String = "linear".into(), Check::OneOf(EPS_SCHEDULES);
+        /// Fraction of the run over which epsilon goes from initial to final.
+        exploration_fraction: f64 = 0.1, Check::Range(0.0, 1.0);
+        /// Epsilon at the start.
+        exploration_initial_eps: f64 = 1.0, Check::Range(0.0, 1.0);
+        /// Epsilon at the end.
+        exploration_final_eps: f64 = 0.05, Check::Range(0.0, 1.0);
+        /// Hidden layer sizes of the Q-network.
+        hidden: Vec<usize> = vec![64, 64], Check::Any;
+        /// Hidden activation.
+        activation: String = "relu".into(), Check::OneOf(ACTIVATIONS);
+    }
+}
+
+/// A whole experiment, every value checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    pub run: RunConfig,
+    pub ppo: PpoConfig,
+    pub dqn: DqnConfig,
+}
+
+/// Every key of every section, in the order `hive config keys` prints them.
+pub fn all_keys() -> Vec<KeyDoc> {
+    let mut keys = RunConfig::keys();
+    keys.extend(PpoConfig::keys());
+    keys.extend(DqnConfig::keys());
+    keys
+}
+
+impl Config {
+    /// The built-in default experiment (PPO on CartPole-v1 with the defaults above).
+    pub fn defaults() -> Config {
+        Config {
+            run: RunConfig::default(),
+            ppo: PpoConfig::default(),
+            dqn: DqnConfig::default(),
+        }
+    }
+
+    /// Check a flattened document: first that every key is known, then every value.
+    pub fn from_flat(flat: &Flat) -> Result<Config, ConfigError> {
+        let keys = all_keys();
+        for key in flat.keys() {
+            if !keys.iter().any(|k| &k.name == key) {
+                let section = key.rsplit_once('.').map(|(s, _)| s).unwrap_or("");
+                let mut section_keys: Vec<String> = keys
+                    .iter()
+                    .filter(|k| k.name.rsplit_once('.').map(|(s, _)| s).unwrap_or("") == section)
+                    .map(|k| k.name.clone())
+                    .collect();
+                if section_keys.is_empty() {
+                    section_keys = vec!["sections: (top level), ppo, dqn".into()];
+                }
+                return Err(ConfigError::UnknownKey {
+                    key: key.clone(),
+                    closest: schema::closest(key, keys.iter().map(|k| k.name.as_str())),
+                    section_keys,
+                });
+            }
+        }
+        let config = Config {
+            run: RunConfig::from_flat(flat)?,
+            ppo: PpoConfig::from_flat(flat)?,
+            dqn: DqnConfig::from_flat(flat)?,
+        };
+        config.check_consistency()?;
+        Ok(config)
+    }
+
+    /// Relations between keys that a single key's check cannot see.
+    fn check_consistency(&self) -> Result<(), ConfigError> {
+        if self.run.algo == "ppo" {
+            let rollout = self.run.num_envs * self.ppo.n_steps;
+            if rollout % self.ppo.minibatch_size != 0 || self.ppo.minibatch_size > rollout {
+                return Err(ConfigError::Invalid {
+                    key: "ppo.minibatch_size".into(),
+                    message: format!(
+                        "{} must divide the rollout size num_envs * n_steps = {} * {} = {rollout}",
+                        self.ppo.minibatch_size, self.run.num_envs, self.ppo.n_steps
+                    ),
+                });
+            }
+        }
+        for (key, hidden) in [("ppo.hidden", &self.ppo.hidden), ("dqn.hidden", &self.dqn.hidden)] {
+            if hidden.iter().any(|&h| h == 0 || h > 65536) {
+                return Err(ConfigError::Invalid {
+                    key: key.into(),
+                    message: format!("{hidden:?}: every layer size must be in [1, 65536]"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The resolved config as TOML, every key present: written as a run's `config.toml`.
+    pub fn to_toml(&self) -> String {
+        let mut top = self.run.to_table();
+        top.insert("ppo".into(), toml::Value::Table(self.ppo.to_table()));
+        top.insert("dqn".into(), toml::Value::Table(self.dqn.to_table()));
+        toml::to_string(&top).unwrap_or_default()
+    }
+}
+
+/// Parse `key=value` into a dotted key and a TOML value (a bare word is taken as a string).
+pub fn parse_set(arg: &str) -> Result<(String, toml::Value), ConfigError> {
+    let (key, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| ConfigError::BadSet { arg: arg.to_string() })?;
+    let key = key.trim();
+    if key.is_empty() {
+        return Err(ConfigError::BadSet { arg: arg.to_string() });
+    }
+    let raw = raw.trim();
+    let value = format!("v = {raw}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    Ok((key.to_string(), value))
+}
+
+/// Read a config from TOML text, apply `--set` overrides, check everything.
+pub fn from_str(text: &str, origin: &str, sets: &[String]) -> Result<Config, ConfigError> {
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
+        path: origin.into(),
+        message: e.to_string(),
+    })?;
+    let mut flat = Flat::new();
+    schema::flatten("", &table, &mut flat);
+    for s in sets {
+        let (k, v) = parse_set(s)?;
+        flat.insert(k, v);
+    }
+    let mut config = Config::from_flat(&flat)?;
+    if config.run.name.is_empty() {
+        config.run.name = std::path::Path::new(origin)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into());
+    }
+    Ok(config)
+}
+
+/// Read a config file (see [`from_str`]).
+pub fn load(path: &std::path::Path, sets: &[String]) -> Result<Config, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })?;
+    from_str(&text, &path.display().to_string(), sets)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_resolve_and_round_trip() {
+        let c = from_str("", "default.toml", &[]).unwrap();
+        assert_eq!(c.run.name, "default");
+        let again = from_str(&c.to_toml(), "x.toml", &[]).unwrap();
+        assert_eq!(c, again);
+    }
+
+    #[test]
+    fn unknown_key_names_the_closest() {
+        let e = from_str("[ppo]\nlearnig_rate = 0.1\n", "c.toml", &[]).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("`ppo.learnig_rate`"), "{msg}");
+        assert!(msg.contains("did you mean `ppo.learning_rate`"), "{msg}");
+        assert!(msg.contains("ppo.clip_coef"), "lists the section's keys: {msg}");
+    }
+
+    #[test]
+    fn wrong_type_and_range_are_refused() {
+        let e = from_str("[ppo]\ngamma = \"high\"\n", "c.toml", &[]).unwrap_err();
+        assert!(
+            matches!(e, ConfigError::WrongType { ref key, .. } if key == "ppo.gamma"),
+            "{e}"
+        );
+        let e = from_str("[ppo]\ngamma = 1.5\n", "c.toml", &[]).unwrap_err();
+        assert!(e.to_string().contains("expected a float in [0, 1]"), "{e}");
+        let e = from_str("algo = \"sac\"\n", "c.toml", &[]).unwrap_err();
+        assert!(e.to_string().contains("one of ppo, dqn"), "{e}");
+        let e = from_str("[ppo]\nlearning_rate = 0\n", "c.toml", &[]).unwrap_err();
+        assert!(matches!(e, ConfigError::OutOfRange { .. }), "{e}");
+    }
+
+    #[test]
+    fn set_overrides_file() {
+        let sets = ["ppo.gamma=0.5".to_string(), "env=Acrobot-v1".to_string()];
+        let c = from_str("[ppo]\ngamma = 0.9\n", "c.toml", &sets).unwrap();
+        assert_eq!(c.ppo.gamma, 0.5);
+        assert_eq!(c.run.env, "Acrobot-v1");
+        assert!(matches!(parse_set("nokey"), Err(ConfigError::BadSet { .. })));
+    }
+
+    #[test]
+    fn minibatch_must_divide_rollout() {
+        let e = from_str(
+            "num_envs = 3\n[ppo]\nn_steps = 10\nminibatch_size = 7\n",
+            "c.toml",
+            &[],
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("must divide"), "{e}");
+    }
+}
