@@ -1,0 +1,135 @@
+//! Experience replay for DQN: a ring buffer of transitions, sampled uniformly.
+//!
+//! The seam for the other variants (prioritized, reward-bucketed) is [`Replay::sample`]: it fills a
+//! [`Batch`] with rows and their indices, and a variant may additionally weight them and take back
+//! updated priorities by index.
+
+use rand::RngExt;
+
+/// One transition's view as pushed by the actor. `next_obs` is the true final observation when the
+/// episode ended; `terminated` (not truncated) stops the bootstrap.
+pub struct Transition<'a> {
+    pub obs: &'a [f32],
+    pub action: usize,
+    pub reward: f32,
+    pub next_obs: &'a [f32],
+    pub terminated: bool,
+}
+
+/// A sampled minibatch, flat and reused between calls.
+#[derive(Debug, Default, Clone)]
+pub struct Batch {
+    pub obs: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    pub actions: Vec<usize>,
+    pub rewards: Vec<f32>,
+    pub terminated: Vec<bool>,
+    pub indices: Vec<usize>,
+}
+
+/// Uniform replay with a fixed capacity; the oldest transitions are overwritten.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    obs_dim: usize,
+    capacity: usize,
+    len: usize,
+    next: usize,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    actions: Vec<usize>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+}
+
+impl Replay {
+    pub fn new(capacity: usize, obs_dim: usize) -> Replay {
+        Replay {
+            obs_dim,
+            capacity,
+            len: 0,
+            next: 0,
+            obs: vec![0.0; capacity * obs_dim],
+            next_obs: vec![0.0; capacity * obs_dim],
+            actions: vec![0; capacity],
+            rewards: vec![0.0; capacity],
+            terminated: vec![false; capacity],
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn push(&mut self, t: Transition<'_>) {
+        let d = self.obs_dim;
+        let i = self.next;
+        self.obs[i * d..(i + 1) * d].copy_from_slice(t.obs);
+        self.next_obs[i * d..(i + 1) * d].copy_from_slice(t.next_obs);
+        self.actions[i] = t.action;
+        self.rewards[i] = t.reward;
+        self.terminated[i] = t.terminated;
+        self.next = (i + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+    }
+
+    /// Fill `batch` with `n` rows drawn uniformly with replacement (as SB3 does).
+    pub fn sample(&self, n: usize, rng: &mut impl rand::Rng, batch: &mut Batch) {
+        let d = self.obs_dim;
+        batch.obs.clear();
+        batch.next_obs.clear();
+        batch.actions.clear();
+        batch.rewards.clear();
+        batch.terminated.clear();
+        batch.indices.clear();
+        for _ in 0..n {
+            let i = rng.random_range(0..self.len);
+            batch.indices.push(i);
+            batch.obs.extend_from_slice(&self.obs[i * d..(i + 1) * d]);
+            batch
+                .next_obs
+                .extend_from_slice(&self.next_obs[i * d..(i + 1) * d]);
+            batch.actions.push(self.actions[i]);
+            batch.rewards.push(self.rewards[i]);
+            batch.terminated.push(self.terminated[i]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn ring_overwrites_oldest_and_samples_only_stored_rows() {
+        let mut r = Replay::new(3, 1);
+        for k in 0..5 {
+            let o = [k as f32];
+            r.push(Transition {
+                obs: &o,
+                action: k,
+                reward: k as f32,
+                next_obs: &o,
+                terminated: false,
+            });
+        }
+        assert_eq!(r.len(), 3);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut b = Batch::default();
+        r.sample(200, &mut rng, &mut b);
+        assert!(
+            b.actions.iter().all(|&a| (2..5).contains(&a)),
+            "only the newest three survive"
+        );
+        for k in 2..5 {
+            assert!(b.actions.contains(&k));
+        }
+        for (o, a) in b.obs.iter().zip(&b.actions) {
+            assert_eq!(*o, *a as f32);
+        }
+    }
+}

@@ -1,0 +1,82 @@
+//! Schedules over training progress: learning rate, clip range, exploration epsilon.
+
+/// `start` at progress 0, falling linearly to `start * (1 - progress)`: SB3's `lin_<x>` and CleanRL's
+/// `anneal_lr` (frac = 1 - (update - 1) / num_updates).
+pub fn linear_decay(start: f64, progress: f64) -> f64 {
+    start * (1.0 - progress.clamp(0.0, 1.0))
+}
+
+/// The shape of an epsilon schedule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EpsShape {
+    /// Straight line from initial to final over the exploration fraction, then flat (SB3).
+    Linear,
+    /// Geometric decay that reaches the final value at the end of the exploration fraction.
+    Exponential,
+    /// Initial value for the first half of the exploration fraction, final after it.
+    Step,
+}
+
+impl EpsShape {
+    pub fn parse(name: &str) -> Option<EpsShape> {
+        match name {
+            "linear" => Some(EpsShape::Linear),
+            "exponential" => Some(EpsShape::Exponential),
+            "step" => Some(EpsShape::Step),
+            _ => None,
+        }
+    }
+}
+
+/// Epsilon at `progress` (fraction of the run done).
+pub fn epsilon(shape: EpsShape, initial: f64, last: f64, fraction: f64, progress: f64) -> f64 {
+    if fraction <= 0.0 || progress >= fraction {
+        return last;
+    }
+    let p = (progress / fraction).clamp(0.0, 1.0);
+    match shape {
+        EpsShape::Linear => initial + p * (last - initial),
+        EpsShape::Exponential => {
+            let floor = last.max(1e-6);
+            initial.max(floor) * (floor / initial.max(floor)).powf(p)
+        }
+        EpsShape::Step => {
+            if p < 0.5 {
+                initial
+            } else {
+                last
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn linear_epsilon_matches_sb3() {
+        // SB3: exploration_fraction 0.16 of 50k = 8k steps from 1.0 to 0.04.
+        let e = |step: f64| epsilon(EpsShape::Linear, 1.0, 0.04, 0.16, step / 50_000.0);
+        assert_eq!(e(0.0), 1.0);
+        assert!((e(4000.0) - 0.52).abs() < 1e-12);
+        assert_eq!(e(8000.0), 0.04);
+        assert_eq!(e(40_000.0), 0.04);
+    }
+
+    #[test]
+    fn exponential_and_step_reach_the_final_value() {
+        let x = epsilon(EpsShape::Exponential, 1.0, 0.01, 0.5, 0.25);
+        assert!((x - 0.1).abs() < 1e-12, "{x}");
+        assert_eq!(epsilon(EpsShape::Exponential, 1.0, 0.01, 0.5, 0.5), 0.01);
+        assert_eq!(epsilon(EpsShape::Step, 1.0, 0.1, 0.5, 0.2), 1.0);
+        assert_eq!(epsilon(EpsShape::Step, 1.0, 0.1, 0.5, 0.3), 0.1);
+    }
+
+    #[test]
+    fn linear_decay_goes_to_zero() {
+        assert_eq!(linear_decay(1e-3, 0.0), 1e-3);
+        assert_eq!(linear_decay(1e-3, 1.0), 0.0);
+        assert!((linear_decay(0.2, 0.25) - 0.15).abs() < 1e-12);
+    }
+}
