@@ -10,3 +10,4 @@
 pub mod config;
 pub mod env;
 pub mod nn;
+pub mod normalize;
