@@ -1,1 +1,9 @@
 //! The `hive` command's library: every sub-command is a function here; `main.rs` only parses arguments.
+//!
+//! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
+//! - [`config_cmd`]: `hive config show|keys`.
+//! - [`run_dir`]: where a run's files go.
+
+pub mod config_cmd;
+pub mod run_dir;
+pub mod train;

@@ -1,9 +1,68 @@
 //! The learner: PPO, DQN, GAE, replay, checkpoints.
 //!
+//! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
+//! - [`dqn`]: double DQN with a target network and replay.
 //! - [`gae`]: advantages with bootstrap on truncation, none on termination.
 //! - [`replay`]: DQN's replay buffer.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
+//! - [`report`]: per-update metrics and the run's outcome.
+//!
+//! [`train`] picks the algorithm a config names.
 
+pub mod dqn;
 pub mod gae;
+pub mod ppo;
 pub mod replay;
+pub mod report;
 pub mod schedule;
+
+use hive_common::config::Config;
+use hive_common::env::UnknownEnv;
+use hive_common::nn::NnError;
+pub use report::{Outcome, UpdateReport};
+
+/// Why a training run could not go on.
+#[derive(Debug)]
+pub enum LearnError {
+    Env(UnknownEnv),
+    Network(NnError),
+    /// The config asks for something this algorithm cannot do (e.g. DQN on continuous actions).
+    Unsupported(String),
+    /// An actor thread's channel closed: it ended before the learner asked it to.
+    ActorGone(usize),
+    ActorPanicked,
+}
+
+impl std::fmt::Display for LearnError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LearnError::Env(e) => write!(f, "{e}"),
+            LearnError::Network(e) => write!(f, "network: {e}"),
+            LearnError::Unsupported(m) => write!(f, "{m}"),
+            LearnError::ActorGone(a) => write!(f, "actor {a} stopped unexpectedly"),
+            LearnError::ActorPanicked => write!(f, "an actor thread panicked"),
+        }
+    }
+}
+
+impl std::error::Error for LearnError {}
+
+impl From<UnknownEnv> for LearnError {
+    fn from(e: UnknownEnv) -> Self {
+        LearnError::Env(e)
+    }
+}
+
+impl From<NnError> for LearnError {
+    fn from(e: NnError) -> Self {
+        LearnError::Network(e)
+    }
+}
+
+/// Train with the algorithm `cfg.run.algo` names.
+pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
+    match cfg.run.algo.as_str() {
+        "dqn" => dqn::train(cfg, on_update),
+        _ => ppo::train(cfg, on_update),
+    }
+}

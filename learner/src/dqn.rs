@@ -1,0 +1,278 @@
+//! Deep Q-Networks (Mnih et al. 2015) with double-DQN targets (van Hasselt et al. 2016), read top to
+//! bottom like CleanRL's `dqn.py`.
+//!
+//! An actor thread steps its envs epsilon-greedily and hands over `train_freq` steps of transitions;
+//! the learner pushes them into the replay and, once `learning_starts` steps are in, takes
+//! `gradient_steps` minibatch steps on the TD loss, copying the online network into the target
+//! network every `target_update_interval` env steps (Polyak with `tau`, a hard copy at tau = 1).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use crossbeam::channel;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use hive_actor::dqn_actor::DqnActor;
+use hive_actor::eval::{Greedy, evaluate};
+use hive_actor::rollout::Transitions;
+use hive_common::config::Config;
+use hive_common::env::{Space, make};
+use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
+
+use crate::LearnError;
+use crate::ppo::activation;
+use crate::replay::{Batch, Replay, Transition};
+use crate::report::{EpisodeTracker, Outcome, UpdateReport};
+use crate::schedule::{EpsShape, epsilon};
+
+enum Job {
+    /// Take `steps` vector steps with these weights; the run is at `env_steps` when it starts.
+    Collect {
+        params: Arc<Vec<f32>>,
+        steps: usize,
+        env_steps: u64,
+        buffer: Box<Transitions>,
+    },
+    Stop,
+}
+
+/// The Q-network for a config: obs -> hidden... -> one value per action.
+pub fn network(cfg: &Config) -> Result<(Spec, usize), LearnError> {
+    let env = make(&cfg.run.env)?;
+    let Space::Discrete(n_actions) = env.action_space() else {
+        return Err(LearnError::Unsupported(format!(
+            "DQN needs a Discrete action space; {} has {}",
+            cfg.run.env,
+            env.action_space()
+        )));
+    };
+    let obs_dim = env.observation_space().flat_len();
+    Ok((
+        Spec::mlp(
+            obs_dim,
+            &cfg.dqn.hidden,
+            n_actions,
+            activation(&cfg.dqn.activation),
+        )?,
+        n_actions,
+    ))
+}
+
+/// Train DQN as `cfg` says; `on_update` sees the metrics after every round of gradient steps.
+pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
+    let q = &cfg.dqn;
+    let (spec, n_actions) = network(cfg)?;
+    let threshold = make(&cfg.run.env)?.reward_threshold();
+    let k = cfg.run.num_envs;
+    let obs_dim = spec.input_size();
+    let total = cfg.run.total_steps;
+    let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
+
+    // Online and target networks are two flat vectors over one spec.
+    let mut params = spec.init(cfg.run.seed, Gains::VALUE);
+    let mut target = params.clone();
+    let mut adam = Adam::new(params.len(), q.adam_eps as f32);
+    let mut grads = vec![0.0f32; params.len()];
+    let mut replay = Replay::new(q.buffer_size, obs_dim);
+    let mut batch = Batch::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
+    let (mut ws_online, mut ws_next, mut ws_target) = (
+        Workspace::new(&spec),
+        Workspace::new(&spec),
+        Workspace::new(&spec),
+    );
+    let mut a_star = vec![0usize; q.batch_size];
+    let mut d_q = vec![0.0f32; q.batch_size * n_actions];
+
+    let mut tracker = EpisodeTracker::new(threshold);
+    let start = Instant::now();
+    let mut env_steps = 0u64;
+    let mut last_target_update = 0u64;
+    let mut update = 0u64;
+    // Vector steps per round: train_freq counts env steps (all envs together), as SB3 does.
+    let steps_per_round = (q.train_freq as usize).div_ceil(k).max(1);
+
+    crossbeam::scope(|scope| -> Result<(), LearnError> {
+        let (job_tx, job_rx) = channel::bounded::<Job>(1);
+        let (done_tx, done_rx) = channel::bounded::<Box<Transitions>>(1);
+        let mut actor = DqnActor::new(&cfg.run.env, k, cfg.run.seed, spec.clone(), n_actions)?;
+        let (eps0, eps1, frac) = (
+            q.exploration_initial_eps,
+            q.exploration_final_eps,
+            q.exploration_fraction,
+        );
+        let learning_starts = q.learning_starts;
+        scope.spawn(move |_| {
+            while let Ok(Job::Collect {
+                params,
+                steps,
+                env_steps,
+                mut buffer,
+            }) = job_rx.recv()
+            {
+                let eps = |i: usize| {
+                    let at = env_steps + (i * k) as u64;
+                    if at < learning_starts {
+                        1.0
+                    } else {
+                        epsilon(shape, eps0, eps1, frac, at as f64 / total as f64)
+                    }
+                };
+                if actor.collect(&params, steps, eps, &mut buffer).is_err() {
+                    break;
+                }
+                if done_tx.send(buffer).is_err() {
+                    break;
+                }
+            }
+        });
+        let mut buffer = Some(Box::<Transitions>::default());
+
+        while env_steps < total {
+            let steps = steps_per_round.min(((total - env_steps) as usize).div_ceil(k));
+            let t_rollout = Instant::now();
+            let job = Job::Collect {
+                params: Arc::new(params.clone()),
+                steps,
+                env_steps,
+                buffer: buffer.take().unwrap_or_default(),
+            };
+            job_tx.send(job).map_err(|_| LearnError::ActorGone(0))?;
+            let chunk = done_rx.recv().map_err(|_| LearnError::ActorGone(0))?;
+            let rollout_s = t_rollout.elapsed().as_secs_f64();
+
+            // Store the transitions, stepping the target-update clock per env step as SB3 does.
+            let t_learn = Instant::now();
+            for i in 0..chunk.len() {
+                replay.push(Transition {
+                    obs: &chunk.obs[i * obs_dim..(i + 1) * obs_dim],
+                    action: chunk.actions[i],
+                    reward: chunk.rewards[i],
+                    next_obs: &chunk.next_obs[i * obs_dim..(i + 1) * obs_dim],
+                    terminated: chunk.terminated[i],
+                });
+            }
+            env_steps += chunk.len() as u64;
+            tracker.record(&chunk.episodes, env_steps);
+            buffer = Some(chunk);
+            // The online net does not change during collection, so the copies SB3 makes there all
+            // equal one copy now, if the interval elapsed.
+            if env_steps - last_target_update >= q.target_update_interval {
+                polyak(&mut target, &params, q.tau as f32)?;
+                last_target_update = env_steps - env_steps % q.target_update_interval;
+            }
+            if env_steps < q.learning_starts {
+                continue;
+            }
+
+            // Gradient steps on the TD loss.
+            let (mut td_loss, mut q_mean) = (0.0f64, 0.0f64);
+            let bs = q.batch_size;
+            for _ in 0..q.gradient_steps {
+                replay.sample(bs, &mut rng, &mut batch);
+                // Targets: r + gamma (1 - terminated) Q_target(s', a*), a* = argmax Q_online(s') (double)
+                // or argmax Q_target(s') (vanilla).
+                // Three workspaces, so the three outputs can be read side by side without copies.
+                let q_next_target = ws_target.forward(&spec, &target, &batch.next_obs, bs)?;
+                if q.double {
+                    let q_next_online = ws_next.forward(&spec, &params, &batch.next_obs, bs)?;
+                    categorical::argmax(q_next_online, n_actions, &mut a_star)?;
+                } else {
+                    categorical::argmax(q_next_target, n_actions, &mut a_star)?;
+                }
+                let q_now = ws_online.forward(&spec, &params, &batch.obs, bs)?;
+                d_q[..bs * n_actions].fill(0.0);
+                for j in 0..bs {
+                    let not_done = if batch.terminated[j] { 0.0 } else { 1.0 };
+                    let y = batch.rewards[j]
+                        + q.gamma as f32 * not_done * q_next_target[j * n_actions + a_star[j]];
+                    let q_sa = q_now[j * n_actions + batch.actions[j]];
+                    let diff = q_sa - y;
+                    q_mean += q_sa as f64;
+                    // Huber (smooth L1, delta 1) as SB3, or MSE as CleanRL; mean over the batch.
+                    let (loss, d) = if q.loss == "mse" {
+                        (diff * diff, 2.0 * diff)
+                    } else if diff.abs() <= 1.0 {
+                        (0.5 * diff * diff, diff)
+                    } else {
+                        (diff.abs() - 0.5, diff.signum())
+                    };
+                    td_loss += loss as f64;
+                    d_q[j * n_actions + batch.actions[j]] = d / bs as f32;
+                }
+                grads.fill(0.0);
+                ws_online.backward(&spec, &params, &d_q[..bs * n_actions], &mut grads)?;
+                clip_grad_norm(&mut grads, q.max_grad_norm as f32);
+                adam.step(&mut params, &grads, q.learning_rate as f32)?;
+            }
+            update += 1;
+            let learn_s = t_learn.elapsed().as_secs_f64();
+            let n = (q.gradient_steps * bs) as f64;
+            let wall_s = start.elapsed().as_secs_f64();
+            let eps_now = epsilon(
+                shape,
+                q.exploration_initial_eps,
+                q.exploration_final_eps,
+                q.exploration_fraction,
+                env_steps as f64 / total as f64,
+            );
+            let mut scalars = vec![
+                ("losses/td_loss", td_loss / n),
+                ("losses/q_values", q_mean / n),
+                ("charts/epsilon", eps_now),
+                ("charts/learning_rate", q.learning_rate),
+                ("charts/SPS", env_steps as f64 / wall_s),
+                ("time/rollout_s", rollout_s),
+                ("time/learn_s", learn_s),
+            ];
+            tracker.scalars(&mut scalars);
+            on_update(&UpdateReport {
+                update,
+                env_steps,
+                total_steps: total,
+                wall_s,
+                mean100: tracker.mean_return(),
+                scalars,
+            });
+        }
+        let _ = job_tx.send(Job::Stop);
+        Ok(())
+    })
+    .map_err(|_| LearnError::ActorPanicked)??;
+
+    let wall_s = start.elapsed().as_secs_f64();
+    let eval = evaluate_dqn(cfg, &spec, &params, cfg.run.eval_episodes)?;
+    Ok(Outcome {
+        env_steps,
+        wall_s,
+        steps_per_s: env_steps as f64 / wall_s,
+        first_step_mean100_at: tracker.first_step_mean100_at,
+        eval_returns: eval.returns,
+        eval_lengths: eval.lengths,
+        final_params: params,
+    })
+}
+
+/// Greedy evaluation of a Q-network, seeded `seed + 100_000`.
+pub fn evaluate_dqn(
+    cfg: &Config,
+    spec: &Spec,
+    params: &[f32],
+    episodes: usize,
+) -> Result<hive_actor::eval::EvalResult, LearnError> {
+    let mut ws = Workspace::new(spec);
+    let mut best = [0usize];
+    let n = spec.output_size();
+    let mut f = |obs: &[f32]| match ws.forward(spec, params, obs, 1) {
+        Ok(q) if categorical::argmax(q, n, &mut best).is_ok() => best[0],
+        _ => 0,
+    };
+    Ok(evaluate(
+        &cfg.run.env,
+        episodes,
+        cfg.run.seed + 100_000,
+        None,
+        Greedy::Discrete(&mut f),
+    )?)
+}

@@ -1,0 +1,515 @@
+//! Proximal Policy Optimisation (Schulman et al. 2017), read top to bottom like CleanRL's `ppo.py` and
+//! `ppo_continuous_action.py`.
+//!
+//! Actor threads step their envs with the current weights and return one rollout each (sync mode:
+//! every rollout comes from the current policy, so one actor or many give the same learning as one
+//! big vector env). The learner computes GAE, then runs `epochs` passes of shuffled minibatches over the
+//! clipped surrogate, the value loss and the entropy bonus, clips the global gradient norm, and steps
+//! Adam. Every implementation detail is a config key (see `hive config keys`).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use crossbeam::channel;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+use hive_actor::eval::{Greedy, evaluate};
+use hive_actor::ppo_actor::{PpoActor, PpoActorOptions};
+use hive_actor::rollout::Rollout;
+use hive_common::config::Config;
+use hive_common::env::Space;
+use hive_common::env::make;
+use hive_common::nn::{
+    Activation, ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
+};
+use hive_common::normalize::RunningMeanStd;
+
+use crate::LearnError;
+use crate::gae::{GaeInput, gae};
+use crate::report::{EpisodeTracker, Outcome, UpdateReport};
+use crate::schedule::linear_decay;
+
+/// What the learner sends an actor thread.
+enum Job {
+    /// Collect one rollout with these weights into this (recycled) buffer.
+    Collect {
+        params: Arc<Vec<f32>>,
+        version: u64,
+        buffer: Box<Rollout>,
+    },
+    Stop,
+}
+
+/// A config's activation name as the network library's enum.
+pub fn activation(name: &str) -> Activation {
+    match name {
+        "relu" => Activation::Relu,
+        "elu" => Activation::Elu,
+        _ => Activation::Tanh,
+    }
+}
+
+/// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
+/// means (plus a learned log-std) for a Box.
+pub fn network(cfg: &Config) -> Result<ActorCritic, LearnError> {
+    let env = make(&cfg.run.env)?;
+    let head = match env.action_space() {
+        Space::Discrete(n) => PolicyHead::Categorical { actions: n },
+        Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
+        other => {
+            return Err(LearnError::Unsupported(format!(
+                "PPO does not handle the action space {other} yet"
+            )));
+        }
+    };
+    let obs_dim = env.observation_space().flat_len();
+    Ok(ActorCritic::mlp(
+        obs_dim,
+        &cfg.ppo.hidden,
+        activation(&cfg.ppo.activation),
+        head,
+        cfg.ppo.shared_trunk,
+    )?)
+}
+
+/// Floats one action takes in a rollout: a discrete index is stored as one `f32`.
+fn action_len(head: PolicyHead) -> usize {
+    match head {
+        PolicyHead::Categorical { .. } => 1,
+        PolicyHead::Gaussian { dims } => dims,
+    }
+}
+
+/// Train PPO as `cfg` says; `on_update` sees every update's metrics.
+pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
+    let p = &cfg.ppo;
+    let net = network(cfg)?;
+    let threshold = make(&cfg.run.env)?.reward_threshold();
+    let n_actors = cfg.run.actors;
+    let k = cfg.run.num_envs;
+    let batch_size = n_actors * k * p.n_steps;
+    let num_updates = cfg.run.total_steps.div_ceil(batch_size as u64);
+    let obs_dim = net.obs_size();
+    let head = net.head();
+    let a_len = action_len(head);
+    let w = head.size();
+
+    // Parameters (orthogonal init; log-std at log_std_init), Adam (eps 1e-5 as CleanRL), and the
+    // learner's RNG for minibatch shuffling.
+    let mut params = net.init(cfg.run.seed);
+    params[net.log_std_params()].fill(p.log_std_init as f32);
+    let mut adam = Adam::new(params.len(), p.adam_eps as f32);
+    let mut grads = vec![0.0f32; params.len()];
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
+    let mut ws = ActorCriticWorkspace::new(&net);
+    let mut lr_now = p.learning_rate;
+
+    // The whole batch of one update, flat, time-major per actor: obs, actions, old log-probs, values,
+    // advantages, returns.
+    let mut b_obs = vec![0.0f32; batch_size * obs_dim];
+    let mut b_actions = vec![0.0f32; batch_size * a_len];
+    let mut b_logprobs = vec![0.0f32; batch_size];
+    let mut b_values = vec![0.0f32; batch_size];
+    let mut b_advantages = vec![0.0f32; batch_size];
+    let mut b_returns = vec![0.0f32; batch_size];
+    // Minibatch gathers and the loss's gradient w.r.t. the network outputs.
+    let mb = p.minibatch_size;
+    let mut mb_obs = vec![0.0f32; mb * obs_dim];
+    let mut mb_adv = vec![0.0f32; mb];
+    let mut mb_actions = vec![0.0f32; mb * a_len];
+    let mut mb_discrete = vec![0usize; mb];
+    let mut mb_logp = vec![0.0f32; mb];
+    let mut mb_entropy = vec![0.0f32; mb];
+    let mut d_logp = vec![0.0f32; mb];
+    let mut d_entropy = vec![0.0f32; mb];
+    let mut d_head = vec![0.0f32; mb * w];
+    let mut d_values = vec![0.0f32; mb];
+    let mut d_log_std = vec![0.0f32; net.log_std_params().len()];
+    let mut indices: Vec<usize> = (0..batch_size).collect();
+
+    let mut tracker = EpisodeTracker::new(threshold);
+    let start = Instant::now();
+    let mut env_steps = 0u64;
+    let opts = PpoActorOptions {
+        norm_obs: p.norm_obs,
+        norm_reward: p.norm_reward,
+        reward_scale: p.reward_scale as f32,
+        gamma: p.gamma,
+    };
+
+    let obs_stats: Option<RunningMeanStd> = crossbeam::scope(|scope| -> Result<_, LearnError> {
+        // Actor threads: each owns K envs seeded seed + 1000 a + i, and answers Collect jobs.
+        let (done_tx, done_rx) = channel::unbounded::<(usize, Box<Rollout>, Option<RunningMeanStd>)>();
+        let mut job_txs = Vec::new();
+        for a in 0..n_actors {
+            let (tx, rx) = channel::bounded::<Job>(1);
+            job_txs.push(tx);
+            let mut actor = PpoActor::new(
+                &cfg.run.env,
+                k,
+                cfg.run.seed + 1000 * a as u64,
+                net.clone(),
+                opts.clone(),
+            )?;
+            let done_tx = done_tx.clone();
+            scope.spawn(move |_| {
+                while let Ok(Job::Collect {
+                    params,
+                    version,
+                    mut buffer,
+                }) = rx.recv()
+                {
+                    buffer.n_steps = buffer.n_steps.max(1);
+                    if actor.collect(&params, &mut buffer).is_err() {
+                        break;
+                    }
+                    buffer.id.actor = a as u32;
+                    buffer.id.seq += 1;
+                    buffer.id.policy_version = version;
+                    let stats = if a == 0 { actor.obs_stats.clone() } else { None };
+                    if done_tx.send((a, buffer, stats)).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(done_tx);
+        let mut buffers: Vec<Option<Box<Rollout>>> = (0..n_actors)
+            .map(|_| {
+                Some(Box::new(Rollout {
+                    n_steps: p.n_steps,
+                    ..Default::default()
+                }))
+            })
+            .collect();
+        let mut obs_stats = None;
+
+        for update in 1..=num_updates {
+            // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
+            let progress = (update - 1) as f64 / num_updates as f64;
+            if p.anneal_lr {
+                lr_now = linear_decay(p.learning_rate, progress);
+            }
+            let clip = if p.anneal_clip {
+                linear_decay(p.clip_coef, progress)
+            } else {
+                p.clip_coef
+            } as f32;
+
+            // 1. Rollouts: one per actor, all from the current weights.
+            let t_rollout = Instant::now();
+            let shared = Arc::new(params.clone());
+            for (a, tx) in job_txs.iter().enumerate() {
+                let buffer = buffers[a].take().unwrap_or_default();
+                tx.send(Job::Collect {
+                    params: shared.clone(),
+                    version: update,
+                    buffer,
+                })
+                .map_err(|_| LearnError::ActorGone(a))?;
+            }
+            let mut rollouts: Vec<Option<Box<Rollout>>> = (0..n_actors).map(|_| None).collect();
+            for _ in 0..n_actors {
+                let (a, r, stats) = done_rx.recv().map_err(|_| LearnError::ActorGone(0))?;
+                if stats.is_some() {
+                    obs_stats = stats;
+                }
+                rollouts[a] = Some(r);
+            }
+            let rollout_s = t_rollout.elapsed().as_secs_f64();
+            env_steps += batch_size as u64;
+
+            // 2. GAE per actor's rollout, concatenated into the batch in actor order (deterministic).
+            let t_learn = Instant::now();
+            for (a, r) in rollouts.iter().enumerate() {
+                let Some(r) = r else { continue };
+                tracker.record(&r.episodes, env_steps);
+                let n = r.len();
+                let at = a * n;
+                b_obs[at * obs_dim..(at + n) * obs_dim].copy_from_slice(&r.obs);
+                b_actions[at * a_len..(at + n) * a_len].copy_from_slice(&r.actions);
+                b_logprobs[at..at + n].copy_from_slice(&r.logprobs);
+                b_values[at..at + n].copy_from_slice(&r.values);
+                let input = GaeInput {
+                    num_envs: r.num_envs,
+                    rewards: &r.rewards,
+                    values: &r.values,
+                    terminated: &r.terminated,
+                    truncated: &r.truncated,
+                    truncated_values: &r.truncated_values,
+                    last_values: &r.last_values,
+                    gamma: p.gamma as f32,
+                    lambda: p.gae_lambda as f32,
+                };
+                gae(&input, &mut b_advantages[at..at + n], &mut b_returns[at..at + n]);
+            }
+            for (a, r) in rollouts.into_iter().enumerate() {
+                buffers[a] = r;
+            }
+
+            // 3. Optimise the policy and value network: epochs of shuffled minibatches.
+            let mut stats = LossStats::default();
+            'epochs: for _epoch in 0..p.epochs {
+                indices.shuffle(&mut rng);
+                let mut epoch_kl = 0.0;
+                let mut epoch_mbs = 0;
+                for mb_idx in indices.chunks(mb) {
+                    let m = mb_idx.len();
+                    for (j, &i) in mb_idx.iter().enumerate() {
+                        mb_obs[j * obs_dim..(j + 1) * obs_dim]
+                            .copy_from_slice(&b_obs[i * obs_dim..(i + 1) * obs_dim]);
+                        mb_actions[j * a_len..(j + 1) * a_len]
+                            .copy_from_slice(&b_actions[i * a_len..(i + 1) * a_len]);
+                        mb_discrete[j] = b_actions[i * a_len] as usize;
+                        mb_adv[j] = b_advantages[i];
+                    }
+                    // Advantage normalisation per minibatch (torch's unbiased std, + 1e-8).
+                    if p.norm_adv && m > 1 {
+                        let mean = mb_adv[..m].iter().sum::<f32>() / m as f32;
+                        let var =
+                            mb_adv[..m].iter().map(|x| (x - mean).powi(2)).sum::<f32>() / (m - 1) as f32;
+                        let std = var.sqrt();
+                        for x in &mut mb_adv[..m] {
+                            *x = (*x - mean) / (std + 1e-8);
+                        }
+                    }
+                    // New log-probabilities, entropies and values under the current parameters.
+                    let (out, values) = ws.forward(&net, &params, &mb_obs[..m * obs_dim], m)?;
+                    let log_std = net.log_std(&params);
+                    match head {
+                        PolicyHead::Categorical { actions: n } => {
+                            categorical::log_prob(out, n, &mb_discrete[..m], &mut mb_logp[..m])?;
+                            categorical::entropy(out, n, &mut mb_entropy[..m])?;
+                        }
+                        PolicyHead::Gaussian { .. } => {
+                            gaussian::log_prob(out, log_std, &mb_actions[..m * a_len], &mut mb_logp[..m])?;
+                            mb_entropy[..m].fill(gaussian::entropy(log_std));
+                        }
+                    }
+                    let inv_m = 1.0 / m as f32;
+                    let vf = p.vf_coef as f32;
+                    for (j, &i) in mb_idx.iter().enumerate() {
+                        // Ratio and the clipped surrogate: loss = max(-A r, -A clip(r, 1-e, 1+e)).
+                        let log_ratio = mb_logp[j] - b_logprobs[i];
+                        let ratio = log_ratio.exp();
+                        let adv = mb_adv[j];
+                        let pg1 = -adv * ratio;
+                        let pg2 = -adv * ratio.clamp(1.0 - clip, 1.0 + clip);
+                        stats.pg_loss += pg1.max(pg2) as f64;
+                        // d/d(new log-prob) = d/d(ratio) * ratio, through the unclipped branch only.
+                        d_logp[j] = if pg1 >= pg2 { pg1 * inv_m } else { 0.0 };
+                        // Entropy bonus: loss -= ent_coef * mean(entropy).
+                        d_entropy[j] = -(p.ent_coef as f32) * inv_m;
+                        stats.entropy += mb_entropy[j] as f64;
+                        // Diagnostics: both KL estimators (http://joschu.net/blog/kl-approx.html), clip fraction.
+                        stats.old_approx_kl += -log_ratio as f64;
+                        let kl = ((ratio - 1.0) - log_ratio) as f64;
+                        stats.approx_kl += kl;
+                        epoch_kl += kl;
+                        stats.clipfrac += f64::from(u8::from((ratio - 1.0).abs() > clip));
+                        // Value loss: 0.5 (V - R)^2, or with clip_vloss 0.5 max((V-R)^2, (Vclip-R)^2).
+                        let (v, ret, old_v) = (values[j], b_returns[i], b_values[i]);
+                        if p.clip_vloss {
+                            let c = p.vf_clip_coef as f32;
+                            let v_clipped = old_v + (v - old_v).clamp(-c, c);
+                            let (l1, l2) = ((v - ret).powi(2), (v_clipped - ret).powi(2));
+                            stats.v_loss += 0.5 * l1.max(l2) as f64;
+                            d_values[j] = if l1 >= l2 {
+                                vf * (v - ret) * inv_m
+                            } else if (v - old_v).abs() < c {
+                                vf * (v_clipped - ret) * inv_m
+                            } else {
+                                0.0
+                            };
+                        } else {
+                            stats.v_loss += 0.5 * ((v - ret).powi(2)) as f64;
+                            d_values[j] = vf * (v - ret) * inv_m;
+                        }
+                        stats.samples += 1;
+                    }
+                    // d(loss)/d(logits or means, log-std) through the distribution, then the network.
+                    d_head[..m * w].fill(0.0);
+                    d_log_std.fill(0.0);
+                    match head {
+                        PolicyHead::Categorical { actions: n } => {
+                            categorical::log_prob_backward(
+                                out,
+                                n,
+                                &mb_discrete[..m],
+                                &d_logp[..m],
+                                &mut d_head[..m * w],
+                            )?;
+                            categorical::entropy_backward(out, n, &d_entropy[..m], &mut d_head[..m * w])?;
+                        }
+                        PolicyHead::Gaussian { .. } => {
+                            let acts = &mb_actions[..m * a_len];
+                            gaussian::log_prob_backward(
+                                out,
+                                log_std,
+                                acts,
+                                &d_logp[..m],
+                                &mut d_head[..m * w],
+                                &mut d_log_std,
+                            )?;
+                            gaussian::entropy_backward(log_std, d_entropy[..m].iter().sum(), &mut d_log_std)?;
+                        }
+                    }
+                    grads.fill(0.0);
+                    ws.backward(&net, &params, &d_head[..m * w], &d_values[..m], &mut grads)?;
+                    grads[net.log_std_params()].copy_from_slice(&d_log_std);
+                    // Global gradient-norm clip, then Adam.
+                    stats.grad_norm += clip_grad_norm(&mut grads, p.max_grad_norm as f32) as f64;
+                    stats.minibatches += 1;
+                    adam.step(&mut params, &grads, lr_now as f32)?;
+                    epoch_mbs += m;
+                }
+                let epoch_kl = epoch_kl / epoch_mbs.max(1) as f64;
+                // skrl's KLAdaptiveLR, stepped once per epoch on the epoch's mean KL.
+                if p.kl_adaptive_lr {
+                    if epoch_kl > p.kl_threshold * 2.0 {
+                        lr_now = (lr_now / 1.5).max(1e-6);
+                    } else if epoch_kl < p.kl_threshold / 2.0 {
+                        lr_now = (lr_now * 1.5).min(1e-2);
+                    }
+                }
+                // CleanRL's target_kl: stop this update's epochs once the policy moved too far.
+                if p.target_kl > 0.0 && epoch_kl > p.target_kl {
+                    break 'epochs;
+                }
+            }
+            let learn_s = t_learn.elapsed().as_secs_f64();
+
+            // 4. Report: losses, diagnostics, explained variance, speed, episode statistics.
+            let explained_variance = explained_variance(&b_values, &b_returns);
+            let wall_s = start.elapsed().as_secs_f64();
+            let n = stats.samples.max(1) as f64;
+            let mut scalars = vec![
+                ("charts/learning_rate", lr_now),
+                ("charts/clip_range", clip as f64),
+                ("charts/SPS", env_steps as f64 / wall_s),
+                ("losses/policy_loss", stats.pg_loss / n),
+                ("losses/value_loss", stats.v_loss / n),
+                ("losses/entropy", stats.entropy / n),
+                ("losses/old_approx_kl", stats.old_approx_kl / n),
+                ("losses/approx_kl", stats.approx_kl / n),
+                ("losses/clipfrac", stats.clipfrac / n),
+                ("losses/explained_variance", explained_variance),
+                (
+                    "losses/grad_norm",
+                    stats.grad_norm / stats.minibatches.max(1) as f64,
+                ),
+                ("time/rollout_s", rollout_s),
+                ("time/learn_s", learn_s),
+            ];
+            if let PolicyHead::Gaussian { .. } = head {
+                let ls = net.log_std(&params);
+                scalars.push((
+                    "charts/action_std",
+                    (ls.iter().sum::<f32>() / ls.len() as f32).exp() as f64,
+                ));
+            }
+            tracker.scalars(&mut scalars);
+            on_update(&UpdateReport {
+                update,
+                env_steps,
+                total_steps: cfg.run.total_steps,
+                wall_s,
+                mean100: tracker.mean_return(),
+                scalars,
+            });
+        }
+        for tx in &job_txs {
+            let _ = tx.send(Job::Stop);
+        }
+        Ok(obs_stats)
+    })
+    .map_err(|_| LearnError::ActorPanicked)??;
+
+    let wall_s = start.elapsed().as_secs_f64();
+    let eval = evaluate_ppo(cfg, &net, &params, obs_stats.as_ref(), cfg.run.eval_episodes)?;
+    Ok(Outcome {
+        env_steps,
+        wall_s,
+        steps_per_s: env_steps as f64 / wall_s,
+        first_step_mean100_at: tracker.first_step_mean100_at,
+        eval_returns: eval.returns,
+        eval_lengths: eval.lengths,
+        final_params: params,
+    })
+}
+
+/// Deterministic evaluation of a PPO policy: argmax of the logits, or the Gaussian mean clipped to
+/// the action bounds. Seeded with `seed + 100_000` so it never shares episodes with training.
+pub fn evaluate_ppo(
+    cfg: &Config,
+    net: &ActorCritic,
+    params: &[f32],
+    obs_stats: Option<&RunningMeanStd>,
+    episodes: usize,
+) -> Result<hive_actor::eval::EvalResult, LearnError> {
+    let mut ws = ActorCriticWorkspace::new(net);
+    let seed = cfg.run.seed + 100_000;
+    let result = match make(&cfg.run.env)?.action_space() {
+        Space::Box { low, high, .. } => {
+            let mut f = |obs: &[f32], out: &mut [f32]| {
+                if let Ok((mean, _)) = ws.forward(net, params, obs, 1) {
+                    for j in 0..out.len() {
+                        out[j] = mean[j].clamp(low[j], high[j]);
+                    }
+                }
+            };
+            evaluate(
+                &cfg.run.env,
+                episodes,
+                seed,
+                obs_stats,
+                Greedy::Continuous(&mut f),
+            )?
+        }
+        _ => {
+            let (n, mut best) = (net.head().size(), [0usize]);
+            let mut f = |obs: &[f32]| match ws.forward(net, params, obs, 1) {
+                Ok((logits, _)) if categorical::argmax(logits, n, &mut best).is_ok() => best[0],
+                _ => 0,
+            };
+            evaluate(&cfg.run.env, episodes, seed, obs_stats, Greedy::Discrete(&mut f))?
+        }
+    };
+    Ok(result)
+}
+
+/// Sums over one update's minibatches, for the report.
+#[derive(Default)]
+struct LossStats {
+    pg_loss: f64,
+    v_loss: f64,
+    entropy: f64,
+    old_approx_kl: f64,
+    approx_kl: f64,
+    clipfrac: f64,
+    grad_norm: f64,
+    samples: usize,
+    minibatches: usize,
+}
+
+/// 1 - Var(returns - values) / Var(returns): how much of the return the value function explains.
+pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
+    let n = returns.len() as f64;
+    let mean = |xs: &mut dyn Iterator<Item = f64>| xs.sum::<f64>() / n;
+    let mr = mean(&mut returns.iter().map(|&x| x as f64));
+    let var_r = mean(&mut returns.iter().map(|&x| (x as f64 - mr).powi(2)));
+    let md = mean(&mut returns.iter().zip(values).map(|(&r, &v)| (r - v) as f64));
+    let var_d = mean(
+        &mut returns
+            .iter()
+            .zip(values)
+            .map(|(&r, &v)| ((r - v) as f64 - md).powi(2)),
+    );
+    if var_r == 0.0 {
+        f64::NAN
+    } else {
+        1.0 - var_d / var_r
+    }
+}

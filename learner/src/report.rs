@@ -1,0 +1,116 @@
+//! What a training run tells its caller after every update, and how it ends.
+
+use std::collections::VecDeque;
+
+use hive_common::env::EpisodeStats;
+
+/// One update's metrics, under CleanRL's TensorBoard names.
+#[derive(Debug, Clone)]
+pub struct UpdateReport {
+    pub update: u64,
+    pub env_steps: u64,
+    pub total_steps: u64,
+    pub wall_s: f64,
+    /// Mean return of the last 100 finished training episodes, once there is one.
+    pub mean100: Option<f64>,
+    pub scalars: Vec<(&'static str, f64)>,
+}
+
+/// The end of a run: budget used, speed, and the deterministic evaluation.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub env_steps: u64,
+    pub wall_s: f64,
+    pub steps_per_s: f64,
+    pub first_step_mean100_at: Option<u64>,
+    pub eval_returns: Vec<f64>,
+    pub eval_lengths: Vec<usize>,
+    pub final_params: Vec<f32>,
+}
+
+/// The last 100 training episodes and the first step at which their mean reached the threshold.
+#[derive(Debug, Clone, Default)]
+pub struct EpisodeTracker {
+    recent: VecDeque<EpisodeStats>,
+    pub threshold: Option<f64>,
+    pub first_step_mean100_at: Option<u64>,
+    pub episodes: u64,
+}
+
+impl EpisodeTracker {
+    pub fn new(threshold: Option<f64>) -> EpisodeTracker {
+        EpisodeTracker {
+            threshold,
+            ..Default::default()
+        }
+    }
+
+    /// Fold in episodes that finished by `env_steps`; checks the threshold after each one.
+    pub fn record(&mut self, episodes: &[EpisodeStats], env_steps: u64) {
+        for ep in episodes {
+            self.episodes += 1;
+            if self.recent.len() == 100 {
+                self.recent.pop_front();
+            }
+            self.recent.push_back(*ep);
+            if let (Some(t), None) = (self.threshold, self.first_step_mean100_at)
+                && self.recent.len() == 100
+                && self.mean_return().unwrap_or(f64::NEG_INFINITY) >= t
+            {
+                self.first_step_mean100_at = Some(env_steps);
+            }
+        }
+    }
+
+    pub fn mean_return(&self) -> Option<f64> {
+        (!self.recent.is_empty())
+            .then(|| self.recent.iter().map(|e| e.ret).sum::<f64>() / self.recent.len() as f64)
+    }
+
+    pub fn mean_length(&self) -> Option<f64> {
+        (!self.recent.is_empty())
+            .then(|| self.recent.iter().map(|e| e.len as f64).sum::<f64>() / self.recent.len() as f64)
+    }
+
+    /// Min and max return over the last 100 episodes.
+    pub fn return_range(&self) -> Option<(f64, f64)> {
+        let it = self.recent.iter().map(|e| e.ret);
+        (!self.recent.is_empty()).then(|| {
+            (
+                it.clone().fold(f64::INFINITY, f64::min),
+                it.fold(f64::NEG_INFINITY, f64::max),
+            )
+        })
+    }
+
+    /// The usual episode scalars for a report.
+    pub fn scalars(&self, out: &mut Vec<(&'static str, f64)>) {
+        if let Some(m) = self.mean_return() {
+            out.push(("charts/episodic_return", m));
+        }
+        if let Some((lo, hi)) = self.return_range() {
+            out.push(("charts/episodic_return_min", lo));
+            out.push(("charts/episodic_return_max", hi));
+        }
+        if let Some(l) = self.mean_length() {
+            out.push(("charts/episodic_length", l));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crossing_needs_a_full_window() {
+        let mut t = EpisodeTracker::new(Some(10.0));
+        t.record(&[EpisodeStats { ret: 20.0, len: 20 }; 50], 1000);
+        assert_eq!(t.first_step_mean100_at, None, "only 50 episodes");
+        t.record(&[EpisodeStats { ret: 20.0, len: 20 }; 50], 2000);
+        assert_eq!(t.first_step_mean100_at, Some(2000));
+        t.record(&[EpisodeStats { ret: 0.0, len: 1 }; 100], 3000);
+        assert_eq!(t.first_step_mean100_at, Some(2000), "the first crossing stays");
+        assert_eq!(t.mean_return(), Some(0.0));
+    }
+}
