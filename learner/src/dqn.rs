@@ -77,13 +77,7 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let mut replay = Replay::new(q.buffer_size, obs_dim);
     let mut batch = Batch::default();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
-    let (mut ws_online, mut ws_next, mut ws_target) = (
-        Workspace::new(&spec),
-        Workspace::new(&spec),
-        Workspace::new(&spec),
-    );
-    let mut a_star = vec![0usize; q.batch_size];
-    let mut d_q = vec![0.0f32; q.batch_size * n_actions];
+    let mut td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
 
     let mut tracker = EpisodeTracker::new(threshold);
     let start = Instant::now();
@@ -171,44 +165,16 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
             let bs = q.batch_size;
             for _ in 0..q.gradient_steps {
                 replay.sample(bs, &mut rng, &mut batch);
-                // Targets: r + gamma (1 - terminated) Q_target(s', a*), a* = argmax Q_online(s') (double)
-                // or argmax Q_target(s') (vanilla).
-                // Three workspaces, so the three outputs can be read side by side without copies.
-                let q_next_target = ws_target.forward(&spec, &target, &batch.next_obs, bs)?;
-                if q.double {
-                    let q_next_online = ws_next.forward(&spec, &params, &batch.next_obs, bs)?;
-                    categorical::argmax(q_next_online, n_actions, &mut a_star)?;
-                } else {
-                    categorical::argmax(q_next_target, n_actions, &mut a_star)?;
-                }
-                let q_now = ws_online.forward(&spec, &params, &batch.obs, bs)?;
-                d_q[..bs * n_actions].fill(0.0);
-                for j in 0..bs {
-                    let not_done = if batch.terminated[j] { 0.0 } else { 1.0 };
-                    let y = batch.rewards[j]
-                        + q.gamma as f32 * not_done * q_next_target[j * n_actions + a_star[j]];
-                    let q_sa = q_now[j * n_actions + batch.actions[j]];
-                    let diff = q_sa - y;
-                    q_mean += q_sa as f64;
-                    // Huber (smooth L1, delta 1) as SB3, or MSE as CleanRL; mean over the batch.
-                    let (loss, d) = if q.loss == "mse" {
-                        (diff * diff, 2.0 * diff)
-                    } else if diff.abs() <= 1.0 {
-                        (0.5 * diff * diff, diff)
-                    } else {
-                        (diff.abs() - 0.5, diff.signum())
-                    };
-                    td_loss += loss as f64;
-                    d_q[j * n_actions + batch.actions[j]] = d / bs as f32;
-                }
                 grads.fill(0.0);
-                ws_online.backward(&spec, &params, &d_q[..bs * n_actions], &mut grads)?;
+                let (loss, q_sa) = td.loss_and_grad(&spec, &params, &target, &batch, &mut grads)?;
+                td_loss += loss;
+                q_mean += q_sa;
                 clip_grad_norm(&mut grads, q.max_grad_norm as f32);
                 adam.step(&mut params, &grads, q.learning_rate as f32)?;
             }
             update += 1;
             let learn_s = t_learn.elapsed().as_secs_f64();
-            let n = (q.gradient_steps * bs) as f64;
+            let n = q.gradient_steps as f64;
             let wall_s = start.elapsed().as_secs_f64();
             let eps_now = epsilon(
                 shape,
@@ -275,4 +241,132 @@ pub fn evaluate_dqn(
         None,
         Greedy::Discrete(&mut f),
     )?)
+}
+
+/// The TD loss of DQN and its gradient, with the buffers it reuses.
+///
+/// y = r + gamma (1 - terminated) Q_target(s', a*), with a* = argmax_a Q_online(s', a) (double DQN)
+/// or argmax_a Q_target(s', a); loss = mean(huber(Q(s, a) - y)) (SB3) or mean((Q(s, a) - y)^2) (CleanRL).
+pub struct TdLoss {
+    gamma: f32,
+    double: bool,
+    huber: bool,
+    /// Three workspaces, so the three forward outputs can be read side by side without copies.
+    online: Workspace,
+    next: Workspace,
+    target: Workspace,
+    a_star: Vec<usize>,
+    d_q: Vec<f32>,
+}
+
+impl TdLoss {
+    pub fn new(spec: &Spec, batch: usize, gamma: f32, double: bool, huber: bool) -> TdLoss {
+        TdLoss {
+            gamma,
+            double,
+            huber,
+            online: Workspace::new(spec),
+            next: Workspace::new(spec),
+            target: Workspace::new(spec),
+            a_star: vec![0; batch],
+            d_q: vec![0.0; batch * spec.output_size()],
+        }
+    }
+
+    /// Mean loss and mean Q(s, a) over the batch; the gradient is added into `grads`.
+    pub fn loss_and_grad(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        target: &[f32],
+        batch: &Batch,
+        grads: &mut [f32],
+    ) -> Result<(f64, f64), LearnError> {
+        let bs = batch.actions.len();
+        let n_actions = spec.output_size();
+        self.a_star.resize(bs, 0);
+        self.d_q.resize(bs * n_actions, 0.0);
+        let q_next_target = self.target.forward(spec, target, &batch.next_obs, bs)?;
+        if self.double {
+            let q_next_online = self.next.forward(spec, params, &batch.next_obs, bs)?;
+            categorical::argmax(q_next_online, n_actions, &mut self.a_star)?;
+        } else {
+            categorical::argmax(q_next_target, n_actions, &mut self.a_star)?;
+        }
+        let q_now = self.online.forward(spec, params, &batch.obs, bs)?;
+        self.d_q.fill(0.0);
+        let (mut total, mut q_mean) = (0.0f64, 0.0f64);
+        for j in 0..bs {
+            let not_done = if batch.terminated[j] { 0.0 } else { 1.0 };
+            let y = batch.rewards[j] + self.gamma * not_done * q_next_target[j * n_actions + self.a_star[j]];
+            let q_sa = q_now[j * n_actions + batch.actions[j]];
+            let diff = q_sa - y;
+            q_mean += q_sa as f64;
+            let (loss, d) = if !self.huber {
+                (diff * diff, 2.0 * diff)
+            } else if diff.abs() <= 1.0 {
+                (0.5 * diff * diff, diff)
+            } else {
+                (diff.abs() - 0.5, diff.signum())
+            };
+            total += loss as f64;
+            self.d_q[j * n_actions + batch.actions[j]] = d / bs as f32;
+        }
+        self.online.backward(spec, params, &self.d_q, grads)?;
+        Ok((total / bs as f64, q_mean / bs as f64))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hive_common::nn::Activation;
+
+    fn check(double: bool, huber: bool) {
+        let spec = Spec::mlp(3, &[6], 2, Activation::Relu).unwrap();
+        let params: Vec<f32> = spec
+            .init(3, Gains::VALUE)
+            .iter()
+            .enumerate()
+            .map(|(i, p)| p + (i % 5) as f32 * 0.05)
+            .collect();
+        let target: Vec<f32> = spec.init(4, Gains::VALUE);
+        let bs = 6;
+        let batch = Batch {
+            obs: (0..bs * 3).map(|i| ((i * 31 % 13) as f32 - 6.0) * 0.25).collect(),
+            next_obs: (0..bs * 3).map(|i| ((i * 17 % 11) as f32 - 5.0) * 0.3).collect(),
+            actions: (0..bs).map(|j| j % 2).collect(),
+            // Rewards far apart so some TD errors are beyond Huber's delta and some inside it.
+            rewards: vec![0.0, 3.0, -2.5, 0.2, 1.0, -0.3],
+            terminated: vec![false, true, false, false, true, false],
+            indices: (0..bs).collect(),
+        };
+        let mut td = TdLoss::new(&spec, bs, 0.9, double, huber);
+        let mut grads = vec![0.0; params.len()];
+        td.loss_and_grad(&spec, &params, &target, &batch, &mut grads)
+            .unwrap();
+        let mut g2 = vec![0.0; params.len()];
+        let h = 1e-3f32;
+        for i in 0..params.len() {
+            let mut p = params.clone();
+            p[i] += h;
+            let up = td.loss_and_grad(&spec, &p, &target, &batch, &mut g2).unwrap().0;
+            p[i] -= 2.0 * h;
+            let down = td.loss_and_grad(&spec, &p, &target, &batch, &mut g2).unwrap().0;
+            let fd = (up - down) / (2.0 * h as f64);
+            let err = (fd - grads[i] as f64).abs() / (1e-2 + fd.abs().max(grads[i].abs() as f64));
+            assert!(
+                err < 2e-2,
+                "param {i}: analytic {} vs finite difference {fd}",
+                grads[i]
+            );
+        }
+        assert!(grads.iter().any(|g| g.abs() > 1e-3));
+    }
+
+    #[test]
+    fn td_loss_gradient_matches_finite_differences() {
+        check(true, true);
+        check(false, false);
+    }
 }

@@ -94,7 +94,6 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let obs_dim = net.obs_size();
     let head = net.head();
     let a_len = action_len(head);
-    let w = head.size();
 
     // Parameters (orthogonal init; log-std at log_std_init), Adam (eps 1e-5 as CleanRL), and the
     // learner's RNG for minibatch shuffling.
@@ -114,19 +113,17 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let mut b_values = vec![0.0f32; batch_size];
     let mut b_advantages = vec![0.0f32; batch_size];
     let mut b_returns = vec![0.0f32; batch_size];
-    // Minibatch gathers and the loss's gradient w.r.t. the network outputs.
+    // One minibatch, gathered from the batch, and the loss's scratch buffers.
     let mb = p.minibatch_size;
-    let mut mb_obs = vec![0.0f32; mb * obs_dim];
-    let mut mb_adv = vec![0.0f32; mb];
-    let mut mb_actions = vec![0.0f32; mb * a_len];
-    let mut mb_discrete = vec![0usize; mb];
-    let mut mb_logp = vec![0.0f32; mb];
-    let mut mb_entropy = vec![0.0f32; mb];
-    let mut d_logp = vec![0.0f32; mb];
-    let mut d_entropy = vec![0.0f32; mb];
-    let mut d_head = vec![0.0f32; mb * w];
-    let mut d_values = vec![0.0f32; mb];
-    let mut d_log_std = vec![0.0f32; net.log_std_params().len()];
+    let mut minibatch = Minibatch::with_capacity(mb, obs_dim, a_len);
+    let mut scratch = LossScratch::new(&net, mb);
+    let coefs = LossCoefs {
+        clip: p.clip_coef as f32,
+        ent_coef: p.ent_coef as f32,
+        vf_coef: p.vf_coef as f32,
+        clip_vloss: p.clip_vloss,
+        vf_clip: p.vf_clip_coef as f32,
+    };
     let mut indices: Vec<usize> = (0..batch_size).collect();
 
     let mut tracker = EpisodeTracker::new(threshold);
@@ -256,114 +253,35 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
                 let mut epoch_kl = 0.0;
                 let mut epoch_mbs = 0;
                 for mb_idx in indices.chunks(mb) {
-                    let m = mb_idx.len();
-                    for (j, &i) in mb_idx.iter().enumerate() {
-                        mb_obs[j * obs_dim..(j + 1) * obs_dim]
-                            .copy_from_slice(&b_obs[i * obs_dim..(i + 1) * obs_dim]);
-                        mb_actions[j * a_len..(j + 1) * a_len]
-                            .copy_from_slice(&b_actions[i * a_len..(i + 1) * a_len]);
-                        mb_discrete[j] = b_actions[i * a_len] as usize;
-                        mb_adv[j] = b_advantages[i];
-                    }
-                    // Advantage normalisation per minibatch (torch's unbiased std, + 1e-8).
-                    if p.norm_adv && m > 1 {
-                        let mean = mb_adv[..m].iter().sum::<f32>() / m as f32;
-                        let var =
-                            mb_adv[..m].iter().map(|x| (x - mean).powi(2)).sum::<f32>() / (m - 1) as f32;
-                        let std = var.sqrt();
-                        for x in &mut mb_adv[..m] {
-                            *x = (*x - mean) / (std + 1e-8);
-                        }
-                    }
-                    // New log-probabilities, entropies and values under the current parameters.
-                    let (out, values) = ws.forward(&net, &params, &mb_obs[..m * obs_dim], m)?;
-                    let log_std = net.log_std(&params);
-                    match head {
-                        PolicyHead::Categorical { actions: n } => {
-                            categorical::log_prob(out, n, &mb_discrete[..m], &mut mb_logp[..m])?;
-                            categorical::entropy(out, n, &mut mb_entropy[..m])?;
-                        }
-                        PolicyHead::Gaussian { .. } => {
-                            gaussian::log_prob(out, log_std, &mb_actions[..m * a_len], &mut mb_logp[..m])?;
-                            mb_entropy[..m].fill(gaussian::entropy(log_std));
-                        }
-                    }
-                    let inv_m = 1.0 / m as f32;
-                    let vf = p.vf_coef as f32;
-                    for (j, &i) in mb_idx.iter().enumerate() {
-                        // Ratio and the clipped surrogate: loss = max(-A r, -A clip(r, 1-e, 1+e)).
-                        let log_ratio = mb_logp[j] - b_logprobs[i];
-                        let ratio = log_ratio.exp();
-                        let adv = mb_adv[j];
-                        let pg1 = -adv * ratio;
-                        let pg2 = -adv * ratio.clamp(1.0 - clip, 1.0 + clip);
-                        stats.pg_loss += pg1.max(pg2) as f64;
-                        // d/d(new log-prob) = d/d(ratio) * ratio, through the unclipped branch only.
-                        d_logp[j] = if pg1 >= pg2 { pg1 * inv_m } else { 0.0 };
-                        // Entropy bonus: loss -= ent_coef * mean(entropy).
-                        d_entropy[j] = -(p.ent_coef as f32) * inv_m;
-                        stats.entropy += mb_entropy[j] as f64;
-                        // Diagnostics: both KL estimators (http://joschu.net/blog/kl-approx.html), clip fraction.
-                        stats.old_approx_kl += -log_ratio as f64;
-                        let kl = ((ratio - 1.0) - log_ratio) as f64;
-                        stats.approx_kl += kl;
-                        epoch_kl += kl;
-                        stats.clipfrac += f64::from(u8::from((ratio - 1.0).abs() > clip));
-                        // Value loss: 0.5 (V - R)^2, or with clip_vloss 0.5 max((V-R)^2, (Vclip-R)^2).
-                        let (v, ret, old_v) = (values[j], b_returns[i], b_values[i]);
-                        if p.clip_vloss {
-                            let c = p.vf_clip_coef as f32;
-                            let v_clipped = old_v + (v - old_v).clamp(-c, c);
-                            let (l1, l2) = ((v - ret).powi(2), (v_clipped - ret).powi(2));
-                            stats.v_loss += 0.5 * l1.max(l2) as f64;
-                            d_values[j] = if l1 >= l2 {
-                                vf * (v - ret) * inv_m
-                            } else if (v - old_v).abs() < c {
-                                vf * (v_clipped - ret) * inv_m
-                            } else {
-                                0.0
-                            };
-                        } else {
-                            stats.v_loss += 0.5 * ((v - ret).powi(2)) as f64;
-                            d_values[j] = vf * (v - ret) * inv_m;
-                        }
-                        stats.samples += 1;
-                    }
-                    // d(loss)/d(logits or means, log-std) through the distribution, then the network.
-                    d_head[..m * w].fill(0.0);
-                    d_log_std.fill(0.0);
-                    match head {
-                        PolicyHead::Categorical { actions: n } => {
-                            categorical::log_prob_backward(
-                                out,
-                                n,
-                                &mb_discrete[..m],
-                                &d_logp[..m],
-                                &mut d_head[..m * w],
-                            )?;
-                            categorical::entropy_backward(out, n, &d_entropy[..m], &mut d_head[..m * w])?;
-                        }
-                        PolicyHead::Gaussian { .. } => {
-                            let acts = &mb_actions[..m * a_len];
-                            gaussian::log_prob_backward(
-                                out,
-                                log_std,
-                                acts,
-                                &d_logp[..m],
-                                &mut d_head[..m * w],
-                                &mut d_log_std,
-                            )?;
-                            gaussian::entropy_backward(log_std, d_entropy[..m].iter().sum(), &mut d_log_std)?;
-                        }
+                    minibatch.gather(
+                        mb_idx,
+                        &b_obs,
+                        &b_actions,
+                        &b_logprobs,
+                        &b_advantages,
+                        &b_returns,
+                        &b_values,
+                    );
+                    if p.norm_adv {
+                        minibatch.normalize_advantages();
                     }
                     grads.fill(0.0);
-                    ws.backward(&net, &params, &d_head[..m * w], &d_values[..m], &mut grads)?;
-                    grads[net.log_std_params()].copy_from_slice(&d_log_std);
+                    let coefs = LossCoefs { clip, ..coefs };
+                    let parts = loss_and_grad(
+                        &net,
+                        &mut ws,
+                        &params,
+                        &minibatch,
+                        &coefs,
+                        &mut scratch,
+                        &mut grads,
+                    )?;
                     // Global gradient-norm clip, then Adam.
                     stats.grad_norm += clip_grad_norm(&mut grads, p.max_grad_norm as f32) as f64;
-                    stats.minibatches += 1;
                     adam.step(&mut params, &grads, lr_now as f32)?;
-                    epoch_mbs += m;
+                    stats.add(&parts);
+                    epoch_kl += parts.approx_kl;
+                    epoch_mbs += 1;
                 }
                 let epoch_kl = epoch_kl / epoch_mbs.max(1) as f64;
                 // skrl's KLAdaptiveLR, stepped once per epoch on the epoch's mean KL.
@@ -384,7 +302,7 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
             // 4. Report: losses, diagnostics, explained variance, speed, episode statistics.
             let explained_variance = explained_variance(&b_values, &b_returns);
             let wall_s = start.elapsed().as_secs_f64();
-            let n = stats.samples.max(1) as f64;
+            let n = stats.minibatches.max(1) as f64;
             let mut scalars = vec![
                 ("charts/learning_rate", lr_now),
                 ("charts/clip_range", clip as f64),
@@ -396,10 +314,7 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
                 ("losses/approx_kl", stats.approx_kl / n),
                 ("losses/clipfrac", stats.clipfrac / n),
                 ("losses/explained_variance", explained_variance),
-                (
-                    "losses/grad_norm",
-                    stats.grad_norm / stats.minibatches.max(1) as f64,
-                ),
+                ("losses/grad_norm", stats.grad_norm / n),
                 ("time/rollout_s", rollout_s),
                 ("time/learn_s", learn_s),
             ];
@@ -480,6 +395,229 @@ pub fn evaluate_ppo(
     Ok(result)
 }
 
+/// One minibatch gathered out of the update's batch.
+pub struct Minibatch {
+    pub m: usize,
+    pub obs_dim: usize,
+    pub a_len: usize,
+    pub obs: Vec<f32>,
+    /// Actions as stored (a discrete index as `f32`), and discrete ones as indices.
+    pub actions: Vec<f32>,
+    pub discrete: Vec<usize>,
+    pub old_logp: Vec<f32>,
+    pub advantages: Vec<f32>,
+    pub returns: Vec<f32>,
+    pub old_values: Vec<f32>,
+}
+
+impl Minibatch {
+    pub fn with_capacity(m: usize, obs_dim: usize, a_len: usize) -> Minibatch {
+        Minibatch {
+            m: 0,
+            obs_dim,
+            a_len,
+            obs: Vec::with_capacity(m * obs_dim),
+            actions: Vec::with_capacity(m * a_len),
+            discrete: Vec::with_capacity(m),
+            old_logp: Vec::with_capacity(m),
+            advantages: Vec::with_capacity(m),
+            returns: Vec::with_capacity(m),
+            old_values: Vec::with_capacity(m),
+        }
+    }
+
+    /// Copy rows `idx` of the batch arrays.
+    #[allow(clippy::too_many_arguments)]
+    pub fn gather(
+        &mut self,
+        idx: &[usize],
+        obs: &[f32],
+        actions: &[f32],
+        logp: &[f32],
+        adv: &[f32],
+        ret: &[f32],
+        values: &[f32],
+    ) {
+        let (d, a) = (self.obs_dim, self.a_len);
+        self.m = idx.len();
+        self.obs.clear();
+        self.actions.clear();
+        self.discrete.clear();
+        self.old_logp.clear();
+        self.advantages.clear();
+        self.returns.clear();
+        self.old_values.clear();
+        for &i in idx {
+            self.obs.extend_from_slice(&obs[i * d..(i + 1) * d]);
+            self.actions.extend_from_slice(&actions[i * a..(i + 1) * a]);
+            self.discrete.push(actions[i * a] as usize);
+            self.old_logp.push(logp[i]);
+            self.advantages.push(adv[i]);
+            self.returns.push(ret[i]);
+            self.old_values.push(values[i]);
+        }
+    }
+
+    /// Advantage normalisation per minibatch, as CleanRL and SB3: torch's unbiased std, + 1e-8.
+    pub fn normalize_advantages(&mut self) {
+        let m = self.m;
+        if m < 2 {
+            return;
+        }
+        let mean = self.advantages.iter().sum::<f32>() / m as f32;
+        let var = self.advantages.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / (m - 1) as f32;
+        let std = var.sqrt();
+        for x in &mut self.advantages {
+            *x = (*x - mean) / (std + 1e-8);
+        }
+    }
+}
+
+/// The coefficients of PPO's loss.
+#[derive(Debug, Clone, Copy)]
+pub struct LossCoefs {
+    pub clip: f32,
+    pub ent_coef: f32,
+    pub vf_coef: f32,
+    pub clip_vloss: bool,
+    pub vf_clip: f32,
+}
+
+/// Buffers the loss reuses between minibatches.
+pub struct LossScratch {
+    logp: Vec<f32>,
+    entropy: Vec<f32>,
+    d_logp: Vec<f32>,
+    d_entropy: Vec<f32>,
+    d_head: Vec<f32>,
+    d_values: Vec<f32>,
+}
+
+impl LossScratch {
+    pub fn new(net: &ActorCritic, m: usize) -> LossScratch {
+        LossScratch {
+            logp: vec![0.0; m],
+            entropy: vec![0.0; m],
+            d_logp: vec![0.0; m],
+            d_entropy: vec![0.0; m],
+            d_head: vec![0.0; m * net.head().size()],
+            d_values: vec![0.0; m],
+        }
+    }
+}
+
+/// One minibatch's loss terms (means over its samples) and diagnostics.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LossParts {
+    /// pg_loss - ent_coef * entropy + vf_coef * v_loss: what the gradient is of.
+    pub loss: f64,
+    pub pg_loss: f64,
+    pub v_loss: f64,
+    pub entropy: f64,
+    pub old_approx_kl: f64,
+    pub approx_kl: f64,
+    pub clipfrac: f64,
+}
+
+/// PPO's loss on one minibatch, and its gradient added into `grads` (log-std included).
+///
+/// loss = mean(max(-A r, -A clip(r, 1-e, 1+e))) - ent_coef mean(H) + vf_coef mean(0.5 (V - R)^2),
+/// r = exp(log pi(a|s) - log pi_old(a|s)); with clip_vloss the value term is
+/// 0.5 max((V - R)^2, (V_old + clip(V - V_old, -c, c) - R)^2).
+pub fn loss_and_grad(
+    net: &ActorCritic,
+    ws: &mut ActorCriticWorkspace,
+    params: &[f32],
+    mb: &Minibatch,
+    k: &LossCoefs,
+    s: &mut LossScratch,
+    grads: &mut [f32],
+) -> Result<LossParts, LearnError> {
+    let m = mb.m;
+    let head = net.head();
+    let w = head.size();
+    let (out, values) = ws.forward(net, params, &mb.obs, m)?;
+    let log_std = net.log_std(params);
+    // New log-probabilities and entropies under the current parameters.
+    match head {
+        PolicyHead::Categorical { actions: n } => {
+            categorical::log_prob(out, n, &mb.discrete, &mut s.logp[..m])?;
+            categorical::entropy(out, n, &mut s.entropy[..m])?;
+        }
+        PolicyHead::Gaussian { .. } => {
+            gaussian::log_prob(out, log_std, &mb.actions, &mut s.logp[..m])?;
+            s.entropy[..m].fill(gaussian::entropy(log_std));
+        }
+    }
+    let mut parts = LossParts::default();
+    let inv_m = 1.0 / m as f32;
+    for j in 0..m {
+        // Ratio and the clipped surrogate.
+        let log_ratio = s.logp[j] - mb.old_logp[j];
+        let ratio = log_ratio.exp();
+        let adv = mb.advantages[j];
+        let pg1 = -adv * ratio;
+        let pg2 = -adv * ratio.clamp(1.0 - k.clip, 1.0 + k.clip);
+        parts.pg_loss += pg1.max(pg2) as f64;
+        // d/d(new log-prob) = d/d(ratio) * ratio, through the unclipped branch only.
+        s.d_logp[j] = if pg1 >= pg2 { pg1 * inv_m } else { 0.0 };
+        // Entropy bonus.
+        s.d_entropy[j] = -k.ent_coef * inv_m;
+        parts.entropy += s.entropy[j] as f64;
+        // Diagnostics: both KL estimators (http://joschu.net/blog/kl-approx.html), clip fraction.
+        parts.old_approx_kl += -log_ratio as f64;
+        parts.approx_kl += ((ratio - 1.0) - log_ratio) as f64;
+        parts.clipfrac += f64::from(u8::from((ratio - 1.0).abs() > k.clip));
+        // Value loss.
+        let (v, ret, old_v) = (values[j], mb.returns[j], mb.old_values[j]);
+        if k.clip_vloss {
+            let v_clipped = old_v + (v - old_v).clamp(-k.vf_clip, k.vf_clip);
+            let (l1, l2) = ((v - ret).powi(2), (v_clipped - ret).powi(2));
+            parts.v_loss += 0.5 * l1.max(l2) as f64;
+            s.d_values[j] = if l1 >= l2 {
+                k.vf_coef * (v - ret) * inv_m
+            } else if (v - old_v).abs() < k.vf_clip {
+                k.vf_coef * (v_clipped - ret) * inv_m
+            } else {
+                0.0
+            };
+        } else {
+            parts.v_loss += 0.5 * ((v - ret).powi(2)) as f64;
+            s.d_values[j] = k.vf_coef * (v - ret) * inv_m;
+        }
+    }
+    let n = m as f64;
+    for x in [
+        &mut parts.pg_loss,
+        &mut parts.v_loss,
+        &mut parts.entropy,
+        &mut parts.old_approx_kl,
+        &mut parts.approx_kl,
+        &mut parts.clipfrac,
+    ] {
+        *x /= n;
+    }
+    parts.loss = parts.pg_loss - k.ent_coef as f64 * parts.entropy + k.vf_coef as f64 * parts.v_loss;
+
+    // d(loss)/d(logits or means, log-std) through the distribution, then through the network.
+    let d_head = &mut s.d_head[..m * w];
+    d_head.fill(0.0);
+    let ls = net.log_std_params();
+    match head {
+        PolicyHead::Categorical { actions: n } => {
+            categorical::log_prob_backward(out, n, &mb.discrete, &s.d_logp[..m], d_head)?;
+            categorical::entropy_backward(out, n, &s.d_entropy[..m], d_head)?;
+        }
+        PolicyHead::Gaussian { .. } => {
+            let d_log_std = &mut grads[ls];
+            gaussian::log_prob_backward(out, log_std, &mb.actions, &s.d_logp[..m], d_head, d_log_std)?;
+            gaussian::entropy_backward(log_std, -k.ent_coef, d_log_std)?;
+        }
+    }
+    ws.backward(net, params, &s.d_head[..m * w], &s.d_values[..m], grads)?;
+    Ok(parts)
+}
+
 /// Sums over one update's minibatches, for the report.
 #[derive(Default)]
 struct LossStats {
@@ -490,8 +628,19 @@ struct LossStats {
     approx_kl: f64,
     clipfrac: f64,
     grad_norm: f64,
-    samples: usize,
     minibatches: usize,
+}
+
+impl LossStats {
+    fn add(&mut self, p: &LossParts) {
+        self.pg_loss += p.pg_loss;
+        self.v_loss += p.v_loss;
+        self.entropy += p.entropy;
+        self.old_approx_kl += p.old_approx_kl;
+        self.approx_kl += p.approx_kl;
+        self.clipfrac += p.clipfrac;
+        self.minibatches += 1;
+    }
 }
 
 /// 1 - Var(returns - values) / Var(returns): how much of the return the value function explains.
@@ -511,5 +660,118 @@ pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
         f64::NAN
     } else {
         1.0 - var_d / var_r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hive_common::nn::Activation;
+
+    /// A tiny minibatch whose ratios sit on both sides of the clip range, away from its kinks.
+    fn minibatch(net: &ActorCritic, params: &[f32], m: usize) -> Minibatch {
+        let d = net.obs_size();
+        let a_len = action_len(net.head());
+        let mut mb = Minibatch::with_capacity(m, d, a_len);
+        mb.m = m;
+        mb.obs = (0..m * d).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();
+        mb.actions = (0..m * a_len)
+            .map(|i| match net.head() {
+                PolicyHead::Categorical { actions } => (i % actions) as f32,
+                PolicyHead::Gaussian { .. } => ((i * 13 % 7) as f32 - 3.0) * 0.4,
+            })
+            .collect();
+        mb.discrete = (0..m).map(|j| mb.actions[j * a_len] as usize).collect();
+        mb.advantages = (0..m)
+            .map(|j| if j % 2 == 0 { 1.3 } else { -0.7 } * (1.0 + j as f32 * 0.1))
+            .collect();
+        mb.returns = (0..m).map(|j| j as f32 * 0.5 - 1.0).collect();
+        // Old log-probs: the current ones shifted by offsets away from ln(0.8) and ln(1.2).
+        let mut ws = ActorCriticWorkspace::new(net);
+        let (out, values) = ws.forward(net, params, &mb.obs, m).unwrap();
+        let mut logp = vec![0.0; m];
+        match net.head() {
+            PolicyHead::Categorical { actions } => {
+                categorical::log_prob(out, actions, &mb.discrete, &mut logp).unwrap()
+            }
+            PolicyHead::Gaussian { .. } => {
+                gaussian::log_prob(out, net.log_std(params), &mb.actions, &mut logp).unwrap()
+            }
+        }
+        let offsets = [0.0, 0.5, -0.5, 0.1, -0.1, 0.3, -0.4, 0.05];
+        mb.old_logp = (0..m).map(|j| logp[j] - offsets[j % offsets.len()]).collect();
+        let v_offsets = [0.05, 0.6, -0.6, -0.1];
+        mb.old_values = (0..m)
+            .map(|j| values[j] - v_offsets[j % v_offsets.len()])
+            .collect();
+        mb
+    }
+
+    fn check_gradient(head: PolicyHead, shared: bool, clip_vloss: bool) {
+        let net = ActorCritic::mlp(3, &[5], Activation::Tanh, head, shared).unwrap();
+        let mut params = net.init(7);
+        // Move off the tiny-policy-output init so every term has a sizeable gradient.
+        for (i, p) in params.iter_mut().enumerate() {
+            *p += ((i * 7919 % 101) as f32 / 101.0 - 0.5) * 0.6;
+        }
+        let mb = minibatch(&net, &params, 8);
+        let k = LossCoefs {
+            clip: 0.2,
+            ent_coef: 0.05,
+            vf_coef: 0.5,
+            clip_vloss,
+            vf_clip: 0.2,
+        };
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let mut s = LossScratch::new(&net, 8);
+        let mut grads = vec![0.0; params.len()];
+        loss_and_grad(&net, &mut ws, &params, &mb, &k, &mut s, &mut grads).unwrap();
+        let mut scratch_grads = vec![0.0; params.len()];
+        let mut loss_at = |p: &[f32]| {
+            loss_and_grad(&net, &mut ws, p, &mb, &k, &mut s, &mut scratch_grads)
+                .unwrap()
+                .loss
+        };
+        let h = 1e-3f32;
+        let mut worst = 0.0f64;
+        for i in 0..params.len() {
+            let mut p = params.clone();
+            p[i] += h;
+            let up = loss_at(&p);
+            p[i] -= 2.0 * h;
+            let down = loss_at(&p);
+            let fd = (up - down) / (2.0 * h as f64);
+            let err = (fd - grads[i] as f64).abs() / (1e-2 + fd.abs().max(grads[i].abs() as f64));
+            worst = worst.max(err);
+            assert!(
+                err < 2e-2,
+                "param {i}: analytic {} vs finite difference {fd}",
+                grads[i]
+            );
+        }
+        assert!(
+            grads.iter().any(|g| g.abs() > 1e-3),
+            "gradient is not trivially zero"
+        );
+        eprintln!("worst relative error {worst:.2e}");
+    }
+
+    #[test]
+    fn categorical_loss_gradient_matches_finite_differences() {
+        check_gradient(PolicyHead::Categorical { actions: 3 }, false, false);
+        check_gradient(PolicyHead::Categorical { actions: 3 }, true, true);
+    }
+
+    #[test]
+    fn gaussian_loss_gradient_matches_finite_differences() {
+        check_gradient(PolicyHead::Gaussian { dims: 2 }, false, true);
+        check_gradient(PolicyHead::Gaussian { dims: 2 }, true, false);
+    }
+
+    #[test]
+    fn explained_variance_is_one_for_perfect_values() {
+        let r = [1.0, 2.0, 3.0];
+        assert!((explained_variance(&r, &r) - 1.0).abs() < 1e-12);
+        assert!(explained_variance(&[2.0, 2.0, 2.0], &r).abs() < 1e-12);
     }
 }
