@@ -1,0 +1,264 @@
+//! PPO's actor-critic: a policy and a value function over one flat parameter vector, either sharing a trunk
+//! (`trunk → policy head`, `trunk → value head`) or as two separate networks (an empty trunk).
+//!
+//! Parameter layout: `[trunk | policy | value | log_std]`; `log_std` (one per action dimension) exists only
+//! for a Gaussian policy and starts at 0.
+
+use std::ops::Range;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::{Activation, Gains, NnError, Shape, Spec, Workspace};
+
+/// What the policy network outputs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PolicyHead {
+    /// Logits of a [`categorical`](super::categorical) distribution over `actions` choices.
+    Categorical { actions: usize },
+    /// Means of a diagonal [`gaussian`](super::gaussian) over `dims` dimensions, with a learned log-std.
+    Gaussian { dims: usize },
+}
+
+impl PolicyHead {
+    /// Policy outputs per sample.
+    pub fn size(&self) -> usize {
+        match *self {
+            PolicyHead::Categorical { actions } => actions,
+            PolicyHead::Gaussian { dims } => dims,
+        }
+    }
+    fn log_std_len(&self) -> usize {
+        match *self {
+            PolicyHead::Categorical { .. } => 0,
+            PolicyHead::Gaussian { dims } => dims,
+        }
+    }
+}
+
+/// The three specs of an actor-critic and where each sits in the flat parameter vector.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ActorCritic {
+    trunk: Spec,
+    policy: Spec,
+    value: Spec,
+    head: PolicyHead,
+}
+
+impl ActorCritic {
+    /// A shared trunk feeding a policy head (output `head.size()`) and a value head (output 1).
+    pub fn shared(
+        trunk: Spec,
+        policy_head: Spec,
+        value_head: Spec,
+        head: PolicyHead,
+    ) -> Result<Self, NnError> {
+        let bad = |index, reason: String| Err(NnError::BadLayer { index, reason });
+        for (name, h) in [("policy head", &policy_head), ("value head", &value_head)] {
+            if h.input() != trunk.output() {
+                return bad(
+                    0,
+                    format!(
+                        "{name} input {:?} differs from the trunk output {:?}",
+                        h.input(),
+                        trunk.output()
+                    ),
+                );
+            }
+        }
+        if policy_head.output_size() != head.size() {
+            let n = policy_head.output_size();
+            return bad(
+                policy_head.layers().len(),
+                format!("policy outputs {n} values, the head needs {}", head.size()),
+            );
+        }
+        if head.size() == 0 {
+            return Err(NnError::ZeroSize {
+                what: "policy actions/dims",
+            });
+        }
+        if value_head.output_size() != 1 {
+            let n = value_head.output_size();
+            return bad(
+                value_head.layers().len(),
+                format!("value network outputs {n} values, expected 1"),
+            );
+        }
+        Ok(ActorCritic {
+            trunk,
+            policy: policy_head,
+            value: value_head,
+            head,
+        })
+    }
+
+    /// Separate policy and value networks over the same observation.
+    pub fn separate(policy: Spec, value: Spec, head: PolicyHead) -> Result<Self, NnError> {
+        let trunk = Spec::new(policy.input()).build()?;
+        Self::shared(trunk, policy, value, head)
+    }
+
+    /// MLPs over `obs` features with `act` after every hidden layer: with `shared`, the hidden layers form the
+    /// trunk and each head is one linear layer; otherwise policy and value each get their own hidden layers.
+    pub fn mlp(
+        obs: usize,
+        hidden: &[usize],
+        act: Activation,
+        head: PolicyHead,
+        shared: bool,
+    ) -> Result<Self, NnError> {
+        if shared {
+            let mut t = Spec::new(Shape::flat(obs));
+            for &h in hidden {
+                t = t.linear(h).act(act);
+            }
+            let trunk = t.build()?;
+            let feat = trunk.output();
+            let p = Spec::new(feat).linear(head.size()).build()?;
+            let v = Spec::new(feat).linear(1).build()?;
+            Self::shared(trunk, p, v, head)
+        } else {
+            let p = Spec::mlp(obs, hidden, head.size(), act)?;
+            let v = Spec::mlp(obs, hidden, 1, act)?;
+            Self::separate(p, v, head)
+        }
+    }
+
+    pub fn trunk(&self) -> &Spec {
+        &self.trunk
+    }
+    pub fn policy(&self) -> &Spec {
+        &self.policy
+    }
+    pub fn value(&self) -> &Spec {
+        &self.value
+    }
+    pub fn head(&self) -> PolicyHead {
+        self.head
+    }
+    /// Whether policy and value share a trunk.
+    pub fn is_shared(&self) -> bool {
+        !self.trunk.layers().is_empty()
+    }
+    /// Values per observation.
+    pub fn obs_size(&self) -> usize {
+        self.trunk.input_size()
+    }
+
+    pub fn trunk_params(&self) -> Range<usize> {
+        0..self.trunk.num_params()
+    }
+    pub fn policy_params(&self) -> Range<usize> {
+        let s = self.trunk_params().end;
+        s..s + self.policy.num_params()
+    }
+    pub fn value_params(&self) -> Range<usize> {
+        let s = self.policy_params().end;
+        s..s + self.value.num_params()
+    }
+    pub fn log_std_params(&self) -> Range<usize> {
+        let s = self.value_params().end;
+        s..s + self.head.log_std_len()
+    }
+    pub fn num_params(&self) -> usize {
+        self.log_std_params().end
+    }
+
+    /// The Gaussian log-std (before clipping) inside `params`; empty for a categorical policy.
+    pub fn log_std<'a>(&self, params: &'a [f32]) -> &'a [f32] {
+        &params[self.log_std_params()]
+    }
+
+    /// Fresh parameters: orthogonal with gain sqrt(2) in hidden layers, 0.01 on the policy output, 1 on the
+    /// value output; zero biases and log-std. Deterministic given `seed`.
+    pub fn init(&self, seed: u64) -> Vec<f32> {
+        let mut p = vec![0.0; self.num_params()];
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        self.trunk
+            .init_with(&mut rng, Gains::HIDDEN, &mut p[self.trunk_params()]);
+        self.policy
+            .init_with(&mut rng, Gains::POLICY, &mut p[self.policy_params()]);
+        self.value
+            .init_with(&mut rng, Gains::VALUE, &mut p[self.value_params()]);
+        p
+    }
+}
+
+/// The buffers of an [`ActorCritic`]'s forward and backward passes.
+#[derive(Clone, Debug)]
+pub struct ActorCriticWorkspace {
+    trunk: Workspace,
+    policy: Workspace,
+    value: Workspace,
+    d_feat: Vec<f32>,
+}
+
+impl ActorCriticWorkspace {
+    pub fn new(ac: &ActorCritic) -> Self {
+        ActorCriticWorkspace {
+            trunk: Workspace::new(&ac.trunk),
+            policy: Workspace::new(&ac.policy),
+            value: Workspace::new(&ac.value),
+            d_feat: Vec::new(),
+        }
+    }
+
+    /// Runs `batch` observations (`batch × obs_size`) and returns `(policy outputs, values)`: logits or means
+    /// `batch × head.size()`, and `batch` values.
+    pub fn forward(
+        &mut self,
+        ac: &ActorCritic,
+        params: &[f32],
+        obs: &[f32],
+        batch: usize,
+    ) -> Result<(&[f32], &[f32]), NnError> {
+        NnError::check_len("params", ac.num_params(), params.len())?;
+        let feat = if ac.is_shared() {
+            self.trunk
+                .forward(&ac.trunk, &params[ac.trunk_params()], obs, batch)?
+        } else {
+            obs
+        };
+        let p = self
+            .policy
+            .forward(&ac.policy, &params[ac.policy_params()], feat, batch)?;
+        let v = self
+            .value
+            .forward(&ac.value, &params[ac.value_params()], feat, batch)?;
+        Ok((p, v))
+    }
+
+    /// Adds the gradient of the loss to `grads` given d(loss)/d(policy outputs) (`batch × head.size()`) and
+    /// d(loss)/d(values) (`batch`) for the last forward pass. The log-std's gradient is not touched here:
+    /// [`gaussian::log_prob_backward`](super::gaussian::log_prob_backward) and
+    /// [`gaussian::entropy_backward`](super::gaussian::entropy_backward) add it into
+    /// `&mut grads[ac.log_std_params()]`.
+    pub fn backward(
+        &mut self,
+        ac: &ActorCritic,
+        params: &[f32],
+        d_policy: &[f32],
+        d_value: &[f32],
+        grads: &mut [f32],
+    ) -> Result<(), NnError> {
+        NnError::check_len("params", ac.num_params(), params.len())?;
+        NnError::check_len("grads", ac.num_params(), grads.len())?;
+        let (pp, vp) = (&params[ac.policy_params()], &params[ac.value_params()]);
+        let (gt, rest) = grads.split_at_mut(ac.policy_params().start);
+        let (gp, rest) = rest.split_at_mut(ac.policy.num_params());
+        let gv = &mut rest[..ac.value.num_params()];
+        if !ac.is_shared() {
+            self.policy.backward(&ac.policy, pp, d_policy, gp)?;
+            return self.value.backward(&ac.value, vp, d_value, gv);
+        }
+        let dp = self.policy.backward_input(&ac.policy, pp, d_policy, gp)?;
+        self.d_feat.clear();
+        self.d_feat.extend_from_slice(dp);
+        let dv = self.value.backward_input(&ac.value, vp, d_value, gv)?;
+        self.d_feat.iter_mut().zip(dv).for_each(|(a, b)| *a += b);
+        self.trunk
+            .backward(&ac.trunk, &params[ac.trunk_params()], &self.d_feat, gt)
+    }
+}

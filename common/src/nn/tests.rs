@@ -1,0 +1,353 @@
+//! Finite-difference gradient checks for every layer and distribution term, and a regression that trains.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::init::normal;
+use super::*;
+
+fn randn(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> Vec<f32> {
+    (0..n).map(|_| (normal(rng) * scale) as f32).collect()
+}
+
+/// Compares `analytic` with central differences of `loss` at `x` (perturbed in place). With `kinks`
+/// (ReLU), an entry whose one-sided differences disagree straddles a kink and is skipped; at most 5% may be.
+fn check(
+    what: &str,
+    x: &mut [f32],
+    analytic: &[f32],
+    eps: f32,
+    kinks: bool,
+    mut loss: impl FnMut(&[f32]) -> f64,
+) {
+    assert_eq!(x.len(), analytic.len());
+    let (mut skipped, mut checked) = (0, 0);
+    for i in 0..x.len() {
+        let orig = x[i];
+        let l0 = loss(x);
+        x[i] = orig + eps;
+        let lp = loss(x);
+        x[i] = orig - eps;
+        let lm = loss(x);
+        x[i] = orig;
+        let h = eps as f64;
+        let (fwd, bwd) = ((lp - l0) / h, (l0 - lm) / h);
+        // A ReLU network is piecewise linear: away from kinks both one-sided slopes agree to rounding.
+        if kinks && (fwd - bwd).abs() > 2e-3 {
+            skipped += 1;
+            continue;
+        }
+        let numeric = (lp - lm) / (2.0 * h);
+        let a = analytic[i] as f64;
+        let tol = 2e-3 + 1e-2 * numeric.abs().max(a.abs());
+        assert!(
+            (a - numeric).abs() <= tol,
+            "{what}[{i}]: analytic {a}, numeric {numeric}"
+        );
+        checked += 1;
+    }
+    assert!(
+        skipped * 20 <= x.len(),
+        "{what}: {skipped} of {} entries straddle a kink",
+        x.len()
+    );
+    assert!(checked > 0);
+}
+
+/// d(Σ r·output)/d(params) and d/d(input) of `spec` against finite differences.
+fn grad_check_spec(name: &str, spec: &Spec, batch: usize, kinks: bool) {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut params = randn(&mut rng, spec.num_params(), 0.5);
+    let mut input = randn(&mut rng, batch * spec.input_size(), 1.0);
+    let r = randn(&mut rng, batch * spec.output_size(), 1.0);
+    let mut ws = Workspace::new(spec);
+    let mut grads = vec![0.0; spec.num_params()];
+    ws.forward(spec, &params, &input, batch).unwrap();
+    let d_input = ws.backward_input(spec, &params, &r, &mut grads).unwrap().to_vec();
+    let mut loss_ws = Workspace::new(spec);
+    let mut loss = |p: &[f32], x: &[f32]| -> f64 {
+        let y = loss_ws.forward(spec, p, x, batch).unwrap();
+        y.iter().zip(&r).map(|(&y, &r)| y as f64 * r as f64).sum()
+    };
+    let fixed_input = input.clone();
+    check(&format!("{name} params"), &mut params, &grads, 3e-3, kinks, |p| {
+        loss(p, &fixed_input)
+    });
+    let fixed_params = params.clone();
+    check(&format!("{name} input"), &mut input, &d_input, 3e-3, kinks, |x| {
+        loss(&fixed_params, x)
+    });
+    // backward() without the input gradient must give the same parameter gradients.
+    let mut g2 = vec![0.0; spec.num_params()];
+    ws.forward(spec, &params, &fixed_input, batch).unwrap();
+    ws.backward(spec, &params, &r, &mut g2).unwrap();
+    assert_eq!(grads, g2, "{name}: backward and backward_input disagree");
+}
+
+#[test]
+fn grad_check_mlp_each_activation() {
+    for (act, kinks) in [
+        (Activation::Tanh, false),
+        (Activation::Relu, true),
+        (Activation::Elu, false),
+    ] {
+        // Batch 3 takes the matrix-vector path, batch 9 the GEMM path.
+        for batch in [3, 9] {
+            let spec = Spec::mlp(5, &[7, 6], 3, act).unwrap();
+            grad_check_spec(&format!("{act:?} b{batch}"), &spec, batch, kinks);
+        }
+    }
+}
+
+#[test]
+fn grad_check_conv_strides_and_paddings() {
+    let specs = [
+        (
+            "same s1 + valid",
+            Spec::new(Shape::image(2, 7, 6))
+                .conv2d(3, 3, 1, Padding::Same)
+                .tanh()
+                .conv2d(4, 2, 1, Padding::Valid),
+        ),
+        (
+            "same s2 + elu",
+            Spec::new(Shape::image(2, 7, 6))
+                .conv2d(3, 3, 2, Padding::Same)
+                .elu()
+                .conv2d(2, 2, 1, Padding::Same),
+        ),
+        (
+            "valid s2 + relu",
+            Spec::new(Shape::image(1, 9, 8))
+                .conv2d(3, 4, 2, Padding::Valid)
+                .relu()
+                .conv2d(2, 3, 1, Padding::Valid),
+        ),
+    ];
+    for (name, b) in specs {
+        let spec = b.flatten().linear(3).build().unwrap();
+        let kinks = name.contains("relu");
+        grad_check_spec(name, &spec, 2, kinks);
+    }
+}
+
+#[test]
+fn grad_check_actor_critic_shared_and_separate() {
+    for shared in [true, false] {
+        let head = PolicyHead::Gaussian { dims: 2 };
+        let ac = ActorCritic::mlp(3, &[6, 5], Activation::Tanh, head, shared).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let batch = 4;
+        let mut params = randn(&mut rng, ac.num_params(), 0.5);
+        let obs = randn(&mut rng, batch * 3, 1.0);
+        let (rp, rv) = (randn(&mut rng, batch * 2, 1.0), randn(&mut rng, batch, 1.0));
+        let mut ws = ActorCriticWorkspace::new(&ac);
+        let mut grads = vec![0.0; ac.num_params()];
+        ws.forward(&ac, &params, &obs, batch).unwrap();
+        ws.backward(&ac, &params, &rp, &rv, &mut grads).unwrap();
+        assert!(grads[ac.log_std_params()].iter().all(|&g| g == 0.0));
+        let mut loss_ws = ActorCriticWorkspace::new(&ac);
+        check(
+            &format!("actor-critic shared={shared}"),
+            &mut params,
+            &grads,
+            3e-3,
+            false,
+            |p| {
+                let (pol, val) = loss_ws.forward(&ac, p, &obs, batch).unwrap();
+                let a: f64 = pol.iter().zip(&rp).map(|(&y, &r)| y as f64 * r as f64).sum();
+                a + val
+                    .iter()
+                    .zip(&rv)
+                    .map(|(&y, &r)| y as f64 * r as f64)
+                    .sum::<f64>()
+            },
+        );
+    }
+}
+
+#[test]
+fn grad_check_categorical_log_prob_and_entropy() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let (batch, n) = (3, 4);
+    let mut logits = randn(&mut rng, batch * n, 2.0);
+    let actions = [0usize, 3, 2];
+    let c = randn(&mut rng, batch, 1.0);
+    let mut d = vec![0.0; batch * n];
+    categorical::log_prob_backward(&logits, n, &actions, &c, &mut d).unwrap();
+    check("categorical log_prob", &mut logits, &d, 1e-3, false, |z| {
+        let mut out = vec![0.0; batch];
+        categorical::log_prob(z, n, &actions, &mut out).unwrap();
+        out.iter().zip(&c).map(|(&o, &c)| o as f64 * c as f64).sum()
+    });
+    let mut d = vec![0.0; batch * n];
+    categorical::entropy_backward(&logits, n, &c, &mut d).unwrap();
+    check("categorical entropy", &mut logits, &d, 1e-3, false, |z| {
+        let mut out = vec![0.0; batch];
+        categorical::entropy(z, n, &mut out).unwrap();
+        out.iter().zip(&c).map(|(&o, &c)| o as f64 * c as f64).sum()
+    });
+}
+
+#[test]
+fn categorical_values_sampling_and_errors() {
+    let logits = [0.0, (3.0f32).ln(), 5.0, 0.0];
+    let mut lp = [0.0; 2];
+    categorical::log_prob(&logits, 2, &[1, 0], &mut lp).unwrap();
+    assert!((lp[0] - 0.75f32.ln()).abs() < 1e-6);
+    let mut h = [0.0; 2];
+    categorical::entropy(&logits, 2, &mut h).unwrap();
+    let want = -(0.25f32 * 0.25f32.ln() + 0.75 * 0.75f32.ln());
+    assert!((h[0] - want).abs() < 1e-6);
+    let mut a = [0; 2];
+    categorical::argmax(&logits, 2, &mut a).unwrap();
+    assert_eq!(a, [1, 0]);
+    // Sampling frequencies follow the probabilities (0.25 / 0.75).
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut ones = 0;
+    let mut one = [0usize];
+    for _ in 0..20_000 {
+        categorical::sample(&logits[..2], 2, &mut rng, &mut one).unwrap();
+        ones += one[0];
+    }
+    assert!((ones as f64 / 20_000.0 - 0.75).abs() < 0.015, "{ones}");
+    let e = categorical::log_prob(&logits, 2, &[2, 0], &mut lp).unwrap_err();
+    assert_eq!(
+        e,
+        NnError::BadAction {
+            row: 0,
+            action: 2,
+            num_actions: 2
+        }
+    );
+}
+
+#[test]
+fn grad_check_gaussian_log_prob_and_entropy() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (batch, dims) = (4, 3);
+    let mut mean = randn(&mut rng, batch * dims, 1.0);
+    let mut log_std = vec![-0.5, 0.3, 1.0];
+    let actions = randn(&mut rng, batch * dims, 1.5);
+    let c = randn(&mut rng, batch, 1.0);
+    let (mut dm, mut ds) = (vec![0.0; batch * dims], vec![0.0; dims]);
+    gaussian::log_prob_backward(&mean, &log_std, &actions, &c, &mut dm, &mut ds).unwrap();
+    let lp = |m: &[f32], s: &[f32]| -> f64 {
+        let mut out = vec![0.0; batch];
+        gaussian::log_prob(m, s, &actions, &mut out).unwrap();
+        out.iter().zip(&c).map(|(&o, &c)| o as f64 * c as f64).sum()
+    };
+    let fixed_std = log_std.clone();
+    check("gaussian log_prob d_mean", &mut mean, &dm, 1e-3, false, |m| {
+        lp(m, &fixed_std)
+    });
+    let fixed_mean = mean.clone();
+    check(
+        "gaussian log_prob d_log_std",
+        &mut log_std,
+        &ds,
+        1e-3,
+        false,
+        |s| lp(&fixed_mean, s),
+    );
+    let mut de = vec![0.0; dims];
+    gaussian::entropy_backward(&log_std, 0.7, &mut de).unwrap();
+    check("gaussian entropy", &mut log_std, &de, 1e-3, false, |s| {
+        0.7 * gaussian::entropy(s) as f64
+    });
+}
+
+#[test]
+fn gaussian_clips_log_std_and_samples_with_its_std() {
+    // Outside [-20, 2] the clipped value is used and no gradient passes.
+    let (mut dm, mut ds) = ([0.0; 2], [0.0; 2]);
+    gaussian::log_prob_backward(&[0.0, 0.0], &[3.0, -25.0], &[1.0, 1e-9], &[1.0], &mut dm, &mut ds).unwrap();
+    assert_eq!(ds, [0.0, 0.0]);
+    let mut de = [0.0; 2];
+    gaussian::entropy_backward(&[3.0, 0.0], 1.0, &mut de).unwrap();
+    assert_eq!(de, [0.0, 1.0]);
+    assert!((gaussian::entropy(&[3.0]) - gaussian::entropy(&[2.0])).abs() < 1e-6);
+    let mut lp = [0.0];
+    gaussian::log_prob(&[0.0], &[0.0], &[0.0], &mut lp).unwrap();
+    assert!((lp[0] + 0.918_938_5).abs() < 1e-6);
+    // Sample mean and std match.
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let n = 20_000;
+    let mut a = vec![0.0; n];
+    gaussian::sample(&vec![1.0; n], &[0.5f32.ln()], &mut rng, &mut a).unwrap();
+    let m = a.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+    let sd = (a.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>() / n as f64).sqrt();
+    assert!((m - 1.0).abs() < 0.02 && (sd - 0.5).abs() < 0.02, "{m} {sd}");
+}
+
+#[test]
+fn small_batch_path_matches_gemm_path() {
+    let spec = Spec::mlp(9, &[33], 5, Activation::Tanh).unwrap();
+    let params = spec.init(4, Gains::POLICY);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let input = randn(&mut rng, 8 * 9, 1.0);
+    let mut ws = Workspace::new(&spec);
+    let big = ws.forward(&spec, &params, &input, 8).unwrap().to_vec();
+    let small = ws.forward(&spec, &params, &input[..2 * 9], 2).unwrap();
+    for (a, b) in small.iter().zip(&big) {
+        assert!((a - b).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn wrong_inputs_are_errors() {
+    let spec = Spec::mlp(2, &[3], 1, Activation::Relu).unwrap();
+    let other = Spec::mlp(2, &[4], 1, Activation::Relu).unwrap();
+    let p = spec.init(0, Gains::VALUE);
+    let mut ws = Workspace::new(&spec);
+    let mut g = vec![0.0; spec.num_params()];
+    assert_eq!(ws.backward(&spec, &p, &[0.0], &mut g), Err(NnError::NoForward));
+    assert!(matches!(
+        ws.forward(&spec, &p[1..], &[0.0; 2], 1),
+        Err(NnError::Len { what: "params", .. })
+    ));
+    assert!(matches!(
+        ws.forward(&spec, &p, &[0.0; 3], 1),
+        Err(NnError::Len { what: "input", .. })
+    ));
+    assert_eq!(
+        ws.forward(&other, &p, &[0.0; 2], 1).unwrap_err(),
+        NnError::WrongSpec
+    );
+    ws.forward(&spec, &p, &[0.0; 4], 2).unwrap();
+    assert!(matches!(
+        ws.backward(&spec, &p, &[0.0], &mut g),
+        Err(NnError::Len { what: "grad_out", .. })
+    ));
+}
+
+/// A 1-32-32-1 tanh MLP fits sin(x) on [-3, 3]: forward, backward and Adam together reach near-zero loss.
+#[test]
+fn regression_trains_to_near_zero_loss() {
+    let spec = Spec::mlp(1, &[32, 32], 1, Activation::Tanh).unwrap();
+    let mut params = spec.init(0, Gains::VALUE);
+    let mut grads = vec![0.0; spec.num_params()];
+    let mut adam = Adam::new(spec.num_params(), Adam::DEFAULT_EPS);
+    let mut ws = Workspace::new(&spec);
+    let n = 64;
+    let x: Vec<f32> = (0..n).map(|i| -3.0 + 6.0 * i as f32 / (n - 1) as f32).collect();
+    let y: Vec<f32> = x.iter().map(|v| v.sin()).collect();
+    let mut d = vec![0.0; n];
+    let mut mse = f32::MAX;
+    let mut first = None;
+    for step in 0..3000 {
+        let out = ws.forward(&spec, &params, &x, n).unwrap();
+        mse = out.iter().zip(&y).map(|(o, t)| (o - t) * (o - t)).sum::<f32>() / n as f32;
+        first.get_or_insert(mse);
+        d.iter_mut()
+            .zip(out.iter().zip(&y))
+            .for_each(|(d, (o, t))| *d = 2.0 * (o - t) / n as f32);
+        grads.fill(0.0);
+        ws.backward(&spec, &params, &d, &mut grads).unwrap();
+        clip_grad_norm(&mut grads, 10.0);
+        let lr = 1e-2 * (1.0 - step as f32 / 3000.0);
+        adam.step(&mut params, &grads, lr).unwrap();
+    }
+    let first = first.unwrap();
+    assert!(mse < 1e-3 && mse < first / 100.0, "mse {first} -> {mse}");
+}

@@ -1,0 +1,217 @@
+//! Forward and backward passes over a [`Spec`] and a flat parameter slice, with every buffer kept between
+//! calls: after the first call at the largest batch, a pass allocates nothing.
+
+use super::conv::{self, Geom};
+use super::linalg::{linear_backward, linear_forward};
+use super::{Layer, NnError, Spec, activation};
+
+/// The buffers (the "tape") of one network: each layer's output from the last [`forward`](Self::forward),
+/// which [`backward`](Self::backward) reads. Activations and `Flatten` work in place on the buffer before
+/// them. One workspace per network and thread; it can be reused for any batch size.
+#[derive(Clone, Debug)]
+pub struct Workspace {
+    spec: Spec,
+    /// `bufs[0]` is the input; each Linear/Conv2d layer writes a buffer of its own.
+    bufs: Vec<Vec<f32>>,
+    /// Which buffer holds layer `i`'s output.
+    buf_of: Vec<usize>,
+    /// im2col patch matrices of each conv layer (empty for the others), kept for the backward pass.
+    cols: Vec<Vec<f32>>,
+    dcol: Vec<f32>,
+    grad: [Vec<f32>; 2],
+    /// Batch of the last forward pass; `None` before the first one.
+    batch: Option<usize>,
+}
+
+/// Grows `v` to at least `n` values (never shrinks, so steady state allocates nothing) and returns `v[..n]`.
+fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+    if v.len() < n {
+        v.resize(n, 0.0);
+    }
+    &mut v[..n]
+}
+
+impl Workspace {
+    pub fn new(spec: &Spec) -> Workspace {
+        let mut buf_of = Vec::with_capacity(spec.layers().len());
+        let mut n_bufs = 1;
+        for l in spec.layers() {
+            match l.layer {
+                Layer::Linear { .. } | Layer::Conv2d { .. } => {
+                    buf_of.push(n_bufs);
+                    n_bufs += 1;
+                }
+                Layer::Act(_) | Layer::Flatten => buf_of.push(buf_of.last().copied().unwrap_or(0)),
+            }
+        }
+        Workspace {
+            spec: spec.clone(),
+            bufs: vec![Vec::new(); n_bufs],
+            buf_of,
+            cols: vec![Vec::new(); spec.layers().len()],
+            dcol: Vec::new(),
+            grad: [Vec::new(), Vec::new()],
+            batch: None,
+        }
+    }
+
+    /// The spec this workspace was made for.
+    pub fn spec(&self) -> &Spec {
+        &self.spec
+    }
+
+    fn check_spec(&self, spec: &Spec) -> Result<(), NnError> {
+        if *spec == self.spec {
+            Ok(())
+        } else {
+            Err(NnError::WrongSpec)
+        }
+    }
+
+    fn input_buf(&self, i: usize) -> usize {
+        if i == 0 { 0 } else { self.buf_of[i - 1] }
+    }
+
+    /// Runs the network on `batch` samples (`input` is `batch × spec.input_size()`, sample-major) and
+    /// returns the output, `batch × spec.output_size()`.
+    pub fn forward(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        input: &[f32],
+        batch: usize,
+    ) -> Result<&[f32], NnError> {
+        self.check_spec(spec)?;
+        NnError::check_len("params", spec.num_params(), params.len())?;
+        NnError::check_len("input", batch * spec.input_size(), input.len())?;
+        self.batch = None;
+        sized(&mut self.bufs[0], input.len()).copy_from_slice(input);
+        for (i, l) in spec.layers().iter().enumerate() {
+            let (src, dst) = (self.input_buf(i), self.buf_of[i]);
+            let out_len = batch * l.output.size();
+            match l.layer {
+                Layer::Linear { .. } => {
+                    let (x, y) = two(&mut self.bufs, src, dst);
+                    let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+                    linear_forward(
+                        &x[..batch * l.input.size()],
+                        w,
+                        b,
+                        sized(y, out_len),
+                        batch,
+                        l.input.c,
+                    );
+                }
+                Layer::Conv2d { .. } => {
+                    let g = Geom::of(l);
+                    let (x, y) = two(&mut self.bufs, src, dst);
+                    let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+                    let cols = sized(&mut self.cols[i], batch * g.p() * g.kk());
+                    conv::forward(&g, x, w, b, sized(y, out_len), cols, batch);
+                }
+                Layer::Act(a) => activation::forward(a, &mut self.bufs[dst][..out_len]),
+                Layer::Flatten => {}
+            }
+        }
+        self.batch = Some(batch);
+        Ok(self.output())
+    }
+
+    /// The output of the last forward pass (empty before the first).
+    pub fn output(&self) -> &[f32] {
+        let n = self.batch.unwrap_or(0) * self.spec.output_size();
+        let last = self.buf_of.last().copied().unwrap_or(0);
+        &self.bufs[last][..n]
+    }
+
+    /// Adds d(loss)/d(params) to `grads`, given `grad_out` = d(loss)/d(output) of the last forward pass
+    /// (same length as its output). `grads` is accumulated into, not overwritten: zero it per step.
+    pub fn backward(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        grad_out: &[f32],
+        grads: &mut [f32],
+    ) -> Result<(), NnError> {
+        self.backward_impl(spec, params, grad_out, grads, false)
+            .map(|_| ())
+    }
+
+    /// [`backward`](Self::backward), and also returns d(loss)/d(input) (`batch × input_size`): what a
+    /// head passes back into a shared trunk.
+    pub fn backward_input(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        grad_out: &[f32],
+        grads: &mut [f32],
+    ) -> Result<&[f32], NnError> {
+        let cur = self.backward_impl(spec, params, grad_out, grads, true)?;
+        let n = self.batch.unwrap_or(0) * spec.input_size();
+        Ok(&self.grad[cur][..n])
+    }
+
+    /// Returns which `grad` buffer holds the input gradient (when `want_dx`).
+    fn backward_impl(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        grad_out: &[f32],
+        grads: &mut [f32],
+        want_dx: bool,
+    ) -> Result<usize, NnError> {
+        self.check_spec(spec)?;
+        let batch = self.batch.ok_or(NnError::NoForward)?;
+        NnError::check_len("params", spec.num_params(), params.len())?;
+        NnError::check_len("grads", spec.num_params(), grads.len())?;
+        NnError::check_len("grad_out", batch * spec.output_size(), grad_out.len())?;
+        let mut cur = 0;
+        sized(&mut self.grad[0], grad_out.len()).copy_from_slice(grad_out);
+        // Below the first parameterised layer, gradients are only needed if the caller wants d(input).
+        let first_param = spec.layers().iter().position(|l| l.has_params());
+        for (i, l) in spec.layers().iter().enumerate().rev() {
+            if !want_dx && first_param.is_none_or(|f| i < f) {
+                break;
+            }
+            let need_dx = want_dx || first_param.is_some_and(|f| f < i);
+            let out_len = batch * l.output.size();
+            let in_len = batch * l.input.size();
+            match l.layer {
+                Layer::Act(a) => {
+                    activation::backward(
+                        a,
+                        &self.bufs[self.buf_of[i]][..out_len],
+                        &mut self.grad[cur][..out_len],
+                    );
+                }
+                Layer::Flatten => {}
+                Layer::Linear { .. } | Layer::Conv2d { .. } => {
+                    let x = &self.bufs[self.input_buf(i)][..in_len];
+                    let w = &params[l.weights.clone()];
+                    let (gw, gb) = grads[l.weights.start..l.bias.end].split_at_mut(l.weights.len());
+                    let [g0, g1] = &mut self.grad;
+                    let (dy, dx) = if cur == 0 { (g0, g1) } else { (g1, g0) };
+                    let dx = if need_dx { Some(sized(dx, in_len)) } else { None };
+                    if matches!(l.layer, Layer::Linear { .. }) {
+                        linear_backward(x, w, &dy[..out_len], gw, gb, dx, batch, l.input.c);
+                    } else {
+                        let g = Geom::of(l);
+                        let dcol = sized(&mut self.dcol, g.p() * g.kk());
+                        conv::backward(&g, w, &dy[..out_len], gw, gb, dx, &self.cols[i], dcol, batch);
+                    }
+                    if need_dx {
+                        cur = 1 - cur;
+                    }
+                }
+            }
+        }
+        Ok(cur)
+    }
+}
+
+/// Two distinct buffers of `bufs`, the first shared and the second mutable.
+fn two(bufs: &mut [Vec<f32>], src: usize, dst: usize) -> (&[f32], &mut Vec<f32>) {
+    assert!(src < dst, "layer buffers are written in order");
+    let (lo, hi) = bufs.split_at_mut(dst);
+    (&lo[src], &mut hi[0])
+}
