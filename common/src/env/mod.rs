@@ -5,11 +5,23 @@
 //! shared memory) never allocates per step. [`VecEnv`] steps K envs together with auto-reset and keeps
 //! the true final observation of every finished episode, so PPO can bootstrap truncated episodes.
 
+mod acrobot;
+mod cartpole;
+mod mountain_car_continuous;
+pub mod numpy_math;
+pub mod numpy_rng;
+mod pendulum;
 mod space;
 mod vec_env;
 
-pub use space::Space;
-pub use vec_env::{EpisodeStats, VecEnv};
+pub use acrobot::Acrobot;
+pub use cartpole::CartPole;
+pub use mountain_car_continuous::MountainCarContinuous;
+pub use pendulum::Pendulum;
+pub use space::{ActionError, Space};
+pub use vec_env::{EpisodeStats, VecEnv, VecStepError};
+
+use numpy_rng::NumpyRng;
 
 /// One action, borrowed: a discrete index, a continuous vector, or one index per sub-space.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,12 +60,53 @@ pub trait Env: Send {
     }
 }
 
-/// Every environment id that [`make`] knows, in the order `hive env list` prints them.
-pub const ENV_IDS: &[&str] = &[];
+/// A boxed env is an env (so [`VecEnv::from_envs`] and generic code take `Box<dyn Env>`).
+impl<E: Env + ?Sized> Env for Box<E> {
+    fn id(&self) -> &'static str {
+        (**self).id()
+    }
+    fn observation_space(&self) -> Space {
+        (**self).observation_space()
+    }
+    fn action_space(&self) -> Space {
+        (**self).action_space()
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        (**self).max_episode_steps()
+    }
+    fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {
+        (**self).reset(seed, obs)
+    }
+    fn step(&mut self, action: Action<'_>, obs: &mut [f32]) -> Step {
+        (**self).step(action, obs)
+    }
+    fn reward_threshold(&self) -> Option<f64> {
+        (**self).reward_threshold()
+    }
+}
 
-/// Build an environment by its Gymnasium id.
+/// Every environment id that [`make`] knows, in the order `hive env list` prints them.
+pub const ENV_IDS: &[&str] = &[CartPole::ID, Acrobot::ID, Pendulum::ID, MountainCarContinuous::ID];
+
+/// Build an environment by its Gymnasium id. It needs a `reset` before the first `step`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
-    Err(UnknownEnv { id: id.to_string() })
+    Ok(match id {
+        CartPole::ID => Box::new(CartPole::new()),
+        Acrobot::ID => Box::new(Acrobot::new()),
+        Pendulum::ID => Box::new(Pendulum::new()),
+        MountainCarContinuous::ID => Box::new(MountainCarContinuous::new()),
+        _ => return Err(UnknownEnv { id: id.to_string() }),
+    })
+}
+
+/// Gymnasium's `Env.reset(seed)` seeding rule: `Some(seed)` starts a fresh NumPy generator from
+/// `SeedSequence(seed)`; `None` keeps the current one, or, on an env never seeded, starts one from OS
+/// entropy (NumPy's `SeedSequence(None)`), so that first episode is not reproducible.
+fn seeded(rng: &mut Option<NumpyRng>, seed: Option<u64>) -> &mut NumpyRng {
+    if let Some(seed) = seed {
+        *rng = Some(NumpyRng::from_seed(seed));
+    }
+    rng.get_or_insert_with(NumpyRng::from_entropy)
 }
 
 /// An id that [`make`] does not know.
@@ -64,7 +117,12 @@ pub struct UnknownEnv {
 
 impl std::fmt::Display for UnknownEnv {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "unknown environment `{}`; known: {}", self.id, ENV_IDS.join(", "))
+        write!(
+            f,
+            "unknown environment `{}`; known: {}",
+            self.id,
+            ENV_IDS.join(", ")
+        )
     }
 }
 
