@@ -4,8 +4,9 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use hive_common::env::{UnknownEnv, VecEnv};
-use hive_common::nn::{NnError, Spec, Workspace, categorical};
+use hive_common::nn::{Spec, Workspace, categorical};
 
+use crate::ActorError;
 use crate::rollout::Transitions;
 
 /// K envs and the Q-network's spec.
@@ -46,7 +47,7 @@ impl DqnActor {
         steps: usize,
         epsilon: impl Fn(usize) -> f64,
         out: &mut Transitions,
-    ) -> Result<(), NnError> {
+    ) -> Result<(), ActorError> {
         let k = self.envs.num_envs();
         let d = self.q.input_size();
         out.clear(d);
@@ -65,7 +66,7 @@ impl DqnActor {
                 };
             }
             out.obs.extend_from_slice(self.envs.obs());
-            self.envs.step_discrete(&self.actions);
+            self.envs.step_discrete(&self.actions)?;
             for e in 0..k {
                 out.actions.push(self.actions[e]);
                 out.rewards.push(self.envs.rewards()[e]);

@@ -9,3 +9,36 @@ pub mod dqn_actor;
 pub mod eval;
 pub mod ppo_actor;
 pub mod rollout;
+
+use hive_common::env::VecStepError;
+use hive_common::nn::NnError;
+
+/// Why an actor could not step: a network shape mismatch or an action the env refused.
+#[derive(Debug)]
+pub enum ActorError {
+    Network(NnError),
+    Step(VecStepError),
+}
+
+impl std::fmt::Display for ActorError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ActorError::Network(e) => write!(f, "actor network: {e}"),
+            ActorError::Step(e) => write!(f, "actor step: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for ActorError {}
+
+impl From<NnError> for ActorError {
+    fn from(e: NnError) -> Self {
+        ActorError::Network(e)
+    }
+}
+
+impl From<VecStepError> for ActorError {
+    fn from(e: VecStepError) -> Self {
+        ActorError::Step(e)
+    }
+}

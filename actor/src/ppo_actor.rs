@@ -4,9 +4,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use hive_common::env::{Space, UnknownEnv, VecEnv};
-use hive_common::nn::{ActorCritic, ActorCriticWorkspace, NnError, PolicyHead, categorical, gaussian};
+use hive_common::nn::{ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
 use hive_common::normalize::{RewardScaler, RunningMeanStd};
 
+use crate::ActorError;
 use crate::rollout::Rollout;
 
 /// Options an actor applies to what it sees before the learner does.
@@ -52,7 +53,7 @@ impl PpoActor {
         let envs = VecEnv::new(env_id, num_envs, seed)?;
         let obs_dim = net.obs_size();
         let bounds = match envs.action_space() {
-            Space::Box { low, high, .. } => Some((low, high)),
+            Space::Box { low, high, .. } => Some((low.clone(), high.clone())),
             _ => None,
         };
         let mut actor = PpoActor {
@@ -87,7 +88,7 @@ impl PpoActor {
     }
 
     /// Step `rollout.n_steps` times with `params`, writing everything PPO needs into `rollout`.
-    pub fn collect(&mut self, params: &[f32], rollout: &mut Rollout) -> Result<(), NnError> {
+    pub fn collect(&mut self, params: &[f32], rollout: &mut Rollout) -> Result<(), ActorError> {
         let k = self.envs.num_envs();
         let d = self.net.obs_size();
         let head = self.net.head();
@@ -128,8 +129,8 @@ impl PpoActor {
             }
             rollout.logprobs[row..row + k].copy_from_slice(&self.logp);
             match head {
-                PolicyHead::Categorical { .. } => self.envs.step_discrete(&self.discrete_actions),
-                PolicyHead::Gaussian { .. } => self.envs.step_continuous(&self.env_actions),
+                PolicyHead::Categorical { .. } => self.envs.step_discrete(&self.discrete_actions)?,
+                PolicyHead::Gaussian { .. } => self.envs.step_continuous(&self.env_actions)?,
             }
             rollout.episodes.extend_from_slice(self.envs.finished_episodes());
             for e in 0..k {
