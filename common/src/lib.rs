@@ -4,8 +4,10 @@
 //!   and every environment (classic control first).
 //! - [`nn`]: networks as a spec plus one flat `f32` parameter slice; forward, backward, Adam,
 //!   orthogonal initialisation, action distributions.
+//! - [`metrics`]: what a run records per update: `metrics.csv` and TensorBoard event files.
 //!
 //! Later issues add the shared-memory message layouts, configuration types and metrics records here.
 
 pub mod env;
+pub mod metrics;
 pub mod nn;

@@ -1,0 +1,32 @@
+//! Scalar names, as CleanRL logs them (`charts/...` for the run, `losses/...` for the optimiser), so Hive's
+//! TensorBoard curves sit next to CleanRL's under the same tags. The last group has no CleanRL counterpart:
+//! what a distributed run measures about itself.
+
+/// Mean undiscounted return of the episodes that finished since the last update.
+pub const EPISODIC_RETURN: &str = "charts/episodic_return";
+pub const EPISODIC_LENGTH: &str = "charts/episodic_length";
+pub const LEARNING_RATE: &str = "charts/learning_rate";
+/// Env steps per second of wall time.
+pub const SPS: &str = "charts/SPS";
+
+// PPO, as in CleanRL's ppo.py.
+pub const VALUE_LOSS: &str = "losses/value_loss";
+pub const POLICY_LOSS: &str = "losses/policy_loss";
+pub const ENTROPY: &str = "losses/entropy";
+pub const OLD_APPROX_KL: &str = "losses/old_approx_kl";
+pub const APPROX_KL: &str = "losses/approx_kl";
+pub const CLIPFRAC: &str = "losses/clipfrac";
+pub const EXPLAINED_VARIANCE: &str = "losses/explained_variance";
+
+// DQN, as in CleanRL's dqn.py.
+pub const TD_LOSS: &str = "losses/td_loss";
+pub const Q_VALUES: &str = "losses/q_values";
+pub const EPSILON: &str = "charts/epsilon";
+
+// Hive's own: the spread of returns, and how far the actors' experience lags the learner.
+pub const EPISODIC_RETURN_MIN: &str = "charts/episodic_return_min";
+pub const EPISODIC_RETURN_MAX: &str = "charts/episodic_return_max";
+/// Policy versions between the weights an actor used and the learner's current ones (mean over a batch).
+pub const POLICY_LAG: &str = "charts/policy_lag";
+pub const LOST_BATCHES: &str = "charts/lost_batches";
+pub const STALE_BATCHES: &str = "charts/stale_batches";
