@@ -1,1 +1,4 @@
 //! The `hive` command's library: every sub-command is a function here; `main.rs` only parses arguments.
+
+pub mod plot;
+pub mod progress;

@@ -1,0 +1,188 @@
+//! Progress of a long command: a live bar on a terminal, plain periodic lines elsewhere.
+//!
+//! On a terminal (stderr is a TTY) an indicatif bar shows position / total, rate, ETA and the caller's
+//! message. In CI or a log file a redrawn bar is noise, so a line like
+//! `train: 40960/100000 (41%) 12s, 3413/s, return 187.2` goes to stderr every few seconds, plus one at the
+//! end. The caller formats its own message (steps/s, mean return, ...); `set` is cheap to call every
+//! update: a message is only built into the bar or a line a few times a second.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::{IsTerminal, Write};
+use std::time::{Duration, Instant};
+
+/// How often a plain line is written when stderr is not a terminal.
+pub const LINE_INTERVAL: Duration = Duration::from_secs(10);
+
+/// The bar is redrawn at most this often; messages in between are dropped, not copied.
+const BAR_INTERVAL: Duration = Duration::from_millis(100);
+
+pub struct Progress {
+    total: u64,
+    /// The last position `set`, for the final line.
+    pos: u64,
+    label: String,
+    start: Instant,
+    output: Output,
+}
+
+enum Output {
+    Bar {
+        bar: ProgressBar,
+        last: Option<Instant>,
+    },
+    Lines {
+        out: Box<dyn Write + Send>,
+        every: Duration,
+        last: Instant,
+    },
+}
+
+impl Progress {
+    /// A bar on stderr if it is a terminal, plain lines on stderr every [`LINE_INTERVAL`] if not.
+    /// `total` 0 means unknown: a spinner, and lines without a percentage.
+    pub fn new(total: u64, label: &str) -> Progress {
+        if std::io::stderr().is_terminal() {
+            Progress::bar(total, label)
+        } else {
+            Progress::lines(total, label, Box::new(std::io::stderr()), LINE_INTERVAL)
+        }
+    }
+
+    /// Plain lines to `out`, at most one per `every` (and one at the end): for logs and tests.
+    pub fn lines(total: u64, label: &str, out: Box<dyn Write + Send>, every: Duration) -> Progress {
+        let start = Instant::now();
+        Progress {
+            total,
+            pos: 0,
+            label: label.to_string(),
+            start,
+            output: Output::Lines {
+                out,
+                every,
+                last: start,
+            },
+        }
+    }
+
+    fn bar(total: u64, label: &str) -> Progress {
+        let (bar, template) = if total > 0 {
+            (
+                ProgressBar::new(total),
+                "{prefix} [{bar:30.cyan/blue}] {human_pos}/{human_len} {percent}% \
+                 {elapsed_precise} ETA {eta} {msg}",
+            )
+        } else {
+            (
+                ProgressBar::new_spinner(),
+                "{prefix} {spinner} {human_pos} {elapsed_precise} {msg}",
+            )
+        };
+        // The templates are constants; a failure would be a bug here, so fall back to indicatif's default.
+        if let Ok(style) = ProgressStyle::with_template(template) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_prefix(label.to_string());
+        bar.enable_steady_tick(Duration::from_millis(250));
+        Progress {
+            total,
+            pos: 0,
+            label: label.to_string(),
+            start: Instant::now(),
+            output: Output::Bar { bar, last: None },
+        }
+    }
+
+    /// Moves to `pos` (of `total`) with `msg` as the status text.
+    pub fn set(&mut self, pos: u64, msg: &str) {
+        self.pos = pos;
+        let now = Instant::now();
+        match &mut self.output {
+            Output::Bar { bar, last } => {
+                bar.set_position(pos);
+                if last.is_none_or(|t| now.duration_since(t) >= BAR_INTERVAL) {
+                    bar.set_message(msg.to_string());
+                    *last = Some(now);
+                }
+            }
+            Output::Lines { every, last, .. } => {
+                if now.duration_since(*last) >= *every {
+                    *last = now;
+                    self.write_line(msg, "");
+                }
+            }
+        }
+    }
+
+    /// Ends the display with a final message: the bar stays on screen; a last plain line is written.
+    pub fn finish(mut self, msg: &str) {
+        match &self.output {
+            Output::Bar { bar, .. } => bar.finish_with_message(msg.to_string()),
+            Output::Lines { .. } => self.write_line(msg, " done"),
+        }
+    }
+
+    fn write_line(&mut self, msg: &str, done: &str) {
+        let line = self.format_line(msg, done);
+        if let Output::Lines { out, .. } = &mut self.output {
+            // Progress is advisory: a closed stderr must not stop the work.
+            let _ = out.write_all(line.as_bytes()).and_then(|_| out.flush());
+        }
+    }
+
+    fn format_line(&self, msg: &str, done: &str) -> String {
+        let pos = self.pos;
+        let elapsed = self.start.elapsed().as_secs_f64();
+        let of_total = if self.total > 0 {
+            format!("/{} ({:.0}%)", self.total, 100.0 * pos as f64 / self.total as f64)
+        } else {
+            String::new()
+        };
+        let sep = if msg.is_empty() { "" } else { ", " };
+        format!("{}{done}: {pos}{of_total} {elapsed:.0}s{sep}{msg}\n", self.label)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::{Arc, Mutex};
+
+    /// A `Write` whose bytes the test can read afterwards.
+    #[derive(Clone, Default)]
+    struct Shared(Arc<Mutex<Vec<u8>>>);
+
+    impl Write for Shared {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn plain_lines_are_periodic_and_end_with_a_final_line() {
+        let sink = Shared::default();
+        let mut progress = Progress::lines(1000, "train", Box::new(sink.clone()), Duration::from_millis(30));
+        progress.set(10, "too early");
+        std::thread::sleep(Duration::from_millis(40));
+        progress.set(400, "return 12.5");
+        progress.set(1000, "throttled");
+        progress.finish("return 99.0");
+        let text = String::from_utf8(sink.0.lock().unwrap().clone()).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2, "{text}");
+        assert!(lines[0].starts_with("train: 400/1000 (40%) ") && lines[0].ends_with(", return 12.5"));
+        assert!(lines[1].starts_with("train done: 1000/1000 (100%) ") && lines[1].ends_with("return 99.0"));
+    }
+
+    #[test]
+    fn unknown_total_has_no_percentage() {
+        let sink = Shared::default();
+        let progress = Progress::lines(0, "eval", Box::new(sink.clone()), Duration::ZERO);
+        progress.finish("");
+        let text = String::from_utf8(sink.0.lock().unwrap().clone()).unwrap();
+        assert!(text.starts_with("eval done: 0 ") && !text.contains('%'), "{text}");
+    }
+}
