@@ -36,6 +36,10 @@ pub struct PlotArgs {
     /// The metric to plot: a column of metrics.csv (a unique suffix such as `value_loss` is enough).
     #[arg(long, value_name = "NAME", default_value = names::EPISODIC_RETURN)]
     pub metric: String,
+    /// Smooth each run as TensorBoard's slider does (exponential moving average, 0 = raw, 0.9 = heavy)
+    /// before averaging runs.
+    #[arg(long, value_name = "WEIGHT", default_value_t = 0.0)]
+    pub smooth: f64,
 }
 
 /// What was drawn.
@@ -78,6 +82,8 @@ pub enum PlotError {
     NoValues { metric: String, csv: PathBuf },
     /// `--out` is not a `.png` path in an existing directory.
     BadOut { path: PathBuf, reason: String },
+    /// `--smooth` outside [0, 1).
+    BadSmooth(f64),
     /// Drawing or encoding the picture failed.
     Draw { path: PathBuf, message: String },
 }
@@ -121,6 +127,12 @@ impl std::fmt::Display for PlotError {
                     csv.display()
                 )
             }
+            PlotError::BadSmooth(w) => {
+                write!(
+                    f,
+                    "--smooth {w}: expected a weight from 0 (no smoothing) up to, not including, 1"
+                )
+            }
             PlotError::BadOut { path, reason } => write!(f, "--out {}: {reason}", path.display()),
             PlotError::Draw { path, message } => write!(f, "drawing {} failed: {message}", path.display()),
         }
@@ -138,6 +150,9 @@ impl From<MetricsError> for PlotError {
 /// `hive plot`: reads the runs, draws the picture, says what it drew.
 pub fn plot(args: &PlotArgs) -> Result<PlotReport, PlotError> {
     check_out(&args.out)?;
+    if !(0.0..1.0).contains(&args.smooth) {
+        return Err(PlotError::BadSmooth(args.smooth));
+    }
     let run_dirs = expand_run_dirs(&args.run_dirs)?;
     let tables: Vec<(PathBuf, MetricsTable)> = run_dirs
         .into_iter()
@@ -147,7 +162,7 @@ pub fn plot(args: &PlotArgs) -> Result<PlotReport, PlotError> {
 
     let mut groups: Vec<Group> = Vec::new();
     for (dir, table) in &tables {
-        let curve = run_curve(dir, table, &metric)?;
+        let curve = smooth(run_curve(dir, table, &metric)?, args.smooth);
         let name = config_name(dir);
         match groups.iter_mut().find(|g| g.name == name) {
             Some(group) => group.runs.push(curve),
@@ -293,6 +308,21 @@ fn run_curve(dir: &Path, table: &MetricsTable, metric: &str) -> Result<Curve, Pl
     }
     curve.sort_by(|a, b| a.0.total_cmp(&b.0));
     Ok(curve)
+}
+
+/// TensorBoard's smoothing: an exponential moving average, debiased so the first points are not pulled
+/// towards zero.
+fn smooth(mut curve: Curve, weight: f64) -> Curve {
+    if weight == 0.0 {
+        return curve;
+    }
+    let (mut ema, mut debias) = (0.0, 1.0);
+    for point in &mut curve {
+        ema = weight * ema + (1.0 - weight) * point.1;
+        debias *= weight;
+        point.1 = ema / (1.0 - debias);
+    }
+    curve
 }
 
 /// The config a run belongs to: `name` in its `config.toml`, else its directory name less a trailing
@@ -455,9 +485,10 @@ fn draw(out: &Path, metric: &str, curves: &[(String, usize, Summary)]) -> Result
         .draw()
         .map_err(err)?;
 
-    for (i, (name, runs, summary)) in curves.iter().enumerate() {
-        let color = PALETTE[i % PALETTE.len()];
+    // Every band before any line, so no band veils another config's line.
+    for (i, (_, runs, summary)) in curves.iter().enumerate() {
         if *runs > 1 {
+            let color = PALETTE[i % PALETTE.len()];
             // The ±1 std band: the upper edge left to right, then the lower edge back.
             let band: Vec<(f64, f64)> = summary
                 .iter()
@@ -468,6 +499,9 @@ fn draw(out: &Path, metric: &str, curves: &[(String, usize, Summary)]) -> Result
                 .draw_series(std::iter::once(Polygon::new(band, color.mix(0.18).filled())))
                 .map_err(err)?;
         }
+    }
+    for (i, (name, runs, summary)) in curves.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
         let label = if *runs > 1 {
             format!("{name} ({runs} runs, mean ± std)")
         } else {
@@ -525,13 +559,15 @@ fn format_steps(x: f64) -> String {
     }
 }
 
-/// A tick label with as many decimals as the axis span needs; scientific for tiny spans.
+/// A tick label with the decimals the tick spacing needs (plotters puts about ten ticks on an axis of
+/// `span`); scientific notation for tiny spans such as learning rates.
 fn format_value(y: f64, span: f64) -> String {
     if span > 0.0 && span < 1e-3 {
         return format!("{y:.2e}");
     }
-    let decimals = if span > 0.0 {
-        (2.0 - span.log10().floor()).clamp(0.0, 6.0) as usize
+    let tick = span / 10.0;
+    let decimals = if tick > 0.0 {
+        (-tick.log10().floor()).clamp(0.0, 6.0) as usize
     } else {
         2
     };
@@ -590,12 +626,29 @@ mod tests {
     }
 
     #[test]
+    fn smoothing_is_a_debiased_moving_average() {
+        let raw: Curve = vec![(0.0, 4.0), (1.0, 4.0), (2.0, 0.0)];
+        assert_eq!(smooth(raw.clone(), 0.0), raw);
+        let s = smooth(raw, 0.5);
+        assert_eq!(s[0].1, 4.0, "a constant start stays put");
+        assert_eq!(s[1].1, 4.0);
+        assert!(
+            (s[2].1 - 12.0 / 7.0).abs() < 1e-12,
+            "(0.5·3 + 0) / (1 - 0.5³), got {}",
+            s[2].1
+        );
+    }
+
+    #[test]
     fn tick_labels_read_well() {
         assert_eq!(format_steps(0.0), "0");
         assert_eq!(format_steps(20_000.0), "20k");
         assert_eq!(format_steps(1_500_000.0), "1.5M");
         assert_eq!(format_value(250.0, 500.0), "250");
-        assert_eq!(format_value(0.25, 1.0), "0.25");
+        assert_eq!(format_value(50.0, 52.0), "50");
+        assert_eq!(format_value(0.3, 1.0), "0.3");
+        assert_eq!(format_value(0.015, 0.03), "0.015");
+        assert_eq!(format_value(-0.0001, 1.0), "0");
         assert_eq!(format_value(1e-4, 2.5e-4), "1.00e-4");
     }
 }

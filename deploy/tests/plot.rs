@@ -175,3 +175,18 @@ fn missing_and_empty_directories_and_a_bad_out_are_refused_clearly() {
             .into_owned();
     assert!(stderr.contains("ending in .png"), "{stderr}");
 }
+
+#[test]
+fn runs_group_by_the_config_name_key_when_there_is_one() {
+    let tmp = TempDir::new("name-key");
+    for dir in ["a-20260101-120000", "b-20260101-120000"] {
+        let run = fake_run(&tmp.0, dir, 0.0, 5);
+        std::fs::write(run.join("config.toml"), "name = \"shared\"\nseed = 2\n").unwrap();
+    }
+    let out = hive(&["plot", "a-20260101-120000", "b-20260101-120000"], &tmp.0);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("shared: 2 runs"),
+        "{stdout}"
+    );
+}
