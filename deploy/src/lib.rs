@@ -2,8 +2,12 @@
 //!
 //! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
 //! - [`config_cmd`]: `hive config show|keys`.
+//! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
+//! - [`progress`]: progress bars on a terminal, plain periodic lines elsewhere.
 //! - [`run_dir`]: where a run's files go.
 
 pub mod config_cmd;
+pub mod plot;
+pub mod progress;
 pub mod run_dir;
 pub mod train;

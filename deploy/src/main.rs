@@ -36,6 +36,8 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
+    Plot(hive_deploy::plot::PlotArgs),
     /// Inspect configs: `hive config keys`, `hive config show configs/cartpole-dqn.toml`.
     Config {
         #[command(subcommand)]
@@ -81,6 +83,7 @@ fn main() -> ExitCode {
             quiet,
         })
         .map(|_| ()),
+        Command::Plot(args) => hive_deploy::plot::plot(&args).map(|report| println!("{report}")).map_err(|e| e.to_string()),
         Command::Config {
             what: ConfigCommand::Keys,
         } => {
@@ -100,7 +103,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(2)
+            ExitCode::from(1)
         }
     }
 }

@@ -1,10 +1,11 @@
 //! `hive train`: resolve the config, make a run directory, train, evaluate, print the summary line.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use hive_common::config::{self, Config};
+use hive_common::metrics::MetricsLog;
 
+use crate::progress::Progress;
 use crate::run_dir;
 
 /// The command line of `hive train`, already parsed.
@@ -52,20 +53,26 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
             dir.display()
         );
     }
-    let mut last_print = Instant::now();
-    let quiet = args.quiet;
+    let mut metrics = MetricsLog::create(&dir).map_err(|e| e.to_string())?;
+    let mut metrics_error = None;
+    let mut progress = (!args.quiet).then(|| Progress::new(cfg.run.total_steps, "train"));
     let mut on_update = |r: &hive_learner::UpdateReport| {
-        if !quiet && (last_print.elapsed().as_secs_f64() >= 2.0 || r.env_steps >= r.total_steps) {
-            last_print = Instant::now();
+        if let Err(e) = metrics.log(r.env_steps, r.wall_s, &r.scalars) {
+            metrics_error.get_or_insert(e.to_string());
+        }
+        if let Some(p) = &mut progress {
             let sps = r.env_steps as f64 / r.wall_s.max(1e-9);
             let ret = r.mean100.map(|m| format!("{m:.1}")).unwrap_or_else(|| "-".into());
-            eprintln!(
-                "  steps {}/{}  {sps:.0} steps/s  mean return (last 100) {ret}",
-                r.env_steps, r.total_steps
-            );
+            p.set(r.env_steps.min(r.total_steps), &format!("{sps:.0} steps/s, return (last 100) {ret}"));
         }
     };
     let outcome = hive_learner::train(&cfg, &mut on_update).map_err(|e| e.to_string())?;
+    if let Some(p) = progress {
+        p.finish("done");
+    }
+    if let Some(e) = metrics_error {
+        return Err(format!("training finished but writing its metrics failed: {e}"));
+    }
     let n = outcome.eval_returns.len() as f64;
     let mean = outcome.eval_returns.iter().sum::<f64>() / n.max(1.0);
     let std = (outcome

@@ -83,18 +83,15 @@ impl EpisodeTracker {
         })
     }
 
-    /// The usual episode scalars for a report.
+    /// The usual episode scalars for a report; NaN (an empty CSV cell) before the first episode, so
+    /// the columns are the same in every row.
     pub fn scalars(&self, out: &mut Vec<(&'static str, f64)>) {
-        if let Some(m) = self.mean_return() {
-            out.push(("charts/episodic_return", m));
-        }
-        if let Some((lo, hi)) = self.return_range() {
-            out.push(("charts/episodic_return_min", lo));
-            out.push(("charts/episodic_return_max", hi));
-        }
-        if let Some(l) = self.mean_length() {
-            out.push(("charts/episodic_length", l));
-        }
+        let (lo, hi) = self.return_range().unwrap_or((f64::NAN, f64::NAN));
+        out.push(("charts/episodic_return", self.mean_return().unwrap_or(f64::NAN)));
+        out.push(("charts/episodic_return_min", lo));
+        out.push(("charts/episodic_return_max", hi));
+        out.push(("charts/episodic_length", self.mean_length().unwrap_or(f64::NAN)));
+        out.push(("charts/episodes", self.episodes as f64));
     }
 }
 

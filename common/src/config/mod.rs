@@ -205,13 +205,13 @@ impl Config {
     /// Relations between keys that a single key's check cannot see.
     fn check_consistency(&self) -> Result<(), ConfigError> {
         if self.run.algo == "ppo" {
-            let rollout = self.run.num_envs * self.ppo.n_steps;
+            let rollout = self.run.actors * self.run.num_envs * self.ppo.n_steps;
             if rollout % self.ppo.minibatch_size != 0 || self.ppo.minibatch_size > rollout {
                 return Err(ConfigError::Invalid {
                     key: "ppo.minibatch_size".into(),
                     message: format!(
-                        "{} must divide the rollout size num_envs * n_steps = {} * {} = {rollout}",
-                        self.ppo.minibatch_size, self.run.num_envs, self.ppo.n_steps
+                        "{} must divide the batch of one update, actors * num_envs * n_steps = {} * {} * {} = {rollout}",
+                        self.ppo.minibatch_size, self.run.actors, self.run.num_envs, self.ppo.n_steps
                     ),
                 });
             }
