@@ -51,9 +51,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     };
     let rate = 1.0 + 0.3 * noise();
     for update in 0..updates {
-        let step = (update + 1) * 2048;
+        let step = update * 2048;
         let progress = 1.0 - (-(step as f64) * rate / 40_000.0).exp();
-        let ret = (20.0 + 470.0 * progress + 60.0 * noise()).max(8.0);
+        // No episode has finished at the first update: NaN, an empty cell, no TensorBoard point.
+        let ret = if update == 0 {
+            f64::NAN
+        } else {
+            (20.0 + 470.0 * progress + 60.0 * noise()).max(8.0)
+        };
         let scalars = [
             (names::EPISODIC_RETURN, ret),
             (names::EPISODIC_LENGTH, ret.round()),

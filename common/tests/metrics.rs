@@ -124,9 +124,11 @@ fn csv_round_trip_with_missing_and_unknown_names() {
     assert!(table.column("new").is_none());
     assert_eq!(table.metric_names().collect::<Vec<_>>(), ["a", "b"]);
 
-    // The name only TensorBoard got is there.
+    // The name only TensorBoard got is there; the NaN is not.
     let events = read_events(log.events_path()).unwrap();
-    assert!(events[3].scalars.iter().any(|(n, v)| n == "new" && *v == 7.0));
+    let tags: Vec<&str> = events[3].scalars.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(tags, ["new", "b"]);
+    assert_eq!(events[3].scalars[0].1, 7.0);
 }
 
 #[test]
@@ -174,4 +176,26 @@ fn malformed_csv_names_the_line() {
     let missing = dir.0.join("nope.csv");
     let err = read_csv(&missing).unwrap_err().to_string();
     assert!(err.contains("nope.csv"), "{err}");
+}
+
+#[test]
+fn reads_an_event_file_written_by_tensorboard() {
+    // Written by TensorBoard's own EventFileWriter (tests/fixtures/tensorboard/make_fixture.py): a
+    // file_version event with source metadata, a log message, then ten summaries.
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fixtures/tensorboard/events.out.tfevents.fixture");
+    let events = read_events(&path).unwrap();
+    assert_eq!(events.len(), 12);
+    assert_eq!(events[0].file_version.as_deref(), Some(FILE_VERSION));
+    assert!(events[1].scalars.is_empty(), "a log message carries no scalars");
+    for (i, event) in events[2..].iter().enumerate() {
+        let x = i as f64;
+        assert_eq!(event.step, 1000 * i as i64);
+        assert_eq!(event.wall_time, 1.7e9 + x);
+        let expected = vec![
+            ("charts/episodic_return".to_string(), (10.0 * x + 0.5) as f32),
+            ("losses/value_loss".to_string(), (1.0 / (x + 1.0)) as f32),
+        ];
+        assert_eq!(event.scalars, expected);
+    }
 }

@@ -52,7 +52,7 @@ impl MetricsLog {
     /// CSV columns are fixed by the first call (env_steps, wall_s, then the names in order); later rows
     /// write the value for each known column (empty cell when missing; NaN written as empty too);
     /// a name never seen in the first row is still written to TensorBoard but not to the CSV.
-    /// Both files are flushed, so a live TensorBoard or `tail -f` sees every update.
+    /// NaN is left out of the TensorBoard event too. Both files are flushed, so a live TensorBoard or `tail -f` sees every update.
     pub fn log(&mut self, step: u64, wall_s: f64, scalars: &[(&str, f64)]) -> Result<(), MetricsError> {
         self.csv.write_row(step, wall_s, scalars)?;
         let step = i64::try_from(step).unwrap_or(i64::MAX);

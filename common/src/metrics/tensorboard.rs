@@ -77,8 +77,9 @@ impl EventWriter {
         &self.path
     }
 
-    /// Appends one event holding every scalar in `scalars` at `step`. Non-finite values are written as they
-    /// are (TensorBoard shows NaN as a gap), as `f32` because that is the `simple_value` field's type.
+    /// Appends one event holding every scalar in `scalars` at `step`, as `f32` (the `simple_value` field's
+    /// type). NaN means "no value this update" (no episode finished, say) and is left out, as the CSV
+    /// leaves its cell empty; infinities are kept, a diverging loss should show.
     pub fn write_scalars(
         &mut self,
         step: i64,
@@ -86,7 +87,7 @@ impl EventWriter {
         scalars: &[(&str, f64)],
     ) -> Result<(), MetricsError> {
         self.summary.clear();
-        for &(tag, value) in scalars {
+        for &(tag, value) in scalars.iter().filter(|(_, v)| !v.is_nan()) {
             // Value { tag = 1; simple_value = 2 }: its length is known before encoding it.
             let value_len = 1 + varint_len(tag.len() as u64) + tag.len() + 1 + 4;
             put_key(&mut self.summary, 1, WIRE_LEN);
@@ -213,8 +214,11 @@ fn put_len_delimited(out: &mut Vec<u8>, field: u32, bytes: &[u8]) {
 fn encode_event_header(out: &mut Vec<u8>, wall_time: f64, step: i64) {
     put_key(out, 1, WIRE_FIXED64);
     out.extend_from_slice(&wall_time.to_le_bytes());
-    put_key(out, 2, WIRE_VARINT);
-    put_varint(out, step as u64); // int64: negative values as their 10-byte two's complement
+    // proto3 leaves a zero out, so protobuf's own encoder would too: keep our bytes canonical.
+    if step != 0 {
+        put_key(out, 2, WIRE_VARINT);
+        put_varint(out, step as u64); // int64: negative values as their 10-byte two's complement
+    }
 }
 
 // ---- protobuf decoding: any field, so files from TensorFlow or PyTorch read too ----
