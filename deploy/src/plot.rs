@@ -505,7 +505,7 @@ fn draw(out: &Path, metric: &str, curves: &[(String, usize, Summary)]) -> Result
         let label = if *runs > 1 {
             format!("{name} ({runs} runs, mean ± std)")
         } else {
-            name.clone()
+            format!("{name} (1 run)")
         };
         chart
             .draw_series(LineSeries::new(
