@@ -64,6 +64,8 @@ impl std::fmt::Display for PlotReport {
 
 #[derive(Debug)]
 pub enum PlotError {
+    /// No run directory was given.
+    NoRunDirs,
     /// The path given is not a directory.
     NotADirectory(PathBuf),
     /// A directory with no `metrics.csv` and no run directories in it.
@@ -91,6 +93,7 @@ pub enum PlotError {
 impl std::fmt::Display for PlotError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
+            PlotError::NoRunDirs => write!(f, "no run directory given; expected e.g. `hive plot runs`"),
             PlotError::NotADirectory(p) => {
                 write!(
                     f,
@@ -152,6 +155,9 @@ pub fn plot(args: &PlotArgs) -> Result<PlotReport, PlotError> {
     check_out(&args.out)?;
     if !(0.0..1.0).contains(&args.smooth) {
         return Err(PlotError::BadSmooth(args.smooth));
+    }
+    if args.run_dirs.is_empty() {
+        return Err(PlotError::NoRunDirs);
     }
     let run_dirs = expand_run_dirs(&args.run_dirs)?;
     let tables: Vec<(PathBuf, MetricsTable)> = run_dirs
@@ -255,7 +261,7 @@ fn expand_run_dirs(args: &[PathBuf]) -> Result<Vec<PathBuf>, PlotError> {
 
 /// The column `metric` names: itself, or the one column ending in `/metric`.
 fn resolve_metric(metric: &str, tables: &[(PathBuf, MetricsTable)]) -> Result<String, PlotError> {
-    let (dir, first) = &tables[0]; // expand_run_dirs never returns an empty list
+    let (dir, first) = &tables[0]; // `plot` refuses an empty list; each argument adds at least one run
     if first.column_index(metric).is_some() {
         return Ok(metric.to_string());
     }
