@@ -171,6 +171,12 @@ fn malformed_csv_names_the_line() {
         "{err}"
     );
 
+    // A row being written right now (no line break yet) is left out, not an error; a complete one is read.
+    std::fs::write(&path, "env_steps,wall_s,a\n0,0,1\n10,0.5,2\n20,1").unwrap();
+    assert_eq!(read_csv(&path).unwrap().rows.len(), 2);
+    std::fs::write(&path, "env_steps,wall_s,a\n0,0,1\n10,0.5,2").unwrap();
+    assert_eq!(read_csv(&path).unwrap().rows.len(), 2);
+
     std::fs::write(&path, "").unwrap();
     assert!(read_csv(&path).unwrap_err().to_string().contains("empty"));
     let missing = dir.0.join("nope.csv");

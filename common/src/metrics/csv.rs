@@ -164,7 +164,8 @@ impl MetricsTable {
 }
 
 /// Reads a metrics CSV. Empty lines are skipped; a row whose cell count differs from the header's, or a
-/// cell that is not a number, is refused with its line number.
+/// cell that is not a number, is refused with its line number — except a last line with no line break
+/// yet that does not parse: a run still writing it, so it is left for the next read.
 pub fn read_csv(path: &Path) -> Result<MetricsTable, MetricsError> {
     let text = std::fs::read_to_string(path).map_err(|source| MetricsError::Io {
         path: path.to_path_buf(),
@@ -176,46 +177,49 @@ pub fn read_csv(path: &Path) -> Result<MetricsTable, MetricsError> {
         line,
         reason,
     };
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
-    let Some((_, header)) = lines.by_ref().find(|(_, l)| !l.trim().is_empty()) else {
+    let lines: Vec<&str> = text.lines().map(|l| l.trim_end_matches('\r')).collect();
+    let Some(header_at) = lines.iter().position(|l| !l.trim().is_empty()) else {
         return Err(malformed(1, "the file is empty; expected a header line".into()));
     };
-    let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+    let columns: Vec<String> = lines[header_at]
+        .split(',')
+        .map(|c| c.trim().to_string())
+        .collect();
+    let unterminated_last = !text.ends_with('\n');
     let mut rows = Vec::new();
-    for (number, line) in lines {
+    for (i, line) in lines.iter().enumerate().skip(header_at + 1) {
         if line.trim().is_empty() {
             continue;
         }
-        let mut row = Vec::with_capacity(columns.len());
-        for (i, cell) in line.split(',').enumerate() {
-            let cell = cell.trim();
-            let value = if cell.is_empty() {
-                f64::NAN
-            } else {
-                cell.parse::<f64>().map_err(|_| {
-                    let column = columns.get(i).map_or("(past the last column)", String::as_str);
-                    malformed(
-                        number,
-                        format!("cell {cell:?} in column {column} is not a number"),
-                    )
-                })?
-            };
-            row.push(value);
+        match parse_row(line, &columns) {
+            Ok(row) => rows.push(row),
+            Err(_) if unterminated_last && i == lines.len() - 1 => {}
+            Err(reason) => return Err(malformed(i + 1, reason)),
         }
-        if row.len() != columns.len() {
-            return Err(malformed(
-                number,
-                format!(
-                    "{} cells, but the header has {} columns",
-                    row.len(),
-                    columns.len()
-                ),
-            ));
-        }
-        rows.push(row);
     }
     Ok(MetricsTable { columns, rows })
+}
+
+fn parse_row(line: &str, columns: &[String]) -> Result<Vec<f64>, String> {
+    let mut row = Vec::with_capacity(columns.len());
+    for (i, cell) in line.split(',').enumerate() {
+        let cell = cell.trim();
+        let value = if cell.is_empty() {
+            f64::NAN
+        } else {
+            cell.parse::<f64>().map_err(|_| {
+                let column = columns.get(i).map_or("(past the last column)", String::as_str);
+                format!("cell {cell:?} in column {column} is not a number")
+            })?
+        };
+        row.push(value);
+    }
+    if row.len() != columns.len() {
+        return Err(format!(
+            "{} cells, but the header has {} columns",
+            row.len(),
+            columns.len()
+        ));
+    }
+    Ok(row)
 }
