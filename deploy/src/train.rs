@@ -8,6 +8,9 @@ use hive_common::metrics::MetricsLog;
 use crate::progress::Progress;
 use crate::run_dir;
 
+/// What `hive train` runs with no config: PPO on CartPole-v1 at rl-zoo's hyper-parameters.
+pub const DEFAULT_CONFIG: &str = include_str!("../../configs/cartpole-ppo.toml");
+
 /// The command line of `hive train`, already parsed.
 #[derive(Debug, Clone, Default)]
 pub struct TrainArgs {
@@ -32,7 +35,7 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
     }
     let config = match &args.config {
         Some(path) => config::load(path, &sets),
-        None => config::from_str("", "default", &sets),
+        None => config::from_str(DEFAULT_CONFIG, "cartpole-ppo", &sets),
     };
     config.map_err(|e| e.to_string())
 }

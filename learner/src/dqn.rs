@@ -70,7 +70,10 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
 
     // Online and target networks are two flat vectors over one spec.
-    let mut params = spec.init(cfg.run.seed, Gains::VALUE);
+    let mut params = match q.init.as_str() {
+        "orthogonal" => spec.init(cfg.run.seed, Gains::VALUE),
+        _ => spec.init_torch_default(cfg.run.seed),
+    };
     let mut target = params.clone();
     let mut adam = Adam::new(params.len(), q.adam_eps as f32);
     let mut grads = vec![0.0f32; params.len()];

@@ -20,6 +20,7 @@ const ALGOS: &[&str] = &["ppo", "dqn"];
 const ACTIVATIONS: &[&str] = &["tanh", "relu", "elu"];
 const EPS_SCHEDULES: &[&str] = &["linear", "exponential", "step"];
 const LOSSES: &[&str] = &["huber", "mse"];
+const INITS: &[&str] = &["torch", "orthogonal"];
 const MAX: f64 = f64::MAX;
 
 config_section! {
@@ -141,6 +142,8 @@ config_section! {
         exploration_final_eps: f64 = 0.05, Check::Range(0.0, 1.0);
         /// Hidden layer sizes of the Q-network.
         hidden: Vec<usize> = vec![64, 64], Check::Any;
+        /// Weight initialisation: PyTorch's default (uniform +-1/sqrt(fan_in), as SB3 and CleanRL) or orthogonal.
+        init: String = "torch".into(), Check::OneOf(INITS);
         /// Hidden activation.
         activation: String = "relu".into(), Check::OneOf(ACTIVATIONS);
     }

@@ -48,6 +48,21 @@ impl Spec {
         Ok(())
     }
 
+    /// PyTorch's default initialisation of `nn.Linear` / `nn.Conv2d` (what SB3's and CleanRL's DQN use):
+    /// weights and biases uniform in `±1/sqrt(fan_in)` (kaiming_uniform with a = sqrt(5)). Seeded.
+    pub fn init_torch_default(&self, seed: u64) -> Vec<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut params = vec![0.0; self.num_params()];
+        for l in self.layers().iter().filter(|l| l.has_params()) {
+            let fan_in = l.weights.len() / l.bias.len();
+            let bound = 1.0 / (fan_in as f64).sqrt();
+            for p in &mut params[l.params()] {
+                *p = ((2.0 * uniform(&mut rng) - 1.0) * bound) as f32;
+            }
+        }
+        params
+    }
+
     pub(crate) fn init_with<R: Rng + ?Sized>(&self, rng: &mut R, gains: Gains, params: &mut [f32]) {
         let last = self.layers().iter().rposition(|l| l.has_params());
         for (i, l) in self.layers().iter().enumerate() {
