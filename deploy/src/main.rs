@@ -1,3 +1,5 @@
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
 
 /// Hive: actor processes stream experience through shared memory to one learner.
@@ -9,9 +11,22 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Environments: list them, or trace one step by step (diffable against Gymnasium).
+    #[command(subcommand)]
+    Env(hive_deploy::env_cmd::EnvCommand),
+}
 
-fn main() {
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {}
+    let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
+        Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(Into::into),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }

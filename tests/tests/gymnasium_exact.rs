@@ -11,12 +11,16 @@ use hive_common::env::{Action, ENV_IDS, make};
 use serde_json::Value;
 
 fn fixture(id: &str) -> String {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/gym").join(format!("{id}.jsonl"));
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/gym")
+        .join(format!("{id}.jsonl"));
     std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()))
 }
 
 fn u64_of(v: &Value, key: &str, line: usize) -> u64 {
-    v[key].as_u64().unwrap_or_else(|| panic!("line {line}: `{key}` is not an unsigned integer"))
+    v[key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("line {line}: `{key}` is not an unsigned integer"))
 }
 
 fn obs_bits(v: &Value, line: usize) -> Vec<u32> {
@@ -59,7 +63,10 @@ fn replay(id: &str) -> Coverage {
         } else {
             let a = &v["a"];
             let step = if discrete {
-                env.step(Action::Discrete(a.as_u64().expect("discrete action") as usize), &mut obs)
+                env.step(
+                    Action::Discrete(a.as_u64().expect("discrete action") as usize),
+                    &mut obs,
+                )
             } else {
                 let u = [f32::from_bits(a.as_u64().expect("action bits") as u32)];
                 env.step(Action::Continuous(&u), &mut obs)
@@ -71,8 +78,16 @@ fn replay(id: &str) -> Coverage {
                 "{id} line {line_no}: reward {} != Gymnasium's {want_r}",
                 step.reward
             );
-            assert_eq!(step.terminated, u64_of(&v, "term", line_no) == 1, "{id} line {line_no}: terminated");
-            assert_eq!(step.truncated, u64_of(&v, "trunc", line_no) == 1, "{id} line {line_no}: truncated");
+            assert_eq!(
+                step.terminated,
+                u64_of(&v, "term", line_no) == 1,
+                "{id} line {line_no}: terminated"
+            );
+            assert_eq!(
+                step.truncated,
+                u64_of(&v, "trunc", line_no) == 1,
+                "{id} line {line_no}: truncated"
+            );
             cov.steps += 1;
             cov.terminated += step.terminated as usize;
             cov.truncated += step.truncated as usize;
@@ -93,7 +108,10 @@ fn replay(id: &str) -> Coverage {
 fn check(id: &str, terminations: bool) {
     let cov = replay(id);
     assert!(cov.steps >= 3000, "{id}: only {} steps in the fixture", cov.steps);
-    assert!(cov.seeded_resets >= 3 && cov.unseeded_resets >= 3, "{id}: {cov:?}");
+    assert!(
+        cov.seeded_resets >= 3 && cov.unseeded_resets >= 3,
+        "{id}: {cov:?}"
+    );
     assert!(cov.truncated >= 1, "{id}: no truncation covered: {cov:?}");
     if terminations {
         assert!(cov.terminated >= 1, "{id}: no termination covered: {cov:?}");

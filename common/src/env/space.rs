@@ -31,9 +31,12 @@ impl std::fmt::Display for Space {
         match self {
             Space::Discrete(n) => write!(f, "Discrete({n})"),
             Space::Box { low, high, shape } => {
-                let lo = low.iter().cloned().fold(f32::INFINITY, f32::min);
-                let hi = high.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-                write!(f, "Box({lo}, {hi}, {shape:?}, float32)")
+                // Like Gymnasium: scalar bounds when they are uniform, the arrays otherwise.
+                let bound = |v: &[f32]| match v {
+                    [first, rest @ ..] if rest.iter().all(|x| x == first) => format!("{first}"),
+                    _ => format!("{v:?}"),
+                };
+                write!(f, "Box({}, {}, {shape:?}, float32)", bound(low), bound(high))
             }
             Space::MultiDiscrete(n) => write!(f, "MultiDiscrete({n:?})"),
         }
