@@ -8,7 +8,7 @@
 
 use std::f64::consts::PI;
 
-use super::numpy_math::{cos_f32, pow_f64, sin_f32};
+use super::numpy_math::{cos_f32, sin_f32, square_f64};
 use super::numpy_rng::NumpyRng;
 use super::{Action, Env, Space, Step};
 
@@ -31,6 +31,9 @@ pub struct Acrobot {
     state: [f64; 4],
     /// True until the first step: the state then holds `float32` values (Gymnasium's reset casts).
     state_is_f32: bool,
+    /// cos and sin of `state[1]` in float64 once stepped (the observation computed them already; the
+    /// next rk4 needs them again).
+    cos_sin_theta2: (f64, f64),
     rng: Option<NumpyRng>,
     elapsed: usize,
 }
@@ -41,9 +44,10 @@ impl Default for Acrobot {
     }
 }
 
-/// `AcrobotEnv._dsdt` for the state `s` (theta1, theta2, dtheta1, dtheta2) and torque `a`.
+/// `AcrobotEnv._dsdt` for the state `s` (theta1, theta2, dtheta1, dtheta2) and torque `a`, given
+/// `cos(theta2)` and `sin(theta2)` (the caller may already have them).
 #[inline(always)]
-fn dsdt(s: &[f64; 4], a: f64) -> [f64; 4] {
+fn dsdt_with(s: &[f64; 4], a: f64, cos2: f64, sin2: f64) -> [f64; 4] {
     let (m1, m2, l1, lc1, lc2, i1, i2, g) = (
         LINK_MASS_1,
         LINK_MASS_2,
@@ -55,19 +59,22 @@ fn dsdt(s: &[f64; 4], a: f64) -> [f64; 4] {
         9.8,
     );
     let [theta1, theta2, dtheta1, dtheta2] = *s;
-    let cos2 = theta2.cos();
-    let sin2 = theta2.sin();
     // Python-float powers of constants (`lc1**2`) are exact squares of 0.5 and 1.0.
     let d1 = m1 * (lc1 * lc1) + m2 * (l1 * l1 + lc2 * lc2 + 2.0 * l1 * lc2 * cos2) + i1 + i2;
     let d2 = m2 * (lc2 * lc2 + l1 * lc2 * cos2) + i2;
     let phi2 = m2 * lc2 * g * (theta1 + theta2 - PI / 2.0).cos();
-    let phi1 = -m2 * l1 * lc2 * pow_f64(dtheta2, 2.0) * sin2 - 2.0 * m2 * l1 * lc2 * dtheta2 * dtheta1 * sin2
+    let phi1 = -m2 * l1 * lc2 * square_f64(dtheta2) * sin2 - 2.0 * m2 * l1 * lc2 * dtheta2 * dtheta1 * sin2
         + (m1 * lc1 + m2 * l1) * g * (theta1 - PI / 2.0).cos()
         + phi2;
-    let ddtheta2 = (a + d2 / d1 * phi1 - m2 * l1 * lc2 * pow_f64(dtheta1, 2.0) * sin2 - phi2)
-        / (m2 * (lc2 * lc2) + i2 - pow_f64(d2, 2.0) / d1);
+    let ddtheta2 = (a + d2 / d1 * phi1 - m2 * l1 * lc2 * square_f64(dtheta1) * sin2 - phi2)
+        / (m2 * (lc2 * lc2) + i2 - square_f64(d2) / d1);
     let ddtheta1 = -(d2 * ddtheta2 + phi1) / d1;
     [dtheta1, dtheta2, ddtheta1, ddtheta2]
+}
+
+#[inline(always)]
+fn dsdt(s: &[f64; 4], a: f64) -> [f64; 4] {
+    dsdt_with(s, a, s[1].cos(), s[1].sin())
 }
 
 /// `y + h * k`, element-wise (the torque component stays constant: its derivative is 0).
@@ -76,12 +83,13 @@ fn axpy(y: &[f64; 4], h: f64, k: &[f64; 4]) -> [f64; 4] {
     [y[0] + h * k[0], y[1] + h * k[1], y[2] + h * k[2], y[3] + h * k[3]]
 }
 
-/// Gymnasium's `rk4(self._dsdt, s_augmented, [0, self.dt])`: one classic Runge-Kutta step.
+/// Gymnasium's `rk4(self._dsdt, s_augmented, [0, self.dt])`: one classic Runge-Kutta step;
+/// `cos2`, `sin2` are cos and sin of `y0[1]`.
 #[inline(always)]
-fn rk4(y0: &[f64; 4], a: f64) -> [f64; 4] {
+fn rk4(y0: &[f64; 4], a: f64, cos2: f64, sin2: f64) -> [f64; 4] {
     let dt = DT - 0.0;
     let dt2 = dt / 2.0;
-    let k1 = dsdt(y0, a);
+    let k1 = dsdt_with(y0, a, cos2, sin2);
     let k2 = dsdt(&axpy(y0, dt2, &k1), a);
     let k3 = dsdt(&axpy(y0, dt2, &k2), a);
     let k4 = dsdt(&axpy(y0, dt, &k3), a);
@@ -120,42 +128,53 @@ impl Acrobot {
         Acrobot {
             state: [0.0; 4],
             state_is_f32: true,
+            cos_sin_theta2: (1.0, 0.0),
             rng: None,
             elapsed: 0,
         }
     }
 
-    fn write_obs(&self, obs: &mut [f32]) {
-        let s = &self.state;
-        let obs = &mut obs[..6];
-        if self.state_is_f32 {
-            let (t1, t2) = (s[0] as f32, s[1] as f32);
-            obs[..4].copy_from_slice(&[cos_f32(t1), sin_f32(t1), cos_f32(t2), sin_f32(t2)]);
-        } else {
-            obs[..4].copy_from_slice(&[
-                s[0].cos() as f32,
-                s[0].sin() as f32,
-                s[1].cos() as f32,
-                s[1].sin() as f32,
-            ]);
-        }
-        obs[4] = s[2] as f32;
-        obs[5] = s[3] as f32;
+    /// The reset observation: the state holds float32 values, so NumPy's float32 cos/sin apply.
+    fn write_reset_obs(&self, obs: &mut [f32]) {
+        let s = self.state.map(|v| v as f32);
+        obs[..6].copy_from_slice(&[
+            cos_f32(s[0]),
+            sin_f32(s[0]),
+            cos_f32(s[1]),
+            sin_f32(s[1]),
+            s[2],
+            s[3],
+        ]);
     }
 
     /// One step with the torque index `a` in 0..3.
     #[inline]
     pub fn step_torque(&mut self, a: usize, obs: &mut [f32]) -> Step {
         let torque = AVAIL_TORQUE[a];
-        let mut ns = rk4(&self.state, torque);
+        let (cos2, sin2) = if self.state_is_f32 {
+            (self.state[1].cos(), self.state[1].sin())
+        } else {
+            self.cos_sin_theta2
+        };
+        let mut ns = rk4(&self.state, torque, cos2, sin2);
         ns[0] = wrap(ns[0], -PI, PI);
         ns[1] = wrap(ns[1], -PI, PI);
         ns[2] = bound(ns[2], -MAX_VEL_1, MAX_VEL_1);
         ns[3] = bound(ns[3], -MAX_VEL_2, MAX_VEL_2);
         self.state = ns;
         self.state_is_f32 = false;
-        let terminated = -ns[0].cos() - (ns[1] + ns[0]).cos() > 1.0;
-        self.write_obs(obs);
+        let (cos0, sin0, cos1, sin1) = (ns[0].cos(), ns[0].sin(), ns[1].cos(), ns[1].sin());
+        self.cos_sin_theta2 = (cos1, sin1);
+        // `_terminal`: -cos(s[0]) - cos(s[1] + s[0]) > 1.0
+        let terminated = -cos0 - (ns[1] + ns[0]).cos() > 1.0;
+        obs[..6].copy_from_slice(&[
+            cos0 as f32,
+            sin0 as f32,
+            cos1 as f32,
+            sin1 as f32,
+            ns[2] as f32,
+            ns[3] as f32,
+        ]);
         self.elapsed += 1;
         Step {
             reward: if terminated { 0.0 } else { -1.0 },
@@ -199,7 +218,7 @@ impl Env for Acrobot {
         self.state = s.map(|v| v as f32 as f64);
         self.state_is_f32 = true;
         self.elapsed = 0;
-        self.write_obs(obs);
+        self.write_reset_obs(obs);
     }
 
     #[inline]

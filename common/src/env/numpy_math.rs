@@ -28,6 +28,44 @@ pub fn pow_f32(x: f32, y: f32) -> f32 {
     x.powf(black_box(y))
 }
 
+// Fast paths for `** 2`, exact under glibc's documented accuracy. glibc's `pow` is within 0.52 ulp
+// of the true square (and `powf`, which works in double, much closer), so whenever the correctly
+// rounded `x * x` is closer than 0.47 ulp to the true square, no other float is within 0.52 ulp and
+// the library must return `x * x`. Only the ~6% of arguments near a rounding midpoint pay for the
+// call. (Measured against glibc 2.36 over 500k arguments each: every `pow(x, 2) != x * x` case had the
+// exact square 0.4937 ulp or more away from `x * x`; for `powf`, 0.4985 ulp or more.)
+
+/// `np.float64(x) ** 2`, bit-identical to [`pow_f64`]`(x, 2.0)`.
+#[inline]
+pub fn square_f64(x: f64) -> f64 {
+    let p = x * x;
+    // The exact rounding error x² - p by Dekker's product (no FMA: without `target-feature=+fma`,
+    // `mul_add` is a library call that costs as much as the fast path saves). Valid for |x| < 2^500.
+    let c = 134_217_729.0 * x; // 2^27 + 1
+    let hi = c - (c - x);
+    let lo = x - hi;
+    let err = ((hi * hi - p) + 2.0 * hi * lo) + lo * lo;
+    let ulp = f64::from_bits(p.to_bits() & 0x7ff0_0000_0000_0000) * f64::EPSILON;
+    if p.is_normal() && x.abs() < 1e150 && err.abs() < 0.47 * ulp {
+        p
+    } else {
+        pow_f64(x, 2.0)
+    }
+}
+
+/// `np.float32(x) ** 2`, bit-identical to [`pow_f32`]`(x, 2.0)`.
+#[inline]
+pub fn square_f32(x: f32) -> f32 {
+    let exact = x as f64 * x as f64; // exact: 48 significant bits
+    let p = exact as f32;
+    let ulp = f32::from_bits(p.to_bits() & 0x7f80_0000) as f64 * f32::EPSILON as f64;
+    if p.is_normal() && (exact - p as f64).abs() < 0.47 * ulp {
+        p
+    } else {
+        pow_f32(x, 2.0)
+    }
+}
+
 /// NumPy's (and Python's) floored `a % b`: `fmod`, moved onto the sign of `b`.
 #[inline]
 pub fn remainder(a: f64, b: f64) -> f64 {
@@ -146,6 +184,43 @@ mod tests {
             let x = f32::from_bits(x);
             assert_eq!(cos_f32(x).to_bits(), c, "cos({x})");
             assert_eq!(sin_f32(x).to_bits(), s, "sin({x})");
+        }
+    }
+
+    #[test]
+    fn squares_match_the_library_pow() {
+        // A deterministic sweep over many magnitudes, including the arguments near rounding midpoints
+        // where glibc's pow(x, 2) and x * x differ.
+        let mut s = 0x2545_f491_4f6c_dd1du64;
+        let mut differ = 0;
+        for i in 0..400_000 {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let x = f64::from_bits((s >> 12) | 0x3ff0_0000_0000_0000) * 2f64.powi((i % 60) - 30);
+            let x = if i % 2 == 0 { x } else { -x };
+            assert_eq!(square_f64(x).to_bits(), pow_f64(x, 2.0).to_bits(), "{x:e}");
+            differ += (pow_f64(x, 2.0) != x * x) as usize;
+            let u = x as f32;
+            assert_eq!(square_f32(u).to_bits(), pow_f32(u, 2.0).to_bits(), "{u:e}");
+        }
+        assert!(
+            differ > 50,
+            "the sweep should include arguments where pow(x, 2) != x * x ({differ})"
+        );
+        for x in [
+            0.0,
+            -0.0,
+            1e-200,
+            1e200,
+            f64::MIN_POSITIVE,
+            5e-324,
+            f64::INFINITY,
+            f64::NAN,
+        ] {
+            assert_eq!(square_f64(x).to_bits(), pow_f64(x, 2.0).to_bits(), "{x:e}");
+            let u = x as f32;
+            assert_eq!(square_f32(u).to_bits(), pow_f32(u, 2.0).to_bits(), "{u:e}");
         }
     }
 

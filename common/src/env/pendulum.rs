@@ -6,7 +6,7 @@
 
 use std::f64::consts::PI;
 
-use super::numpy_math::{pow_f32, pow_f64, remainder};
+use super::numpy_math::{remainder, square_f32, square_f64};
 use super::numpy_rng::NumpyRng;
 use super::{Action, Env, Space, Step};
 
@@ -63,9 +63,9 @@ impl Pendulum {
         // np.clip(u, -2.0, 2.0) on a float32 array; NaN passes through as in NumPy.
         let u = u.clamp(-MAX_TORQUE, MAX_TORQUE);
         // Python floats meeting a float32 scalar are cast to float32 first (NEP 50).
-        let costs = pow_f64(angle_normalize(th), 2.0)
-            + 0.1 * pow_f64(thdot, 2.0)
-            + (0.001f64 as f32 * pow_f32(u, 2.0)) as f64;
+        let costs = square_f64(angle_normalize(th))
+            + 0.1 * square_f64(thdot)
+            + (0.001f64 as f32 * square_f32(u)) as f64;
         let newthdot =
             thdot + (3.0 * G / (2.0 * L) * th.sin() + ((3.0 / (M * (L * L))) as f32 * u) as f64) * DT;
         let newthdot = newthdot.clamp(-MAX_SPEED, MAX_SPEED);
