@@ -1,4 +1,5 @@
-//! Raw env speed: steps per second on one core, single env and VecEnv with 8 and 64 envs.
+//! Raw env speed: steps per second on one core, single env (`make(id)`, a `Box<dyn Env>`) and
+//! VecEnv with 8 and 64 envs.
 //!
 //! `cargo bench -p hive-common --bench envs` prints the table; add `-- --gym` to also time
 //! Gymnasium's own envs in the same run (`python3 common/benches/gym_speed.py`, needs
@@ -107,28 +108,31 @@ fn gym_speeds() -> Option<serde_json::Value> {
 fn main() {
     let with_gym = std::env::args().any(|a| a == "--gym");
     let gym = if with_gym { gym_speeds() } else { None };
+    // EnvPool's CartPole numbers from issue 2 (same kind of machine); the target is 10x them for
+    // every env.
+    let (envpool8, envpool64) = (155e3, 480e3);
     println!(
-        "| env | single (Box<dyn Env>) | VecEnv 8 | VecEnv 64 | VecEnv 64, dyn envs | Gymnasium single | single / Gymnasium |"
+        "| env | single | VecEnv 8 | VecEnv 64 | VecEnv 8 / EnvPool 8 | VecEnv 64 / EnvPool 64 | Gymnasium single | single / Gymnasium |"
     );
-    println!("|---|---:|---:|---:|---:|---:|---:|");
-    let fmt = |x: f64| format!("{:.2}M", x / 1e6);
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    let m = |x: f64| format!("{:.2}M", x / 1e6);
     for id in ENV_IDS {
         let s = single(id);
         let v8 = vectorised(VecEnv::new(id, 8, 0).unwrap());
         let v64 = vectorised(VecEnv::new(id, 64, 0).unwrap());
-        let d64 = vectorised(VecEnv::from_envs((0..64).map(|_| make(id).unwrap()).collect(), 0));
         let g = gym.as_ref().and_then(|g| g[*id].as_f64());
         let (gs, ratio) = match g {
             Some(g) => (format!("{:.0}k", g / 1e3), format!("{:.0}x", s / g)),
             None => ("-".into(), "-".into()),
         };
         println!(
-            "| {id} | {} | {} | {} | {} | {gs} | {ratio} |",
-            fmt(s),
-            fmt(v8),
-            fmt(v64),
-            fmt(d64)
+            "| {id} | {} | {} | {} | {:.0}x | {:.0}x | {gs} | {ratio} |",
+            m(s),
+            m(v8),
+            m(v64),
+            v8 / envpool8,
+            v64 / envpool64
         );
     }
-    println!("(env steps per second on one core, best of 3; M = million)");
+    println!("(env steps per second on one core, best of 3; M = million; EnvPool = its CartPole figures)");
 }

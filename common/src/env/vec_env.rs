@@ -9,41 +9,17 @@
 //! - Per-env return and length are accumulated (like `RecordEpisodeStatistics`) and reported in
 //!   [`VecEnv::finished_episodes`] for the episodes that ended in the last step.
 //!
-//! All buffers are flat and allocated once; a step does not allocate. Known ids run on their concrete
-//! types (static dispatch, measured about 1.3-2x faster than `Box<dyn Env>` for CartPole); any other
-//! env can be wrapped with [`VecEnv::from_envs`].
+//! All buffers are flat and allocated once; a step does not allocate. The envs are `Box<dyn Env>`:
+//! an earlier version dispatched on the concrete env types and measured no faster (the bench
+//! `cargo bench -p hive-common --bench envs` showed the two within noise for all four envs).
 
-use super::{
-    Acrobot, Action, ActionError, CartPole, Env, MountainCarContinuous, Pendulum, Space, UnknownEnv,
-};
+use super::{Action, ActionError, Env, Space, UnknownEnv, make};
 
 /// Return and length of one finished episode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EpisodeStats {
     pub ret: f64,
     pub len: usize,
-}
-
-/// The envs, by concrete type where we know it.
-enum Envs {
-    CartPole(Vec<CartPole>),
-    Acrobot(Vec<Acrobot>),
-    Pendulum(Vec<Pendulum>),
-    MountainCarContinuous(Vec<MountainCarContinuous>),
-    Dyn(Vec<Box<dyn Env>>),
-}
-
-/// Run `$body` with `$v` bound to the concrete `Vec` of envs.
-macro_rules! with_envs {
-    ($envs:expr, $v:ident => $body:expr) => {
-        match $envs {
-            Envs::CartPole($v) => $body,
-            Envs::Acrobot($v) => $body,
-            Envs::Pendulum($v) => $body,
-            Envs::MountainCarContinuous($v) => $body,
-            Envs::Dyn($v) => $body,
-        }
-    };
 }
 
 /// A step request that does not fit the vector.
@@ -86,10 +62,9 @@ struct Buffers {
 }
 
 impl Buffers {
-    /// Step every env with `action(i)`, auto-resetting finished ones. Generic so that each env type
-    /// gets its own inlined loop.
+    /// Step every env with `action(i)`, auto-resetting finished ones.
     #[inline(always)]
-    fn step_all<'a, E: Env>(&mut self, envs: &mut [E], action: impl Fn(usize) -> Action<'a>) {
+    fn step_all<'a>(&mut self, envs: &mut [Box<dyn Env>], action: impl Fn(usize) -> Action<'a>) {
         let d = self.obs_dim;
         self.finished.clear();
         for (i, env) in envs.iter_mut().enumerate() {
@@ -116,9 +91,30 @@ impl Buffers {
     }
 }
 
+/// What a vector of envs of one id shares.
+struct Meta {
+    id: &'static str,
+    observation_space: Space,
+    action_space: Space,
+    max_episode_steps: Option<usize>,
+    reward_threshold: Option<f64>,
+}
+
+impl Meta {
+    fn of(e: &dyn Env) -> Meta {
+        Meta {
+            id: e.id(),
+            observation_space: e.observation_space(),
+            action_space: e.action_space(),
+            max_episode_steps: e.max_episode_steps(),
+            reward_threshold: e.reward_threshold(),
+        }
+    }
+}
+
 /// K envs of one id stepped together. See the module documentation for the auto-reset semantics.
 pub struct VecEnv {
-    envs: Envs,
+    envs: Vec<Box<dyn Env>>,
     id: &'static str,
     observation_space: Space,
     action_space: Space,
@@ -130,31 +126,27 @@ pub struct VecEnv {
 impl VecEnv {
     /// `k` envs of `id`; env `i` is reset with seed `seed + i` (wrapping).
     pub fn new(id: &str, k: usize, seed: u64) -> Result<VecEnv, UnknownEnv> {
-        let envs = match id {
-            CartPole::ID => Envs::CartPole((0..k).map(|_| CartPole::new()).collect()),
-            Acrobot::ID => Envs::Acrobot((0..k).map(|_| Acrobot::new()).collect()),
-            Pendulum::ID => Envs::Pendulum((0..k).map(|_| Pendulum::new()).collect()),
-            MountainCarContinuous::ID => {
-                Envs::MountainCarContinuous((0..k).map(|_| MountainCarContinuous::new()).collect())
-            }
-            _ => return Err(UnknownEnv { id: id.to_string() }),
-        };
-        Ok(Self::build(envs, seed))
+        let meta = Meta::of(make(id)?.as_ref());
+        let envs = (0..k).map(|_| make(id)).collect::<Result<Vec<_>, _>>()?;
+        Ok(Self::assemble(meta, envs, seed))
     }
 
-    /// Any envs (of one id and one space; the first one's are used), behind dynamic dispatch.
-    /// Panics if `envs` is empty.
+    /// Any envs (of one id and one space; the first one's are used). Panics if `envs` is empty.
     pub fn from_envs(envs: Vec<Box<dyn Env>>, seed: u64) -> VecEnv {
         assert!(!envs.is_empty(), "VecEnv::from_envs needs at least one env");
-        Self::build(Envs::Dyn(envs), seed)
+        let meta = Meta::of(envs[0].as_ref());
+        Self::assemble(meta, envs, seed)
     }
 
-    fn build(envs: Envs, seed: u64) -> VecEnv {
-        let (k, id, observation_space, action_space, max_episode_steps, reward_threshold) = with_envs!(&envs, v => {
-            let e = &v[0];
-            (v.len(), e.id(), e.observation_space(), e.action_space(), e.max_episode_steps(),
-             e.reward_threshold())
-        });
+    fn assemble(meta: Meta, envs: Vec<Box<dyn Env>>, seed: u64) -> VecEnv {
+        let Meta {
+            id,
+            observation_space,
+            action_space,
+            max_episode_steps,
+            reward_threshold,
+        } = meta;
+        let k = envs.len();
         let d = observation_space.flat_len();
         let buf = Buffers {
             obs_dim: d,
@@ -185,11 +177,9 @@ impl VecEnv {
     pub fn reset(&mut self, seed: u64) {
         let b = &mut self.buf;
         let d = b.obs_dim;
-        with_envs!(&mut self.envs, v => {
-            for (i, env) in v.iter_mut().enumerate() {
-                env.reset(Some(seed.wrapping_add(i as u64)), &mut b.obs[i * d..(i + 1) * d]);
-            }
-        });
+        for (i, env) in self.envs.iter_mut().enumerate() {
+            env.reset(Some(seed.wrapping_add(i as u64)), &mut b.obs[i * d..(i + 1) * d]);
+        }
         b.rewards.fill(0.0);
         b.terminated.fill(false);
         b.truncated.fill(false);
@@ -220,7 +210,7 @@ impl VecEnv {
             return Err(VecStepError::Action { env, error });
         }
         let b = &mut self.buf;
-        with_envs!(&mut self.envs, v => b.step_all(v, |i| Action::Discrete(actions[i])));
+        b.step_all(&mut self.envs, |i| Action::Discrete(actions[i]));
         Ok(())
     }
 
@@ -245,7 +235,9 @@ impl VecEnv {
             });
         }
         let b = &mut self.buf;
-        with_envs!(&mut self.envs, v => b.step_all(v, |i| Action::Continuous(&actions[i * a..(i + 1) * a])));
+        b.step_all(&mut self.envs, |i| {
+            Action::Continuous(&actions[i * a..(i + 1) * a])
+        });
         Ok(())
     }
 
@@ -264,7 +256,7 @@ impl VecEnv {
                 .map_err(|error| VecStepError::Action { env, error })?;
         }
         let b = &mut self.buf;
-        with_envs!(&mut self.envs, v => b.step_all(v, |i| actions[i]));
+        b.step_all(&mut self.envs, |i| actions[i]);
         Ok(())
     }
 
@@ -273,7 +265,7 @@ impl VecEnv {
     }
 
     pub fn num_envs(&self) -> usize {
-        self.buf.rewards.len()
+        self.envs.len()
     }
 
     /// Flattened observation length of one env.
@@ -334,7 +326,6 @@ impl VecEnv {
 
 #[cfg(test)]
 mod tests {
-    use super::super::make;
     use super::*;
 
     #[test]
@@ -414,7 +405,7 @@ mod tests {
     }
 
     #[test]
-    fn dyn_envs_step_like_concrete_ones() {
+    fn from_envs_steps_like_new() {
         let mut a = VecEnv::new("MountainCarContinuous-v0", 2, 3).unwrap();
         let mut b = VecEnv::from_envs(
             vec![
