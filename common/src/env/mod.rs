@@ -4,6 +4,14 @@
 //! into a caller-owned `f32` slice so that a vector of envs (and later an actor writing straight into
 //! shared memory) never allocates per step. [`VecEnv`] steps K envs together with auto-reset and keeps
 //! the true final observation of every finished episode, so PPO can bootstrap truncated episodes.
+//!
+//! The classic-control envs ([`CartPole`], [`Acrobot`], [`Pendulum`], [`MountainCarContinuous`]) are
+//! transcriptions of Gymnasium 1.x that match it bit for bit (including its `TimeLimit`), checked
+//! against recorded fixtures in `tests/tests/gymnasium_exact.rs`. What that takes lives in two
+//! modules: [`numpy_rng`] (NumPy's `SeedSequence` + `PCG64` + `uniform`, as `reset(seed)` uses them)
+//! and [`numpy_math`] (the NumPy 2 scalar operations whose results differ from the obvious Rust).
+//! A `step` with an action outside the action space panics, as Gymnasium asserts; untrusted actions
+//! go through [`Space::check_action`] (the [`VecEnv`] step methods and `hive env trace` do that).
 
 mod acrobot;
 mod cartpole;
@@ -50,38 +58,14 @@ pub trait Env: Send {
     /// Gymnasium's `max_episode_steps` for this id (the `TimeLimit` wrapper's truncation), if any.
     fn max_episode_steps(&self) -> Option<usize>;
     /// `Some(seed)` re-seeds the env's generator exactly as Gymnasium's `reset(seed=...)` does;
-    /// `None` continues with the current generator.
+    /// `None` continues with the current generator, or, on an env never seeded, starts one from OS
+    /// entropy (as Gymnasium does), so that episode is not reproducible.
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]);
     /// Apply `action`; `truncated` includes the time limit.
     fn step(&mut self, action: Action<'_>, obs: &mut [f32]) -> Step;
     /// The reward at which Gymnasium / rl-zoo consider the env solved (CartPole 475), if it has one.
     fn reward_threshold(&self) -> Option<f64> {
         None
-    }
-}
-
-/// A boxed env is an env (so [`VecEnv::from_envs`] and generic code take `Box<dyn Env>`).
-impl<E: Env + ?Sized> Env for Box<E> {
-    fn id(&self) -> &'static str {
-        (**self).id()
-    }
-    fn observation_space(&self) -> Space {
-        (**self).observation_space()
-    }
-    fn action_space(&self) -> Space {
-        (**self).action_space()
-    }
-    fn max_episode_steps(&self) -> Option<usize> {
-        (**self).max_episode_steps()
-    }
-    fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {
-        (**self).reset(seed, obs)
-    }
-    fn step(&mut self, action: Action<'_>, obs: &mut [f32]) -> Step {
-        (**self).step(action, obs)
-    }
-    fn reward_threshold(&self) -> Option<f64> {
-        (**self).reward_threshold()
     }
 }
 
