@@ -5,7 +5,8 @@
 //! Gymnasium's own envs in the same run (`python3 common/benches/gym_speed.py`, needs
 //! `pip install gymnasium`) and print the ratio. Actions are pre-generated random ones; finished
 //! episodes are reset (VecEnv: its auto-reset; single env: `reset(None)` on done), so resets count.
-//! Each row is the best of 3 runs of about 0.3 s.
+//! Each cell is the best of 5 runs of about 0.2 s (the best run is the one least disturbed on a shared
+//! machine).
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -33,20 +34,20 @@ fn random_actions(space: &Space, n: usize, seed: u64) -> (Vec<usize>, Vec<f32>) 
     }
 }
 
-/// Best steps/s over 3 runs of `run(steps)` of about 0.3 s.
+/// Best steps/s over 5 runs of `run(steps)` of about 0.2 s.
 fn measure(mut run: impl FnMut(usize)) -> f64 {
-    // Calibrate the number of steps for ~0.3 s.
+    // Calibrate the number of steps for ~0.2 s.
     let mut steps = 10_000;
     loop {
         let t = Instant::now();
         run(steps);
         if t.elapsed() > Duration::from_millis(50) {
-            steps = (steps as f64 * 0.3 / t.elapsed().as_secs_f64()) as usize;
+            steps = (steps as f64 * 0.2 / t.elapsed().as_secs_f64()) as usize;
             break;
         }
         steps *= 4;
     }
-    (0..3)
+    (0..5)
         .map(|_| {
             let t = Instant::now();
             run(steps);
@@ -134,5 +135,5 @@ fn main() {
             v64 / envpool64
         );
     }
-    println!("(env steps per second on one core, best of 3; M = million; EnvPool = its CartPole figures)");
+    println!("(env steps per second on one core, best of 5; M = million; EnvPool = its CartPole figures)");
 }

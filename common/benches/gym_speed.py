@@ -2,7 +2,7 @@
 """Gymnasium's own single-env speed (steps/s) for the envs Hive reimplements; prints one JSON object.
 
 Run by `cargo bench -p hive-common --bench envs -- --gym`. Same protocol as the Rust bench:
-`gym.make(id)` (with its wrappers), pre-generated random actions, reset on episode end, best of 3.
+`gym.make(id)` (with its wrappers), pre-generated random actions, reset on episode end, best of 5.
 """
 import json
 import time
@@ -23,7 +23,7 @@ def speed(env_id):
         actions = [np.array(a, dtype=np.float32) for a in rng.uniform(lo, hi, (N, 1))]
     env.reset(seed=0)
     best = 0.0
-    for _ in range(3):
+    for _ in range(5):
         t = time.perf_counter()
         for a in actions:
             _, _, term, trunc, _ = env.step(a)
