@@ -159,8 +159,8 @@ mod tests {
 
     #[test]
     fn float32_trig_matches_numpy_samples() {
-        // (x, np.cos(x), np.sin(x)) as float32 bits, printed by NumPy 2.4.6 on an AVX-512 CPU; chosen
-        // where NumPy's kernel differs from the correctly rounded value.
+        // (x, np.cos(x), np.sin(x)) as float32 bits, printed by NumPy 2.4.6 on an AVX-512 CPU; the first
+        // ones chosen where NumPy's kernel differs from the correctly rounded value.
         let cases: &[(u32, u32, u32)] = &[
             (0x3da80b7f, 0x3f7f2382, 0x3da7db3d),
             (0xbd947bd3, 0x3f7f53d4, 0xbd945a88),
@@ -178,6 +178,23 @@ mod tests {
             (0x46b42589, 0x3f5dd7d6, 0xbeff8325),
             (0xc76951fe, 0xbee427a7, 0xbf652d72),
             (0x3b48e00d, 0x3f7fffb1, 0x3b48dff8),
+            // Signed zeros, tiny and subnormal inputs, multiples of pi/2, the Cody-Waite limits
+            // (71476.0625 for cos, 117435.992 for sin) and beyond them, where NumPy calls the C library.
+            (0x00000000, 0x3f800000, 0x00000000),
+            (0x80000000, 0x3f800000, 0x80000000),
+            (0x0da24260, 0x3f800000, 0x0da24260),
+            (0x806ce3ee, 0x3f800000, 0x806ce3ee),
+            (0x3fc90fdb, 0xb33bbd2e, 0x3f800000),
+            (0x40490fdb, 0xbf800000, 0xb3bbbd2e),
+            (0xc0490fdb, 0xbf800000, 0x33bbbd2e),
+            (0x42c80000, 0x3f5cc0ee, 0xbf01a12e),
+            (0x478b9a08, 0x3def8fc6, 0xbf7e3e19),
+            (0x478b9a09, 0x3dff71be, 0xbf7e0039),
+            (0x47e55dff, 0xbf7e3e64, 0xbdef7be3),
+            (0x47e55e00, 0xbf7e0089, 0xbdff5de0),
+            (0x48927c00, 0xbf7e874f, 0x3ddb4430),
+            (0x501502f9, 0x3f5f84c5, 0xbef99a64),
+            (0xd01502f9, 0x3f5f84c5, 0x3ef99a64),
             (0xbd2f78b5, 0x3f7fc3df, 0xbd2f6af8),
         ];
         for &(x, c, s) in cases {
