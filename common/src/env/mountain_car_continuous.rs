@@ -49,18 +49,18 @@ impl MountainCarContinuous {
         }
     }
 
-    /// `force * power - 0.0025 * math.cos(3 * position)`, returned as an `f64` together with whether
-    /// NumPy typed it as a `float32` (the force was the float32 action).
+    /// `force * power - 0.0025 * math.cos(3 * position)` as NumPy computes it: in `float32` (returned
+    /// widened) when the force is the float32 action, in `float64` when the clip replaced it.
     #[inline(always)]
-    fn acceleration(a: f32, cos3p: f64) -> (f64, bool) {
+    fn acceleration(a: f32, cos3p: f64) -> f64 {
         let c = 0.0025 * cos3p;
         #[allow(clippy::manual_range_contains)] // NaN takes the float32 branch, as in Python
         if MIN_ACTION > a || MAX_ACTION < a {
             // The clip returned the Python float; all of it is float64.
             let force = if MIN_ACTION > a { MIN_ACTION } else { MAX_ACTION } as f64;
-            (force * POWER - c, false)
+            force * POWER - c
         } else {
-            ((a * POWER as f32 - c as f32) as f64, true)
+            (a * POWER as f32 - c as f32) as f64
         }
     }
 
@@ -69,7 +69,7 @@ impl MountainCarContinuous {
     pub fn step_force(&mut self, a: f32, obs: &mut [f32]) -> Step {
         let (position, velocity, terminated) = if self.state_is_f64 {
             let [mut position, mut velocity] = self.state;
-            velocity += Self::acceleration(a, (3.0 * position).cos()).0;
+            velocity += Self::acceleration(a, (3.0 * position).cos());
             velocity = velocity.clamp(-MAX_SPEED, MAX_SPEED);
             position += velocity;
             position = position.clamp(MIN_POSITION, MAX_POSITION);
@@ -82,7 +82,7 @@ impl MountainCarContinuous {
             let (mut position, mut velocity) = (self.state[0] as f32, self.state[1] as f32);
             let cos3p = ((3.0 * position) as f64).cos();
             // float32 + (float32 or Python float cast to float32).
-            velocity += Self::acceleration(a, cos3p).0 as f32;
+            velocity += Self::acceleration(a, cos3p) as f32;
             let (max_speed, min_pos, max_pos) = (MAX_SPEED as f32, MIN_POSITION as f32, MAX_POSITION as f32);
             velocity = velocity.clamp(-max_speed, max_speed);
             position += velocity;
