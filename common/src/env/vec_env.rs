@@ -1,6 +1,7 @@
 //! K environments of one id stepped together, with auto-reset in the same step.
 //!
-//! Semantics (SB3 / CleanRL style, Gymnasium's `AutoresetMode.SAME_STEP`):
+//! Semantics (SB3 / CleanRL style, Gymnasium's `AutoresetMode.SAME_STEP`, which
+//! `tests/tests/gymnasium_exact.rs` checks bit for bit against Gymnasium's `SyncVectorEnv`):
 //! - [`VecEnv::new`] resets env `i` with seed `seed + i`; later auto-resets pass no seed, so each env
 //!   keeps drawing from its own generator (as Gymnasium's vector envs do).
 //! - After a step, [`VecEnv::obs`] holds, for an env whose episode just ended (terminated *or*
