@@ -1,4 +1,5 @@
 //! The `hive` command's library: every sub-command is a function here; `main.rs` only parses arguments.
+<<<<<<< HEAD
 //!
 //! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
 //! - [`config_cmd`]: `hive config show|keys`.
@@ -11,3 +12,7 @@ pub mod plot;
 pub mod progress;
 pub mod run_dir;
 pub mod train;
+=======
+
+pub mod env_cmd;
+>>>>>>> env

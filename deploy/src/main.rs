@@ -36,6 +36,9 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Environments: list them, or trace one step by step (diffable against Gymnasium).
+    #[command(subcommand)]
+    Env(hive_deploy::env_cmd::EnvCommand),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
     /// Inspect configs: `hive config keys`, `hive config show configs/cartpole-dqn.toml`.
@@ -83,6 +86,7 @@ fn main() -> ExitCode {
             quiet,
         })
         .map(|_| ()),
+        Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(|e| e.to_string()),
         Command::Plot(args) => hive_deploy::plot::plot(&args).map(|report| println!("{report}")).map_err(|e| e.to_string()),
         Command::Config {
             what: ConfigCommand::Keys,
