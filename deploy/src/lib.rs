@@ -1,18 +1,15 @@
 //! The `hive` command's library: every sub-command is a function here; `main.rs` only parses arguments.
-<<<<<<< HEAD
 //!
 //! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
 //! - [`config_cmd`]: `hive config show|keys`.
+//! - [`env_cmd`]: `hive env list|trace`.
 //! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
 //! - [`progress`]: progress bars on a terminal, plain periodic lines elsewhere.
 //! - [`run_dir`]: where a run's files go.
 
 pub mod config_cmd;
+pub mod env_cmd;
 pub mod plot;
 pub mod progress;
 pub mod run_dir;
 pub mod train;
-=======
-
-pub mod env_cmd;
->>>>>>> env
