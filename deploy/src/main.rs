@@ -87,7 +87,9 @@ fn main() -> ExitCode {
         })
         .map(|_| ()),
         Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(|e| e.to_string()),
-        Command::Plot(args) => hive_deploy::plot::plot(&args).map(|report| println!("{report}")).map_err(|e| e.to_string()),
+        Command::Plot(args) => hive_deploy::plot::plot(&args)
+            .map(|report| println!("{report}"))
+            .map_err(|e| e.to_string()),
         Command::Config {
             what: ConfigCommand::Keys,
         } => {

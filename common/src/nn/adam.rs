@@ -2,6 +2,9 @@
 
 use super::NnError;
 
+/// Adam moments below this are set to zero (see [`Adam::step`]).
+const FLUSH_BELOW: f32 = 1e-30;
+
 /// Adam with its two moment vectors over a flat parameter vector. The learning rate is given to every
 /// [`step`](Self::step), so any schedule (linear annealing, KL-adaptive) is the caller's loop.
 #[derive(Clone, Debug)]
@@ -47,8 +50,13 @@ impl Adam {
         let step = (lr as f64 / bc1) as f32;
         let inv_sqrt_bc2 = (1.0 / bc2.sqrt()) as f32;
         for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
+            // A moment whose gradient stays 0 (a dead ReLU unit) decays into subnormal floats within a
+            // few hundred steps, and subnormal arithmetic is ~100x slower on x86: it made Adam 55% of a
+            // DQN run. Flush such moments to zero; nothing below 1e-30 matters next to eps.
+            let m_new = b1 * *m + (1.0 - b1) * g;
+            let v_new = b2 * *v + (1.0 - b2) * g * g;
+            *m = if m_new.abs() < FLUSH_BELOW { 0.0 } else { m_new };
+            *v = if v_new < FLUSH_BELOW { 0.0 } else { v_new };
             *p -= step * *m / (v.sqrt() * inv_sqrt_bc2 + eps);
         }
         Ok(())
