@@ -34,12 +34,20 @@ impl KeyDoc {
     /// A human line for what the key allows, e.g. `a float in (0, 1]`.
     pub fn allowed(&self) -> String {
         match self.check {
-            Check::Any => format!("a {}", self.kind),
-            Check::Range(lo, hi) => format!("a {} in [{}, {}]", self.kind, fmt_num(lo), fmt_num(hi)),
-            Check::AboveRange(lo, hi) => format!("a {} in ({}, {}]", self.kind, fmt_num(lo), fmt_num(hi)),
+            Check::Any => article(self.kind),
+            Check::Range(lo, hi) => format!("{} in [{}, {}]", article(self.kind), fmt_num(lo), fmt_num(hi)),
+            Check::AboveRange(lo, hi) => {
+                format!("{} in ({}, {}]", article(self.kind), fmt_num(lo), fmt_num(hi))
+            }
             Check::OneOf(options) => format!("one of {}", options.join(", ")),
         }
     }
+}
+
+/// "a float", "an integer".
+fn article(kind: &str) -> String {
+    let an = kind.starts_with(['a', 'e', 'i', 'o', 'u']);
+    format!("{} {kind}", if an { "an" } else { "a" })
 }
 
 fn fmt_num(x: f64) -> String {
@@ -238,7 +246,7 @@ pub fn take<T: ConfigType>(flat: &Flat, key: &str, default: T, check: Check) -> 
     let value = T::from_toml(raw).ok_or_else(|| ConfigError::WrongType {
         key: key.to_string(),
         value: raw.to_string(),
-        expected: format!("a {}", T::KIND),
+        expected: article(T::KIND),
     })?;
     let out_of_range = || ConfigError::OutOfRange {
         key: key.to_string(),

@@ -1,0 +1,145 @@
+//! The real `hive train` and `hive config` binaries: the run directory, the summary line, config errors.
+
+use std::process::Command;
+
+fn hive(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_hive"))
+        .args(args)
+        .output()
+        .expect("run hive")
+}
+
+fn configs(file: &str) -> String {
+    format!("{}/../configs/{file}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn tmp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("hive-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn train_writes_a_run_directory_and_one_json_summary() {
+    let dir = tmp_dir("train");
+    let out = hive(&[
+        "train",
+        &configs("cartpole-ppo.toml"),
+        "--steps",
+        "2048",
+        "--seed",
+        "3",
+        "--run-dir",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 1, "stdout is exactly the summary line: {stdout}");
+    let s: serde_json::Value = serde_json::from_str(lines[0]).unwrap();
+    for key in [
+        "env_steps",
+        "wall_s",
+        "steps_per_s",
+        "eval_return_mean",
+        "eval_return_std",
+        "eval_episodes",
+    ] {
+        assert!(s[key].is_number(), "{key} in {s}");
+    }
+    assert!(s.get("first_step_mean100_at").is_some(), "{s}");
+    assert_eq!(s["env_steps"], 2048);
+    assert_eq!(s["seed"], 3);
+    assert_eq!(s["eval_episodes"], 10);
+    for f in ["config.toml", "metrics.csv", "summary.json"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let events = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).any(|e| {
+        e.file_name()
+            .to_string_lossy()
+            .starts_with("events.out.tfevents.")
+    });
+    assert!(events, "no TensorBoard event file");
+    // The resolved config holds every key, with the --seed override applied.
+    let resolved = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(
+        resolved.contains("seed = 3") && resolved.contains("[dqn]"),
+        "{resolved}"
+    );
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + 8,
+        "a header and one row per update (2048 / 256)"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn config_errors_name_the_key_and_what_is_allowed() {
+    let out = hive(&[
+        "train",
+        &configs("cartpole-ppo.toml"),
+        "--set",
+        "ppo.learnig_rate=0.1",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unknown config key `ppo.learnig_rate`"), "{err}");
+    assert!(err.contains("did you mean `ppo.learning_rate`"), "{err}");
+
+    let out = hive(&["train", "--set", "ppo.gamma=2"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("`ppo.gamma` = 2 is out of range: expected a float in [0, 1]"),
+        "{err}"
+    );
+
+    let out = hive(&["train", "--set", "num_envs=many"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("`num_envs` = \"many\": expected an integer"),
+        "{err}"
+    );
+
+    let out = hive(&["train", "--set", "env=CartPole-v9", "--steps", "100"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("unknown environment `CartPole-v9`") && err.contains("CartPole-v1"),
+        "{err}"
+    );
+
+    let out = hive(&["train", "/nonexistent/x.toml"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read config `/nonexistent/x.toml`"));
+}
+
+#[test]
+fn config_keys_and_show_print_every_key() {
+    let out = hive(&["config", "keys"]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    for key in [
+        "ppo.clip_coef",
+        "ppo.kl_adaptive_lr",
+        "dqn.target_update_interval",
+        "total_steps",
+    ] {
+        assert!(text.contains(key), "{key} missing from `hive config keys`");
+    }
+    let out = hive(&[
+        "config",
+        "show",
+        &configs("cartpole-dqn.toml"),
+        "--set",
+        "dqn.gamma=0.5",
+    ]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.contains("algo = \"dqn\"") && text.contains("gamma = 0.5"),
+        "{text}"
+    );
+}
