@@ -9,3 +9,4 @@
 
 pub mod env;
 pub mod nn;
+pub mod shm;

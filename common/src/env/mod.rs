@@ -64,7 +64,12 @@ pub struct UnknownEnv {
 
 impl std::fmt::Display for UnknownEnv {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "unknown environment `{}`; known: {}", self.id, ENV_IDS.join(", "))
+        write!(
+            f,
+            "unknown environment `{}`; known: {}",
+            self.id,
+            ENV_IDS.join(", ")
+        )
     }
 }
 

@@ -6,7 +6,11 @@ pub enum Space {
     /// `Discrete(n)`: actions `0..n`.
     Discrete(usize),
     /// `Box(low, high, shape)`, float32, flattened row-major.
-    Box { low: Vec<f32>, high: Vec<f32>, shape: Vec<usize> },
+    Box {
+        low: Vec<f32>,
+        high: Vec<f32>,
+        shape: Vec<usize>,
+    },
     /// `MultiDiscrete(nvec)`.
     MultiDiscrete(Vec<usize>),
 }

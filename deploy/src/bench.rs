@@ -1,0 +1,332 @@
+//! `hive bench`: actors step envs with a fixed random policy and stream rollouts through shared memory
+//! to a learner that consumes them; reports throughput, latency, losses and RSS. `--baseline` first
+//! runs the same actors as threads in one process without IPC, so the transport efficiency is measured
+//! in the same invocation.
+
+use crate::supervisor::{Plan, RestartPolicy, StopReason, SupervisorReport, supervise};
+use hive_actor::random_policy::RandomPolicyActor;
+use hive_common::shm::resources::check_shm_space;
+use hive_common::shm::{OwnedRollout, Qos, RunId};
+use serde_json::{Value, json};
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// Actor processes.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub actors: u32,
+    /// Environments stepped by each actor.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub envs_per_actor: u32,
+    /// Environment id.
+    #[arg(long, default_value = "CartPole-v1")]
+    pub env: String,
+    /// Seconds to stream (after every actor connected).
+    #[arg(long, default_value_t = 5.0)]
+    pub duration: f64,
+    /// Steps per env in one rollout batch.
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(1..))]
+    pub steps_per_batch: u32,
+    /// Batches in flight per actor.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub credits: u32,
+    /// Length of the weights vector the learner publishes (f32).
+    #[arg(long, default_value_t = 4610)]
+    pub weights_params: u32,
+    /// Also run the in-process baseline (same actors as threads, no IPC) and report the efficiency.
+    #[arg(long)]
+    pub baseline: bool,
+    /// Print one JSON line instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Heartbeat deadline, ms: an actor silent for longer is killed and restarted.
+    #[arg(long, default_value_t = 2000)]
+    pub heartbeat_timeout_ms: u64,
+    /// Restarts allowed per actor.
+    #[arg(long, default_value_t = 5)]
+    pub max_restarts: u32,
+    /// Seconds after start of the middle RSS sample (default: half the duration, at most 10 s).
+    #[arg(long)]
+    pub rss_mark_s: Option<f64>,
+    /// Fault injection (tests): actor N's first incarnation hangs after --hang-after-ms.
+    #[arg(long, hide = true)]
+    pub hang_actor: Option<u32>,
+    #[arg(long, hide = true, default_value_t = 1000)]
+    pub hang_after_ms: u64,
+}
+
+/// The in-process baseline: `actors` threads, each the same random-policy actor writing the same
+/// layout into an ordinary buffer and reading it back like the learner does. Returns env steps/s.
+pub fn baseline(a: &BenchArgs) -> Result<f64, String> {
+    let (k, t) = (a.envs_per_actor as usize, a.steps_per_batch as usize);
+    let warmup = warmup(a);
+    let run_for = Duration::from_secs_f64(a.duration);
+    let results: Vec<Result<(u64, f64), String>> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..a.actors)
+            .map(|i| {
+                s.spawn(move || {
+                    let mut p = RandomPolicyActor::new(&a.env, k, i as u64).map_err(|e| e.to_string())?;
+                    let layout = p.layout(t);
+                    let mut r = OwnedRollout::new(&layout);
+                    let t0 = Instant::now();
+                    let (mut steps, mut acc) = (0u64, 0.0);
+                    let mut t_start = None;
+                    while t0.elapsed() < warmup + run_for {
+                        p.fill(&mut r.writer(&layout), t);
+                        acc += hive_learner::bench::touch(&r.view().map_err(|e| e.to_string())?);
+                        if t0.elapsed() >= warmup {
+                            t_start.get_or_insert_with(Instant::now);
+                            steps += (k * t) as u64;
+                        }
+                    }
+                    std::hint::black_box(acc);
+                    Ok((steps, t_start.map_or(0.0, |s| s.elapsed().as_secs_f64())))
+                })
+            })
+            .collect();
+        hs.into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err("baseline thread panicked".into()))
+            })
+            .collect()
+    });
+    let mut total = 0.0;
+    for r in results {
+        let (steps, secs) = r?;
+        total += steps as f64 / secs.max(1e-9);
+    }
+    Ok(total)
+}
+
+fn warmup(a: &BenchArgs) -> Duration {
+    Duration::from_secs_f64((a.duration / 5.0).min(1.0))
+}
+
+/// Outcome of `hive bench`: the report to print and the exit status.
+pub struct BenchOutcome {
+    pub json: Value,
+    pub exit_code: i32,
+}
+
+fn check(a: &BenchArgs) -> Result<(usize, Qos), String> {
+    if !(a.duration > 0.0 && a.duration.is_finite()) {
+        return Err(format!(
+            "--duration {}: expected a positive number of seconds",
+            a.duration
+        ));
+    }
+    let p =
+        RandomPolicyActor::new(&a.env, a.envs_per_actor as usize, 0).map_err(|e| format!("--env: {e}"))?;
+    let payload = p.layout(a.steps_per_batch as usize).payload_bytes();
+    let qos = Qos {
+        actors: a.actors as usize,
+        credits: a.credits as usize,
+        max_held: 2,
+    };
+    let planned = qos.planned_bytes(payload, a.weights_params as usize);
+    let what = format!(
+        "{} actors × ({} credits + 2 held + 1 loaned) × {:.1} MiB rollouts",
+        a.actors,
+        a.credits,
+        payload as f64 / 1048576.0
+    );
+    check_shm_space(planned, &what).map_err(|e| e.to_string())?;
+    Ok((payload, qos))
+}
+
+pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, String> {
+    hive_common::shm::resources::quiet_iceoryx2_logging();
+    let (payload_bytes, qos) = check(a)?;
+    let baseline_sps = if a.baseline { Some(baseline(a)?) } else { None };
+    let run = RunId::generate();
+    let s = |v: &dyn ToString| v.to_string();
+    let learner_args = vec![
+        "learner".into(),
+        "--run".into(),
+        s(&run),
+        "--actors".into(),
+        s(&a.actors),
+        "--credits".into(),
+        s(&a.credits),
+        "--max-held".into(),
+        s(&qos.max_held),
+        "--weights-params".into(),
+        s(&a.weights_params),
+        "--warmup-ms".into(),
+        s(&warmup(a).as_millis()),
+    ];
+    let (run2, env, envs, steps, credits) = (
+        run.clone(),
+        a.env.clone(),
+        a.envs_per_actor,
+        a.steps_per_batch,
+        a.credits,
+    );
+    let (hang_actor, hang_after) = (a.hang_actor, a.hang_after_ms);
+    let actor_args = Box::new(move |id: u32, incarnation: u64| {
+        let mut v: Vec<String> = vec![
+            "actor".into(),
+            "--run".into(),
+            run2.to_string(),
+            "--id".into(),
+            id.to_string(),
+            "--incarnation".into(),
+            incarnation.to_string(),
+            "--env".into(),
+            env.clone(),
+            "--envs".into(),
+            envs.to_string(),
+            "--steps".into(),
+            steps.to_string(),
+            "--credits".into(),
+            credits.to_string(),
+            "--seed".into(),
+            (id as u64 * 7919 + incarnation).to_string(),
+        ];
+        if hang_actor == Some(id) && incarnation == 0 {
+            v.extend(["--hang-after-ms".into(), hang_after.to_string()]);
+        }
+        v
+    });
+    let plan = Plan {
+        run: run.clone(),
+        learner_args,
+        actor_args,
+        actors: a.actors,
+        restart: RestartPolicy {
+            max_restarts: a.max_restarts,
+            initial_backoff: Duration::from_millis(100),
+            max_backoff: Duration::from_secs(5),
+        },
+        heartbeat_timeout: Duration::from_millis(a.heartbeat_timeout_ms),
+        connect_timeout: Duration::from_secs(10),
+        run_for: Duration::from_secs_f64(a.duration),
+        rss_mark: Duration::from_secs_f64(a.rss_mark_s.unwrap_or((a.duration / 2.0).min(10.0))),
+    };
+    let rep = supervise(plan, stop)?;
+    Ok(report(a, &run, payload_bytes, baseline_sps, &rep))
+}
+
+fn report(
+    a: &BenchArgs,
+    run: &RunId,
+    payload_bytes: usize,
+    baseline_sps: Option<f64>,
+    rep: &SupervisorReport,
+) -> BenchOutcome {
+    let learner: Value = rep
+        .learner_stdout
+        .lines()
+        .last()
+        .and_then(|l| serde_json::from_str(l).ok())
+        .unwrap_or(Value::Null);
+    let f = |k: &str| learner.get(k).and_then(Value::as_f64).unwrap_or(0.0);
+    let window = f("window_s").max(1e-9);
+    let sps = f("env_steps") / window;
+    let lost: u64 = learner.get("actors").and_then(Value::as_array).map_or(0, |v| {
+        v.iter()
+            .filter_map(|x| x.get("lost").and_then(Value::as_u64))
+            .sum()
+    });
+    let sum = |k: fn(&crate::supervisor::ProcReport) -> u64| rep.processes.iter().map(k).sum::<u64>();
+    let processes: Vec<Value> = rep
+        .processes
+        .iter()
+        .map(|p| {
+            json!({"role": p.role, "id": p.id, "incarnation": p.incarnation, "pid": p.pid,
+                   "rss_start_kb": p.rss_start_kb, "rss_mark_kb": p.rss_mark_kb, "rss_end_kb": p.rss_end_kb,
+                   "exit": p.exit})
+        })
+        .collect();
+    let (reason, code) = match &rep.reason {
+        StopReason::Finished => ("finished".to_string(), 0),
+        StopReason::Signal => ("signal".to_string(), crate::signals::exit_code()),
+        StopReason::Fatal(e) => (format!("error: {e}"), 1),
+    };
+    let code = if learner.is_null() && code == 0 && rep.reason == StopReason::Finished {
+        1
+    } else {
+        code
+    };
+    let mut j = json!({
+        "run": run.as_str(), "env": a.env, "actors": a.actors, "envs_per_actor": a.envs_per_actor,
+        "steps_per_batch": a.steps_per_batch, "credits": a.credits, "payload_bytes": payload_bytes,
+        "duration_s": rep.run_s, "window_s": f("window_s"),
+        "env_steps_per_s": sps, "batches_per_s": f("batches") / window, "mb_per_s": f("bytes") / window / 1e6,
+        "latency_p50_us": f("latency_p50_us"), "latency_p99_us": f("latency_p99_us"),
+        "lost_batches": lost, "per_actor": learner.get("actors").cloned().unwrap_or(Value::Null),
+        "foreign": learner.get("foreign").cloned().unwrap_or(Value::Null),
+        "first_error": learner.get("first_error").cloned().unwrap_or(Value::Null),
+        "weights_versions": f("weights_versions"),
+        "rss_start_kb": sum(|p| p.rss_start_kb), "rss_end_kb": sum(|p| p.rss_end_kb), "processes": processes,
+        "restarts": rep.restarts, "hung_killed": rep.hung_killed, "crashed": rep.crashed,
+        "stale_nodes_cleaned": rep.stale_cleanup.dead_nodes_removed, "files_left": rep.files_left,
+        "shutdown_s": rep.shutdown_s, "stop": reason,
+    });
+    if let Some(b) = baseline_sps {
+        j["baseline_env_steps_per_s"] = json!(b);
+        j["efficiency"] = json!(sps / b);
+    }
+    if let StopReason::Fatal(e) = &rep.reason {
+        eprintln!("hive bench: {e}");
+    } else if learner.is_null() {
+        eprintln!("hive bench: the learner printed no report");
+    }
+    BenchOutcome {
+        json: j,
+        exit_code: code,
+    }
+}
+
+/// The human-readable table.
+pub fn print_table(j: &Value) {
+    let g = |k: &str| j.get(k).and_then(Value::as_f64).unwrap_or(0.0);
+    println!(
+        "hive bench: {} actors x {} envs of {}, {} steps/batch ({:.1} KiB), {:.1} s",
+        j["actors"],
+        j["envs_per_actor"],
+        j["env"].as_str().unwrap_or(""),
+        j["steps_per_batch"],
+        g("payload_bytes") / 1024.0,
+        g("duration_s")
+    );
+    println!("  env steps/s        {:>14.0}", g("env_steps_per_s"));
+    if let Some(b) = j.get("baseline_env_steps_per_s").and_then(Value::as_f64) {
+        println!(
+            "  in-process         {:>14.0}   efficiency {:.1}%",
+            b,
+            100.0 * g("efficiency")
+        );
+    }
+    println!("  batches/s          {:>14.0}", g("batches_per_s"));
+    println!("  MB/s through shm   {:>14.1}", g("mb_per_s"));
+    println!(
+        "  latency p50 / p99  {:>8.1} / {:.1} us",
+        g("latency_p50_us"),
+        g("latency_p99_us")
+    );
+    println!(
+        "  lost batches       {:>14}   restarts {}, hung killed {}, crashed {}",
+        j["lost_batches"], j["restarts"], j["hung_killed"], j["crashed"]
+    );
+    if let Some(ps) = j["processes"].as_array() {
+        for p in ps {
+            println!(
+                "  {:<8} {:>2} (pid {:>7}) RSS {:>7} -> {:>7} kB   {}",
+                p["role"].as_str().unwrap_or(""),
+                p["id"],
+                p["pid"],
+                p["rss_start_kb"],
+                p["rss_end_kb"],
+                p["exit"].as_str().unwrap_or("")
+            );
+        }
+    }
+    println!(
+        "  stop: {}, shutdown {:.2} s, files left {}",
+        j["stop"].as_str().unwrap_or(""),
+        g("shutdown_s"),
+        j["files_left"]
+    );
+}
