@@ -13,6 +13,8 @@ pub struct BenchActorConfig {
     pub seed: u64,
     /// Fault injection for the supervisor's tests: stop heartbeating (hang) after this long.
     pub hang_after: Option<Duration>,
+    /// At most one batch per this interval (soak tests at a low, steady cost); `None`: flat out.
+    pub pace: Option<Duration>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -42,6 +44,13 @@ pub fn run(cfg: BenchActorConfig, stop: &dyn Fn() -> bool) -> Result<BenchActorR
         };
         policy.fill(&mut r.writer(), cfg.steps);
         sink.send(r, version).map_err(|e| e.to_string())?;
+        if let Some(pace) = cfg.pace {
+            let next = Instant::now() + pace;
+            while !stop() && Instant::now() < next {
+                sink.beat_if_due().map_err(|e| e.to_string())?;
+                std::thread::sleep((next - Instant::now()).min(Duration::from_millis(20)));
+            }
+        }
     }
     let undelivered = sink.undelivered;
     let goodbye = sink.goodbye(Duration::from_secs(2)).map_err(|e| e.to_string())?;

@@ -13,16 +13,16 @@ use std::time::{Duration, Instant};
 #[derive(clap::Args, Debug, Clone)]
 pub struct BenchArgs {
     /// Actor processes.
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=64))]
+    #[arg(long, default_value_t = 2, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub actors: u32,
     /// Environments stepped by each actor.
-    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    #[arg(long, default_value_t = 8, allow_negative_numbers = true, value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub envs_per_actor: u32,
     /// Environment id.
     #[arg(long, default_value = "CartPole-v1")]
     pub env: String,
     /// Seconds to stream (after every actor connected).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
     pub duration: f64,
     /// Steps per env in one rollout batch.
     #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u32).range(1..))]
@@ -45,6 +45,9 @@ pub struct BenchArgs {
     /// Restarts allowed per actor.
     #[arg(long, default_value_t = 5)]
     pub max_restarts: u32,
+    /// Pace every actor to at most one batch per this many ms (a soak at low, steady cost).
+    #[arg(long)]
+    pub batch_interval_ms: Option<u64>,
     /// Seconds after start of the middle RSS sample (default: half the duration, at most 10 s).
     #[arg(long)]
     pub rss_mark_s: Option<f64>,
@@ -163,7 +166,7 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         a.steps_per_batch,
         a.credits,
     );
-    let (hang_actor, hang_after) = (a.hang_actor, a.hang_after_ms);
+    let (hang_actor, hang_after, pace) = (a.hang_actor, a.hang_after_ms, a.batch_interval_ms);
     let actor_args = Box::new(move |id: u32, incarnation: u64| {
         let mut v: Vec<String> = vec![
             "actor".into(),
@@ -184,6 +187,9 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
             "--seed".into(),
             (id as u64 * 7919 + incarnation).to_string(),
         ];
+        if let Some(p) = pace {
+            v.extend(["--pace-ms".into(), p.to_string()]);
+        }
         if hang_actor == Some(id) && incarnation == 0 {
             v.extend(["--hang-after-ms".into(), hang_after.to_string()]);
         }

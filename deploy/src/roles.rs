@@ -33,6 +33,9 @@ pub struct ActorArgs {
     /// Fault injection (tests): hang after this many ms.
     #[arg(long)]
     pub hang_after_ms: Option<u64>,
+    /// At most one batch per this many ms.
+    #[arg(long)]
+    pub pace_ms: Option<u64>,
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -80,6 +83,7 @@ pub fn actor(a: ActorArgs) -> i32 {
             steps: a.steps,
             seed: a.seed,
             hang_after: a.hang_after_ms.map(Duration::from_millis),
+            pace: a.pace_ms.map(Duration::from_millis),
         };
         let r = hive_actor::bench::run(cfg, &crate::signals::stop_requested)?;
         if !r.goodbye.acked {

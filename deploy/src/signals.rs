@@ -82,5 +82,8 @@ mod tests {
         );
         assert_eq!(exit_code(), 0);
         TERM.store(false, Ordering::SeqCst);
+        drop((l, wp, sub, p, s, n));
+        hive_common::shm::resources::remove_run_files(&run);
+        assert!(hive_common::shm::resources::run_files(&run).is_empty());
     }
 }

@@ -1,1 +1,121 @@
-//! Helpers for the end-to-end tests.
+//! Helpers for the end-to-end tests: find (and build) the real `hive` binary, run it, read its JSON.
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// The `target/<profile>` directory this test executable was built into.
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let deps = exe.parent().expect("deps dir");
+    deps.parent().expect("profile dir").to_path_buf()
+}
+
+/// The `hive` binary, built (or confirmed up to date) once per test process. Cargo sets
+/// `CARGO_BIN_EXE_*` only for the package owning a binary, and `cargo test --workspace` does not
+/// build other packages' binaries, so this builds it with the same cargo, profile and target dir.
+/// `HIVE_BIN` overrides.
+pub fn hive_bin() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        if let Ok(p) = std::env::var("HIVE_BIN") {
+            return PathBuf::from(p);
+        }
+        let dir = profile_dir();
+        let profile = dir
+            .file_name()
+            .and_then(|s| s.to_str())
+            .unwrap_or("debug")
+            .to_string();
+        let target = dir.parent().expect("target dir").to_path_buf();
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut c = Command::new(cargo);
+        c.args([
+            "build",
+            "-q",
+            "-p",
+            "hive-deploy",
+            "--bin",
+            "hive",
+            "--target-dir",
+        ])
+        .arg(&target);
+        if profile == "release" {
+            c.arg("--release");
+        } else if profile != "debug" {
+            c.args(["--profile", &profile]);
+        }
+        c.current_dir(env!("CARGO_MANIFEST_DIR"));
+        let st = c.status().expect("running cargo build for the hive binary");
+        assert!(st.success(), "building the hive binary failed");
+        let bin = dir.join("hive");
+        assert!(bin.exists(), "{} missing after build", bin.display());
+        bin
+    })
+    .clone()
+}
+
+/// The last line of `stdout` that parses as a JSON object.
+pub fn last_json(stdout: &[u8]) -> Option<serde_json::Value> {
+    String::from_utf8_lossy(stdout).lines().rev().find_map(|l| {
+        serde_json::from_str::<serde_json::Value>(l)
+            .ok()
+            .filter(|v| v.is_object())
+    })
+}
+
+/// Pids of the direct children of `pid` (from /proc).
+pub fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = vec![];
+    let Ok(rd) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in rd.flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
+            continue;
+        };
+        // fields after the ")" of the command name: state ppid ...
+        let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r) else {
+            continue;
+        };
+        let mut it = rest.split_whitespace();
+        let (_state, ppid) = (it.next(), it.next().and_then(|s| s.parse::<u32>().ok()));
+        if ppid == Some(pid) {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// The process's command line, space separated.
+pub fn cmdline(pid: u32) -> String {
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))
+        .unwrap_or_default()
+}
+
+/// Whether `pid` still exists and is not a zombie.
+pub fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(s) => !s
+            .rsplit_once(')')
+            .is_some_and(|(_, r)| r.trim_start().starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+/// Files of run `run` in /dev/shm.
+pub fn shm_files(run: &str) -> Vec<String> {
+    let prefix = format!("hive_{run}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}

@@ -536,7 +536,10 @@ impl<'a> RolloutWriter<'a> {
             layout.payload_bytes(),
             "payload loaned for another layout"
         );
-        assert!((payload.as_ptr() as usize).is_multiple_of(4), "payload must be 4-byte aligned");
+        assert!(
+            (payload.as_ptr() as usize).is_multiple_of(4),
+            "payload must be 4-byte aligned"
+        );
         let id = (
             header.actor_id,
             header.incarnation,
@@ -560,7 +563,10 @@ impl<'a> RolloutWriter<'a> {
             payload.len() as u64,
             "payload loaned for another layout"
         );
-        assert!((payload.as_ptr() as usize).is_multiple_of(4), "payload must be 4-byte aligned");
+        assert!(
+            (payload.as_ptr() as usize).is_multiple_of(4),
+            "payload must be 4-byte aligned"
+        );
         RolloutWriter { header, payload }
     }
 
