@@ -7,5 +7,4 @@
 
 pub mod bench;
 pub mod random_policy;
-mod standin_env;
 pub mod transport;

@@ -2,19 +2,10 @@
 //! The same code fills a shared-memory sample (`hive actor`) or an [`hive_common::shm::OwnedRollout`]
 //! (the bench's in-process baseline), so the two measure the same work.
 
-use hive_common::env::{Action, Env, Space, UnknownEnv};
+use hive_common::env::{Action, Env, Space, UnknownEnv, make};
 use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-/// Build an env by id (falls back to the stand-in CartPole until the environments branch lands).
-pub fn make_env(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
-    match hive_common::env::make(id) {
-        Ok(e) => Ok(e),
-        Err(_) if id == "CartPole-v1" => Ok(Box::new(crate::standin_env::StandInCartPole::new())),
-        Err(e) => Err(e),
-    }
-}
 
 enum Policy {
     Discrete {
@@ -43,9 +34,7 @@ pub struct RandomPolicyActor {
 
 impl RandomPolicyActor {
     pub fn new(env_id: &str, n_envs: usize, seed: u64) -> Result<Self, UnknownEnv> {
-        let mut envs = (0..n_envs)
-            .map(|_| make_env(env_id))
-            .collect::<Result<Vec<_>, _>>()?;
+        let mut envs = (0..n_envs).map(|_| make(env_id)).collect::<Result<Vec<_>, _>>()?;
         let obs_len = envs[0].observation_space().flat_len();
         let (policy, act_len) = match envs[0].action_space() {
             Space::Discrete(n) => (
@@ -178,6 +167,6 @@ mod tests {
         let idx = v.u32s(ColumnKind::FinalObsIndex).unwrap();
         let trunc = v.u8s(ColumnKind::Truncated).unwrap();
         assert!(idx.iter().all(|&i| trunc[i as usize] == 1));
-        assert!(make_env("NoSuchEnv-v0").is_err());
+        assert!(RandomPolicyActor::new("NoSuchEnv-v0", 1, 0).is_err());
     }
 }

@@ -336,3 +336,25 @@ pub fn print_table(j: &Value) {
         j["files_left"]
     );
 }
+
+/// `hive bench`: install signal flags, run, print (table or one JSON line); returns the exit status.
+pub fn run_cli(a: &BenchArgs) -> i32 {
+    if let Err(e) = crate::signals::install() {
+        eprintln!("hive bench: installing signal handlers: {e}");
+        return 1;
+    }
+    match bench(a, &crate::signals::stop_requested) {
+        Ok(o) => {
+            if a.json {
+                println!("{}", o.json);
+            } else {
+                print_table(&o.json);
+            }
+            o.exit_code
+        }
+        Err(e) => {
+            eprintln!("hive bench: error: {e}");
+            1
+        }
+    }
+}

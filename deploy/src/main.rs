@@ -1,3 +1,5 @@
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
 
 /// Hive: actor processes stream experience through shared memory to one learner.
@@ -10,6 +12,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Environments: list them, or trace one step by step (diffable against Gymnasium).
+    #[command(subcommand)]
+    Env(hive_deploy::env_cmd::EnvCommand),
     /// Benchmark the actor -> learner transport (random policy, no training).
     Bench(hive_deploy::bench::BenchArgs),
     /// Internal: one actor process (spawned by the launcher).
@@ -20,33 +25,24 @@ enum Command {
     Learner(hive_deploy::roles::LearnerArgs),
 }
 
-fn main() {
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    let code = match cli.command {
-        Command::Bench(a) => run_bench(&a),
-        Command::Actor(a) => hive_deploy::roles::actor(a),
-        Command::Learner(a) => hive_deploy::roles::learner(a),
+    let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
+        Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(Into::into),
+        // these three own their exit status (130 after SIGINT, 1 on error)
+        Command::Bench(a) => exit(hive_deploy::bench::run_cli(&a)),
+        Command::Actor(a) => exit(hive_deploy::roles::actor(a)),
+        Command::Learner(a) => exit(hive_deploy::roles::learner(a)),
     };
-    std::process::exit(code);
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }
 
-fn run_bench(a: &hive_deploy::bench::BenchArgs) -> i32 {
-    if let Err(e) = hive_deploy::signals::install() {
-        eprintln!("hive bench: installing signal handlers: {e}");
-        return 1;
-    }
-    match hive_deploy::bench::bench(a, &hive_deploy::signals::stop_requested) {
-        Ok(o) => {
-            if a.json {
-                println!("{}", o.json);
-            } else {
-                hive_deploy::bench::print_table(&o.json);
-            }
-            o.exit_code
-        }
-        Err(e) => {
-            eprintln!("hive bench: error: {e}");
-            1
-        }
-    }
+fn exit(code: i32) -> ! {
+    std::process::exit(code)
 }

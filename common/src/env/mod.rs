@@ -4,12 +4,32 @@
 //! into a caller-owned `f32` slice so that a vector of envs (and later an actor writing straight into
 //! shared memory) never allocates per step. [`VecEnv`] steps K envs together with auto-reset and keeps
 //! the true final observation of every finished episode, so PPO can bootstrap truncated episodes.
+//!
+//! The classic-control envs ([`CartPole`], [`Acrobot`], [`Pendulum`], [`MountainCarContinuous`]) are
+//! transcriptions of Gymnasium 1.x that match it bit for bit (including its `TimeLimit`), checked
+//! against recorded fixtures in `tests/tests/gymnasium_exact.rs`. What that takes lives in two
+//! modules: [`numpy_rng`] (NumPy's `SeedSequence` + `PCG64` + `uniform`, as `reset(seed)` uses them)
+//! and [`numpy_math`] (the NumPy 2 scalar operations whose results differ from the obvious Rust).
+//! A `step` with an action outside the action space panics, as Gymnasium asserts; untrusted actions
+//! go through [`Space::check_action`] (the [`VecEnv`] step methods and `hive env trace` do that).
 
+mod acrobot;
+mod cartpole;
+mod mountain_car_continuous;
+pub mod numpy_math;
+pub mod numpy_rng;
+mod pendulum;
 mod space;
 mod vec_env;
 
-pub use space::Space;
-pub use vec_env::{EpisodeStats, VecEnv};
+pub use acrobot::Acrobot;
+pub use cartpole::CartPole;
+pub use mountain_car_continuous::MountainCarContinuous;
+pub use pendulum::Pendulum;
+pub use space::{ActionError, Space};
+pub use vec_env::{EpisodeStats, VecEnv, VecStepError};
+
+use numpy_rng::NumpyRng;
 
 /// One action, borrowed: a discrete index, a continuous vector, or one index per sub-space.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,7 +58,8 @@ pub trait Env: Send {
     /// Gymnasium's `max_episode_steps` for this id (the `TimeLimit` wrapper's truncation), if any.
     fn max_episode_steps(&self) -> Option<usize>;
     /// `Some(seed)` re-seeds the env's generator exactly as Gymnasium's `reset(seed=...)` does;
-    /// `None` continues with the current generator.
+    /// `None` continues with the current generator, or, on an env never seeded, starts one from OS
+    /// entropy (as Gymnasium does), so that episode is not reproducible.
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]);
     /// Apply `action`; `truncated` includes the time limit.
     fn step(&mut self, action: Action<'_>, obs: &mut [f32]) -> Step;
@@ -49,11 +70,27 @@ pub trait Env: Send {
 }
 
 /// Every environment id that [`make`] knows, in the order `hive env list` prints them.
-pub const ENV_IDS: &[&str] = &[];
+pub const ENV_IDS: &[&str] = &[CartPole::ID, Acrobot::ID, Pendulum::ID, MountainCarContinuous::ID];
 
-/// Build an environment by its Gymnasium id.
+/// Build an environment by its Gymnasium id. It needs a `reset` before the first `step`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
-    Err(UnknownEnv { id: id.to_string() })
+    Ok(match id {
+        CartPole::ID => Box::new(CartPole::new()),
+        Acrobot::ID => Box::new(Acrobot::new()),
+        Pendulum::ID => Box::new(Pendulum::new()),
+        MountainCarContinuous::ID => Box::new(MountainCarContinuous::new()),
+        _ => return Err(UnknownEnv { id: id.to_string() }),
+    })
+}
+
+/// Gymnasium's `Env.reset(seed)` seeding rule: `Some(seed)` starts a fresh NumPy generator from
+/// `SeedSequence(seed)`; `None` keeps the current one, or, on an env never seeded, starts one from OS
+/// entropy (NumPy's `SeedSequence(None)`), so that first episode is not reproducible.
+fn seeded(rng: &mut Option<NumpyRng>, seed: Option<u64>) -> &mut NumpyRng {
+    if let Some(seed) = seed {
+        *rng = Some(NumpyRng::from_seed(seed));
+    }
+    rng.get_or_insert_with(NumpyRng::from_entropy)
 }
 
 /// An id that [`make`] does not know.
