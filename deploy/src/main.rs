@@ -39,6 +39,14 @@ enum Command {
     /// Environments: list them, or trace one step by step (diffable against Gymnasium).
     #[command(subcommand)]
     Env(hive_deploy::env_cmd::EnvCommand),
+    /// Benchmark the actor -> learner transport (random policy, no training): `hive bench --actors 4`.
+    Bench(hive_deploy::bench::BenchArgs),
+    /// Internal: one actor process (spawned by the launcher).
+    #[command(hide = true)]
+    Actor(hive_deploy::roles::ActorArgs),
+    /// Internal: the learner process (spawned by the launcher).
+    #[command(hide = true)]
+    Learner(hive_deploy::roles::LearnerArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
     /// Inspect configs: `hive config keys`, `hive config show configs/cartpole-dqn.toml`.
@@ -86,6 +94,10 @@ fn main() -> ExitCode {
             quiet,
         })
         .map(|_| ()),
+        // These three own their exit status (130 after SIGINT, 1 on error).
+        Command::Bench(a) => std::process::exit(hive_deploy::bench::run_cli(&a)),
+        Command::Actor(a) => std::process::exit(hive_deploy::roles::actor(a)),
+        Command::Learner(a) => std::process::exit(hive_deploy::roles::learner(a)),
         Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(|e| e.to_string()),
         Command::Plot(args) => hive_deploy::plot::plot(&args)
             .map(|report| println!("{report}"))

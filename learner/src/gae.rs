@@ -24,7 +24,7 @@ pub struct GaeInput<'a> {
 pub fn gae(input: &GaeInput<'_>, advantages: &mut [f32], returns: &mut [f32]) {
     let e_n = input.num_envs;
     let n = input.rewards.len();
-    assert!(n % e_n == 0 && input.values.len() == n && advantages.len() == n && returns.len() == n);
+    assert!(n.is_multiple_of(e_n) && input.values.len() == n && advantages.len() == n && returns.len() == n);
     let steps = n / e_n;
     let (g, l) = (input.gamma, input.lambda);
     for e in 0..e_n {

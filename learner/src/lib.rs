@@ -6,15 +6,22 @@
 //! - [`replay`]: DQN's replay buffer.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
 //! - [`report`]: per-update metrics and the run's outcome.
+//! - [`transport`]: the shared-memory end ([`transport::RolloutSource`]): batches with their
+//!   (actor, seq, policy version), credits returned on drop, per-actor accounting, weights publishing.
+//! - [`bench`]: `hive learner` for the bench (consume batches, publish weights, report).
+//! - [`latency`]: a fixed-size latency histogram (p50 / p99 without storing samples).
 //!
 //! [`train`] picks the algorithm a config names.
 
+pub mod bench;
 pub mod dqn;
 pub mod gae;
+pub mod latency;
 pub mod ppo;
 pub mod replay;
 pub mod report;
 pub mod schedule;
+pub mod transport;
 
 use hive_common::config::Config;
 use hive_common::env::UnknownEnv;

@@ -209,7 +209,7 @@ impl Config {
     fn check_consistency(&self) -> Result<(), ConfigError> {
         if self.run.algo == "ppo" {
             let rollout = self.run.actors * self.run.num_envs * self.ppo.n_steps;
-            if rollout % self.ppo.minibatch_size != 0 || self.ppo.minibatch_size > rollout {
+            if !rollout.is_multiple_of(self.ppo.minibatch_size) || self.ppo.minibatch_size > rollout {
                 return Err(ConfigError::Invalid {
                     key: "ppo.minibatch_size".into(),
                     message: format!(
