@@ -1,44 +1,38 @@
-//! A PPO actor: steps its K envs with the policy on a given weights slice and fills a [`Rollout`].
+//! A PPO actor: steps its K envs with the policy on a given weights slice and writes each step straight
+//! into a rollout (a shared-memory sample or an in-process [`OwnedRollout`](hive_common::shm::OwnedRollout):
+//! the same [`RolloutWriter`] either way).
+//!
+//! The actor writes what it saw and did: normalised observations (when the run normalises them), the
+//! actions as sampled, their log-probabilities, V(s), raw rewards and the episode-end flags, the true
+//! final observation of every truncated episode and the observation after the last step. Reward
+//! processing, bootstrap values and GAE are the learner's.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use hive_common::env::{Space, UnknownEnv, VecEnv};
 use hive_common::nn::{ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
-use hive_common::normalize::{RewardScaler, RunningMeanStd};
+use hive_common::normalize::RunningMeanStd;
+use hive_common::shm::{ColumnKind, DType, ObsFormat, RolloutLayout, RolloutWriter};
 
 use crate::ActorError;
-use crate::rollout::Rollout;
 
-/// Options an actor applies to what it sees before the learner does.
-#[derive(Debug, Clone)]
-pub struct PpoActorOptions {
-    pub norm_obs: bool,
-    pub norm_reward: bool,
-    pub reward_scale: f32,
-    pub gamma: f64,
-}
-
-/// K envs, a policy, and the running statistics of this actor.
+/// K envs, a policy, and the running observation statistics of this actor.
 pub struct PpoActor {
     pub envs: VecEnv,
     net: ActorCritic,
     ws: ActorCriticWorkspace,
+    rng: ChaCha8Rng,
+    /// Running mean/std of observations, when the run normalises them (clipped to +-10).
+    pub obs_stats: Option<RunningMeanStd>,
     /// Action bounds the env's action is clipped to (Gaussian policies).
     bounds: Option<(Vec<f32>, Vec<f32>)>,
-    rng: ChaCha8Rng,
-    opts: PpoActorOptions,
-    pub obs_stats: Option<RunningMeanStd>,
-    reward_scaler: Option<RewardScaler>,
     /// Current observations, normalised as the policy sees them.
     obs: Vec<f32>,
     env_actions: Vec<f32>,
     discrete_actions: Vec<usize>,
-    final_obs: Vec<f32>,
-    final_rows: Vec<usize>,
     logp: Vec<f32>,
-    rewards: Vec<f32>,
-    done: Vec<bool>,
+    final_obs: Vec<f32>,
 }
 
 impl PpoActor {
@@ -48,7 +42,7 @@ impl PpoActor {
         num_envs: usize,
         seed: u64,
         net: ActorCritic,
-        opts: PpoActorOptions,
+        norm_obs: bool,
     ) -> Result<PpoActor, UnknownEnv> {
         let envs = VecEnv::new(env_id, num_envs, seed)?;
         let obs_dim = net.obs_size();
@@ -57,25 +51,33 @@ impl PpoActor {
             _ => None,
         };
         let mut actor = PpoActor {
-            obs_stats: opts.norm_obs.then(|| RunningMeanStd::new(obs_dim)),
-            reward_scaler: opts.norm_reward.then(|| RewardScaler::new(num_envs, opts.gamma)),
+            obs_stats: norm_obs.then(|| RunningMeanStd::new(obs_dim)),
             envs,
             ws: ActorCriticWorkspace::new(&net),
             net,
             bounds,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_ac70),
-            opts,
             obs: vec![0.0; num_envs * obs_dim],
             env_actions: Vec::new(),
             discrete_actions: vec![0; num_envs],
             logp: vec![0.0; num_envs],
             final_obs: Vec::new(),
-            final_rows: Vec::new(),
-            rewards: vec![0.0; num_envs],
-            done: vec![false; num_envs],
         };
         actor.observe_current();
         Ok(actor)
+    }
+
+    /// The rollout layout of `n_steps` steps of this actor's envs.
+    pub fn layout(&self, n_steps: usize) -> RolloutLayout {
+        let act_len = match self.net.head() {
+            PolicyHead::Categorical { .. } => 1,
+            PolicyHead::Gaussian { dims } => dims,
+        };
+        let obs = ObsFormat {
+            len: self.net.obs_size(),
+            dtype: DType::F32,
+        };
+        RolloutLayout::ppo(n_steps, self.envs.num_envs(), obs, act_len)
     }
 
     /// Copy the envs' observations into `self.obs`, updating and applying normalisation.
@@ -87,34 +89,35 @@ impl PpoActor {
         }
     }
 
-    /// Step `rollout.n_steps` times with `params`, writing everything PPO needs into `rollout`.
-    pub fn collect(&mut self, params: &[f32], rollout: &mut Rollout) -> Result<(), ActorError> {
+    /// Step `n_steps` times with `params`, writing every step into `w` (a layout from [`Self::layout`]).
+    pub fn collect(
+        &mut self,
+        params: &[f32],
+        n_steps: usize,
+        w: &mut RolloutWriter<'_>,
+    ) -> Result<(), ActorError> {
         let k = self.envs.num_envs();
         let d = self.net.obs_size();
         let head = self.net.head();
-        let a_len = match head {
-            PolicyHead::Categorical { .. } => 1,
-            PolicyHead::Gaussian { dims } => dims,
-        };
-        let n_steps = rollout.n_steps;
-        rollout.reshape(k, n_steps, d, a_len);
+        let c = w.ppo_mut();
+        let mut n_final = 0;
         for t in 0..n_steps {
             let row = t * k;
-            rollout.obs[row * d..(row + k) * d].copy_from_slice(&self.obs);
+            c.obs[row * d..(row + k) * d].copy_from_slice(&self.obs);
             let (out, values) = self.ws.forward(&self.net, params, &self.obs, k)?;
-            rollout.values[row..row + k].copy_from_slice(values);
+            c.values[row..row + k].copy_from_slice(values);
             // Sample actions and their log-probabilities.
             match head {
                 PolicyHead::Categorical { actions: n } => {
                     categorical::sample(out, n, &mut self.rng, &mut self.discrete_actions)?;
                     categorical::log_prob(out, n, &self.discrete_actions, &mut self.logp)?;
                     for e in 0..k {
-                        rollout.actions[row + e] = self.discrete_actions[e] as f32;
+                        c.actions[row + e] = self.discrete_actions[e] as f32;
                     }
                 }
                 PolicyHead::Gaussian { dims } => {
                     let log_std = self.net.log_std(params);
-                    let taken = &mut rollout.actions[row * dims..(row + k) * dims];
+                    let taken = &mut c.actions[row * dims..(row + k) * dims];
                     gaussian::sample(out, log_std, &mut self.rng, taken)?;
                     gaussian::log_prob(out, log_std, taken, &mut self.logp)?;
                     // The env gets the action clipped to its bounds (CleanRL's ClipAction); the
@@ -127,50 +130,36 @@ impl PpoActor {
                     }
                 }
             }
-            rollout.logprobs[row..row + k].copy_from_slice(&self.logp);
+            c.log_probs[row..row + k].copy_from_slice(&self.logp);
             match head {
                 PolicyHead::Categorical { .. } => self.envs.step_discrete(&self.discrete_actions)?,
                 PolicyHead::Gaussian { .. } => self.envs.step_continuous(&self.env_actions)?,
             }
-            rollout.episodes.extend_from_slice(self.envs.finished_episodes());
             for e in 0..k {
                 let (term, trunc) = (self.envs.terminated()[e], self.envs.truncated()[e]);
-                self.rewards[e] = self.envs.rewards()[e] * self.opts.reward_scale;
-                self.done[e] = term || trunc;
-                rollout.terminated[row + e] = term;
-                rollout.truncated[row + e] = trunc && !term;
-                rollout.truncated_values[row + e] = 0.0;
-            }
-            if let Some(scaler) = &mut self.reward_scaler {
-                scaler.scale(&mut self.rewards, &self.done);
-            }
-            rollout.rewards[row..row + k].copy_from_slice(&self.rewards);
-            // Truncated episodes bootstrap from V(true final observation): evaluate them in one batch.
-            self.final_rows.clear();
-            self.final_obs.clear();
-            for e in 0..k {
-                if rollout.truncated[row + e]
+                c.rewards[row + e] = self.envs.rewards()[e];
+                c.terminated[row + e] = u8::from(term);
+                c.truncated[row + e] = u8::from(trunc && !term);
+                // A truncated episode bootstraps from V(true final observation): keep it.
+                if trunc
+                    && !term
                     && let Some(f) = self.envs.final_obs(e)
                 {
-                    self.final_rows.push(e);
+                    self.final_obs.clear();
                     self.final_obs.extend_from_slice(f);
-                }
-            }
-            if !self.final_rows.is_empty() {
-                if let Some(stats) = &self.obs_stats {
-                    stats.normalize(&mut self.final_obs, 10.0);
-                }
-                let (_, fv) = self
-                    .ws
-                    .forward(&self.net, params, &self.final_obs, self.final_rows.len())?;
-                for (j, &e) in self.final_rows.iter().enumerate() {
-                    rollout.truncated_values[row + e] = fv[j];
+                    if let Some(stats) = &self.obs_stats {
+                        stats.normalize(&mut self.final_obs, 10.0);
+                    }
+                    c.final_obs[n_final * d..(n_final + 1) * d].copy_from_slice(&self.final_obs);
+                    c.final_obs_index[n_final] = (row + e) as u32;
+                    n_final += 1;
                 }
             }
             self.observe_current();
         }
-        let (_, last) = self.ws.forward(&self.net, params, &self.obs, k)?;
-        rollout.last_values.copy_from_slice(last);
+        c.bootstrap_obs[..k * d].copy_from_slice(&self.obs);
+        w.set_rows(ColumnKind::FinalObs, n_final);
+        w.set_rows(ColumnKind::FinalObsIndex, n_final);
         Ok(())
     }
 }

@@ -10,8 +10,10 @@ pub struct GaeInput<'a> {
     pub num_envs: usize,
     pub rewards: &'a [f32],
     pub values: &'a [f32],
-    pub terminated: &'a [bool],
-    pub truncated: &'a [bool],
+    /// 1 where the episode ended in a terminal state (the shared-memory rollout's `u8` flags).
+    pub terminated: &'a [u8],
+    /// 1 where the episode was cut by the time limit.
+    pub truncated: &'a [u8],
     /// V(final observation) for truncated steps; ignored elsewhere.
     pub truncated_values: &'a [f32],
     /// V(observation after the last step), per env.
@@ -36,10 +38,10 @@ pub fn gae(input: &GaeInput<'_>, advantages: &mut [f32], returns: &mut [f32]) {
             } else {
                 input.values[i + e_n]
             };
-            let delta = if input.terminated[i] {
+            let delta = if input.terminated[i] != 0 {
                 last_gae = 0.0;
                 input.rewards[i] - input.values[i]
-            } else if input.truncated[i] {
+            } else if input.truncated[i] != 0 {
                 last_gae = 0.0;
                 input.rewards[i] + g * input.truncated_values[i] - input.values[i]
             } else {
@@ -61,8 +63,8 @@ mod tests {
     fn matches_hand_computed_example() {
         let rewards = [1.0, 2.0, 3.0, 4.0, 5.0];
         let values = [0.5, 1.0, 1.5, 2.0, 2.5];
-        let terminated = [false, false, false, true, false];
-        let truncated = [false, true, false, false, false];
+        let terminated = [0, 0, 0, 1, 0];
+        let truncated = [0, 1, 0, 0, 0];
         let truncated_values = [0.0, 10.0, 0.0, 0.0, 0.0];
         let last_values = [3.0];
         let (g, l) = (0.9f32, 0.5f32);
@@ -107,7 +109,7 @@ mod tests {
     fn envs_are_independent() {
         let rewards = [1.0, -1.0, 0.5, 2.0];
         let values = [0.1, 0.2, 0.3, 0.4];
-        let f = [false; 4];
+        let f = [0u8; 4];
         let input = GaeInput {
             num_envs: 2,
             rewards: &rewards,
@@ -125,8 +127,8 @@ mod tests {
             num_envs: 1,
             rewards: &[-1.0, 2.0],
             values: &[0.2, 0.4],
-            terminated: &[false; 2],
-            truncated: &[false; 2],
+            terminated: &[0; 2],
+            truncated: &[0; 2],
             truncated_values: &[0.0; 2],
             last_values: &[-1.0],
             gamma: 0.99,

@@ -37,6 +37,10 @@ pub enum LearnError {
     Unsupported(String),
     /// An actor thread's channel closed: it ended before the learner asked it to.
     ActorGone(usize),
+    /// An actor failed with this message.
+    Actor(usize, String),
+    /// A rollout from this actor does not fit the run (foreign or corrupt).
+    Rollout(usize, String),
     ActorPanicked,
 }
 
@@ -47,6 +51,8 @@ impl std::fmt::Display for LearnError {
             LearnError::Network(e) => write!(f, "network: {e}"),
             LearnError::Unsupported(m) => write!(f, "{m}"),
             LearnError::ActorGone(a) => write!(f, "actor {a} stopped unexpectedly"),
+            LearnError::Actor(a, m) => write!(f, "actor {a}: {m}"),
+            LearnError::Rollout(a, m) => write!(f, "rollout from actor {a} refused: {m}"),
             LearnError::ActorPanicked => write!(f, "an actor thread panicked"),
         }
     }

@@ -16,15 +16,18 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use hive_actor::eval::{Greedy, evaluate};
-use hive_actor::ppo_actor::{PpoActor, PpoActorOptions};
-use hive_actor::rollout::Rollout;
+use hive_actor::ppo_actor::PpoActor;
 use hive_common::config::Config;
+use hive_common::config::PpoConfig;
+use hive_common::env::EpisodeStats;
 use hive_common::env::Space;
 use hive_common::env::make;
 use hive_common::nn::{
     Activation, ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
 };
+use hive_common::normalize::RewardScaler;
 use hive_common::normalize::RunningMeanStd;
+use hive_common::shm::{ColumnKind, OwnedRollout, RolloutView};
 
 use crate::LearnError;
 use crate::gae::{GaeInput, gae};
@@ -37,7 +40,7 @@ enum Job {
     Collect {
         params: Arc<Vec<f32>>,
         version: u64,
-        buffer: Box<Rollout>,
+        buffer: Box<OwnedRollout>,
     },
     Stop,
 }
@@ -105,14 +108,8 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let mut ws = ActorCriticWorkspace::new(&net);
     let mut lr_now = p.learning_rate;
 
-    // The whole batch of one update, flat, time-major per actor: obs, actions, old log-probs, values,
-    // advantages, returns.
-    let mut b_obs = vec![0.0f32; batch_size * obs_dim];
-    let mut b_actions = vec![0.0f32; batch_size * a_len];
-    let mut b_logprobs = vec![0.0f32; batch_size];
-    let mut b_values = vec![0.0f32; batch_size];
-    let mut b_advantages = vec![0.0f32; batch_size];
-    let mut b_returns = vec![0.0f32; batch_size];
+    // The whole batch of one update, flat, time-major per actor.
+    let mut batch = UpdateBatch::new(batch_size, obs_dim, a_len);
     // One minibatch, gathered from the batch, and the loss's scratch buffers.
     let mb = p.minibatch_size;
     let mut minibatch = Minibatch::with_capacity(mb, obs_dim, a_len);
@@ -125,21 +122,19 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
         vf_clip: p.vf_clip_coef as f32,
     };
     let mut indices: Vec<usize> = (0..batch_size).collect();
+    // What the learner keeps per actor: its envs' running episodes and reward normaliser.
+    let mut streams: Vec<ActorStream> = (0..n_actors).map(|_| ActorStream::new(k, p)).collect();
 
     let mut tracker = EpisodeTracker::new(threshold);
     let start = Instant::now();
     let mut env_steps = 0u64;
-    let opts = PpoActorOptions {
-        norm_obs: p.norm_obs,
-        norm_reward: p.norm_reward,
-        reward_scale: p.reward_scale as f32,
-        gamma: p.gamma,
-    };
 
     let obs_stats: Option<RunningMeanStd> = crossbeam::scope(|scope| -> Result<_, LearnError> {
         // Actor threads: each owns K envs seeded seed + 1000 a + i, and answers Collect jobs.
-        let (done_tx, done_rx) = channel::unbounded::<(usize, Box<Rollout>, Option<RunningMeanStd>)>();
+        let (done_tx, done_rx) =
+            channel::unbounded::<(usize, Result<Box<OwnedRollout>, String>, Option<RunningMeanStd>)>();
         let mut job_txs = Vec::new();
+        let mut layout = None;
         for a in 0..n_actors {
             let (tx, rx) = channel::bounded::<Job>(1);
             job_txs.push(tx);
@@ -148,38 +143,40 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
                 k,
                 cfg.run.seed + 1000 * a as u64,
                 net.clone(),
-                opts.clone(),
+                p.norm_obs,
             )?;
+            let l = actor.layout(p.n_steps);
+            layout = Some(l.clone());
             let done_tx = done_tx.clone();
+            let n_steps = p.n_steps;
             scope.spawn(move |_| {
+                let mut seq = 0;
                 while let Ok(Job::Collect {
                     params,
                     version,
                     mut buffer,
                 }) = rx.recv()
                 {
-                    buffer.n_steps = buffer.n_steps.max(1);
-                    if actor.collect(&params, &mut buffer).is_err() {
-                        break;
-                    }
-                    buffer.id.actor = a as u32;
-                    buffer.id.seq += 1;
-                    buffer.id.policy_version = version;
+                    let mut w = buffer.writer(&l);
+                    let h = w.header_mut();
+                    (h.actor_id, h.seq, h.policy_version) = (a as u32, seq, version);
+                    seq += 1;
+                    let result = actor
+                        .collect(&params, n_steps, &mut w)
+                        .map(|_| buffer)
+                        .map_err(|e| e.to_string());
+                    let failed = result.is_err();
                     let stats = if a == 0 { actor.obs_stats.clone() } else { None };
-                    if done_tx.send((a, buffer, stats)).is_err() {
+                    if done_tx.send((a, result, stats)).is_err() || failed {
                         break;
                     }
                 }
             });
         }
         drop(done_tx);
-        let mut buffers: Vec<Option<Box<Rollout>>> = (0..n_actors)
-            .map(|_| {
-                Some(Box::new(Rollout {
-                    n_steps: p.n_steps,
-                    ..Default::default()
-                }))
-            })
+        let layout = layout.ok_or(LearnError::ActorGone(0))?;
+        let mut buffers: Vec<Option<Box<OwnedRollout>>> = (0..n_actors)
+            .map(|_| Some(Box::new(OwnedRollout::new(&layout))))
             .collect();
         let mut obs_stats = None;
 
@@ -199,7 +196,7 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
             let t_rollout = Instant::now();
             let shared = Arc::new(params.clone());
             for (a, tx) in job_txs.iter().enumerate() {
-                let buffer = buffers[a].take().unwrap_or_default();
+                let buffer = buffers[a].take().ok_or(LearnError::ActorGone(a))?;
                 tx.send(Job::Collect {
                     params: shared.clone(),
                     version: update,
@@ -207,44 +204,44 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
                 })
                 .map_err(|_| LearnError::ActorGone(a))?;
             }
-            let mut rollouts: Vec<Option<Box<Rollout>>> = (0..n_actors).map(|_| None).collect();
             for _ in 0..n_actors {
-                let (a, r, stats) = done_rx.recv().map_err(|_| LearnError::ActorGone(0))?;
+                let (a, r, stats) = done_rx.recv().map_err(|_| LearnError::ActorPanicked)?;
                 if stats.is_some() {
                     obs_stats = stats;
                 }
-                rollouts[a] = Some(r);
+                buffers[a] = Some(r.map_err(|e| LearnError::Actor(a, e))?);
             }
             let rollout_s = t_rollout.elapsed().as_secs_f64();
             env_steps += batch_size as u64;
 
-            // 2. GAE per actor's rollout, concatenated into the batch in actor order (deterministic).
+            // 2. Ingest each actor's rollout into the batch, in actor order (deterministic): rewards,
+            //    episode statistics, bootstrap values, GAE.
             let t_learn = Instant::now();
-            for (a, r) in rollouts.iter().enumerate() {
-                let Some(r) = r else { continue };
-                tracker.record(&r.episodes, env_steps);
-                let n = r.len();
-                let at = a * n;
-                b_obs[at * obs_dim..(at + n) * obs_dim].copy_from_slice(&r.obs);
-                b_actions[at * a_len..(at + n) * a_len].copy_from_slice(&r.actions);
-                b_logprobs[at..at + n].copy_from_slice(&r.logprobs);
-                b_values[at..at + n].copy_from_slice(&r.values);
-                let input = GaeInput {
-                    num_envs: r.num_envs,
-                    rewards: &r.rewards,
-                    values: &r.values,
-                    terminated: &r.terminated,
-                    truncated: &r.truncated,
-                    truncated_values: &r.truncated_values,
-                    last_values: &r.last_values,
-                    gamma: p.gamma as f32,
-                    lambda: p.gae_lambda as f32,
-                };
-                gae(&input, &mut b_advantages[at..at + n], &mut b_returns[at..at + n]);
+            for (a, r) in buffers.iter().enumerate() {
+                let view = r
+                    .as_ref()
+                    .ok_or(LearnError::ActorGone(a))?
+                    .view()
+                    .map_err(|e| LearnError::Rollout(a, e.to_string()))?;
+                let finished = batch.ingest(
+                    a * k * p.n_steps,
+                    &view,
+                    &mut streams[a],
+                    &net,
+                    &params,
+                    &mut ws,
+                    p,
+                )?;
+                tracker.record(finished, env_steps);
             }
-            for (a, r) in rollouts.into_iter().enumerate() {
-                buffers[a] = r;
-            }
+            let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
+                &batch.obs,
+                &batch.actions,
+                &batch.logprobs,
+                &batch.values,
+                &batch.advantages,
+                &batch.returns,
+            );
 
             // 3. Optimise the policy and value network: epochs of shuffled minibatches.
             let mut stats = LossStats::default();
@@ -255,12 +252,12 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
                 for mb_idx in indices.chunks(mb) {
                     minibatch.gather(
                         mb_idx,
-                        &b_obs,
-                        &b_actions,
-                        &b_logprobs,
-                        &b_advantages,
-                        &b_returns,
-                        &b_values,
+                        b_obs,
+                        b_actions,
+                        b_logprobs,
+                        b_advantages,
+                        b_returns,
+                        b_values,
                     );
                     if p.norm_adv {
                         minibatch.normalize_advantages();
@@ -300,7 +297,7 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
             let learn_s = t_learn.elapsed().as_secs_f64();
 
             // 4. Report: losses, diagnostics, explained variance, speed, episode statistics.
-            let explained_variance = explained_variance(&b_values, &b_returns);
+            let explained_variance = explained_variance(b_values, b_returns);
             let wall_s = start.elapsed().as_secs_f64();
             let n = stats.minibatches.max(1) as f64;
             let mut scalars = vec![
@@ -393,6 +390,168 @@ pub fn evaluate_ppo(
         }
     };
     Ok(result)
+}
+
+/// What the learner keeps for each actor between its rollouts: the running return and length of each
+/// of its envs' episodes (episode statistics come from raw rewards) and, with `norm_reward`, the
+/// discounted-return statistics VecNormalize scales rewards by.
+pub struct ActorStream {
+    ret: Vec<f64>,
+    len: Vec<usize>,
+    done: Vec<bool>,
+    scaler: Option<RewardScaler>,
+}
+
+impl ActorStream {
+    pub fn new(num_envs: usize, p: &PpoConfig) -> ActorStream {
+        ActorStream {
+            ret: vec![0.0; num_envs],
+            len: vec![0; num_envs],
+            done: vec![false; num_envs],
+            scaler: p.norm_reward.then(|| RewardScaler::new(num_envs, p.gamma)),
+        }
+    }
+}
+
+/// One update's batch: every actor's rollout, side by side (`at` = the actor's first row).
+pub struct UpdateBatch {
+    obs_dim: usize,
+    a_len: usize,
+    pub obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub logprobs: Vec<f32>,
+    pub values: Vec<f32>,
+    pub advantages: Vec<f32>,
+    pub returns: Vec<f32>,
+    rewards: Vec<f32>,
+    truncated_values: Vec<f32>,
+    finished: Vec<EpisodeStats>,
+}
+
+impl UpdateBatch {
+    pub fn new(rows: usize, obs_dim: usize, a_len: usize) -> UpdateBatch {
+        UpdateBatch {
+            obs_dim,
+            a_len,
+            obs: vec![0.0; rows * obs_dim],
+            actions: vec![0.0; rows * a_len],
+            logprobs: vec![0.0; rows],
+            values: vec![0.0; rows],
+            advantages: vec![0.0; rows],
+            returns: vec![0.0; rows],
+            rewards: vec![0.0; rows],
+            truncated_values: vec![0.0; rows],
+            finished: Vec::new(),
+        }
+    }
+
+    /// Copy one actor's rollout into rows `at..`, turn its raw rewards into training rewards, value its
+    /// truncated episodes' final observations and its bootstrap observations with `params`, and run
+    /// GAE. Returns the episodes that finished in it.
+    #[allow(clippy::too_many_arguments)]
+    pub fn ingest(
+        &mut self,
+        at: usize,
+        view: &RolloutView<'_>,
+        stream: &mut ActorStream,
+        net: &ActorCritic,
+        params: &[f32],
+        ws: &mut ActorCriticWorkspace,
+        p: &PpoConfig,
+    ) -> Result<&[EpisodeStats], LearnError> {
+        let actor = view.header().actor_id as usize;
+        let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
+        let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
+        let n = k * steps;
+        let (d, a_len) = (self.obs_dim, self.a_len);
+        let obs = view.f32s(ColumnKind::Obs).map_err(bad)?;
+        let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
+        if k != stream.ret.len()
+            || obs.len() != n * d
+            || actions.len() != n * a_len
+            || at + n > self.values.len()
+        {
+            return Err(LearnError::Rollout(
+                actor,
+                format!(
+                    "a rollout of {steps} steps x {k} envs with {} obs and {} action values does not fit \
+                     this run ({} envs, {d} obs and {a_len} action values per step)",
+                    obs.len(),
+                    actions.len(),
+                    stream.ret.len()
+                ),
+            ));
+        }
+        let rows = at..at + n;
+        self.obs[at * d..(at + n) * d].copy_from_slice(obs);
+        self.actions[at * a_len..(at + n) * a_len].copy_from_slice(actions);
+        self.logprobs[rows.clone()].copy_from_slice(view.f32s(ColumnKind::LogProbs).map_err(bad)?);
+        self.values[rows.clone()].copy_from_slice(view.f32s(ColumnKind::Values).map_err(bad)?);
+        let raw = view.f32s(ColumnKind::Rewards).map_err(bad)?;
+        let terminated = view.u8s(ColumnKind::Terminated).map_err(bad)?;
+        let truncated = view.u8s(ColumnKind::Truncated).map_err(bad)?;
+
+        // Rewards as trained on: the constant reward_scale, then (norm_reward) division by the running
+        // std of the discounted return. Episode statistics come from the raw rewards.
+        self.finished.clear();
+        for t in 0..steps {
+            for e in 0..k {
+                let i = t * k + e;
+                stream.ret[e] += raw[i] as f64;
+                stream.len[e] += 1;
+                self.rewards[at + i] = raw[i] * p.reward_scale as f32;
+                stream.done[e] = terminated[i] != 0 || truncated[i] != 0;
+                if stream.done[e] {
+                    self.finished.push(EpisodeStats {
+                        ret: stream.ret[e],
+                        len: stream.len[e],
+                    });
+                    (stream.ret[e], stream.len[e]) = (0.0, 0);
+                }
+            }
+            if let Some(scaler) = &mut stream.scaler {
+                scaler.scale(&mut self.rewards[at + t * k..at + (t + 1) * k], &stream.done);
+            }
+        }
+
+        // Truncated episodes bootstrap from V(true final observation); the rollout bootstraps from
+        // V(observation after its last step).
+        let final_obs = view.f32s(ColumnKind::FinalObs).map_err(bad)?;
+        let final_index = view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?;
+        self.truncated_values[rows.clone()].fill(0.0);
+        if !final_index.is_empty() {
+            let (_, v) = ws.forward(net, params, final_obs, final_index.len())?;
+            for (&i, &v) in final_index.iter().zip(v) {
+                let i = i as usize;
+                if i >= n {
+                    return Err(LearnError::Rollout(
+                        actor,
+                        format!("final observation for row {i} of {n}"),
+                    ));
+                }
+                self.truncated_values[at + i] = v;
+            }
+        }
+        let bootstrap = view.f32s(ColumnKind::BootstrapObs).map_err(bad)?;
+        let (_, last_values) = ws.forward(net, params, bootstrap, k)?;
+        let input = GaeInput {
+            num_envs: k,
+            rewards: &self.rewards[rows.clone()],
+            values: &self.values[rows.clone()],
+            terminated,
+            truncated,
+            truncated_values: &self.truncated_values[rows.clone()],
+            last_values,
+            gamma: p.gamma as f32,
+            lambda: p.gae_lambda as f32,
+        };
+        gae(
+            &input,
+            &mut self.advantages[rows.clone()],
+            &mut self.returns[rows],
+        );
+        Ok(&self.finished)
+    }
 }
 
 /// One minibatch gathered out of the update's batch.
