@@ -1,8 +1,11 @@
-//! 2-D convolution as im2col + GEMM, one sample at a time, NCHW layout.
+//! 2-D convolution as im2col + GEMM over the whole batch, NCHW layout.
 //!
-//! The patch matrix of a sample is `P × K` (`P = out_h·out_w` output positions, `K = in_c·k·k` patch values)
-//! so that each kernel row is one contiguous copy from the input row (copying element by element was 3x
-//! slower on the Nature CNN's first layer). The GEMMs read it transposed through strides.
+//! The patch matrix is `K × N` (`K = in_c·k·k` patch values, `N = batch·P` output positions, `P =
+//! out_h·out_w` per sample): row `(c, ki, kj)` holds, for every output position, the input value under that
+//! kernel tap. For stride 1 each output row of it is one contiguous copy of an input row (copying element by
+//! element, or in runs of the kernel width, was several times slower), and each pass is one large GEMM over
+//! the batch instead of one small GEMM per sample. The products come out as `out_c × N`; moving them to and
+//! from NCHW is a copy of `P`-long runs.
 
 use super::LayerInfo;
 use super::linalg::{Mat, gemm};
@@ -49,74 +52,103 @@ impl Geom {
     pub fn kk(&self) -> usize {
         self.c * self.k * self.k
     }
-    /// Range of kernel columns `kj` that land inside the input for output column `ox`, and the input column
-    /// of `kj = 0` (may be negative).
+    fn in_size(&self) -> usize {
+        self.c * self.h * self.w
+    }
+    /// The output columns `lo..hi` whose input column `ox·s + kj - pl` is inside the image.
     #[inline]
-    fn cols(&self, ox: usize) -> (usize, usize, isize) {
-        let x0 = (ox * self.s) as isize - self.pl as isize;
-        let lo = (-x0).max(0) as usize;
-        let hi = ((self.w as isize - x0).max(0) as usize).min(self.k);
-        (lo, hi.max(lo), x0)
+    fn valid_cols(&self, kj: usize) -> (usize, usize) {
+        let lo = self.pl.saturating_sub(kj).div_ceil(self.s);
+        let hi = if self.w + self.pl > kj {
+            ((self.w - 1 + self.pl - kj) / self.s + 1).min(self.ow)
+        } else {
+            0
+        };
+        (lo.min(hi), hi)
     }
-}
 
-/// Fills the `P × K` patch matrix of one sample `x` (`c × h × w`).
-pub(crate) fn im2col(g: &Geom, x: &[f32], col: &mut [f32]) {
-    let kk = g.kk();
-    for oy in 0..g.oh {
-        let y0 = (oy * g.s) as isize - g.pt as isize;
-        for ox in 0..g.ow {
-            let row = &mut col[(oy * g.ow + ox) * kk..][..kk];
-            let (lo, hi, x0) = g.cols(ox);
-            for c in 0..g.c {
-                for ki in 0..g.k {
-                    let seg = &mut row[(c * g.k + ki) * g.k..][..g.k];
-                    let iy = y0 + ki as isize;
-                    if iy < 0 || iy >= g.h as isize || lo >= hi {
-                        seg.fill(0.0);
-                        continue;
+    /// Calls `f(patch row, output row oy, input row slice, lo, hi, input column of ox = 0)` for every kernel tap
+    /// and output row whose input row is inside the image; `None` for the input row when it is padding.
+    #[inline]
+    fn for_each_tap(&self, mut f: impl FnMut(usize, usize, Option<usize>, usize, usize, isize)) {
+        for c in 0..self.c {
+            for ki in 0..self.k {
+                for kj in 0..self.k {
+                    let r = (c * self.k + ki) * self.k + kj;
+                    let (lo, hi) = self.valid_cols(kj);
+                    for oy in 0..self.oh {
+                        let iy = (oy * self.s + ki) as isize - self.pt as isize;
+                        let row =
+                            (iy >= 0 && iy < self.h as isize).then(|| (c * self.h + iy as usize) * self.w);
+                        f(r, oy, row, lo, hi, kj as isize - self.pl as isize);
                     }
-                    let src = (c * g.h + iy as usize) * g.w;
-                    let start = (src as isize + x0) as usize; // input index of kj = 0 (if it existed)
-                    seg[..lo].fill(0.0);
-                    seg[lo..hi].copy_from_slice(&x[start + lo..start + hi]);
-                    seg[hi..].fill(0.0);
                 }
             }
         }
     }
 }
 
-/// The transpose of [`im2col`]: adds every patch value back onto the input position it came from.
-pub(crate) fn col2im_add(g: &Geom, col: &[f32], dx: &mut [f32]) {
-    let kk = g.kk();
-    for oy in 0..g.oh {
-        let y0 = (oy * g.s) as isize - g.pt as isize;
-        for ox in 0..g.ow {
-            let row = &col[(oy * g.ow + ox) * kk..][..kk];
-            let (lo, hi, x0) = g.cols(ox);
-            if lo >= hi {
-                continue;
-            }
-            for c in 0..g.c {
-                for ki in 0..g.k {
-                    let iy = y0 + ki as isize;
-                    if iy < 0 || iy >= g.h as isize {
-                        continue;
-                    }
-                    let seg = &row[(c * g.k + ki) * g.k..][..g.k];
-                    let start = (((c * g.h + iy as usize) * g.w) as isize + x0) as usize;
-                    dx[start + lo..start + hi]
-                        .iter_mut()
-                        .zip(&seg[lo..hi])
-                        .for_each(|(d, v)| *d += v);
-                }
-            }
+/// Fills columns `off..off + P` of the `K × n` patch matrix `col` from one sample `x` (`c × h × w`).
+pub(crate) fn im2col(g: &Geom, x: &[f32], col: &mut [f32], n: usize, off: usize) {
+    let (ow, s) = (g.ow, g.s);
+    g.for_each_tap(|r, oy, row, lo, hi, x0| {
+        let dst = &mut col[r * n + off + oy * ow..][..ow];
+        let Some(row) = row else {
+            dst.fill(0.0);
+            return;
+        };
+        dst[..lo].fill(0.0);
+        dst[hi..].fill(0.0);
+        let first = (row as isize + (lo * s) as isize + x0) as usize;
+        if s == 1 {
+            dst[lo..hi].copy_from_slice(&x[first..first + (hi - lo)]);
+        } else {
+            let src = &x[first..];
+            dst[lo..hi]
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, d)| *d = src[i * s]);
         }
+    });
+}
+
+/// The transpose of [`im2col`]: adds columns `off..off + P` of `col` back onto the input positions of `dx`.
+pub(crate) fn col2im_add(g: &Geom, col: &[f32], n: usize, off: usize, dx: &mut [f32]) {
+    let (ow, s) = (g.ow, g.s);
+    g.for_each_tap(|r, oy, row, lo, hi, x0| {
+        let Some(row) = row else { return };
+        let src = &col[r * n + off + oy * ow..][..ow];
+        let first = (row as isize + (lo * s) as isize + x0) as usize;
+        if s == 1 {
+            dx[first..first + (hi - lo)]
+                .iter_mut()
+                .zip(&src[lo..hi])
+                .for_each(|(d, v)| *d += v);
+        } else {
+            let dst = &mut dx[first..];
+            src[lo..hi].iter().enumerate().for_each(|(i, v)| dst[i * s] += v);
+        }
+    });
+}
+
+/// Patch-matrix floats per chunk of samples: the batch is processed a few samples at a time so that the
+/// patch matrix is still in L2 when the GEMM packs it (and the backward pass rebuilds it rather than
+/// keeping a batch-sized copy in memory).
+const CHUNK_FLOATS: usize = 1 << 17;
+
+impl Geom {
+    /// Samples per chunk.
+    pub fn chunk(&self, batch: usize) -> usize {
+        (CHUNK_FLOATS / (self.kk() * self.p()).max(1)).clamp(1, batch.max(1))
+    }
+    /// Scratch floats [`forward`]/[`backward`] need: (patch matrix, products).
+    pub fn scratch(&self, batch: usize) -> (usize, usize) {
+        let n = self.chunk(batch) * self.p();
+        (self.kk() * n, self.oc * n)
     }
 }
 
-/// `y = conv(x)` for `batch` samples; keeps each sample's patch matrix in `cols` for the backward pass.
+/// `y = conv(x)` for `batch` samples; `col` and `t` are scratch of the sizes [`Geom::scratch`] gives.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward(
     g: &Geom,
@@ -124,78 +156,77 @@ pub(crate) fn forward(
     w: &[f32],
     b: &[f32],
     y: &mut [f32],
-    cols: &mut [f32],
+    col: &mut [f32],
+    t: &mut [f32],
     batch: usize,
 ) {
-    let (p, kk, insz, outsz) = (g.p(), g.kk(), g.c * g.h * g.w, g.oc * g.p());
-    for s in 0..batch {
-        let col = &mut cols[s * p * kk..][..p * kk];
-        im2col(g, &x[s * insz..][..insz], col);
-        let ys = &mut y[s * outsz..][..outsz];
-        for (row, &bias) in ys.chunks_exact_mut(p).zip(b) {
-            row.fill(bias);
+    let (p, kk, insz, outsz) = (g.p(), g.kk(), g.in_size(), g.oc * g.p());
+    let chunk = g.chunk(batch);
+    for s0 in (0..batch).step_by(chunk) {
+        let m = chunk.min(batch - s0);
+        let n = m * p;
+        for s in 0..m {
+            im2col(g, &x[(s0 + s) * insz..][..insz], col, n, s * p);
         }
         gemm(
             g.oc,
             kk,
-            p,
+            n,
             1.0,
             Mat::rows(w, kk),
-            Mat::rows_t(col, kk),
-            1.0,
-            ys,
-            p,
+            Mat::rows(&col[..kk * n], n),
+            0.0,
+            t,
+            n,
         );
+        for (s, ys) in y[s0 * outsz..].chunks_exact_mut(outsz).take(m).enumerate() {
+            for (o, (yrow, &bias)) in ys.chunks_exact_mut(p).zip(b).enumerate() {
+                let trow = &t[o * n + s * p..][..p];
+                yrow.iter_mut().zip(trow).for_each(|(y, &v)| *y = v + bias);
+            }
+        }
     }
 }
 
-/// Backward of [`forward`]: `dw += dy·col`, `db += Σ dy`, and if asked `dx = col2im(dyᵀ·w)`.
+/// Backward of [`forward`]: `dw += dy·colᵀ`, `db += Σ dy`, and if asked `dx = col2im(wᵀ·dy)`. `x` is the
+/// forward input; `col`, `t` and `dcol` (as large as `col`) are scratch.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward(
     g: &Geom,
+    x: &[f32],
     w: &[f32],
     dy: &[f32],
     dw: &mut [f32],
     db: &mut [f32],
     mut dx: Option<&mut [f32]>,
-    cols: &[f32],
+    col: &mut [f32],
+    t: &mut [f32],
     dcol: &mut [f32],
     batch: usize,
 ) {
-    let (p, kk, insz, outsz) = (g.p(), g.kk(), g.c * g.h * g.w, g.oc * g.p());
-    for s in 0..batch {
-        let col = &cols[s * p * kk..][..p * kk];
-        let dys = &dy[s * outsz..][..outsz];
-        gemm(
-            g.oc,
-            p,
-            kk,
-            1.0,
-            Mat::rows(dys, p),
-            Mat::rows(col, kk),
-            1.0,
-            dw,
-            kk,
-        );
-        for (d, row) in db.iter_mut().zip(dys.chunks_exact(p)) {
-            *d += row.iter().sum::<f32>();
+    let (p, kk, insz, outsz) = (g.p(), g.kk(), g.in_size(), g.oc * g.p());
+    let chunk = g.chunk(batch);
+    for s0 in (0..batch).step_by(chunk) {
+        let m = chunk.min(batch - s0);
+        let n = m * p;
+        for s in 0..m {
+            im2col(g, &x[(s0 + s) * insz..][..insz], col, n, s * p);
         }
+        for (s, ds) in dy[s0 * outsz..].chunks_exact(outsz).take(m).enumerate() {
+            for (o, (drow, dbo)) in ds.chunks_exact(p).zip(db.iter_mut()).enumerate() {
+                t[o * n + s * p..][..p].copy_from_slice(drow);
+                *dbo += drow.iter().sum::<f32>();
+            }
+        }
+        let tm = Mat::rows(&t[..g.oc * n], n);
+        gemm(g.oc, n, kk, 1.0, tm, Mat::rows_t(&col[..kk * n], n), 1.0, dw, kk);
         if let Some(dx) = dx.as_deref_mut() {
-            let dcol = &mut dcol[..p * kk];
-            gemm(
-                p,
-                g.oc,
-                kk,
-                1.0,
-                Mat::rows_t(dys, p),
-                Mat::rows(w, kk),
-                0.0,
-                dcol,
-                kk,
-            );
-            let dxs = &mut dx[s * insz..][..insz];
-            dxs.fill(0.0);
-            col2im_add(g, dcol, dxs);
+            gemm(kk, g.oc, n, 1.0, Mat::rows_t(w, kk), tm, 0.0, dcol, n);
+            for s in 0..m {
+                let dxs = &mut dx[(s0 + s) * insz..][..insz];
+                dxs.fill(0.0);
+                col2im_add(g, dcol, n, s * p, dxs);
+            }
         }
     }
 }

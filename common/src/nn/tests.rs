@@ -351,3 +351,37 @@ fn regression_trains_to_near_zero_loss() {
     let first = first.unwrap();
     assert!(mse < 1e-3 && mse < first / 100.0, "mse {first} -> {mse}");
 }
+
+/// A conv layer big enough to be processed in chunks of 2 samples (the last chunk holding 1) gives the same
+/// outputs and gradients as the samples run one at a time.
+#[test]
+fn chunked_conv_batch_matches_single_samples() {
+    let spec = Spec::new(Shape::image(4, 35, 35))
+        .conv2d(3, 4, 1, Padding::Valid)
+        .tanh()
+        .build()
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let params = randn(&mut rng, spec.num_params(), 0.3);
+    let (batch, n_in, n_out) = (3, spec.input_size(), spec.output_size());
+    let x = randn(&mut rng, batch * n_in, 1.0);
+    let dy = randn(&mut rng, batch * n_out, 1.0);
+    let mut ws = Workspace::new(&spec);
+    let mut g = vec![0.0; spec.num_params()];
+    let y = ws.forward(&spec, &params, &x, batch).unwrap().to_vec();
+    let dx = ws.backward_input(&spec, &params, &dy, &mut g).unwrap().to_vec();
+    let mut g1 = vec![0.0; spec.num_params()];
+    for s in 0..batch {
+        let ys = ws.forward(&spec, &params, &x[s * n_in..][..n_in], 1).unwrap();
+        assert!(ys.iter().zip(&y[s * n_out..]).all(|(a, b)| (a - b).abs() < 1e-5));
+        let dxs = ws
+            .backward_input(&spec, &params, &dy[s * n_out..][..n_out], &mut g1)
+            .unwrap();
+        assert!(dxs.iter().zip(&dx[s * n_in..]).all(|(a, b)| (a - b).abs() < 1e-5));
+    }
+    assert!(
+        g.iter()
+            .zip(&g1)
+            .all(|(a, b)| (a - b).abs() < 1e-3 * (1.0 + a.abs()))
+    );
+}

@@ -15,9 +15,10 @@ pub struct Workspace {
     bufs: Vec<Vec<f32>>,
     /// Which buffer holds layer `i`'s output.
     buf_of: Vec<usize>,
-    /// im2col patch matrices of each conv layer (empty for the others), kept for the backward pass.
-    cols: Vec<Vec<f32>>,
+    /// Scratch of the conv layers: patch matrix, its gradient, products (see `conv::Geom::scratch`).
+    col: Vec<f32>,
     dcol: Vec<f32>,
+    conv_t: Vec<f32>,
     grad: [Vec<f32>; 2],
     /// Batch of the last forward pass; `None` before the first one.
     batch: Option<usize>,
@@ -48,8 +49,9 @@ impl Workspace {
             spec: spec.clone(),
             bufs: vec![Vec::new(); n_bufs],
             buf_of,
-            cols: vec![Vec::new(); spec.layers().len()],
+            col: Vec::new(),
             dcol: Vec::new(),
+            conv_t: Vec::new(),
             grad: [Vec::new(), Vec::new()],
             batch: None,
         }
@@ -106,8 +108,9 @@ impl Workspace {
                     let g = Geom::of(l);
                     let (x, y) = two(&mut self.bufs, src, dst);
                     let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
-                    let cols = sized(&mut self.cols[i], batch * g.p() * g.kk());
-                    conv::forward(&g, x, w, b, sized(y, out_len), cols, batch);
+                    let (nc, nt) = g.scratch(batch);
+                    let (col, t) = (sized(&mut self.col, nc), sized(&mut self.conv_t, nt));
+                    conv::forward(&g, x, w, b, sized(y, out_len), col, t, batch);
                 }
                 Layer::Act(a) => activation::forward(a, &mut self.bufs[dst][..out_len]),
                 Layer::Flatten => {}
@@ -196,8 +199,10 @@ impl Workspace {
                         linear_backward(x, w, &dy[..out_len], gw, gb, dx, batch, l.input.c);
                     } else {
                         let g = Geom::of(l);
-                        let dcol = sized(&mut self.dcol, g.p() * g.kk());
-                        conv::backward(&g, w, &dy[..out_len], gw, gb, dx, &self.cols[i], dcol, batch);
+                        let (nc, nt) = g.scratch(batch);
+                        let (col, t) = (sized(&mut self.col, nc), sized(&mut self.conv_t, nt));
+                        let dcol = sized(&mut self.dcol, nc);
+                        conv::backward(&g, x, w, &dy[..out_len], gw, gb, dx, col, t, dcol, batch);
                     }
                     if need_dx {
                         cur = 1 - cur;
