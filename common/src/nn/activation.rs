@@ -2,30 +2,38 @@
 //! the matrix products of a small MLP (measured: 0.59 ms per tanh layer at batch 512), so both use
 //! branch-free approximations that the compiler vectorises. Their error against f64 is tested below.
 
-use super::Activation;
+use super::{Activation, simd};
 
 /// Applies `act` to every value of `x`.
 pub(crate) fn forward(act: Activation, x: &mut [f32]) {
-    match act {
-        Activation::Tanh => x.iter_mut().for_each(|v| *v = tanh(*v)),
-        Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
-        Activation::Elu => x.iter_mut().for_each(|v| {
-            let e = expm1(v.min(0.0));
-            *v = if *v > 0.0 { *v } else { e };
-        }),
-    }
+    simd::dispatch(
+        #[inline(always)]
+        || match act {
+            Activation::Tanh => x.iter_mut().for_each(|v| *v = tanh(*v)),
+            Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Activation::Elu => x.iter_mut().for_each(|v| {
+                let e = expm1(v.min(0.0));
+                *v = if *v > 0.0 { *v } else { e };
+            }),
+        },
+    )
 }
 
 /// Turns `dy` (gradient w.r.t. the outputs `y`) into the gradient w.r.t. the inputs. All three
 /// derivatives are functions of the output, so the input need not be kept.
 pub(crate) fn backward(act: Activation, y: &[f32], dy: &mut [f32]) {
-    let pairs = dy.iter_mut().zip(y);
-    match act {
-        Activation::Tanh => pairs.for_each(|(d, &y)| *d *= 1.0 - y * y),
-        Activation::Relu => pairs.for_each(|(d, &y)| *d = if y > 0.0 { *d } else { 0.0 }),
-        // ELU: y' = 1 for x > 0, e^x = y + 1 otherwise.
-        Activation::Elu => pairs.for_each(|(d, &y)| *d *= if y > 0.0 { 1.0 } else { y + 1.0 }),
-    }
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            let pairs = dy.iter_mut().zip(y);
+            match act {
+                Activation::Tanh => pairs.for_each(|(d, &y)| *d *= 1.0 - y * y),
+                Activation::Relu => pairs.for_each(|(d, &y)| *d = if y > 0.0 { *d } else { 0.0 }),
+                // ELU: y' = 1 for x > 0, e^x = y + 1 otherwise.
+                Activation::Elu => pairs.for_each(|(d, &y)| *d *= if y > 0.0 { 1.0 } else { y + 1.0 }),
+            }
+        },
+    )
 }
 
 /// tanh as Eigen's rational approximation (odd degree-13 over even degree-6 polynomial), clamped to
@@ -64,7 +72,10 @@ pub(crate) fn expm1(x: f32) -> f32 {
     p = p * r + 0.166_666_65;
     p = p * r + 0.5;
     let em1 = p * r * r + r; // e^r - 1
-    let two_k = f32::from_bits(((k as i32 + 127) as u32) << 23);
+    // 2^k from the exponent bits. `k as i32` would not vectorise (Rust's saturating float-to-int cast
+    // compiles to scalar code); the integer k + 127 (in 1..=127) sits in the low mantissa bits of
+    // k + 127 + ROUND instead.
+    let two_k = f32::from_bits(((k + 127.0 + ROUND).to_bits() - ROUND.to_bits()) << 23);
     two_k * em1 + (two_k - 1.0)
 }
 

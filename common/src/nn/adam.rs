@@ -1,6 +1,6 @@
 //! Adam (PyTorch's formulation), gradient-norm clipping and target-network updates, all over flat vectors.
 
-use super::NnError;
+use super::{NnError, simd};
 
 /// Adam with its two moment vectors over a flat parameter vector. The learning rate is given to every
 /// [`step`](Self::step), so any schedule (linear annealing, KL-adaptive) is the caller's loop.
@@ -46,11 +46,16 @@ impl Adam {
         let bc2 = 1.0 - (b2 as f64).powf(self.t as f64);
         let step = (lr as f64 / bc1) as f32;
         let inv_sqrt_bc2 = (1.0 / bc2.sqrt()) as f32;
-        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step * *m / (v.sqrt() * inv_sqrt_bc2 + eps);
-        }
+        simd::dispatch(
+            #[inline(always)]
+            || {
+                for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
+                    *m = b1 * *m + (1.0 - b1) * g;
+                    *v = b2 * *v + (1.0 - b2) * g * g;
+                    *p -= step * *m / (v.sqrt() * inv_sqrt_bc2 + eps);
+                }
+            },
+        );
         Ok(())
     }
 

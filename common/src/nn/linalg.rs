@@ -2,6 +2,8 @@
 //! Large products go to `matrixmultiply::sgemm` (what nalgebra's dynamic `gemm` calls); tiny batches use a
 //! plain matrix-vector loop, because `sgemm` repacks the whole weight matrix on every call.
 
+use super::simd;
+
 /// A read-only strided matrix view: element `(i, j)` is `data[i * rs + j * cs]`.
 #[derive(Clone, Copy)]
 pub(crate) struct Mat<'a> {
@@ -96,18 +98,27 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-/// Batches up to this size use [`linear_forward`]'s matrix-vector path.
+/// Batches up to this size use the matrix-vector path: `sgemm` would repack the whole weight matrix for a
+/// handful of rows (for the Nature CNN's 9216x512 layer, on every actor step).
 pub(crate) const SMALL_BATCH: usize = 4;
+/// Layers with at most this many outputs (policy and value heads) use dot products and row updates too:
+/// a GEMM panel would be mostly padding.
+pub(crate) const SMALL_OUT: usize = 4;
 
 /// `y (batch × out) = x (batch × inp) · Wᵀ + b` with `W` row-major `out × inp`.
 pub(crate) fn linear_forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usize, inp: usize) {
     let out = b.len();
-    if batch <= SMALL_BATCH {
-        for (xr, yr) in x.chunks_exact(inp).zip(y.chunks_exact_mut(out)).take(batch) {
-            for ((yo, wr), bo) in yr.iter_mut().zip(w.chunks_exact(inp)).zip(b) {
-                *yo = bo + dot(wr, xr);
-            }
-        }
+    if batch <= SMALL_BATCH || out <= SMALL_OUT {
+        simd::dispatch(
+            #[inline(always)]
+            || {
+                for (xr, yr) in x.chunks_exact(inp).zip(y.chunks_exact_mut(out)).take(batch) {
+                    for ((yo, wr), bo) in yr.iter_mut().zip(w.chunks_exact(inp)).zip(b) {
+                        *yo = bo + dot(wr, xr);
+                    }
+                }
+            },
+        );
         return;
     }
     for yr in y[..batch * out].chunks_exact_mut(out) {
@@ -126,6 +137,12 @@ pub(crate) fn linear_forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], bat
     );
 }
 
+/// `y += a · x`.
+#[inline(always)]
+fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+    y.iter_mut().zip(x).for_each(|(y, &x)| *y += a * x);
+}
+
 /// Backward of [`linear_forward`]: `dW += dyᵀ x`, `db += Σ_rows dy`, and if asked `dx = dy · W`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn linear_backward(
@@ -139,6 +156,31 @@ pub(crate) fn linear_backward(
     inp: usize,
 ) {
     let out = db.len();
+    for r in dy[..batch * out].chunks_exact(out) {
+        db.iter_mut().zip(r).for_each(|(d, g)| *d += g);
+    }
+    if out <= SMALL_OUT {
+        simd::dispatch(
+            #[inline(always)]
+            || {
+                let rows = x.chunks_exact(inp).zip(dy.chunks_exact(out)).take(batch);
+                for (xr, dyr) in rows.clone() {
+                    for (dwr, &g) in dw.chunks_exact_mut(inp).zip(dyr) {
+                        axpy(dwr, g, xr);
+                    }
+                }
+                if let Some(dx) = dx {
+                    for (dxr, dyr) in dx.chunks_exact_mut(inp).zip(dy.chunks_exact(out)).take(batch) {
+                        dxr.fill(0.0);
+                        for (wr, &g) in w.chunks_exact(inp).zip(dyr) {
+                            axpy(dxr, g, wr);
+                        }
+                    }
+                }
+            },
+        );
+        return;
+    }
     gemm(
         out,
         batch,
@@ -150,9 +192,6 @@ pub(crate) fn linear_backward(
         dw,
         inp,
     );
-    for r in dy[..batch * out].chunks_exact(out) {
-        db.iter_mut().zip(r).for_each(|(d, g)| *d += g);
-    }
     if let Some(dx) = dx {
         gemm(
             batch,

@@ -109,6 +109,7 @@ mod error;
 pub mod gaussian;
 mod init;
 mod linalg;
+mod simd;
 mod spec;
 mod workspace;
 
