@@ -83,13 +83,17 @@ def infer_ms(make, shape, batch):
 
 
 def main():
+    # Optional second argument: only rows whose name contains it (like `cargo bench -- FILTER`).
+    only = sys.argv[2] if len(sys.argv) > 2 else ""
     out = {}
     for name, shape, make, batches in nets():
         for b in batches:
-            out[f"train {name} b{b}"] = train_ms(make, shape, b)
+            if only in f"train {name} b{b}":
+                out[f"train {name} b{b}"] = train_ms(make, shape, b)
     for name, shape, make, _ in nets():
         for b in [1, 8, 64]:
-            out[f"infer {name} b{b}"] = infer_ms(make, shape, b)
+            if only in f"infer {name} b{b}":
+                out[f"infer {name} b{b}"] = infer_ms(make, shape, b)
     for k, v in out.items():
         print(f"{k:<42} {v[0]:9.3f} ms wall {v[1]:9.3f} ms cpu")
     if len(sys.argv) > 1:

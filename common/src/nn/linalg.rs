@@ -78,28 +78,41 @@ pub(crate) fn gemm(
     }
 }
 
-/// Dot product with eight independent accumulators, so the compiler can vectorise it.
-#[inline]
+/// Dot product with 32 independent accumulator lanes (two AVX-512 or four AVX2 registers), so that it is
+/// limited by loads, not by the latency of one chain of adds; then 8 lanes, then scalar, for the tails.
+#[inline(always)]
 pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
+    let mut wide = [0.0f32; 32];
+    let (a32, b32) = (a.chunks_exact(32), b.chunks_exact(32));
+    let (a_rest, b_rest) = (a32.remainder(), b32.remainder());
+    for (x, y) in a32.zip(b32) {
+        for l in 0..32 {
+            wide[l] += x[l] * y[l];
+        }
+    }
     let mut acc = [0.0f32; 8];
-    let (ac, bc) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ar, br) = (ac.remainder(), bc.remainder());
-    for (x, y) in ac.zip(bc) {
+    for l in 0..8 {
+        acc[l] = (wide[l] + wide[l + 8]) + (wide[l + 16] + wide[l + 24]);
+    }
+    let (a8, b8) = (a_rest.chunks_exact(8), b_rest.chunks_exact(8));
+    let (a_tail, b_tail) = (a8.remainder(), b8.remainder());
+    for (x, y) in a8.zip(b8) {
         for l in 0..8 {
             acc[l] += x[l] * y[l];
         }
     }
     let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for (x, y) in ar.iter().zip(br) {
+    for (x, y) in a_tail.iter().zip(b_tail) {
         s += x * y;
     }
     s
 }
 
 /// Batches up to this size use the matrix-vector path: `sgemm` would repack the whole weight matrix for a
-/// handful of rows (for the Nature CNN's 9216x512 layer, on every actor step).
+/// handful of rows (for the Nature CNN's 9216x512 layer, on every actor step). Each weight row is read once
+/// and multiplied with all the batch's rows while it is in registers.
 pub(crate) const SMALL_BATCH: usize = 4;
 /// Layers with at most this many outputs (policy and value heads) use dot products and row updates too:
 /// a GEMM panel would be mostly padding.
@@ -108,13 +121,22 @@ pub(crate) const SMALL_OUT: usize = 4;
 /// `y (batch × out) = x (batch × inp) · Wᵀ + b` with `W` row-major `out × inp`.
 pub(crate) fn linear_forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usize, inp: usize) {
     let out = b.len();
+    assert!(x.len() >= batch * inp && w.len() >= out * inp && y.len() >= batch * out);
+    if batch <= SMALL_BATCH {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F; the lengths were checked above.
+            unsafe { gemv_avx512(x, w, b, y, batch, inp) };
+            return;
+        }
+    }
     if batch <= SMALL_BATCH || out <= SMALL_OUT {
         simd::dispatch(
             #[inline(always)]
             || {
-                for (xr, yr) in x.chunks_exact(inp).zip(y.chunks_exact_mut(out)).take(batch) {
-                    for ((yo, wr), bo) in yr.iter_mut().zip(w.chunks_exact(inp)).zip(b) {
-                        *yo = bo + dot(wr, xr);
+                for (o, (wr, bo)) in w.chunks_exact(inp).zip(b).enumerate() {
+                    for (r, xr) in x.chunks_exact(inp).take(batch).enumerate() {
+                        y[r * out + o] = bo + dot(wr, xr);
                     }
                 }
             },
@@ -135,6 +157,70 @@ pub(crate) fn linear_forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], bat
         y,
         out,
     );
+}
+
+/// The matrix-vector path with AVX-512 for `batch <= 8`, one const-generic body per batch size so that the
+/// accumulators stay in registers.
+///
+/// # Safety
+/// The CPU must have AVX-512F, `x` must hold `batch * inp`, `w` `b.len() * inp`, `y` `batch * b.len()` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn gemv_avx512(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usize, inp: usize) {
+    // SAFETY (all arms): forwarded from the caller.
+    unsafe {
+        match batch {
+            1 => gemv_avx512_b::<1>(x, w, b, y, inp),
+            2 => gemv_avx512_b::<2>(x, w, b, y, inp),
+            3 => gemv_avx512_b::<3>(x, w, b, y, inp),
+            4 => gemv_avx512_b::<4>(x, w, b, y, inp),
+            5 => gemv_avx512_b::<5>(x, w, b, y, inp),
+            6 => gemv_avx512_b::<6>(x, w, b, y, inp),
+            7 => gemv_avx512_b::<7>(x, w, b, y, inp),
+            _ => gemv_avx512_b::<8>(x, w, b, y, inp),
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn gemv_avx512_b<const B: usize>(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], inp: usize) {
+    use std::arch::x86_64::*;
+    let out = b.len();
+    let full = inp / 32 * 32;
+    let (xp, wp) = (x.as_ptr(), w.as_ptr());
+    for o in 0..out {
+        // SAFETY: every offset is below o*inp + inp <= w.len() or r*inp + inp <= x.len() (checked by the
+        // caller); the tail uses masked loads that touch only the `inp - i` valid lanes.
+        unsafe {
+            let wr = wp.add(o * inp);
+            // Two accumulators per row: a single chain would wait on the FMA latency.
+            let mut acc = [[_mm512_setzero_ps(); 2]; B];
+            let mut i = 0;
+            while i < full {
+                let w0 = _mm512_loadu_ps(wr.add(i));
+                let w1 = _mm512_loadu_ps(wr.add(i + 16));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let xr = xp.add(r * inp + i);
+                    a[0] = _mm512_fmadd_ps(w0, _mm512_loadu_ps(xr), a[0]);
+                    a[1] = _mm512_fmadd_ps(w1, _mm512_loadu_ps(xr.add(16)), a[1]);
+                }
+                i += 32;
+            }
+            while i < inp {
+                let lanes = (inp - i).min(16);
+                let m: __mmask16 = if lanes == 16 { 0xffff } else { (1u16 << lanes) - 1 };
+                let wv = _mm512_maskz_loadu_ps(m, wr.add(i));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    a[0] = _mm512_fmadd_ps(wv, _mm512_maskz_loadu_ps(m, xp.add(r * inp + i)), a[0]);
+                }
+                i += lanes;
+            }
+            for (r, a) in acc.iter().enumerate() {
+                y[r * out + o] = b[o] + _mm512_reduce_add_ps(_mm512_add_ps(a[0], a[1]));
+            }
+        }
+    }
 }
 
 /// `y += a · x`.

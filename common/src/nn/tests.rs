@@ -352,11 +352,12 @@ fn regression_trains_to_near_zero_loss() {
     assert!(mse < 1e-3 && mse < first / 100.0, "mse {first} -> {mse}");
 }
 
-/// A conv layer big enough to be processed in chunks of 2 samples (the last chunk holding 1) gives the same
-/// outputs and gradients as the samples run one at a time.
+/// A conv layer big enough to be processed in chunks of 2 samples (K·P = 32·1024; the last chunk holds 1,
+/// which takes the one-sample path) gives the same outputs and gradients as the samples run one at a time.
+/// The small layers of the gradient checks take the several-samples path.
 #[test]
 fn chunked_conv_batch_matches_single_samples() {
-    let spec = Spec::new(Shape::image(4, 35, 35))
+    let spec = Spec::new(Shape::image(2, 35, 35))
         .conv2d(3, 4, 1, Padding::Valid)
         .tanh()
         .build()

@@ -19,6 +19,7 @@ pub struct Workspace {
     col: Vec<f32>,
     dcol: Vec<f32>,
     conv_t: Vec<f32>,
+    phases: Vec<f32>,
     grad: [Vec<f32>; 2],
     /// Batch of the last forward pass; `None` before the first one.
     batch: Option<usize>,
@@ -52,6 +53,7 @@ impl Workspace {
             col: Vec::new(),
             dcol: Vec::new(),
             conv_t: Vec::new(),
+            phases: Vec::new(),
             grad: [Vec::new(), Vec::new()],
             batch: None,
         }
@@ -108,9 +110,10 @@ impl Workspace {
                     let g = Geom::of(l);
                     let (x, y) = two(&mut self.bufs, src, dst);
                     let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
-                    let (nc, nt) = g.scratch(batch);
+                    let (nc, nt, np) = g.scratch(batch);
                     let (col, t) = (sized(&mut self.col, nc), sized(&mut self.conv_t, nt));
-                    conv::forward(&g, x, w, b, sized(y, out_len), col, t, batch);
+                    let xp = sized(&mut self.phases, np);
+                    conv::forward(&g, x, w, b, sized(y, out_len), col, t, xp, batch);
                 }
                 Layer::Act(a) => activation::forward(a, &mut self.bufs[dst][..out_len]),
                 Layer::Flatten => {}
@@ -199,10 +202,10 @@ impl Workspace {
                         linear_backward(x, w, &dy[..out_len], gw, gb, dx, batch, l.input.c);
                     } else {
                         let g = Geom::of(l);
-                        let (nc, nt) = g.scratch(batch);
+                        let (nc, nt, np) = g.scratch(batch);
                         let (col, t) = (sized(&mut self.col, nc), sized(&mut self.conv_t, nt));
-                        let dcol = sized(&mut self.dcol, nc);
-                        conv::backward(&g, x, w, &dy[..out_len], gw, gb, dx, col, t, dcol, batch);
+                        let (xp, dcol) = (sized(&mut self.phases, np), sized(&mut self.dcol, nc));
+                        conv::backward(&g, x, w, &dy[..out_len], gw, gb, dx, col, t, xp, dcol, batch);
                     }
                     if need_dx {
                         cur = 1 - cur;
