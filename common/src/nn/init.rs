@@ -64,10 +64,30 @@ impl Spec {
 }
 
 /// Writes a `rows × cols` row-major matrix with orthonormal rows (if `rows <= cols`) or columns, times `gain`:
-/// QR of a standard normal matrix with the signs of R's diagonal folded into Q, as PyTorch does.
+/// the Q of the QR factorisation of a standard normal matrix whose R has a positive diagonal, as PyTorch
+/// computes it (QR, then Q's columns times the signs of R's diagonal).
 fn orthogonal<R: Rng + ?Sized>(rng: &mut R, rows: usize, cols: usize, gain: f32, out: &mut [f32]) {
     let (tall, wide) = (rows.max(cols), rows.min(cols));
     let a = DMatrix::<f64>::from_fn(tall, wide, |_, _| normal(rng));
+    // Householder QR of the Nature CNN's 9216x512 layer took 4 s. A Gaussian matrix at least twice as tall
+    // as wide has a condition number below about 6, so Cholesky QR (two GEMMs) loses no orthogonality.
+    let q = if tall >= 2 * wide && tall * wide >= 1 << 16 {
+        cholesky_qr(&a)
+    } else {
+        None
+    };
+    let q = q.unwrap_or_else(|| householder_q(a));
+    for i in 0..rows {
+        for j in 0..cols {
+            let v = if rows >= cols { q[(i, j)] } else { q[(j, i)] };
+            out[i * cols + j] = gain * v as f32;
+        }
+    }
+}
+
+/// Q of `a = QR` with R's diagonal made positive.
+fn householder_q(a: DMatrix<f64>) -> DMatrix<f64> {
+    let wide = a.ncols();
     let qr = a.qr();
     let (mut q, r) = (qr.q(), qr.r());
     for j in 0..wide {
@@ -75,12 +95,17 @@ fn orthogonal<R: Rng + ?Sized>(rng: &mut R, rows: usize, cols: usize, gain: f32,
             q.column_mut(j).neg_mut();
         }
     }
-    for i in 0..rows {
-        for j in 0..cols {
-            let v = if rows >= cols { q[(i, j)] } else { q[(j, i)] };
-            out[i * cols + j] = gain * v as f32;
-        }
-    }
+    q
+}
+
+/// Q of `a = QR` by Cholesky QR: `aᵀa = LLᵀ`, `Q = a L⁻ᵀ` (R = Lᵀ has a positive diagonal by construction).
+/// Its loss of orthogonality grows with cond(a)²: only for well-conditioned `a` (tested). `None` if the
+/// Cholesky factorisation fails.
+fn cholesky_qr(a: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    // `transpose() * a` runs as one GEMM; `tr_mul` computed column dot products and was 4x slower.
+    let l = nalgebra::Cholesky::new(a.transpose() * a)?.unpack();
+    let l_inv = l.solve_lower_triangular(&DMatrix::identity(a.ncols(), a.ncols()))?;
+    Some(a * l_inv.transpose())
 }
 
 /// A uniform draw in `[0, 1)` with 53 random bits.
@@ -99,6 +124,7 @@ pub(crate) fn normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
 mod tests {
     use super::*;
     use crate::nn::{Activation, Padding, Shape};
+    use rand::SeedableRng;
 
     fn gram(w: &[f32], rows: usize, cols: usize, by_rows: bool) -> Vec<f64> {
         let n = if by_rows { rows } else { cols };
@@ -137,6 +163,37 @@ mod tests {
                 }
             }
             assert!(p[info.bias.clone()].iter().all(|&b| b == 0.0));
+        }
+    }
+
+    /// The fast path for big tall matrices gives the same Q as the Householder path, orthonormal.
+    #[test]
+    fn cholesky_qr_matches_householder() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // 512x256 is the least tall shape that takes the fast path.
+        for (m, n) in [(2048, 64), (512, 256)] {
+            let a = DMatrix::<f64>::from_fn(m, n, |_, _| normal(&mut rng));
+            let fast = cholesky_qr(&a).unwrap();
+            let slow = householder_q(a);
+            assert!(
+                (&fast - &slow).abs().max() < 1e-9,
+                "{m}x{n}: {}",
+                (&fast - &slow).abs().max()
+            );
+            let eye = fast.tr_mul(&fast);
+            assert!(
+                (eye - DMatrix::<f64>::identity(n, n)).abs().max() < 1e-12,
+                "{m}x{n}"
+            );
+        }
+        // And the layer that needed it: rows orthonormal.
+        let spec = Spec::new(Shape::flat(2048)).linear(64).build().unwrap();
+        let p = spec.init(5, Gains::VALUE);
+        let g = gram(&p[spec.layers()[0].weights.clone()], 64, 2048, true);
+        for i in 0..64 {
+            for j in 0..64 {
+                assert!((g[i * 64 + j] - if i == j { 1.0 } else { 0.0 }).abs() < 1e-5);
+            }
         }
     }
 
