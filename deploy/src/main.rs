@@ -7,7 +7,16 @@ use hive_deploy::{config_cmd, train};
 
 /// Hive: actor processes stream experience through shared memory to one learner that trains PPO or DQN.
 #[derive(Parser)]
-#[command(name = "hive", version, about, long_about = None)]
+#[command(
+    name = "hive",
+    version,
+    about = "Hive: actors stream experience to one learner that trains PPO or DQN",
+    long_about = "Hive: actors stream experience to one learner that trains PPO or DQN.\n\n\
+                  Examples:\n  hive train                                # PPO on CartPole-v1, the built-in default\n  \
+                  hive train configs/cartpole-dqn.toml --seed 2\n  hive config keys\n  \
+                  hive env trace CartPole-v1 --seed 42 --actions 1,0,1\n  hive plot runs --out curves.png\n  \
+                  hive bench --actors 4 --duration 10"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
