@@ -2,6 +2,7 @@
 //!
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
+//! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
 //! - [`gae`]: advantages with bootstrap on truncation, none on termination.
 //! - [`replay`]: DQN's replay buffer.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
@@ -15,6 +16,7 @@
 
 pub mod bench;
 pub mod dqn;
+pub mod feed;
 pub mod gae;
 pub mod latency;
 pub mod ppo;
@@ -41,6 +43,10 @@ pub enum LearnError {
     Actor(usize, String),
     /// A rollout from this actor does not fit the run (foreign or corrupt).
     Rollout(usize, String),
+    /// The shared-memory transport failed.
+    Transport(String),
+    /// A signal asked the run to stop.
+    Stopped,
     ActorPanicked,
 }
 
@@ -53,6 +59,8 @@ impl std::fmt::Display for LearnError {
             LearnError::ActorGone(a) => write!(f, "actor {a} stopped unexpectedly"),
             LearnError::Actor(a, m) => write!(f, "actor {a}: {m}"),
             LearnError::Rollout(a, m) => write!(f, "rollout from actor {a} refused: {m}"),
+            LearnError::Transport(m) => write!(f, "shared-memory transport: {m}"),
+            LearnError::Stopped => write!(f, "stopped by a signal"),
             LearnError::ActorPanicked => write!(f, "an actor thread panicked"),
         }
     }

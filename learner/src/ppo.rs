@@ -7,16 +7,13 @@
 //! clipped surrogate, the value loss and the entropy bonus, clips the global gradient norm, and steps
 //! Adam. Every implementation detail is a config key (see `hive config keys`).
 
-use std::sync::Arc;
 use std::time::Instant;
 
-use crossbeam::channel;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use hive_actor::eval::{Greedy, evaluate};
-use hive_actor::ppo_actor::PpoActor;
 use hive_common::config::Config;
 use hive_common::config::PpoConfig;
 use hive_common::env::EpisodeStats;
@@ -27,23 +24,13 @@ use hive_common::nn::{
 };
 use hive_common::normalize::RewardScaler;
 use hive_common::normalize::RunningMeanStd;
-use hive_common::shm::{ColumnKind, OwnedRollout, RolloutView};
+use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
+use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 use crate::schedule::linear_decay;
-
-/// What the learner sends an actor thread.
-enum Job {
-    /// Collect one rollout with these weights into this (recycled) buffer.
-    Collect {
-        params: Arc<Vec<f32>>,
-        version: u64,
-        buffer: Box<OwnedRollout>,
-    },
-    Stop,
-}
 
 /// A config's activation name as the network library's enum.
 pub fn activation(name: &str) -> Activation {
@@ -85,12 +72,27 @@ fn action_len(head: PolicyHead) -> usize {
     }
 }
 
-/// Train PPO as `cfg` says; `on_update` sees every update's metrics.
+/// Train PPO as `cfg` says with `cfg.run.actors` actor threads; `on_update` sees every update.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    let p = &cfg.ppo;
     let net = network(cfg)?;
+    crossbeam::scope(|scope| {
+        let mut feed = ThreadFeed::spawn(scope, cfg, &net)?;
+        train_on(cfg, &net, &mut feed, on_update)
+        // dropping the feed closes the job channels: the actor threads end
+    })
+    .map_err(|_| LearnError::ActorPanicked)?
+}
+
+/// The PPO loop over any rollout feed (actor threads or actor processes).
+pub fn train_on(
+    cfg: &Config,
+    net: &ActorCritic,
+    feed: &mut dyn RolloutFeed,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
+    let p = &cfg.ppo;
     let threshold = make(&cfg.run.env)?.reward_threshold();
-    let n_actors = cfg.run.actors;
+    let n_actors = feed.actors();
     let k = cfg.run.num_envs;
     let batch_size = n_actors * k * p.n_steps;
     let num_updates = cfg.run.total_steps.div_ceil(batch_size as u64);
@@ -105,7 +107,7 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let mut adam = Adam::new(params.len(), p.adam_eps as f32);
     let mut grads = vec![0.0f32; params.len()];
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
-    let mut ws = ActorCriticWorkspace::new(&net);
+    let mut ws = ActorCriticWorkspace::new(net);
     let mut lr_now = p.learning_rate;
 
     // The whole batch of one update, flat, time-major per actor.
@@ -113,7 +115,7 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     // One minibatch, gathered from the batch, and the loss's scratch buffers.
     let mb = p.minibatch_size;
     let mut minibatch = Minibatch::with_capacity(mb, obs_dim, a_len);
-    let mut scratch = LossScratch::new(&net, mb);
+    let mut scratch = LossScratch::new(net, mb);
     let coefs = LossCoefs {
         clip: p.clip_coef as f32,
         ent_coef: p.ent_coef as f32,
@@ -129,218 +131,132 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let start = Instant::now();
     let mut env_steps = 0u64;
 
-    let obs_stats: Option<RunningMeanStd> = crossbeam::scope(|scope| -> Result<_, LearnError> {
-        // Actor threads: each owns K envs seeded seed + 1000 a + i, and answers Collect jobs.
-        let (done_tx, done_rx) =
-            channel::unbounded::<(usize, Result<Box<OwnedRollout>, String>, Option<RunningMeanStd>)>();
-        let mut job_txs = Vec::new();
-        let mut layout = None;
-        for a in 0..n_actors {
-            let (tx, rx) = channel::bounded::<Job>(1);
-            job_txs.push(tx);
-            let mut actor = PpoActor::new(
-                &cfg.run.env,
-                k,
-                cfg.run.seed + 1000 * a as u64,
-                net.clone(),
-                p.norm_obs,
-            )?;
-            let l = actor.layout(p.n_steps);
-            layout = Some(l.clone());
-            let done_tx = done_tx.clone();
-            let n_steps = p.n_steps;
-            scope.spawn(move |_| {
-                let mut seq = 0;
-                while let Ok(Job::Collect {
-                    params,
-                    version,
-                    mut buffer,
-                }) = rx.recv()
-                {
-                    let mut w = buffer.writer(&l);
-                    let h = w.header_mut();
-                    (h.actor_id, h.seq, h.policy_version) = (a as u32, seq, version);
-                    seq += 1;
-                    let result = actor
-                        .collect(&params, n_steps, &mut w)
-                        .map(|_| buffer)
-                        .map_err(|e| e.to_string());
-                    let failed = result.is_err();
-                    let stats = if a == 0 { actor.obs_stats.clone() } else { None };
-                    if done_tx.send((a, result, stats)).is_err() || failed {
-                        break;
-                    }
-                }
-            });
+    for update in 1..=num_updates {
+        // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
+        let progress = (update - 1) as f64 / num_updates as f64;
+        if p.anneal_lr {
+            lr_now = linear_decay(p.learning_rate, progress);
         }
-        drop(done_tx);
-        let layout = layout.ok_or(LearnError::ActorGone(0))?;
-        let mut buffers: Vec<Option<Box<OwnedRollout>>> = (0..n_actors)
-            .map(|_| Some(Box::new(OwnedRollout::new(&layout))))
-            .collect();
-        let mut obs_stats = None;
+        let clip = if p.anneal_clip {
+            linear_decay(p.clip_coef, progress)
+        } else {
+            p.clip_coef
+        } as f32;
 
-        for update in 1..=num_updates {
-            // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
-            let progress = (update - 1) as f64 / num_updates as f64;
-            if p.anneal_lr {
-                lr_now = linear_decay(p.learning_rate, progress);
-            }
-            let clip = if p.anneal_clip {
-                linear_decay(p.clip_coef, progress)
-            } else {
-                p.clip_coef
-            } as f32;
+        // 1. Rollouts: one per actor, all from the current weights; each is ingested into the batch in
+        //    actor order (deterministic): rewards, episode statistics, bootstrap values, GAE.
+        let t_rollout = Instant::now();
+        env_steps += batch_size as u64;
+        let mut ingest_s = 0.0;
+        feed.collect(&params, update, &mut |a, view| {
+            let t = Instant::now();
+            let finished = batch.ingest(a * k * p.n_steps, view, &mut streams[a], net, &params, &mut ws, p)?;
+            tracker.record(finished, env_steps);
+            ingest_s += t.elapsed().as_secs_f64();
+            Ok(())
+        })?;
+        let rollout_s = t_rollout.elapsed().as_secs_f64() - ingest_s;
+        let t_learn = Instant::now();
+        let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
+            &batch.obs,
+            &batch.actions,
+            &batch.logprobs,
+            &batch.values,
+            &batch.advantages,
+            &batch.returns,
+        );
 
-            // 1. Rollouts: one per actor, all from the current weights.
-            let t_rollout = Instant::now();
-            let shared = Arc::new(params.clone());
-            for (a, tx) in job_txs.iter().enumerate() {
-                let buffer = buffers[a].take().ok_or(LearnError::ActorGone(a))?;
-                tx.send(Job::Collect {
-                    params: shared.clone(),
-                    version: update,
-                    buffer,
-                })
-                .map_err(|_| LearnError::ActorGone(a))?;
-            }
-            for _ in 0..n_actors {
-                let (a, r, stats) = done_rx.recv().map_err(|_| LearnError::ActorPanicked)?;
-                if stats.is_some() {
-                    obs_stats = stats;
+        // 3. Optimise the policy and value network: epochs of shuffled minibatches.
+        let mut stats = LossStats::default();
+        'epochs: for _epoch in 0..p.epochs {
+            indices.shuffle(&mut rng);
+            let mut epoch_kl = 0.0;
+            let mut epoch_mbs = 0;
+            for mb_idx in indices.chunks(mb) {
+                minibatch.gather(
+                    mb_idx,
+                    b_obs,
+                    b_actions,
+                    b_logprobs,
+                    b_advantages,
+                    b_returns,
+                    b_values,
+                );
+                if p.norm_adv {
+                    minibatch.normalize_advantages();
                 }
-                buffers[a] = Some(r.map_err(|e| LearnError::Actor(a, e))?);
-            }
-            let rollout_s = t_rollout.elapsed().as_secs_f64();
-            env_steps += batch_size as u64;
-
-            // 2. Ingest each actor's rollout into the batch, in actor order (deterministic): rewards,
-            //    episode statistics, bootstrap values, GAE.
-            let t_learn = Instant::now();
-            for (a, r) in buffers.iter().enumerate() {
-                let view = r
-                    .as_ref()
-                    .ok_or(LearnError::ActorGone(a))?
-                    .view()
-                    .map_err(|e| LearnError::Rollout(a, e.to_string()))?;
-                let finished = batch.ingest(
-                    a * k * p.n_steps,
-                    &view,
-                    &mut streams[a],
+                grads.fill(0.0);
+                let coefs = LossCoefs { clip, ..coefs };
+                let parts = loss_and_grad(
                     &net,
-                    &params,
                     &mut ws,
-                    p,
+                    &params,
+                    &minibatch,
+                    &coefs,
+                    &mut scratch,
+                    &mut grads,
                 )?;
-                tracker.record(finished, env_steps);
+                // Global gradient-norm clip, then Adam.
+                stats.grad_norm += clip_grad_norm(&mut grads, p.max_grad_norm as f32) as f64;
+                adam.step(&mut params, &grads, lr_now as f32)?;
+                stats.add(&parts);
+                epoch_kl += parts.approx_kl;
+                epoch_mbs += 1;
             }
-            let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
-                &batch.obs,
-                &batch.actions,
-                &batch.logprobs,
-                &batch.values,
-                &batch.advantages,
-                &batch.returns,
-            );
-
-            // 3. Optimise the policy and value network: epochs of shuffled minibatches.
-            let mut stats = LossStats::default();
-            'epochs: for _epoch in 0..p.epochs {
-                indices.shuffle(&mut rng);
-                let mut epoch_kl = 0.0;
-                let mut epoch_mbs = 0;
-                for mb_idx in indices.chunks(mb) {
-                    minibatch.gather(
-                        mb_idx,
-                        b_obs,
-                        b_actions,
-                        b_logprobs,
-                        b_advantages,
-                        b_returns,
-                        b_values,
-                    );
-                    if p.norm_adv {
-                        minibatch.normalize_advantages();
-                    }
-                    grads.fill(0.0);
-                    let coefs = LossCoefs { clip, ..coefs };
-                    let parts = loss_and_grad(
-                        &net,
-                        &mut ws,
-                        &params,
-                        &minibatch,
-                        &coefs,
-                        &mut scratch,
-                        &mut grads,
-                    )?;
-                    // Global gradient-norm clip, then Adam.
-                    stats.grad_norm += clip_grad_norm(&mut grads, p.max_grad_norm as f32) as f64;
-                    adam.step(&mut params, &grads, lr_now as f32)?;
-                    stats.add(&parts);
-                    epoch_kl += parts.approx_kl;
-                    epoch_mbs += 1;
-                }
-                let epoch_kl = epoch_kl / epoch_mbs.max(1) as f64;
-                // skrl's KLAdaptiveLR, stepped once per epoch on the epoch's mean KL.
-                if p.kl_adaptive_lr {
-                    if epoch_kl > p.kl_threshold * 2.0 {
-                        lr_now = (lr_now / 1.5).max(1e-6);
-                    } else if epoch_kl < p.kl_threshold / 2.0 {
-                        lr_now = (lr_now * 1.5).min(1e-2);
-                    }
-                }
-                // CleanRL's target_kl: stop this update's epochs once the policy moved too far.
-                if p.target_kl > 0.0 && epoch_kl > p.target_kl {
-                    break 'epochs;
+            let epoch_kl = epoch_kl / epoch_mbs.max(1) as f64;
+            // skrl's KLAdaptiveLR, stepped once per epoch on the epoch's mean KL.
+            if p.kl_adaptive_lr {
+                if epoch_kl > p.kl_threshold * 2.0 {
+                    lr_now = (lr_now / 1.5).max(1e-6);
+                } else if epoch_kl < p.kl_threshold / 2.0 {
+                    lr_now = (lr_now * 1.5).min(1e-2);
                 }
             }
-            let learn_s = t_learn.elapsed().as_secs_f64();
-
-            // 4. Report: losses, diagnostics, explained variance, speed, episode statistics.
-            let explained_variance = explained_variance(b_values, b_returns);
-            let wall_s = start.elapsed().as_secs_f64();
-            let n = stats.minibatches.max(1) as f64;
-            let mut scalars = vec![
-                ("charts/learning_rate", lr_now),
-                ("charts/clip_range", clip as f64),
-                ("charts/SPS", env_steps as f64 / wall_s),
-                ("losses/policy_loss", stats.pg_loss / n),
-                ("losses/value_loss", stats.v_loss / n),
-                ("losses/entropy", stats.entropy / n),
-                ("losses/old_approx_kl", stats.old_approx_kl / n),
-                ("losses/approx_kl", stats.approx_kl / n),
-                ("losses/clipfrac", stats.clipfrac / n),
-                ("losses/explained_variance", explained_variance),
-                ("losses/grad_norm", stats.grad_norm / n),
-                ("time/rollout_s", rollout_s),
-                ("time/learn_s", learn_s),
-            ];
-            if let PolicyHead::Gaussian { .. } = head {
-                let ls = net.log_std(&params);
-                scalars.push((
-                    "charts/action_std",
-                    (ls.iter().sum::<f32>() / ls.len() as f32).exp() as f64,
-                ));
+            // CleanRL's target_kl: stop this update's epochs once the policy moved too far.
+            if p.target_kl > 0.0 && epoch_kl > p.target_kl {
+                break 'epochs;
             }
-            tracker.scalars(&mut scalars);
-            on_update(&UpdateReport {
-                update,
-                env_steps,
-                total_steps: cfg.run.total_steps,
-                wall_s,
-                mean100: tracker.mean_return(),
-                scalars,
-            });
         }
-        for tx in &job_txs {
-            let _ = tx.send(Job::Stop);
-        }
-        Ok(obs_stats)
-    })
-    .map_err(|_| LearnError::ActorPanicked)??;
+        let learn_s = t_learn.elapsed().as_secs_f64();
 
+        // 4. Report: losses, diagnostics, explained variance, speed, episode statistics.
+        let explained_variance = explained_variance(b_values, b_returns);
+        let wall_s = start.elapsed().as_secs_f64();
+        let n = stats.minibatches.max(1) as f64;
+        let mut scalars = vec![
+            ("charts/learning_rate", lr_now),
+            ("charts/clip_range", clip as f64),
+            ("charts/SPS", env_steps as f64 / wall_s),
+            ("losses/policy_loss", stats.pg_loss / n),
+            ("losses/value_loss", stats.v_loss / n),
+            ("losses/entropy", stats.entropy / n),
+            ("losses/old_approx_kl", stats.old_approx_kl / n),
+            ("losses/approx_kl", stats.approx_kl / n),
+            ("losses/clipfrac", stats.clipfrac / n),
+            ("losses/explained_variance", explained_variance),
+            ("losses/grad_norm", stats.grad_norm / n),
+            ("time/rollout_s", rollout_s),
+            ("time/learn_s", learn_s),
+        ];
+        if let PolicyHead::Gaussian { .. } = head {
+            let ls = net.log_std(&params);
+            scalars.push((
+                "charts/action_std",
+                (ls.iter().sum::<f32>() / ls.len() as f32).exp() as f64,
+            ));
+        }
+        tracker.scalars(&mut scalars);
+        on_update(&UpdateReport {
+            update,
+            env_steps,
+            total_steps: cfg.run.total_steps,
+            wall_s,
+            mean100: tracker.mean_return(),
+            scalars,
+        });
+    }
     let wall_s = start.elapsed().as_secs_f64();
-    let eval = evaluate_ppo(cfg, &net, &params, obs_stats.as_ref(), cfg.run.eval_episodes)?;
+    let eval = evaluate_ppo(cfg, net, &params, feed.obs_stats().as_ref(), cfg.run.eval_episodes)?;
     Ok(Outcome {
         env_steps,
         wall_s,

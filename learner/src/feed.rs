@@ -1,0 +1,183 @@
+//! Where PPO's rollouts come from: actor threads in this process, or actor processes over shared
+//! memory. Both hand the learner the same thing — one [`RolloutView`] per actor, all collected with the
+//! weights version it asked for — so the training loop in `ppo.rs` is one piece of code.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use crossbeam::channel;
+
+use hive_actor::ppo_actor::PpoActor;
+use hive_common::config::Config;
+use hive_common::nn::ActorCritic;
+use hive_common::normalize::RunningMeanStd;
+use hive_common::shm::{OwnedRollout, RolloutView};
+
+use crate::LearnError;
+use crate::transport::{Batch, RolloutSource};
+
+/// A source of one rollout per actor per weights version (sync PPO).
+pub trait RolloutFeed {
+    /// Number of actors, each contributing one rollout per version.
+    fn actors(&self) -> usize;
+    /// Make `params` the weights of `version`, collect one rollout from every actor with them, and call
+    /// `ingest(actor, view)` for each, in actor order.
+    fn collect(
+        &mut self,
+        params: &[f32],
+        version: u64,
+        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
+    ) -> Result<(), LearnError>;
+    /// The observation statistics actor 0 normalises with, if it does and they are visible here.
+    fn obs_stats(&self) -> Option<RunningMeanStd>;
+}
+
+/// What the learner sends an actor thread.
+enum Job {
+    /// Collect one rollout with these weights into this (recycled) buffer.
+    Collect { params: Arc<Vec<f32>>, version: u64, buffer: Box<OwnedRollout> },
+}
+
+type Done = (usize, Result<Box<OwnedRollout>, String>, Option<RunningMeanStd>);
+
+/// Actor threads, each owning K envs (seeded `seed + 1000 a + i`) and writing into ordinary memory in
+/// the shared-memory layout. Buffers go to the actor and come back: that is the credit.
+pub struct ThreadFeed {
+    jobs: Vec<channel::Sender<Job>>,
+    done: channel::Receiver<Done>,
+    buffers: Vec<Option<Box<OwnedRollout>>>,
+    obs_stats: Option<RunningMeanStd>,
+}
+
+impl ThreadFeed {
+    /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped.
+    pub fn spawn<'s, 'env>(
+        scope: &'s crossbeam::thread::Scope<'env>,
+        cfg: &'env Config,
+        net: &ActorCritic,
+    ) -> Result<ThreadFeed, LearnError> {
+        let (done_tx, done) = channel::unbounded::<Done>();
+        let (mut jobs, mut buffers) = (Vec::new(), Vec::new());
+        for a in 0..cfg.run.actors {
+            let (tx, rx) = channel::bounded::<Job>(1);
+            jobs.push(tx);
+            let seed = cfg.run.seed + 1000 * a as u64;
+            let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net.clone(), cfg.ppo.norm_obs)?;
+            let layout = actor.layout(cfg.ppo.n_steps);
+            buffers.push(Some(Box::new(OwnedRollout::new(&layout))));
+            let done_tx = done_tx.clone();
+            let n_steps = cfg.ppo.n_steps;
+            scope.spawn(move |_| {
+                let mut seq = 0;
+                while let Ok(Job::Collect { params, version, mut buffer }) = rx.recv() {
+                    let mut w = buffer.writer(&layout);
+                    let h = w.header_mut();
+                    (h.actor_id, h.seq, h.policy_version) = (a as u32, seq, version);
+                    seq += 1;
+                    let result =
+                        actor.collect(&params, n_steps, &mut w).map(|_| buffer).map_err(|e| e.to_string());
+                    let failed = result.is_err();
+                    let stats = if a == 0 { actor.obs_stats.clone() } else { None };
+                    if done_tx.send((a, result, stats)).is_err() || failed {
+                        break;
+                    }
+                }
+            });
+        }
+        Ok(ThreadFeed { jobs, done, buffers, obs_stats: None })
+    }
+}
+
+impl RolloutFeed for ThreadFeed {
+    fn actors(&self) -> usize {
+        self.jobs.len()
+    }
+
+    fn collect(
+        &mut self,
+        params: &[f32],
+        version: u64,
+        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
+    ) -> Result<(), LearnError> {
+        let shared = Arc::new(params.to_vec());
+        for (a, tx) in self.jobs.iter().enumerate() {
+            let buffer = self.buffers[a].take().ok_or(LearnError::ActorGone(a))?;
+            tx.send(Job::Collect { params: shared.clone(), version, buffer }).map_err(|_| LearnError::ActorGone(a))?;
+        }
+        for _ in 0..self.jobs.len() {
+            let (a, r, stats) = self.done.recv().map_err(|_| LearnError::ActorPanicked)?;
+            if stats.is_some() {
+                self.obs_stats = stats;
+            }
+            self.buffers[a] = Some(r.map_err(|e| LearnError::Actor(a, e))?);
+        }
+        for (a, r) in self.buffers.iter().enumerate() {
+            let r = r.as_ref().ok_or(LearnError::ActorGone(a))?;
+            ingest(a, &r.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?)?;
+        }
+        Ok(())
+    }
+
+    fn obs_stats(&self) -> Option<RunningMeanStd> {
+        self.obs_stats.clone()
+    }
+}
+
+/// Actor processes over iceoryx2: publish the weights, then wait (blocking on the source's listener)
+/// until every actor delivered a rollout of that version. Rollouts of an older version — from an actor
+/// restarted mid-update, say — are released and counted as stale.
+pub struct ShmFeed<'a> {
+    pub source: RolloutSource,
+    pub actors: usize,
+    pub spec_hash: u64,
+    /// Give up when an update waits longer than this for its rollouts.
+    pub timeout: Duration,
+    pub stop: &'a dyn Fn() -> bool,
+    pub stale: u64,
+}
+
+impl RolloutFeed for ShmFeed<'_> {
+    fn actors(&self) -> usize {
+        self.actors
+    }
+
+    fn collect(
+        &mut self,
+        params: &[f32],
+        _version: u64,
+        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
+    ) -> Result<(), LearnError> {
+        let shm = |e: hive_common::shm::ports::TransportError| LearnError::Transport(e.to_string());
+        let version = self.source.publish_weights(params, self.spec_hash).map_err(shm)?;
+        let mut got: Vec<Option<Batch>> = (0..self.actors).map(|_| None).collect();
+        let started = std::time::Instant::now();
+        while got.iter().any(Option::is_none) {
+            if (self.stop)() {
+                return Err(LearnError::Stopped);
+            }
+            if started.elapsed() > self.timeout {
+                let missing: Vec<usize> = (0..self.actors).filter(|&a| got[a].is_none()).collect();
+                return Err(LearnError::Transport(format!(
+                    "no rollout of weights version {version} from actors {missing:?} within {:.0} s",
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            let Some(b) = self.source.recv(Duration::from_millis(100), self.stop).map_err(shm)? else { continue };
+            let a = b.actor_id() as usize;
+            if b.policy_version() != version || a >= self.actors || got[a].is_some() {
+                self.stale += 1;
+                continue; // dropping the batch returns the actor's credit
+            }
+            got[a] = Some(b);
+        }
+        for (a, b) in got.iter().enumerate() {
+            let b = b.as_ref().ok_or(LearnError::ActorGone(a))?;
+            ingest(a, &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?)?;
+        }
+        Ok(())
+    }
+
+    fn obs_stats(&self) -> Option<RunningMeanStd> {
+        None
+    }
+}
