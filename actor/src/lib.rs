@@ -2,6 +2,7 @@
 //!
 //! - [`rollout`]: the batches an actor hands the learner (PPO rollouts, DQN transitions).
 //! - [`ppo_actor`]: sample from the policy, record log-probs and values, bootstrap truncations.
+//! - [`ppo_process`]: `hive train-actor`, a PPO actor process over the shared-memory sink.
 //! - [`dqn_actor`]: epsilon-greedy on the Q-network, record transitions.
 //! - [`eval`]: deterministic evaluation episodes.
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSink`]): credits, heartbeats, weights,
@@ -13,6 +14,7 @@ pub mod bench;
 pub mod dqn_actor;
 pub mod eval;
 pub mod ppo_actor;
+pub mod ppo_process;
 pub mod random_policy;
 pub mod rollout;
 pub mod transport;

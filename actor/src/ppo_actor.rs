@@ -10,12 +10,36 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use hive_common::env::{Space, UnknownEnv, VecEnv};
-use hive_common::nn::{ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
+use hive_common::config::Config;
+use hive_common::env::{Space, UnknownEnv, VecEnv, make};
+use hive_common::nn::{Activation, ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, DType, ObsFormat, RolloutLayout, RolloutWriter};
 
 use crate::ActorError;
+
+/// A config's activation name as the network library's enum.
+pub fn activation(name: &str) -> Activation {
+    match name {
+        "relu" => Activation::Relu,
+        "elu" => Activation::Elu,
+        _ => Activation::Tanh,
+    }
+}
+
+/// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
+/// means (plus a learned log-std) for a Box. Actor and learner build it from the same config.
+pub fn network(cfg: &Config) -> Result<ActorCritic, String> {
+    let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
+    let head = match env.action_space() {
+        Space::Discrete(n) => PolicyHead::Categorical { actions: n },
+        Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
+        other => return Err(format!("PPO does not handle the action space {other} yet")),
+    };
+    let obs_dim = env.observation_space().flat_len();
+    let act = activation(&cfg.ppo.activation);
+    ActorCritic::mlp(obs_dim, &cfg.ppo.hidden, act, head, cfg.ppo.shared_trunk).map_err(|e| e.to_string())
+}
 
 /// K envs, a policy, and the running observation statistics of this actor.
 pub struct PpoActor {

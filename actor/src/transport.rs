@@ -289,6 +289,29 @@ impl RolloutSink {
             .map(|s| (s.user_header().version, s.payload())))
     }
 
+    /// Wait until weights newer than `after` arrive (sync PPO: one rollout per weights version) and
+    /// return their version; `None` when `stop()` became true first. Heartbeats continue meanwhile.
+    pub fn wait_weights(
+        &mut self,
+        after: u64,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<u64>, TransportError> {
+        loop {
+            if let Some((v, _)) = self.weights()?
+                && v > after
+            {
+                return Ok(Some(v));
+            }
+            if stop() {
+                return Ok(None);
+            }
+            self.beat_if_due()?;
+            // The weights service has no listener of ours yet: a short sleep keeps this from spinning
+            // while costing at most 0.2 ms of latency per update.
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
     pub fn sent(&self) -> u64 {
         self.sent
     }

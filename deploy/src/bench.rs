@@ -208,6 +208,7 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         heartbeat_timeout: Duration::from_millis(a.heartbeat_timeout_ms),
         connect_timeout: Duration::from_secs(10),
         run_for: Duration::from_secs_f64(a.duration),
+        learner_finishes: false,
         rss_mark: Duration::from_secs_f64(a.rss_mark_s.unwrap_or((a.duration / 2.0).min(10.0))),
     };
     let rep = supervise(plan, stop)?;

@@ -44,7 +44,19 @@ enum Command {
         /// Print only the final JSON line.
         #[arg(long, short)]
         quiet: bool,
+        /// Run N actor processes that stream to the learner process through shared memory (PPO).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+        actors: Option<u64>,
+        /// Envs stepped by each actor.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=65536))]
+        envs_per_actor: Option<u64>,
     },
+    /// Internal: the learner process of `hive train --actors N`.
+    #[command(hide = true)]
+    TrainLearner(hive_deploy::train::LearnerRoleArgs),
+    /// Internal: an actor process of `hive train --actors N`.
+    #[command(hide = true)]
+    TrainActor(hive_deploy::train::ActorRoleArgs),
     /// Environments: list them, or trace one step by step (diffable against Gymnasium).
     #[command(subcommand)]
     Env(hive_deploy::env_cmd::EnvCommand),
@@ -86,6 +98,8 @@ fn main() -> ExitCode {
         sets: Vec::new(),
         run_dir: None,
         quiet: false,
+        actors: None,
+        envs_per_actor: None,
     }) {
         Command::Train {
             config,
@@ -94,15 +108,23 @@ fn main() -> ExitCode {
             sets,
             run_dir,
             quiet,
-        } => train::run(&train::TrainArgs {
-            config,
-            seed,
-            steps,
-            sets,
-            run_dir,
-            quiet,
-        })
-        .map(|_| ()),
+            actors,
+            envs_per_actor,
+        } => {
+            let args = train::TrainArgs {
+                config,
+                seed,
+                steps,
+                sets,
+                run_dir,
+                quiet,
+                actor_processes: actors.map(|n| n as usize),
+                envs_per_actor: envs_per_actor.map(|k| k as usize),
+            };
+            train::run(&args).map(|_| ())
+        }
+        Command::TrainLearner(a) => std::process::exit(train::learner_role(&a)),
+        Command::TrainActor(a) => std::process::exit(train::actor_role(&a)),
         // These three own their exit status (130 after SIGINT, 1 on error).
         Command::Bench(a) => std::process::exit(hive_deploy::bench::run_cli(&a)),
         Command::Actor(a) => std::process::exit(hive_deploy::roles::actor(a)),

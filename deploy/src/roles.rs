@@ -58,7 +58,7 @@ pub struct LearnerArgs {
     pub max_policy_lag: Option<u64>,
 }
 
-fn prologue() -> Result<(), String> {
+pub(crate) fn prologue() -> Result<(), String> {
     hive_common::shm::resources::quiet_iceoryx2_logging();
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))
 }

@@ -46,6 +46,8 @@ pub struct Plan {
     pub connect_timeout: Duration,
     /// Run this long after every actor said hello.
     pub run_for: Duration,
+    /// The learner ends the run: its successful exit is `Finished` (training), not a failure (bench).
+    pub learner_finishes: bool,
     /// When (after start) to take the middle RSS sample (the soak compares it with the end).
     pub rss_mark: Duration,
 }
@@ -253,6 +255,9 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
             break StopReason::Signal;
         }
         if let Some(st) = learner.poll_exit() {
+            if plan.learner_finishes && st == "exit 0" {
+                break StopReason::Finished;
+            }
             break StopReason::Fatal(format!("the learner exited unexpectedly ({st})"));
         }
         if t_ready.is_none() && slots.iter().all(|s| s.proc.as_ref().is_some_and(|p| p.ready)) {

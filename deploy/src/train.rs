@@ -2,8 +2,19 @@
 
 use std::path::{Path, PathBuf};
 
+use std::time::Duration;
+
+use hive_actor::ppo_actor::PpoActor;
+use hive_actor::transport::SinkConfig;
 use hive_common::config::{self, Config};
 use hive_common::metrics::MetricsLog;
+use hive_common::shm::resources::check_shm_space;
+use hive_common::shm::{Qos, RunId};
+use hive_learner::feed::ShmFeed;
+use hive_learner::transport::{RolloutSource, SourceConfig};
+use hive_learner::{LearnError, Outcome, UpdateReport};
+
+use crate::supervisor::{Plan, RestartPolicy, StopReason, supervise};
 
 use crate::progress::Progress;
 use crate::run_dir;
@@ -21,6 +32,10 @@ pub struct TrainArgs {
     pub run_dir: Option<PathBuf>,
     /// Print nothing but the final JSON line.
     pub quiet: bool,
+    /// Actor processes (`--actors N`): sets `actors` and `transport = "processes"`.
+    pub actor_processes: Option<usize>,
+    /// Envs per actor (`--envs-per-actor K`): sets `num_envs`.
+    pub envs_per_actor: Option<usize>,
 }
 
 /// Resolve the config a `hive train` would run: the file (or the built-in default), then `--set`,
@@ -32,6 +47,13 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
     }
     if let Some(n) = args.steps {
         sets.push(format!("total_steps={n}"));
+    }
+    if let Some(n) = args.actor_processes {
+        sets.push(format!("actors={n}"));
+        sets.push("transport=\"processes\"".into());
+    }
+    if let Some(k) = args.envs_per_actor {
+        sets.push(format!("num_envs={k}"));
     }
     let config = match &args.config {
         Some(path) => config::load(path, &sets),
@@ -48,18 +70,46 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
     write(&dir.join("config.toml"), &cfg.to_toml())?;
     if !args.quiet {
         eprintln!(
-            "hive train: {} on {} for {} steps, seed {} -> {}",
+            "hive train: {} on {} for {} steps, seed {}, {} actor {} -> {}",
             cfg.run.algo,
             cfg.run.env,
             cfg.run.total_steps,
             cfg.run.seed,
+            cfg.run.actors,
+            if cfg.run.transport == "processes" {
+                "processes"
+            } else {
+                "threads"
+            },
             dir.display()
         );
     }
-    let mut metrics = MetricsLog::create(&dir).map_err(|e| e.to_string())?;
+    let summary = if cfg.run.transport == "processes" {
+        launch(&cfg, &dir)?
+    } else {
+        train_in(&cfg, &dir, args.quiet, &mut |cfg, on_update| {
+            hive_learner::train(cfg, on_update)
+        })?
+    };
+    println!("{summary}");
+    Ok(summary)
+}
+
+/// A training function: the in-process one, or PPO over the shared-memory feed.
+type Trainer<'a> = dyn FnMut(&Config, &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> + 'a;
+
+/// The learner's side of a run, whatever the transport: metrics, progress, training, evaluation, and
+/// the summary (also written to `summary.json`).
+fn train_in(
+    cfg: &Config,
+    dir: &Path,
+    quiet: bool,
+    train: &mut Trainer<'_>,
+) -> Result<serde_json::Value, String> {
+    let mut metrics = MetricsLog::create(dir).map_err(|e| e.to_string())?;
     let mut metrics_error = None;
-    let mut progress = (!args.quiet).then(|| Progress::new(cfg.run.total_steps, "train"));
-    let mut on_update = |r: &hive_learner::UpdateReport| {
+    let mut progress = (!quiet).then(|| Progress::new(cfg.run.total_steps, "train"));
+    let mut on_update = |r: &UpdateReport| {
         if let Err(e) = metrics.log(r.env_steps, r.wall_s, &r.scalars) {
             metrics_error.get_or_insert(e.to_string());
         }
@@ -72,10 +122,7 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
             );
         }
     };
-    let outcome = hive_learner::train(&cfg, &mut on_update).map_err(|e| e.to_string())?;
-    if let Some(p) = progress {
-        p.finish("done");
-    }
+    let outcome = train(cfg, &mut on_update).map_err(|e| e.to_string())?;
     if let Some(e) = metrics_error {
         return Err(format!("training finished but writing its metrics failed: {e}"));
     }
@@ -88,10 +135,15 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         .sum::<f64>()
         / n.max(1.0))
     .sqrt();
+    if let Some(p) = progress {
+        p.finish(&format!("eval return {mean:.1} +- {std:.1} over {n} episodes"));
+    }
     let summary = serde_json::json!({
         "algo": cfg.run.algo,
         "env": cfg.run.env,
         "seed": cfg.run.seed,
+        "actors": cfg.run.actors,
+        "transport": cfg.run.transport,
         "env_steps": outcome.env_steps,
         "wall_s": round3(outcome.wall_s),
         "steps_per_s": outcome.steps_per_s.round(),
@@ -102,8 +154,205 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         "run_dir": dir.display().to_string(),
     });
     write(&dir.join("summary.json"), &format!("{summary}\n"))?;
-    println!("{summary}");
     Ok(summary)
+}
+
+/// Shared-memory sizes of a multi-process PPO run: credits per actor, samples the learner holds.
+fn qos(cfg: &Config) -> Qos {
+    Qos {
+        actors: cfg.run.actors,
+        credits: 2,
+        max_held: cfg.run.actors,
+    }
+}
+
+/// `hive train` with `transport = "processes"`: spawn one learner and `actors` actor processes (the
+/// same binary, in the roles `train-learner` / `train-actor`), supervise them, and return the
+/// learner's summary line.
+fn launch(cfg: &Config, dir: &Path) -> Result<serde_json::Value, String> {
+    if cfg.run.algo != "ppo" {
+        return Err(format!(
+            "transport = \"processes\" runs PPO only so far; algo `{}` runs with transport = \"threads\"",
+            cfg.run.algo
+        ));
+    }
+    if cfg.ppo.norm_obs {
+        return Err(
+            "ppo.norm_obs with transport = \"processes\" is not supported yet: the observation \
+                    statistics live in the actor processes"
+                .into(),
+        );
+    }
+    // Size check before anything is created: a full /dev/shm kills with SIGBUS instead of an error.
+    let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
+    let actor =
+        PpoActor::new(&cfg.run.env, cfg.run.num_envs, 0, net.clone(), false).map_err(|e| e.to_string())?;
+    let payload = actor.layout(cfg.ppo.n_steps).payload_bytes();
+    drop(actor);
+    let planned = qos(cfg).planned_bytes(payload, net.num_params());
+    let what = format!(
+        "{} actors x {:.1} MiB rollouts",
+        cfg.run.actors,
+        payload as f64 / 1048576.0
+    );
+    check_shm_space(planned, &what).map_err(|e| e.to_string())?;
+    crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
+
+    let run = RunId::generate();
+    let d = dir.display().to_string();
+    let learner_args = vec![
+        "train-learner".into(),
+        "--run-dir".into(),
+        d.clone(),
+        "--run".into(),
+        run.to_string(),
+    ];
+    let run2 = run.clone();
+    let actor_args = Box::new(move |id: u32, incarnation: u64| {
+        let v = [
+            "train-actor",
+            "--run-dir",
+            &d,
+            "--run",
+            &run2.to_string(),
+            "--id",
+            &id.to_string(),
+        ];
+        let mut v: Vec<String> = v.iter().map(|s| s.to_string()).collect();
+        v.extend(["--incarnation".into(), incarnation.to_string()]);
+        v
+    });
+    let plan = Plan {
+        run,
+        learner_args,
+        actor_args,
+        actors: cfg.run.actors as u32,
+        restart: RestartPolicy {
+            max_restarts: 5,
+            initial_backoff: Duration::from_millis(100),
+            max_backoff: Duration::from_secs(5),
+        },
+        heartbeat_timeout: Duration::from_secs(5),
+        connect_timeout: Duration::from_secs(10),
+        run_for: Duration::from_secs(365 * 86_400),
+        learner_finishes: true,
+        rss_mark: Duration::from_secs(10),
+    };
+    let report = supervise(plan, &crate::signals::stop_requested)?;
+    let summary = report
+        .learner_stdout
+        .lines()
+        .last()
+        .and_then(|l| serde_json::from_str(l).ok());
+    match (&report.reason, summary) {
+        (StopReason::Finished, Some(s)) => Ok(s),
+        (StopReason::Signal, _) => {
+            eprintln!(
+                "hive train: stopped by a signal; every process ended, run directory {d}",
+                d = dir.display()
+            );
+            std::process::exit(crate::signals::exit_code());
+        }
+        (StopReason::Fatal(e), _) => Err(format!("the run failed: {e}")),
+        (StopReason::Finished, None) => Err("the learner finished without a summary line".into()),
+    }
+}
+
+/// `hive train-learner`: the learner process of a multi-process run.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LearnerRoleArgs {
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    #[arg(long)]
+    pub run: String,
+}
+
+/// `hive train-actor`: one actor process of a multi-process run.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ActorRoleArgs {
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    #[arg(long)]
+    pub run: String,
+    #[arg(long)]
+    pub id: u32,
+    #[arg(long, default_value_t = 0)]
+    pub incarnation: u64,
+}
+
+fn run_config(dir: &Path) -> Result<Config, String> {
+    config::load(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())
+}
+
+/// Run the learner role; returns the exit status.
+pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
+    let res = (|| -> Result<(), String> {
+        crate::roles::prologue()?;
+        let cfg = run_config(&a.run_dir)?;
+        let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
+        let net = hive_learner::ppo::network(&cfg).map_err(|e| e.to_string())?;
+        let source = RolloutSource::create(SourceConfig {
+            run,
+            qos: qos(&cfg),
+            weights_params: net.num_params(),
+            max_policy_lag: None,
+        })
+        .map_err(|e| e.to_string())?;
+        let mut feed = ShmFeed {
+            source,
+            actors: cfg.run.actors,
+            spec_hash: net.num_params() as u64,
+            timeout: Duration::from_secs(60),
+            stop: &crate::signals::stop_requested,
+            stale: 0,
+        };
+        let summary = train_in(&cfg, &a.run_dir, false, &mut |cfg, on_update| {
+            hive_learner::ppo::train_on(cfg, &net, &mut feed, on_update)
+        })?;
+        let stats = feed.source.stats(false);
+        let mut summary = summary;
+        summary["lost_batches"] = stats.lost().into();
+        summary["stale_batches"] = feed.stale.into();
+        println!("{summary}");
+        Ok(())
+    })();
+    match res {
+        Ok(()) => 0,
+        Err(e) if crate::signals::stop_requested() => {
+            eprintln!("hive train-learner: stopped ({e})");
+            crate::signals::exit_code()
+        }
+        Err(e) => {
+            eprintln!("hive train-learner: error: {e}");
+            1
+        }
+    }
+}
+
+/// Run an actor role; returns the exit status.
+pub fn actor_role(a: &ActorRoleArgs) -> i32 {
+    let res = (|| -> Result<(), String> {
+        crate::roles::prologue()?;
+        let cfg = run_config(&a.run_dir)?;
+        let net = hive_learner::ppo::network(&cfg).map_err(|e| e.to_string())?;
+        let sink = SinkConfig {
+            run: RunId::new(&a.run).map_err(|e| e.to_string())?,
+            actor_id: a.id,
+            incarnation: a.incarnation,
+            credits: qos(&cfg).credits,
+            connect_timeout: Duration::from_secs(10),
+            heartbeat_every: Duration::from_millis(100),
+            spec_hash: net.num_params() as u64,
+        };
+        hive_actor::ppo_process::run(&cfg, sink, &crate::signals::stop_requested)
+    })();
+    match res {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("hive train-actor {}: error: {e}", a.id);
+            1
+        }
+    }
 }
 
 fn round3(x: f64) -> f64 {

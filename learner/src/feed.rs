@@ -35,7 +35,11 @@ pub trait RolloutFeed {
 /// What the learner sends an actor thread.
 enum Job {
     /// Collect one rollout with these weights into this (recycled) buffer.
-    Collect { params: Arc<Vec<f32>>, version: u64, buffer: Box<OwnedRollout> },
+    Collect {
+        params: Arc<Vec<f32>>,
+        version: u64,
+        buffer: Box<OwnedRollout>,
+    },
 }
 
 type Done = (usize, Result<Box<OwnedRollout>, String>, Option<RunningMeanStd>);
@@ -62,20 +66,33 @@ impl ThreadFeed {
             let (tx, rx) = channel::bounded::<Job>(1);
             jobs.push(tx);
             let seed = cfg.run.seed + 1000 * a as u64;
-            let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net.clone(), cfg.ppo.norm_obs)?;
+            let mut actor = PpoActor::new(
+                &cfg.run.env,
+                cfg.run.num_envs,
+                seed,
+                net.clone(),
+                cfg.ppo.norm_obs,
+            )?;
             let layout = actor.layout(cfg.ppo.n_steps);
             buffers.push(Some(Box::new(OwnedRollout::new(&layout))));
             let done_tx = done_tx.clone();
             let n_steps = cfg.ppo.n_steps;
             scope.spawn(move |_| {
                 let mut seq = 0;
-                while let Ok(Job::Collect { params, version, mut buffer }) = rx.recv() {
+                while let Ok(Job::Collect {
+                    params,
+                    version,
+                    mut buffer,
+                }) = rx.recv()
+                {
                     let mut w = buffer.writer(&layout);
                     let h = w.header_mut();
                     (h.actor_id, h.seq, h.policy_version) = (a as u32, seq, version);
                     seq += 1;
-                    let result =
-                        actor.collect(&params, n_steps, &mut w).map(|_| buffer).map_err(|e| e.to_string());
+                    let result = actor
+                        .collect(&params, n_steps, &mut w)
+                        .map(|_| buffer)
+                        .map_err(|e| e.to_string());
                     let failed = result.is_err();
                     let stats = if a == 0 { actor.obs_stats.clone() } else { None };
                     if done_tx.send((a, result, stats)).is_err() || failed {
@@ -84,7 +101,12 @@ impl ThreadFeed {
                 }
             });
         }
-        Ok(ThreadFeed { jobs, done, buffers, obs_stats: None })
+        Ok(ThreadFeed {
+            jobs,
+            done,
+            buffers,
+            obs_stats: None,
+        })
     }
 }
 
@@ -102,7 +124,12 @@ impl RolloutFeed for ThreadFeed {
         let shared = Arc::new(params.to_vec());
         for (a, tx) in self.jobs.iter().enumerate() {
             let buffer = self.buffers[a].take().ok_or(LearnError::ActorGone(a))?;
-            tx.send(Job::Collect { params: shared.clone(), version, buffer }).map_err(|_| LearnError::ActorGone(a))?;
+            tx.send(Job::Collect {
+                params: shared.clone(),
+                version,
+                buffer,
+            })
+            .map_err(|_| LearnError::ActorGone(a))?;
         }
         for _ in 0..self.jobs.len() {
             let (a, r, stats) = self.done.recv().map_err(|_| LearnError::ActorPanicked)?;
@@ -162,7 +189,13 @@ impl RolloutFeed for ShmFeed<'_> {
                     self.timeout.as_secs_f64()
                 )));
             }
-            let Some(b) = self.source.recv(Duration::from_millis(100), self.stop).map_err(shm)? else { continue };
+            let Some(b) = self
+                .source
+                .recv(Duration::from_millis(100), self.stop)
+                .map_err(shm)?
+            else {
+                continue;
+            };
             let a = b.actor_id() as usize;
             if b.policy_version() != version || a >= self.actors || got[a].is_some() {
                 self.stale += 1;

@@ -20,7 +20,7 @@ use hive_common::env::EpisodeStats;
 use hive_common::env::Space;
 use hive_common::env::make;
 use hive_common::nn::{
-    Activation, ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
+    ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
 };
 use hive_common::normalize::RewardScaler;
 use hive_common::normalize::RunningMeanStd;
@@ -32,36 +32,11 @@ use crate::gae::{GaeInput, gae};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 use crate::schedule::linear_decay;
 
-/// A config's activation name as the network library's enum.
-pub fn activation(name: &str) -> Activation {
-    match name {
-        "relu" => Activation::Relu,
-        "elu" => Activation::Elu,
-        _ => Activation::Tanh,
-    }
-}
+pub use hive_actor::ppo_actor::activation;
 
-/// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
-/// means (plus a learned log-std) for a Box.
+/// The network PPO trains for a config (see [`hive_actor::ppo_actor::network`]).
 pub fn network(cfg: &Config) -> Result<ActorCritic, LearnError> {
-    let env = make(&cfg.run.env)?;
-    let head = match env.action_space() {
-        Space::Discrete(n) => PolicyHead::Categorical { actions: n },
-        Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
-        other => {
-            return Err(LearnError::Unsupported(format!(
-                "PPO does not handle the action space {other} yet"
-            )));
-        }
-    };
-    let obs_dim = env.observation_space().flat_len();
-    Ok(ActorCritic::mlp(
-        obs_dim,
-        &cfg.ppo.hidden,
-        activation(&cfg.ppo.activation),
-        head,
-        cfg.ppo.shared_trunk,
-    )?)
+    hive_actor::ppo_actor::network(cfg).map_err(LearnError::Unsupported)
 }
 
 /// Floats one action takes in a rollout: a discrete index is stored as one `f32`.
@@ -150,7 +125,8 @@ pub fn train_on(
         let mut ingest_s = 0.0;
         feed.collect(&params, update, &mut |a, view| {
             let t = Instant::now();
-            let finished = batch.ingest(a * k * p.n_steps, view, &mut streams[a], net, &params, &mut ws, p)?;
+            let finished =
+                batch.ingest(a * k * p.n_steps, view, &mut streams[a], net, &params, &mut ws, p)?;
             tracker.record(finished, env_steps);
             ingest_s += t.elapsed().as_secs_f64();
             Ok(())
@@ -256,7 +232,13 @@ pub fn train_on(
         });
     }
     let wall_s = start.elapsed().as_secs_f64();
-    let eval = evaluate_ppo(cfg, net, &params, feed.obs_stats().as_ref(), cfg.run.eval_episodes)?;
+    let eval = evaluate_ppo(
+        cfg,
+        net,
+        &params,
+        feed.obs_stats().as_ref(),
+        cfg.run.eval_episodes,
+    )?;
     Ok(Outcome {
         env_steps,
         wall_s,

@@ -21,6 +21,7 @@ const ACTIVATIONS: &[&str] = &["tanh", "relu", "elu"];
 const EPS_SCHEDULES: &[&str] = &["linear", "exponential", "step"];
 const LOSSES: &[&str] = &["huber", "mse"];
 const INITS: &[&str] = &["torch", "orthogonal"];
+const TRANSPORTS: &[&str] = &["threads", "processes"];
 const MAX: f64 = f64::MAX;
 
 config_section! {
@@ -38,8 +39,10 @@ config_section! {
         seed: u64 = 1, Check::Range(0.0, 4294967295.0);
         /// Envs stepped together by each actor.
         num_envs: usize = 8, Check::Range(1.0, 65536.0);
-        /// Actor threads (in-process run). 1 gives bit-identical runs for a seed.
+        /// Actors: threads (transport = "threads") or processes (transport = "processes").
         actors: usize = 1, Check::Range(1.0, 256.0);
+        /// How actors reach the learner: threads in this process, or processes over shared memory (PPO).
+        transport: String = "threads".into(), Check::OneOf(TRANSPORTS);
         /// Deterministic evaluation episodes at the end of training.
         eval_episodes: usize = 10, Check::Range(0.0, 100000.0);
     }

@@ -1,0 +1,44 @@
+//! `hive train-actor`: a PPO actor process. It waits for each new weights version, loans a rollout in
+//! shared memory, fills it in place with the policy running directly on the weights sample, and sends
+//! it: exactly one rollout per version (sync mode), so the learner sees what the in-process run sees.
+
+use std::time::Duration;
+
+use hive_common::config::Config;
+
+use crate::ppo_actor::{PpoActor, network};
+use crate::transport::{RolloutSink, SinkConfig};
+
+/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye.
+pub fn run(cfg: &Config, sink: SinkConfig, stop: &dyn Fn() -> bool) -> Result<(), String> {
+    let net = network(cfg).map_err(|e| e.to_string())?;
+    // Env i of actor a is seeded seed + 1000 a + i, as in-process; a restarted actor starts new
+    // episodes from other seeds.
+    let seed = cfg.run.seed + 1000 * sink.actor_id as u64 + 7919 * sink.incarnation;
+    let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net, cfg.ppo.norm_obs)
+        .map_err(|e| e.to_string())?;
+    let layout = actor.layout(cfg.ppo.n_steps);
+    let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;
+    let mut version = 0;
+    while sink
+        .wait_weights(version, stop)
+        .map_err(|e| e.to_string())?
+        .is_some()
+    {
+        let Some(mut r) = sink.loan(stop).map_err(|e| e.to_string())? else {
+            break;
+        };
+        let Some((v, params)) = sink.weights().map_err(|e| e.to_string())? else {
+            break;
+        };
+        version = v;
+        actor
+            .collect(params, cfg.ppo.n_steps, &mut r.writer())
+            .map_err(|e| e.to_string())?;
+        sink.send(r, version).map_err(|e| e.to_string())?;
+    }
+    // The learner may already be gone (it ends the run): do not wait long for its answer.
+    sink.goodbye(Duration::from_millis(300))
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
