@@ -55,8 +55,8 @@ pub struct ThreadFeed {
 
 impl ThreadFeed {
     /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped.
-    pub fn spawn<'s, 'env>(
-        scope: &'s crossbeam::thread::Scope<'env>,
+    pub fn spawn<'env>(
+        scope: &crossbeam::thread::Scope<'env>,
         cfg: &'env Config,
         net: &ActorCritic,
     ) -> Result<ThreadFeed, LearnError> {

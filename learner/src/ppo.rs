@@ -164,7 +164,7 @@ pub fn train_on(
                 grads.fill(0.0);
                 let coefs = LossCoefs { clip, ..coefs };
                 let parts = loss_and_grad(
-                    &net,
+                    net,
                     &mut ws,
                     &params,
                     &minibatch,
