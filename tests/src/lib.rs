@@ -119,3 +119,33 @@ pub fn shm_files(run: &str) -> Vec<String> {
         })
         .unwrap_or_default()
 }
+
+/// Wait for `child` to finish, at most `limit`; `None` if it is still running.
+pub fn wait_output(child: std::process::Child, limit: std::time::Duration) -> Option<std::process::Output> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    rx.recv_timeout(limit).ok().and_then(Result::ok)
+}
+
+/// Children of `parent` whose command line names `role`, waiting (up to 10 s) until `want` exist.
+pub fn wait_children(parent: u32, role: &str, want: usize) -> Vec<u32> {
+    let t0 = std::time::Instant::now();
+    loop {
+        let c: Vec<u32> = children_of(parent)
+            .into_iter()
+            .filter(|&p| cmdline(p).contains(&format!(" {role} ")))
+            .collect();
+        if c.len() >= want || t0.elapsed() > std::time::Duration::from_secs(10) {
+            return c;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+/// Send `sig` to `pid`.
+pub fn send_signal(pid: u32, sig: i32) {
+    // SAFETY: kill(2) on a pid the test started (or one of its children).
+    unsafe { libc::kill(pid as i32, sig) };
+}

@@ -1,0 +1,176 @@
+//! `hive train --actors N`: PPO with real actor processes over shared memory, real signals.
+
+use hive_tests::*;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn config(file: &str) -> String {
+    format!("{}/../configs/{file}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn tmp(name: &str) -> String {
+    let d = std::env::temp_dir().join(format!("hive-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d.display().to_string()
+}
+
+fn train(args: &[&str]) -> Command {
+    let mut c = Command::new(hive_bin());
+    c.arg("train")
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    c
+}
+
+/// The metrics of a run without the columns that measure time.
+fn metrics(dir: &str) -> Vec<String> {
+    let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !(header[i].starts_with("time/") || header[i] == "wall_s" || header[i] == "charts/SPS"))
+        .collect();
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
+        })
+        .collect()
+}
+
+/// Issue 4, test 1: two actor processes reach eval >= 475, lose nothing — and, in sync mode, train
+/// exactly like two actor threads with the same seed.
+#[test]
+fn two_actor_processes_reach_475_and_match_two_threads() {
+    let (dp, dt) = (tmp("processes"), tmp("threads"));
+    let cfg = config("cartpole-ppo.toml");
+    let out = train(&[
+        &cfg,
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "4",
+        "-q",
+        "--run-dir",
+        &dp,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let p = last_json(&out.stdout).expect("summary line");
+    assert_eq!(p["transport"], "processes");
+    assert!(p["eval_return_mean"].as_f64().unwrap() >= 475.0, "{p}");
+    assert_eq!(p["lost_batches"], 0, "{p}");
+    assert_eq!(p["stale_batches"], 0, "{p}");
+
+    let out = train(&[
+        &cfg,
+        "--set",
+        "actors=2",
+        "--set",
+        "num_envs=4",
+        "-q",
+        "--run-dir",
+        &dt,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let t = last_json(&out.stdout).expect("summary line");
+    assert_eq!(t["transport"], "threads");
+    assert_eq!(p["eval_return_mean"], t["eval_return_mean"]);
+    assert_eq!(p["first_step_mean100_at"], t["first_step_mean100_at"]);
+    assert_eq!(
+        metrics(&dp),
+        metrics(&dt),
+        "processes and threads trained differently"
+    );
+}
+
+/// SIGTERM to `hive train` mid-run: every process gone within 5 s, exit status 0, nothing of the run
+/// left in /dev/shm.
+#[test]
+fn sigterm_mid_training_stops_every_process() {
+    let dir = tmp("sigterm");
+    let child = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--steps",
+        "100000000",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .spawn()
+    .unwrap();
+    let parent = child.id();
+    let mut pids = wait_children(parent, "train-actor", 2);
+    pids.extend(wait_children(parent, "train-learner", 1));
+    assert_eq!(pids.len(), 3, "learner + 2 actors");
+    let run = cmdline(pids[0])
+        .split_whitespace()
+        .skip_while(|w| *w != "--run")
+        .nth(1)
+        .unwrap()
+        .to_string();
+    std::thread::sleep(Duration::from_millis(2000));
+    assert!(
+        !shm_files(&run).is_empty(),
+        "the run's shared memory exists while it trains"
+    );
+    let t0 = Instant::now();
+    send_signal(parent, libc::SIGTERM);
+    let out = wait_output(child, Duration::from_secs(5)).expect("hive train still running 5 s after SIGTERM");
+    while pids.iter().any(|&p| alive(p)) && t0.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(pids.iter().all(|&p| !alive(p)), "children outlived the 5 s limit");
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        shm_files(&run).is_empty(),
+        "files of the run left in /dev/shm: {:?}",
+        shm_files(&run)
+    );
+}
+
+/// Issue 4, test 2: `kill -9` one actor mid-run: the supervisor restarts it and training finishes.
+#[test]
+fn killed_actor_is_restarted_and_training_finishes() {
+    let dir = tmp("kill9");
+    let child = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "4",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .spawn()
+    .unwrap();
+    let parent = child.id();
+    let actors = wait_children(parent, "train-actor", 2);
+    assert_eq!(actors.len(), 2);
+    std::thread::sleep(Duration::from_millis(1500));
+    let victim = *actors
+        .iter()
+        .find(|&&p| cmdline(p).contains("--id 0 "))
+        .expect("actor 0");
+    send_signal(victim, libc::SIGKILL);
+    let out = wait_output(child, Duration::from_secs(120)).expect("training finished");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("actor 0 exited unexpectedly (signal 9)"), "{err}");
+    assert!(err.contains("restarting actor 0"), "{err}");
+    let s = last_json(&out.stdout).expect("summary");
+    assert_eq!(s["env_steps"], 100096, "{s}");
+    assert!(s["eval_return_mean"].as_f64().unwrap() >= 475.0, "{s}");
+}
