@@ -12,7 +12,7 @@ use hive_deploy::{config_cmd, train};
     version,
     about = "Hive: actors stream experience to one learner that trains PPO or DQN",
     long_about = "Hive: actors stream experience to one learner that trains PPO or DQN.\n\n\
-                  Examples:\n  hive train                                # PPO on CartPole-v1, the built-in default\n  \
+                  Examples:\n  hive train                                # PPO on CartPole-v1, 2 actor processes (the default)\n  \
                   hive train configs/cartpole-dqn.toml --seed 2\n  hive config keys\n  \
                   hive env trace CartPole-v1 --seed 42 --actions 1,0,1\n  hive plot runs --out curves.png\n  \
                   hive bench --actors 4 --duration 10"
@@ -24,8 +24,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Train a policy: `hive train configs/cartpole-ppo.toml --seed 2`. With no config, the built-in
-    /// default (PPO on CartPole-v1). Prints one JSON summary line at the end.
+    /// Train a policy: `hive train configs/cartpole-ppo.toml --seed 2 [--actors 4]`. With no config, the
+    /// built-in default: PPO on CartPole-v1 with 2 actor processes. Prints one JSON summary line at the end.
     Train {
         /// Experiment file (TOML); see `hive config keys`.
         config: Option<PathBuf>,

@@ -19,7 +19,8 @@ use crate::supervisor::{Plan, RestartPolicy, StopReason, supervise};
 use crate::progress::Progress;
 use crate::run_dir;
 
-/// What `hive train` runs with no config: PPO on CartPole-v1 at rl-zoo's hyper-parameters.
+/// What `hive train` runs with no config: PPO on CartPole-v1 at rl-zoo's hyper-parameters, with two
+/// actor processes of 4 envs each (the same 8 envs as the file's single actor).
 pub const DEFAULT_CONFIG: &str = include_str!("../../configs/cartpole-ppo.toml");
 
 /// The command line of `hive train`, already parsed.
@@ -57,7 +58,13 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
     }
     let config = match &args.config {
         Some(path) => config::load(path, &sets),
-        None => config::from_str(DEFAULT_CONFIG, "cartpole-ppo", &sets),
+        None => {
+            // The built-in default shows the whole system: two actor processes of 4 envs each.
+            let mut all: Vec<String> =
+                ["actors=2", "num_envs=4", "transport=\"processes\""].iter().map(|s| s.to_string()).collect();
+            all.extend(sets);
+            config::from_str(DEFAULT_CONFIG, "cartpole-ppo", &all)
+        }
     };
     config.map_err(|e| e.to_string())
 }
