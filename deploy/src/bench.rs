@@ -36,6 +36,9 @@ pub struct BenchArgs {
     /// Also run the in-process baseline (same actors as threads, no IPC) and report the efficiency.
     #[arg(long)]
     pub baseline: bool,
+    /// Run only the in-process baseline (no processes, no shared memory).
+    #[arg(long)]
+    pub baseline_only: bool,
     /// Print one JSON line instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -59,12 +62,13 @@ pub struct BenchArgs {
 }
 
 /// The in-process baseline: `actors` threads, each the same random-policy actor writing the same
-/// layout into an ordinary buffer and reading it back like the learner does. Returns env steps/s.
-pub fn baseline(a: &BenchArgs) -> Result<f64, String> {
+/// layout into an ordinary buffer and reading it back like the learner does. Returns env steps per
+/// wall-clock second and per CPU second.
+pub fn baseline(a: &BenchArgs) -> Result<(f64, f64), String> {
     let (k, t) = (a.envs_per_actor as usize, a.steps_per_batch as usize);
     let warmup = warmup(a);
     let run_for = Duration::from_secs_f64(a.duration);
-    let results: Vec<Result<(u64, f64), String>> = std::thread::scope(|s| {
+    let results: Vec<Result<(u64, f64, f64), String>> = std::thread::scope(|s| {
         let hs: Vec<_> = (0..a.actors)
             .map(|i| {
                 s.spawn(move || {
@@ -73,17 +77,23 @@ pub fn baseline(a: &BenchArgs) -> Result<f64, String> {
                     let mut r = OwnedRollout::new(&layout);
                     let t0 = Instant::now();
                     let (mut steps, mut acc) = (0u64, 0.0);
-                    let mut t_start = None;
+                    let mut t_start: Option<(Instant, f64)> = None;
                     while t0.elapsed() < warmup + run_for {
                         p.fill(&mut r.writer(&layout), t);
                         acc += hive_learner::bench::touch(&r.view().map_err(|e| e.to_string())?);
                         if t0.elapsed() >= warmup {
-                            t_start.get_or_insert_with(Instant::now);
-                            steps += (k * t) as u64;
+                            if t_start.is_none() {
+                                t_start = Some((Instant::now(), thread_cpu_s()));
+                            } else {
+                                steps += (k * t) as u64; // batches completed inside the window
+                            }
                         }
                     }
                     std::hint::black_box(acc);
-                    Ok((steps, t_start.map_or(0.0, |s| s.elapsed().as_secs_f64())))
+                    let (w, c) = t_start.map_or((0.0, 0.0), |(s, c)| {
+                        (s.elapsed().as_secs_f64(), thread_cpu_s() - c)
+                    });
+                    Ok((steps, w, c))
                 })
             })
             .collect();
@@ -94,12 +104,24 @@ pub fn baseline(a: &BenchArgs) -> Result<f64, String> {
             })
             .collect()
     });
-    let mut total = 0.0;
+    let (mut total, mut steps_all, mut cpu_all) = (0.0, 0.0, 0.0);
     for r in results {
-        let (steps, secs) = r?;
+        let (steps, secs, cpu) = r?;
         total += steps as f64 / secs.max(1e-9);
+        steps_all += steps as f64;
+        cpu_all += cpu;
     }
-    Ok(total)
+    Ok((total, steps_all / cpu_all.max(1e-9)))
+}
+
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 fn warmup(a: &BenchArgs) -> Duration {
@@ -141,7 +163,20 @@ fn check(a: &BenchArgs) -> Result<(usize, Qos), String> {
 pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, String> {
     hive_common::shm::resources::quiet_iceoryx2_logging();
     let (payload_bytes, qos) = check(a)?;
-    let baseline_sps = if a.baseline { Some(baseline(a)?) } else { None };
+    let baseline_sps = if a.baseline || a.baseline_only {
+        Some(baseline(a)?)
+    } else {
+        None
+    };
+    if let (true, Some((b, b_cpu))) = (a.baseline_only, baseline_sps) {
+        let j = json!({"env": a.env, "actors": a.actors, "envs_per_actor": a.envs_per_actor,
+            "steps_per_batch": a.steps_per_batch, "baseline_env_steps_per_s": b,
+            "baseline_env_steps_per_cpu_s": b_cpu});
+        return Ok(BenchOutcome {
+            json: j,
+            exit_code: 0,
+        });
+    }
     let run = RunId::generate();
     let s = |v: &dyn ToString| v.to_string();
     let learner_args = vec![
@@ -209,6 +244,7 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         connect_timeout: Duration::from_secs(10),
         run_for: Duration::from_secs_f64(a.duration),
         rss_mark: Duration::from_secs_f64(a.rss_mark_s.unwrap_or((a.duration / 2.0).min(10.0))),
+        cpu_from: warmup(a),
     };
     let rep = supervise(plan, stop)?;
     Ok(report(a, &run, payload_bytes, baseline_sps, &rep))
@@ -218,7 +254,7 @@ fn report(
     a: &BenchArgs,
     run: &RunId,
     payload_bytes: usize,
-    baseline_sps: Option<f64>,
+    baseline_sps: Option<(f64, f64)>,
     rep: &SupervisorReport,
 ) -> BenchOutcome {
     let learner: Value = rep
@@ -270,9 +306,16 @@ fn report(
         "stale_nodes_cleaned": rep.stale_cleanup.dead_nodes_removed, "files_left": rep.files_left,
         "shutdown_s": rep.shutdown_s, "stop": reason,
     });
-    if let Some(b) = baseline_sps {
+    // steps per CPU second: robust to other load on the host (wall-clock rates are not)
+    let cores_busy = rep.cpu_s / rep.cpu_window_s.max(1e-9);
+    let sp_cpu = if rep.cpu_s > 0.0 { sps / cores_busy } else { 0.0 };
+    j["cpu_cores_busy"] = json!(cores_busy);
+    j["env_steps_per_cpu_s"] = json!(sp_cpu);
+    if let Some((b, b_cpu)) = baseline_sps {
         j["baseline_env_steps_per_s"] = json!(b);
+        j["baseline_env_steps_per_cpu_s"] = json!(b_cpu);
         j["efficiency"] = json!(sps / b);
+        j["cpu_efficiency"] = json!(sp_cpu / b_cpu);
     }
     if let StopReason::Fatal(e) = &rep.reason {
         eprintln!("hive bench: {e}");
@@ -298,11 +341,21 @@ pub fn print_table(j: &Value) {
         g("duration_s")
     );
     println!("  env steps/s        {:>14.0}", g("env_steps_per_s"));
+    println!(
+        "  env steps/CPU-s    {:>14.0}   ({:.2} cores busy)",
+        g("env_steps_per_cpu_s"),
+        g("cpu_cores_busy")
+    );
     if let Some(b) = j.get("baseline_env_steps_per_s").and_then(Value::as_f64) {
         println!(
-            "  in-process         {:>14.0}   efficiency {:.1}%",
+            "  in-process         {:>14.0}   efficiency {:.1}% (wall clock)",
             b,
             100.0 * g("efficiency")
+        );
+        println!(
+            "  in-process /CPU-s  {:>14.0}   efficiency {:.1}% (per CPU second)",
+            g("baseline_env_steps_per_cpu_s"),
+            100.0 * g("cpu_efficiency")
         );
     }
     println!("  batches/s          {:>14.0}", g("batches_per_s"));

@@ -48,6 +48,8 @@ pub struct Plan {
     pub run_for: Duration,
     /// When (after start) to take the middle RSS sample (the soak compares it with the end).
     pub rss_mark: Duration,
+    /// When (after start) to begin counting the children's CPU time (the learner's warm-up).
+    pub cpu_from: Duration,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -83,6 +85,9 @@ pub struct SupervisorReport {
     pub files_left: usize,
     pub run_s: f64,
     pub shutdown_s: f64,
+    /// CPU seconds (user + system) all children used from `cpu_from` to the stop, and that window.
+    pub cpu_s: f64,
+    pub cpu_window_s: f64,
 }
 
 /// `/proc/<pid>/status` VmRSS in kB.
@@ -90,6 +95,21 @@ pub fn rss_kb(pid: u32) -> Option<u64> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
     let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
     line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// `/proc/<pid>/stat` utime + stime in clock ticks.
+pub fn cpu_ticks(pid: u32) -> Option<u64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let rest = s.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // after the command name: state(0) ppid(1) ... utime(11) stime(12)
+    Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+}
+
+fn clock_ticks_per_s() -> f64 {
+    // SAFETY: sysconf has no preconditions.
+    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if t > 0 { t as f64 } else { 100.0 }
 }
 
 /// Mark every descriptor above stderr close-on-exec (runs in the child between fork and exec, so only
@@ -153,6 +173,9 @@ struct Proc {
     spawned: Instant,
     ready: bool,
     last_beat: Instant,
+    /// CPU ticks when counting started (0 for a process spawned after that) and last seen.
+    cpu_start: Option<u64>,
+    cpu_last: u64,
 }
 
 impl Proc {
@@ -174,7 +197,22 @@ impl Proc {
             spawned: Instant::now(),
             ready: false,
             last_beat: Instant::now(),
+            cpu_start: None,
+            cpu_last: 0,
         }
+    }
+
+    fn sample_cpu(&mut self, counting: bool) {
+        if let Some(t) = self.child.as_ref().and_then(|c| cpu_ticks(c.id())) {
+            self.cpu_last = t;
+            if counting && self.cpu_start.is_none() {
+                self.cpu_start = Some(t);
+            }
+        }
+    }
+
+    fn cpu_used(&self) -> u64 {
+        self.cpu_start.map_or(0, |s| self.cpu_last.saturating_sub(s))
     }
 
     fn sample_rss(&mut self, mark: bool) {
@@ -242,6 +280,8 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
     let t_spawn = Instant::now();
     let mut t_ready: Option<Instant> = None;
     let mut last_rss = Instant::now() - Duration::from_secs(10);
+    let mut t_cpu0: Option<Instant> = None;
+    let mut cpu_done: u64 = 0; // ticks of processes that already ended
     let reason = loop {
         let w = match &mut sup {
             Ok(w) => w,
@@ -258,6 +298,16 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
         if t_ready.is_none() && slots.iter().all(|s| s.proc.as_ref().is_some_and(|p| p.ready)) {
             t_ready = Some(now);
             learner.ready = true;
+        }
+        if t_cpu0.is_none() && t_ready.is_some_and(|t| now.duration_since(t) >= plan.cpu_from) {
+            t_cpu0 = Some(now);
+            for p in slots
+                .iter_mut()
+                .filter_map(|s| s.proc.as_mut())
+                .chain(std::iter::once(&mut learner))
+            {
+                p.sample_cpu(true);
+            }
         }
         if t_ready.is_some_and(|t| now.duration_since(t) >= plan.run_for) {
             break StopReason::Finished;
@@ -290,6 +340,7 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
                     crashed += 1;
                 }
                 if hung || exited.is_some() {
+                    cpu_done += p.cpu_used();
                     finished.push(p.report.clone());
                     slot.proc = None;
                     slot.restarts += 1;
@@ -318,7 +369,11 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
                 slot.restart_at = None;
                 match spawn_self(&(plan.actor_args)(id as u32, slot.incarnation), false) {
                     Ok(c) => {
-                        slot.proc = Some(Proc::new(c, "actor", id as u32, slot.incarnation));
+                        let mut p = Proc::new(c, "actor", id as u32, slot.incarnation);
+                        if t_cpu0.is_some() {
+                            p.cpu_start = Some(0);
+                        }
+                        slot.proc = Some(p);
                         restarts += 1;
                     }
                     Err(e) => {
@@ -347,6 +402,16 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
         }
     };
     let run_s = t_ready.map_or(0.0, |t| t.elapsed().as_secs_f64());
+    let cpu_window_s = t_cpu0.map_or(0.0, |t| t.elapsed().as_secs_f64());
+    for p in slots
+        .iter_mut()
+        .filter_map(|s| s.proc.as_mut())
+        .chain(std::iter::once(&mut learner))
+    {
+        p.sample_cpu(false);
+        cpu_done += p.cpu_used();
+    }
+    let cpu_s = cpu_done as f64 / clock_ticks_per_s();
 
     // orderly stop: actors first (their goodbyes need the learner), then the learner
     let t_stop = Instant::now();
@@ -417,6 +482,8 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
         files_left,
         run_s,
         shutdown_s: t_stop.elapsed().as_secs_f64(),
+        cpu_s,
+        cpu_window_s,
     })
 }
 

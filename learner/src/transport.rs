@@ -45,6 +45,8 @@ struct Incarnation {
     goodbye: Option<u64>,
     goodbye_acked: bool,
     consumed: u64,
+    /// `consumed` at the last wake-up sent to the actor.
+    notified_at: u64,
 }
 
 /// Per-actor totals over all incarnations.
@@ -102,10 +104,17 @@ struct AckPort {
 struct Book {
     ports: Vec<AckPort>,
     accounts: RefCell<Vec<Account>>,
+    credits: u64,
 }
 
 impl Book {
-    fn ack(&self, actor: usize, incarnation: u64) {
+    /// Publish the actor's ack (cheap: a sample, no syscall) and wake it only if it may be blocked.
+    /// An actor blocks when `sent - consumed >= credits` for the newest ack it read; after a wake-up
+    /// carrying `consumed = c` it re-reads, so it can only be asleep again once it has sent
+    /// `c + credits` batches — and the learner learns that from the sequence numbers it received
+    /// (batches still in transit wake the learner, which re-checks when it releases them). This saves
+    /// a syscall per batch whenever the learner keeps up.
+    fn ack(&self, actor: usize, incarnation: u64, force: bool) {
         let mut accounts = self.accounts.borrow_mut();
         let Some(inc) = accounts[actor].incarnations.get_mut(&incarnation) else {
             return;
@@ -121,7 +130,10 @@ impl Book {
         let p = &self.ports[actor];
         // an actor that already exited cannot receive it; nothing to do about a failed ack then
         let _ = p.publisher.send_copy(Ack::new(incarnation, inc.consumed, flags));
-        let _ = p.notifier.notify();
+        if force || inc.goodbye.is_some() || inc.next_seq >= inc.notified_at + self.credits {
+            inc.notified_at = inc.consumed;
+            let _ = p.notifier.notify();
+        }
     }
 
     fn release(&self, actor: usize, incarnation: u64) {
@@ -136,7 +148,7 @@ impl Book {
                 return; // a dead incarnation's leftover: nobody waits for its credit
             }
         }
-        self.ack(actor, incarnation);
+        self.ack(actor, incarnation, false);
     }
 }
 
@@ -271,6 +283,7 @@ impl RolloutSource {
             book: Rc::new(Book {
                 ports,
                 accounts: RefCell::new((0..n).map(|_| Account::default()).collect()),
+                credits: cfg.qos.credits as u64,
             }),
             _node: node,
             services,
@@ -338,7 +351,7 @@ impl RolloutSource {
             }
             let current = self.book.accounts.borrow()[a].current();
             if current == Some(m.incarnation) {
-                self.book.ack(a, m.incarnation);
+                self.book.ack(a, m.incarnation, true);
             }
         }
         Ok(())
