@@ -33,6 +33,9 @@ pub struct BenchArgs {
     /// Length of the weights vector the learner publishes (f32).
     #[arg(long, default_value_t = 4610)]
     pub weights_params: u32,
+    /// Drop batches acted with weights more than this many versions old (counted as stale).
+    #[arg(long)]
+    pub max_policy_lag: Option<u64>,
     /// Also run the in-process baseline (same actors as threads, no IPC) and report the efficiency.
     #[arg(long)]
     pub baseline: bool,
@@ -194,6 +197,10 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         "--warmup-ms".into(),
         s(&warmup(a).as_millis()),
     ];
+    let mut learner_args = learner_args;
+    if let Some(lag) = a.max_policy_lag {
+        learner_args.extend(["--max-policy-lag".into(), lag.to_string()]);
+    }
     let (run2, env, envs, steps, credits) = (
         run.clone(),
         a.env.clone(),

@@ -348,6 +348,10 @@ impl RolloutSource {
                 self.subscriber
                     .update_connections()
                     .map_err(ctx("connecting the rollout subscriber"))?;
+                // and hand it the current weights (history) before it acts: late joiners start current
+                self.weights
+                    .update_connections()
+                    .map_err(ctx("updating weights connections"))?;
             }
             let current = self.book.accounts.borrow()[a].current();
             if current == Some(m.incarnation) {
