@@ -109,6 +109,34 @@ fn killed_actor_is_restarted_and_only_its_in_flight_batches_can_be_lost() {
         .find(|&&p| cmdline(p).contains("--id 0 "))
         .expect("actor 0");
     kill(victim, libc::SIGKILL);
+    // the restarted actor is spawned by a parent that holds iceoryx2 descriptors: it must not inherit them
+    let t0 = Instant::now();
+    let restarted = loop {
+        let r = children_of(parent)
+            .into_iter()
+            .find(|&p| cmdline(p).contains("--incarnation 1 "));
+        if r.is_some() || t0.elapsed() > Duration::from_secs(5) {
+            break r.expect("restarted actor");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_millis(300)); // let it open its own node
+    let monitors: Vec<String> = std::fs::read_dir(format!("/proc/{restarted}/fd"))
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read_link(e.path()).ok())
+        .map(|l| l.to_string_lossy().into_owned())
+        .filter(|l| l.contains(".node_monitor"))
+        .collect();
+    let owners: std::collections::BTreeSet<&str> = monitors
+        .iter()
+        .map(|m| m.rsplit('/').next().unwrap().split('.').next().unwrap())
+        .collect();
+    assert_eq!(
+        owners.len(),
+        1,
+        "restarted actor holds other nodes' monitor files: {monitors:?}"
+    );
     let out = wait_output(child, Duration::from_secs(60)).expect("bench finished");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
