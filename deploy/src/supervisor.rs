@@ -85,7 +85,8 @@ pub struct SupervisorReport {
     pub files_left: usize,
     pub run_s: f64,
     pub shutdown_s: f64,
-    /// CPU seconds (user + system) all children used from `cpu_from` to the stop, and that window.
+    /// CPU seconds (user + system) all children and the supervisor used from `cpu_from` to the stop,
+    /// and that window.
     pub cpu_s: f64,
     pub cpu_window_s: f64,
 }
@@ -282,6 +283,7 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
     let mut last_rss = Instant::now() - Duration::from_secs(10);
     let mut t_cpu0: Option<Instant> = None;
     let mut cpu_done: u64 = 0; // ticks of processes that already ended
+    let mut self_cpu0: u64 = 0; // the supervisor's own ticks: its wake-ups are part of the cost
     let reason = loop {
         let w = match &mut sup {
             Ok(w) => w,
@@ -301,6 +303,7 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
         }
         if t_cpu0.is_none() && t_ready.is_some_and(|t| now.duration_since(t) >= plan.cpu_from) {
             t_cpu0 = Some(now);
+            self_cpu0 = cpu_ticks(std::process::id()).unwrap_or(0);
             for p in slots
                 .iter_mut()
                 .filter_map(|s| s.proc.as_mut())
@@ -410,6 +413,9 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
     {
         p.sample_cpu(false);
         cpu_done += p.cpu_used();
+    }
+    if t_cpu0.is_some() {
+        cpu_done += cpu_ticks(std::process::id()).unwrap_or(0).saturating_sub(self_cpu0);
     }
     let cpu_s = cpu_done as f64 / clock_ticks_per_s();
 
