@@ -268,6 +268,16 @@ impl RolloutSink {
         if receivers == 0 {
             self.undelivered += 1;
         }
+        // progress without a wake-up (no syscall): if this process dies, the learner still knows how
+        // many batches it sent, so any that never arrive count as lost
+        let m = ControlMsg::new(
+            ControlKind::Heartbeat,
+            self.cfg.actor_id,
+            self.cfg.incarnation,
+            self.sent,
+            now_ns(),
+        );
+        self.control.send_copy(m).map_err(ctx("sending progress"))?;
         self.rollout_notifier
             .notify()
             .map_err(ctx("notifying the learner"))?;

@@ -415,7 +415,9 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
         cpu_done += p.cpu_used();
     }
     if t_cpu0.is_some() {
-        cpu_done += cpu_ticks(std::process::id()).unwrap_or(0).saturating_sub(self_cpu0);
+        cpu_done += cpu_ticks(std::process::id())
+            .unwrap_or(0)
+            .saturating_sub(self_cpu0);
     }
     let cpu_s = cpu_done as f64 / clock_ticks_per_s();
 

@@ -353,8 +353,9 @@ impl RolloutSource {
                     .update_connections()
                     .map_err(ctx("updating weights connections"))?;
             }
+            // hello and goodbye are answered at once; heartbeats need no answer
             let current = self.book.accounts.borrow()[a].current();
-            if current == Some(m.incarnation) {
+            if current == Some(m.incarnation) && kind != ControlKind::Heartbeat {
                 self.book.ack(a, m.incarnation, true);
             }
         }
