@@ -346,3 +346,58 @@ fn soak_four_actors_sixty_seconds_no_loss_no_growth() {
         );
     }
 }
+
+/// A learner crash ends the run with a message naming it; the actors are stopped and nothing of the
+/// run is left.
+#[test]
+fn learner_crash_stops_the_run_with_a_message() {
+    let child = bench(&["--actors", "2", "--duration", "60", "--envs-per-actor", "2"])
+        .spawn()
+        .unwrap();
+    let parent = child.id();
+    let mut pids = wait_children(parent, "learner", 1);
+    pids.extend(wait_children(parent, "actor", 2));
+    std::thread::sleep(Duration::from_millis(2000));
+    kill(pids[0], libc::SIGKILL);
+    let t0 = Instant::now();
+    let out =
+        wait_output(child, Duration::from_secs(10)).expect("hive bench did not stop after the learner died");
+    assert!(t0.elapsed() < Duration::from_secs(6), "took {:?}", t0.elapsed());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("the learner exited unexpectedly (signal 9)"),
+        "{err}"
+    );
+    assert!(pids.iter().all(|&p| !alive(p)));
+    let j = last_json(&out.stdout).expect("json");
+    assert!(shm_files(j["run"].as_str().unwrap()).is_empty());
+}
+
+/// The restart limit: an actor that keeps failing ends the run (here: limit 0, one crash).
+#[test]
+fn restart_limit_gives_up_with_a_message() {
+    let child = bench(&[
+        "--actors",
+        "1",
+        "--duration",
+        "60",
+        "--envs-per-actor",
+        "2",
+        "--max-restarts",
+        "0",
+    ])
+    .spawn()
+    .unwrap();
+    let parent = child.id();
+    let actors = wait_children(parent, "actor", 1);
+    std::thread::sleep(Duration::from_millis(1500));
+    kill(actors[0], libc::SIGKILL);
+    let out = wait_output(child, Duration::from_secs(10)).expect("hive bench did not give up");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("actor 0 failed 1 times (limit 0); giving up"),
+        "{err}"
+    );
+}
