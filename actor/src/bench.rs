@@ -42,7 +42,15 @@ pub fn run(cfg: BenchActorConfig, stop: &dyn Fn() -> bool) -> Result<BenchActorR
         let Some(mut r) = sink.loan(stop).map_err(|e| e.to_string())? else {
             break;
         };
-        policy.fill(&mut r.writer(), cfg.steps);
+        let mut beat_error = None;
+        policy.fill_with(&mut r.writer(), cfg.steps, &mut || {
+            if let Err(e) = sink.beat_if_due() {
+                beat_error.get_or_insert(e);
+            }
+        });
+        if let Some(e) = beat_error {
+            return Err(e.to_string());
+        }
         sink.send(r, version).map_err(|e| e.to_string())?;
         if let Some(pace) = cfg.pace {
             let next = Instant::now() + pace;

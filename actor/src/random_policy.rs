@@ -7,6 +7,9 @@ use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Steps (of all envs) between two calls of `fill_with`'s callback.
+pub const BETWEEN_EVERY: usize = 256;
+
 enum Policy {
     Discrete {
         n: usize,
@@ -93,10 +96,19 @@ impl RandomPolicyActor {
 
     /// Step every env `n_steps` times, writing each step into the rollout in place.
     pub fn fill(&mut self, w: &mut RolloutWriter<'_>, n_steps: usize) {
+        self.fill_with(w, n_steps, &mut || {});
+    }
+
+    /// [`Self::fill`], calling `between()` every [`BETWEEN_EVERY`] steps (the actor keeps its
+    /// heartbeats going through a long rollout).
+    pub fn fill_with(&mut self, w: &mut RolloutWriter<'_>, n_steps: usize, between: &mut dyn FnMut()) {
         let (k_envs, ol, al) = (self.envs.len(), self.obs_len, self.act_len);
         let c = w.ppo_mut();
         let mut n_final = 0;
         for t in 0..n_steps {
+            if t % BETWEEN_EVERY == BETWEEN_EVERY - 1 {
+                between();
+            }
             for k in 0..k_envs {
                 let row = t * k_envs + k;
                 let obs_k = &mut self.cur_obs[k * ol..(k + 1) * ol];
