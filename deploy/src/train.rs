@@ -244,6 +244,7 @@ fn launch(cfg: &Config, dir: &Path) -> Result<serde_json::Value, String> {
         run_for: Duration::from_secs(365 * 86_400),
         learner_finishes: true,
         rss_mark: Duration::from_secs(10),
+        cpu_from: Duration::ZERO,
     };
     let report = supervise(plan, &crate::signals::stop_requested)?;
     let summary = report
