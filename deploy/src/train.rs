@@ -60,8 +60,10 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
         Some(path) => config::load(path, &sets),
         None => {
             // The built-in default shows the whole system: two actor processes of 4 envs each.
-            let mut all: Vec<String> =
-                ["actors=2", "num_envs=4", "transport=\"processes\""].iter().map(|s| s.to_string()).collect();
+            let mut all: Vec<String> = ["actors=2", "num_envs=4", "transport=\"processes\""]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
             all.extend(sets);
             config::from_str(DEFAULT_CONFIG, "cartpole-ppo", &all)
         }
@@ -92,7 +94,7 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         );
     }
     let summary = if cfg.run.transport == "processes" {
-        launch(&cfg, &dir)?
+        launch(&cfg, &dir, args.quiet)?
     } else {
         train_in(&cfg, &dir, args.quiet, &mut |cfg, on_update| {
             hive_learner::train(cfg, on_update)
@@ -176,7 +178,7 @@ fn qos(cfg: &Config) -> Qos {
 /// `hive train` with `transport = "processes"`: spawn one learner and `actors` actor processes (the
 /// same binary, in the roles `train-learner` / `train-actor`), supervise them, and return the
 /// learner's summary line.
-fn launch(cfg: &Config, dir: &Path) -> Result<serde_json::Value, String> {
+fn launch(cfg: &Config, dir: &Path, quiet: bool) -> Result<serde_json::Value, String> {
     if cfg.run.algo != "ppo" {
         return Err(format!(
             "transport = \"processes\" runs PPO only so far; algo `{}` runs with transport = \"threads\"",
@@ -207,13 +209,16 @@ fn launch(cfg: &Config, dir: &Path) -> Result<serde_json::Value, String> {
 
     let run = RunId::generate();
     let d = dir.display().to_string();
-    let learner_args = vec![
+    let mut learner_args: Vec<String> = vec![
         "train-learner".into(),
         "--run-dir".into(),
         d.clone(),
         "--run".into(),
         run.to_string(),
     ];
+    if quiet {
+        learner_args.push("--quiet".into());
+    }
     let run2 = run.clone();
     let actor_args = Box::new(move |id: u32, incarnation: u64| {
         let v = [
@@ -273,6 +278,9 @@ pub struct LearnerRoleArgs {
     pub run_dir: PathBuf,
     #[arg(long)]
     pub run: String,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// `hive train-actor`: one actor process of a multi-process run.
@@ -314,7 +322,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
             stop: &crate::signals::stop_requested,
             stale: 0,
         };
-        let summary = train_in(&cfg, &a.run_dir, false, &mut |cfg, on_update| {
+        let summary = train_in(&cfg, &a.run_dir, a.quiet, &mut |cfg, on_update| {
             hive_learner::ppo::train_on(cfg, &net, &mut feed, on_update)
         })?;
         let stats = feed.source.stats(false);
