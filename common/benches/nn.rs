@@ -3,6 +3,8 @@
 //! `cargo bench -p hive-common --bench nn` prints a table. PyTorch's figures for the same rows come from
 //! `HIVE_TORCH_JSON` (written by `common/benches/torch_nn.py`, run on the same machine just before) or,
 //! without it, from the foundation issue (PyTorch 2.15, CPU, 1 thread, "this kind of machine").
+//! `HIVE_BENCH_JSON=path` also writes this run's medians; `common/benches/compare_nn.py` alternates both
+//! benchmarks for several rounds and keeps each row's best median (this machine is shared and noisy).
 
 use std::collections::HashMap;
 use std::hint::black_box;
@@ -222,6 +224,7 @@ fn main() {
             ));
         }
     }
+    let mut measured: HashMap<String, (f64, f64)> = HashMap::new();
     println!("network library, 1 thread, medians in ms (wall / thread CPU time); torch {source}");
     println!(
         "| {:<40} | {:>8} | {:>8} | {:>8} | {:>8} | {:>7} | {:>7} |",
@@ -236,6 +239,7 @@ fn main() {
             continue;
         }
         let ms = run();
+        measured.insert(key.clone(), (ms.wall, ms.cpu));
         let fmt = |v: f64| {
             if v.is_nan() {
                 "-".to_string()
@@ -260,5 +264,12 @@ fn main() {
             ratio(tw, ms.wall),
             ratio(tc, ms.cpu)
         );
+    }
+    // For compare_nn.py: the same {row: [wall, cpu]} shape torch_nn.py writes.
+    if let Ok(path) = std::env::var("HIVE_BENCH_JSON") {
+        let json = serde_json::to_string_pretty(&measured).expect("map of numbers");
+        if let Err(e) = std::fs::write(&path, json) {
+            eprintln!("cannot write {path}: {e}");
+        }
     }
 }

@@ -114,6 +114,9 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// handful of rows (for the Nature CNN's 9216x512 layer, on every actor step). Each weight row is read once
 /// and multiplied with all the batch's rows while it is in registers.
 pub(crate) const SMALL_BATCH: usize = 4;
+/// With AVX-512 the matrix-vector path, blocked for L1, beats the GEMM up to batch 8 (the Nature CNN's
+/// 9216x512 layer at batch 8: 1.6 ms against 3.0 ms CPU time).
+const GEMV_BATCH_AVX512: usize = 8;
 /// Layers with at most this many outputs (policy and value heads) use dot products and row updates too:
 /// a GEMM panel would be mostly padding.
 pub(crate) const SMALL_OUT: usize = 4;
@@ -122,7 +125,7 @@ pub(crate) const SMALL_OUT: usize = 4;
 pub(crate) fn linear_forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usize, inp: usize) {
     let out = b.len();
     assert!(x.len() >= batch * inp && w.len() >= out * inp && y.len() >= batch * out);
-    if batch <= SMALL_BATCH {
+    if batch <= GEMV_BATCH_AVX512 {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has AVX-512F; the lengths were checked above.
@@ -186,38 +189,48 @@ unsafe fn gemv_avx512(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usi
 #[target_feature(enable = "avx512f")]
 unsafe fn gemv_avx512_b<const B: usize>(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], inp: usize) {
     use std::arch::x86_64::*;
+    // The inputs are taken in blocks of 1024 values so that the B input rows' block stays in L1 while every
+    // weight row passes over it (8 rows of 9216 values would only fit in L2, whose bandwidth then limited
+    // the batch-8 product to a third of the FMA rate).
+    const BLOCK: usize = 1024;
     let out = b.len();
-    let full = inp / 32 * 32;
     let (xp, wp) = (x.as_ptr(), w.as_ptr());
-    for o in 0..out {
-        // SAFETY: every offset is below o*inp + inp <= w.len() or r*inp + inp <= x.len() (checked by the
-        // caller); the tail uses masked loads that touch only the `inp - i` valid lanes.
-        unsafe {
-            let wr = wp.add(o * inp);
-            // Two accumulators per row: a single chain would wait on the FMA latency.
-            let mut acc = [[_mm512_setzero_ps(); 2]; B];
-            let mut i = 0;
-            while i < full {
-                let w0 = _mm512_loadu_ps(wr.add(i));
-                let w1 = _mm512_loadu_ps(wr.add(i + 16));
-                for (r, a) in acc.iter_mut().enumerate() {
-                    let xr = xp.add(r * inp + i);
-                    a[0] = _mm512_fmadd_ps(w0, _mm512_loadu_ps(xr), a[0]);
-                    a[1] = _mm512_fmadd_ps(w1, _mm512_loadu_ps(xr.add(16)), a[1]);
+    for r in 0..B {
+        y[r * out..][..out].copy_from_slice(b);
+    }
+    for i0 in (0..inp).step_by(BLOCK) {
+        let end = (i0 + BLOCK).min(inp);
+        let full = i0 + (end - i0) / 32 * 32;
+        for o in 0..out {
+            // SAFETY: every offset is below o*inp + inp <= w.len() or r*inp + inp <= x.len() (checked by
+            // the caller); the tail uses masked loads that touch only the `end - i` valid lanes.
+            unsafe {
+                let wr = wp.add(o * inp);
+                // Two accumulators per row: a single chain would wait on the FMA latency.
+                let mut acc = [[_mm512_setzero_ps(); 2]; B];
+                let mut i = i0;
+                while i < full {
+                    let w0 = _mm512_loadu_ps(wr.add(i));
+                    let w1 = _mm512_loadu_ps(wr.add(i + 16));
+                    for (r, a) in acc.iter_mut().enumerate() {
+                        let xr = xp.add(r * inp + i);
+                        a[0] = _mm512_fmadd_ps(w0, _mm512_loadu_ps(xr), a[0]);
+                        a[1] = _mm512_fmadd_ps(w1, _mm512_loadu_ps(xr.add(16)), a[1]);
+                    }
+                    i += 32;
                 }
-                i += 32;
-            }
-            while i < inp {
-                let lanes = (inp - i).min(16);
-                let m: __mmask16 = if lanes == 16 { 0xffff } else { (1u16 << lanes) - 1 };
-                let wv = _mm512_maskz_loadu_ps(m, wr.add(i));
-                for (r, a) in acc.iter_mut().enumerate() {
-                    a[0] = _mm512_fmadd_ps(wv, _mm512_maskz_loadu_ps(m, xp.add(r * inp + i)), a[0]);
+                while i < end {
+                    let lanes = (end - i).min(16);
+                    let m: __mmask16 = if lanes == 16 { 0xffff } else { (1u16 << lanes) - 1 };
+                    let wv = _mm512_maskz_loadu_ps(m, wr.add(i));
+                    for (r, a) in acc.iter_mut().enumerate() {
+                        a[0] = _mm512_fmadd_ps(wv, _mm512_maskz_loadu_ps(m, xp.add(r * inp + i)), a[0]);
+                    }
+                    i += lanes;
                 }
-                i += lanes;
-            }
-            for (r, a) in acc.iter().enumerate() {
-                y[r * out + o] = b[o] + _mm512_reduce_add_ps(_mm512_add_ps(a[0], a[1]));
+                for (r, a) in acc.iter().enumerate() {
+                    y[r * out + o] += _mm512_reduce_add_ps(_mm512_add_ps(a[0], a[1]));
+                }
             }
         }
     }

@@ -15,8 +15,18 @@
 //! - Distributions with gradients: [`categorical`] (logits) and [`gaussian`] (means and a learned,
 //!   state-independent log-std clipped to [-20, 2]).
 //!
-//! Everything runs on the calling thread: one thread per process is the default the design asks for
-//! (oversubscribing the cores made PyTorch 14x slower here).
+//! Threads: the thread count is 1 and explicit — nothing here spawns a thread, and `matrixmultiply` is built
+//! without its `threading` feature (if another crate ever turns that feature on, its GEMMs would use every
+//! core unless `MATMUL_NUM_THREADS=1`). One thread per process is what the design asks for: oversubscribing
+//! the cores made PyTorch 14x slower here. A caller that wants parallelism runs one [`Workspace`] per
+//! thread.
+//!
+//! Performance, and what made it (each measured; numbers in BENCHMARKS.md): dense layers are
+//! `matrixmultiply` GEMMs over strided views (transposes in the backward pass are free); batches of at most
+//! 4 and heads of at most 4 outputs skip GEMM packing; elementwise loops (tanh and ELU approximations,
+//! Adam, copies) run compiled for AVX-512/AVX2 chosen at run time (the `simd` module). Convolutions
+//! split each sample into zero-padded stride-phase images so that im2col is contiguous copies, then run
+//! one GEMM per L2-sized chunk of samples.
 //!
 //! Data layout: a batch is sample-major (`batch × features`); images are channel-major (`c × h × w`) per
 //! sample, like PyTorch's NCHW. Linear weights are `out × in` and conv weights `out_c × in_c × k × k`, each

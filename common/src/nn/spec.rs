@@ -95,11 +95,36 @@ impl LayerInfo {
 }
 
 /// A validated network description. Build one with [`Spec::new`] and the layer methods, or [`Spec::mlp`].
-#[derive(Clone, Debug, PartialEq, Eq)]
+/// It serialises as its input shape and layer list (for checkpoint metadata); deserialising re-validates.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "SpecDef", into = "SpecDef")]
 pub struct Spec {
     input: Shape,
     layers: Vec<LayerInfo>,
     num_params: usize,
+}
+
+/// The serialised form of a [`Spec`].
+#[derive(Clone, Serialize, Deserialize)]
+struct SpecDef {
+    input: Shape,
+    layers: Vec<Layer>,
+}
+
+impl From<Spec> for SpecDef {
+    fn from(s: Spec) -> SpecDef {
+        SpecDef {
+            input: s.input,
+            layers: s.layers.iter().map(|l| l.layer).collect(),
+        }
+    }
+}
+
+impl TryFrom<SpecDef> for Spec {
+    type Error = NnError;
+    fn try_from(d: SpecDef) -> Result<Spec, NnError> {
+        Spec::from_layers(d.input, &d.layers)
+    }
 }
 
 /// Collects layers; [`SpecBuilder::build`] checks them and derives the shapes.
@@ -309,6 +334,21 @@ mod tests {
         assert_eq!(conv_out(10, 3, 2, Padding::Same), Some((5, 0)));
         assert_eq!(conv_out(9, 2, 1, Padding::Valid), Some((8, 0)));
         assert_eq!(conv_out(2, 3, 1, Padding::Valid), None);
+    }
+
+    #[test]
+    fn spec_round_trips_through_json_and_is_revalidated() {
+        let spec = Spec::new(Shape::image(3, 10, 10))
+            .conv2d(4, 3, 1, Padding::Same)
+            .relu()
+            .flatten()
+            .linear(5);
+        let spec = spec.build().unwrap();
+        let json = serde_json::to_string(&spec).unwrap();
+        assert_eq!(serde_json::from_str::<Spec>(&json).unwrap(), spec);
+        let bad = json.replace("\"Flatten\",", "");
+        let e = serde_json::from_str::<Spec>(&bad).unwrap_err();
+        assert!(e.to_string().contains("flatten()"), "{e}");
     }
 
     #[test]

@@ -280,17 +280,24 @@ fn gaussian_clips_log_std_and_samples_with_its_std() {
     assert!((m - 1.0).abs() < 0.02 && (sd - 0.5).abs() < 0.02, "{m} {sd}");
 }
 
+/// Batches up to 8 take the matrix-vector path (blocked over 1024 inputs: 1500 has a block, a remainder
+/// and a masked tail), batch 16 the GEMM path; every row agrees.
 #[test]
 fn small_batch_path_matches_gemm_path() {
-    let spec = Spec::mlp(9, &[33], 5, Activation::Tanh).unwrap();
-    let params = spec.init(4, Gains::POLICY);
+    let spec = Spec::mlp(1500, &[33], 5, Activation::Tanh).unwrap();
+    let params = spec.init(4, Gains::VALUE);
     let mut rng = ChaCha8Rng::seed_from_u64(4);
-    let input = randn(&mut rng, 8 * 9, 1.0);
+    let input = randn(&mut rng, 16 * 1500, 1.0);
     let mut ws = Workspace::new(&spec);
-    let big = ws.forward(&spec, &params, &input, 8).unwrap().to_vec();
-    let small = ws.forward(&spec, &params, &input[..2 * 9], 2).unwrap();
-    for (a, b) in small.iter().zip(&big) {
-        assert!((a - b).abs() < 1e-6);
+    let big = ws.forward(&spec, &params, &input, 16).unwrap().to_vec();
+    for batch in [1, 2, 3, 4, 5, 8] {
+        let small = ws.forward(&spec, &params, &input[..batch * 1500], batch).unwrap();
+        for (a, b) in small.iter().zip(&big) {
+            assert!(
+                (a - b).abs() < 1e-4 * (1.0 + b.abs()),
+                "batch {batch}: {a} vs {b}"
+            );
+        }
     }
 }
 
