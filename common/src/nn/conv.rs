@@ -61,6 +61,16 @@ impl Geom {
     pub fn p(&self) -> usize {
         self.oh * self.ow
     }
+    /// Columns per sample in the patch matrix: output rows `pw` wide instead of `ow`, so that each kernel
+    /// tap's row is one contiguous run of a phase image. The `pw - ow` extra columns per row are computed and
+    /// dropped (forward) or given zero gradient (backward).
+    pub fn pwide(&self) -> usize {
+        self.oh * self.pw
+    }
+    /// Length of a tap's contiguous run: up to the last real output position.
+    fn run(&self) -> usize {
+        (self.oh - 1) * self.pw + self.ow
+    }
     /// Values per patch (the GEMM's inner dimension).
     pub fn kk(&self) -> usize {
         self.c * self.k * self.k
@@ -82,11 +92,11 @@ impl Geom {
     }
     /// Samples per chunk.
     pub fn chunk(&self, batch: usize) -> usize {
-        (CHUNK_FLOATS / (self.kk() * self.p()).max(1)).clamp(1, batch.max(1))
+        (CHUNK_FLOATS / (self.kk() * self.pwide()).max(1)).clamp(1, batch.max(1))
     }
     /// Scratch floats [`forward`]/[`backward`] need: (patch matrix, products, phase images).
     pub fn scratch(&self, batch: usize) -> (usize, usize, usize) {
-        let n = self.chunk(batch) * self.p();
+        let n = self.chunk(batch) * self.pwide();
         (self.kk() * n, self.oc * n, self.phase_size())
     }
 
@@ -130,13 +140,29 @@ fn to_phases(g: &Geom, x: &[f32], xp: &mut [f32]) {
     let (s, pp) = (g.s, g.ph * g.pw);
     g.for_each_phase_row(|plane, a, row, b_lo, b_hi, ix0| {
         let dst = &mut xp[plane * pp + a * g.pw..][b_lo..b_hi];
-        let src = &x[row * g.w + ix0..];
-        if s == 1 {
-            dst.copy_from_slice(&src[..dst.len()]);
-        } else {
-            dst.iter_mut().enumerate().for_each(|(i, d)| *d = src[i * s]);
+        let src = &x[row * g.w + ix0..][..(dst.len() - 1) * s + 1];
+        match s {
+            1 => dst.copy_from_slice(src),
+            2 => gather::<2>(dst, src),
+            3 => gather::<3>(dst, src),
+            4 => gather::<4>(dst, src),
+            _ => dst
+                .iter_mut()
+                .zip(src.iter().step_by(s))
+                .for_each(|(d, v)| *d = *v),
         }
     });
+}
+
+/// `dst[i] = src[i·S]` (`src` holds exactly `(dst.len() - 1)·S + 1` values); a constant stride lets the
+/// compiler turn it into vector shuffles.
+#[inline(always)]
+fn gather<const S: usize>(dst: &mut [f32], src: &[f32]) {
+    let (last, head) = dst.split_last_mut().expect("phase rows are not empty");
+    head.iter_mut()
+        .zip(src.chunks_exact(S))
+        .for_each(|(d, c)| *d = c[0]);
+    *last = src[src.len() - 1];
 }
 
 /// The transpose of [`to_phases`]: writes the phase images' gradients back onto the input pixels (each
@@ -156,28 +182,6 @@ fn from_phases(g: &Geom, dxp: &[f32], dx: &mut [f32]) {
     });
 }
 
-/// `dst.copy_from_slice(src)` for the short runs (a kernel window's width, an output row) that im2col copies:
-/// fixed 16- and 4-float blocks become single vector moves, where `copy_from_slice` calls `memcpy`.
-#[inline(always)]
-fn copy_short(dst: &mut [f32], src: &[f32]) {
-    let (mut d16, mut s16) = (dst.chunks_exact_mut(16), src.chunks_exact(16));
-    for (d, s) in (&mut d16).zip(&mut s16) {
-        let s: &[f32; 16] = s.try_into().expect("16-float chunk");
-        d.copy_from_slice(s);
-    }
-    let (mut d4, mut s4) = (
-        d16.into_remainder().chunks_exact_mut(4),
-        s16.remainder().chunks_exact(4),
-    );
-    for (d, s) in (&mut d4).zip(&mut s4) {
-        let s: &[f32; 4] = s.try_into().expect("4-float chunk");
-        d.copy_from_slice(s);
-    }
-    for (d, s) in d4.into_remainder().iter_mut().zip(s4.remainder()) {
-        *d = *s;
-    }
-}
-
 /// Calls `f(patch row, phase plane offset + window start)` for every kernel tap.
 #[inline(always)]
 fn for_each_tap(g: &Geom, mut f: impl FnMut(usize, usize)) {
@@ -192,46 +196,44 @@ fn for_each_tap(g: &Geom, mut f: impl FnMut(usize, usize)) {
     }
 }
 
-/// Fills columns `off..off + P` of the `K × n` patch matrix `col` from one sample's phase images `xp`.
+/// Fills columns `off..off + pwide` of the `K × n` patch matrix `col` from one sample's phase images `xp`.
 #[inline(always)]
 fn im2col(g: &Geom, xp: &[f32], col: &mut [f32], n: usize, off: usize) {
-    let (ow, pw) = (g.ow, g.pw);
+    let run = g.run();
     for_each_tap(g, |r, start| {
-        let dst = &mut col[r * n + off..][..g.p()];
-        for (oy, d) in dst.chunks_exact_mut(ow).enumerate() {
-            copy_short(d, &xp[start + oy * pw..][..ow]);
-        }
+        let dst = &mut col[r * n + off..][..g.pwide()];
+        dst[..run].copy_from_slice(&xp[start..start + run]);
+        dst[run..].fill(0.0);
     });
 }
 
-/// The transpose of [`im2col`]: adds columns `off..off + P` of `col` onto the phase gradients `dxp`.
+/// The transpose of [`im2col`]: adds columns `off..off + pwide` of `col` onto the phase gradients `dxp`
+/// (the extra columns carry zero gradient, so adding them changes nothing).
 #[inline(always)]
 fn col2im_add(g: &Geom, col: &[f32], n: usize, off: usize, dxp: &mut [f32]) {
-    let (ow, pw) = (g.ow, g.pw);
+    let run = g.run();
     for_each_tap(g, |r, start| {
-        let src = &col[r * n + off..][..g.p()];
-        for (oy, v) in src.chunks_exact(ow).enumerate() {
-            dxp[start + oy * pw..][..ow]
-                .iter_mut()
-                .zip(v)
-                .for_each(|(d, v)| *d += v);
-        }
+        let src = &col[r * n + off..][..run];
+        dxp[start..start + run]
+            .iter_mut()
+            .zip(src)
+            .for_each(|(d, v)| *d += v);
     });
 }
 
-/// Builds the patch matrix of samples `s0..s0 + m` into `col` (`K × m·P`).
+/// Builds the patch matrix of samples `s0..s0 + m` into `col` (`K × m·pwide`).
 fn patches(g: &Geom, x: &[f32], s0: usize, m: usize, col: &mut [f32], xp: &mut [f32]) {
-    let (insz, n) = (g.in_size(), m * g.p());
+    let (insz, n, pwd) = (g.in_size(), m * g.pwide(), g.pwide());
     simd::dispatch(
         #[inline(always)]
         || {
             for s in 0..m {
                 let xs = &x[(s0 + s) * insz..][..insz];
                 if g.direct() {
-                    im2col(g, xs, col, n, s * g.p());
+                    im2col(g, xs, col, n, s * pwd);
                 } else {
                     to_phases(g, xs, xp);
-                    im2col(g, xp, col, n, s * g.p());
+                    im2col(g, xp, col, n, s * pwd);
                 }
             }
         },
@@ -251,29 +253,36 @@ pub(crate) fn forward(
     xp: &mut [f32],
     batch: usize,
 ) {
-    let (p, kk, outsz) = (g.p(), g.kk(), g.oc * g.p());
+    let (kk, outsz, pwd) = (g.kk(), g.oc * g.p(), g.pwide());
     let chunk = g.chunk(batch);
     for s0 in (0..batch).step_by(chunk) {
         let m = chunk.min(batch - s0);
-        let n = m * p;
+        let n = m * pwd;
         patches(g, x, s0, m, col, xp);
-        let cols = Mat::rows(&col[..kk * n], n);
-        if m == 1 {
-            // One sample: the product is already that sample's NCHW output.
-            let ys = &mut y[s0 * outsz..][..outsz];
-            for (yrow, &bias) in ys.chunks_exact_mut(p).zip(b) {
-                yrow.fill(bias);
-            }
-            gemm(g.oc, kk, n, 1.0, Mat::rows(w, kk), cols, 1.0, ys, n);
-            continue;
-        }
-        gemm(g.oc, kk, n, 1.0, Mat::rows(w, kk), cols, 0.0, t, n);
-        for (s, ys) in y[s0 * outsz..].chunks_exact_mut(outsz).take(m).enumerate() {
-            for (o, (yrow, &bias)) in ys.chunks_exact_mut(p).zip(b).enumerate() {
-                let trow = &t[o * n + s * p..][..p];
-                yrow.iter_mut().zip(trow).for_each(|(y, &v)| *y = v + bias);
-            }
-        }
+        gemm(
+            g.oc,
+            kk,
+            n,
+            1.0,
+            Mat::rows(w, kk),
+            Mat::rows(&col[..kk * n], n),
+            0.0,
+            t,
+            n,
+        );
+        simd::dispatch(
+            #[inline(always)]
+            || {
+                for (s, ys) in y[s0 * outsz..].chunks_exact_mut(outsz).take(m).enumerate() {
+                    for (o, (yc, &bias)) in ys.chunks_exact_mut(g.p()).zip(b).enumerate() {
+                        let tc = &t[o * n + s * pwd..][..pwd];
+                        for (yrow, trow) in yc.chunks_exact_mut(g.ow).zip(tc.chunks_exact(g.pw)) {
+                            yrow.iter_mut().zip(trow).for_each(|(y, &v)| *y = v + bias);
+                        }
+                    }
+                }
+            },
+        );
     }
 }
 
@@ -294,27 +303,25 @@ pub(crate) fn backward(
     dcol: &mut [f32],
     batch: usize,
 ) {
-    let (p, kk, insz, outsz) = (g.p(), g.kk(), g.in_size(), g.oc * g.p());
+    let (kk, insz, outsz, pwd) = (g.kk(), g.in_size(), g.oc * g.p(), g.pwide());
     let chunk = g.chunk(batch);
     for s0 in (0..batch).step_by(chunk) {
         let m = chunk.min(batch - s0);
-        let n = m * p;
+        let n = m * pwd;
         patches(g, x, s0, m, col, xp);
         let dys = &dy[s0 * outsz..][..m * outsz];
+        // NCHW to the wide layout, zero on the extra columns; the bias gradient on the way.
         for (s, ds) in dys.chunks_exact(outsz).enumerate() {
-            for (o, (drow, dbo)) in ds.chunks_exact(p).zip(db.iter_mut()).enumerate() {
-                if m > 1 {
-                    t[o * n + s * p..][..p].copy_from_slice(drow);
+            for (o, (dc, dbo)) in ds.chunks_exact(g.p()).zip(db.iter_mut()).enumerate() {
+                let tc = &mut t[o * n + s * pwd..][..pwd];
+                for (trow, drow) in tc.chunks_exact_mut(g.pw).zip(dc.chunks_exact(g.ow)) {
+                    trow[..g.ow].copy_from_slice(drow);
+                    trow[g.ow..].fill(0.0);
                 }
-                *dbo += drow.iter().sum::<f32>();
+                *dbo += dc.iter().sum::<f32>();
             }
         }
-        // One sample: its NCHW gradient is already the `out_c × P` matrix.
-        let tm = if m == 1 {
-            Mat::rows(dys, n)
-        } else {
-            Mat::rows(&t[..g.oc * n], n)
-        };
+        let tm = Mat::rows(&t[..g.oc * n], n);
         gemm(g.oc, n, kk, 1.0, tm, Mat::rows_t(&col[..kk * n], n), 1.0, dw, kk);
         if let Some(dx) = dx.as_deref_mut() {
             gemm(kk, g.oc, n, 1.0, Mat::rows_t(w, kk), tm, 0.0, dcol, n);
@@ -325,10 +332,10 @@ pub(crate) fn backward(
                         let dxs = &mut dx[(s0 + s) * insz..][..insz];
                         if g.direct() {
                             dxs.fill(0.0);
-                            col2im_add(g, dcol, n, s * p, dxs);
+                            col2im_add(g, dcol, n, s * pwd, dxs);
                         } else {
                             xp.fill(0.0);
-                            col2im_add(g, dcol, n, s * p, xp);
+                            col2im_add(g, dcol, n, s * pwd, xp);
                             from_phases(g, xp, dxs);
                         }
                     }

@@ -123,6 +123,25 @@ fn grad_check_conv_strides_and_paddings() {
                 .relu()
                 .conv2d(2, 3, 1, Padding::Valid),
         ),
+        // Strides 3, 4 and 5 take the other phase-gather paths; k5 s3 `same` pads 1 top, 2 left.
+        (
+            "same k5 s3",
+            Spec::new(Shape::image(2, 8, 7))
+                .conv2d(2, 5, 3, Padding::Same)
+                .tanh(),
+        ),
+        (
+            "valid k4 s4",
+            Spec::new(Shape::image(1, 13, 12))
+                .conv2d(2, 4, 4, Padding::Valid)
+                .tanh(),
+        ),
+        (
+            "valid k5 s5",
+            Spec::new(Shape::image(1, 11, 11))
+                .conv2d(2, 5, 5, Padding::Valid)
+                .elu(),
+        ),
     ];
     for (name, b) in specs {
         let spec = b.flatten().linear(3).build().unwrap();
@@ -359,12 +378,12 @@ fn regression_trains_to_near_zero_loss() {
     assert!(mse < 1e-3 && mse < first / 100.0, "mse {first} -> {mse}");
 }
 
-/// A conv layer big enough to be processed in chunks of 2 samples (K·P = 32·1024; the last chunk holds 1,
+/// A conv layer big enough to be processed in chunks of 2 samples (K·out_h·in_w = 32·27·30; the last holds 1,
 /// which takes the one-sample path) gives the same outputs and gradients as the samples run one at a time.
 /// The small layers of the gradient checks take the several-samples path.
 #[test]
 fn chunked_conv_batch_matches_single_samples() {
-    let spec = Spec::new(Shape::image(2, 35, 35))
+    let spec = Spec::new(Shape::image(2, 30, 30))
         .conv2d(3, 4, 1, Padding::Valid)
         .tanh()
         .build()
