@@ -6,10 +6,12 @@
 //! of the patch matrix is built from contiguous copies (gathering strided and bounds-checked elements
 //! one by one was the im2col's main cost on the Nature CNN). Stride 1 without padding uses the input as is.
 //!
-//! The patch matrix is `K × N` (`K = in_c·k·k` rows in the weights' order, `N = samples·P` columns, `P =
-//! out_h·out_w`), one GEMM per chunk of samples sized to stay in L2 between im2col and the GEMM's packing;
-//! the backward pass rebuilds it instead of keeping a batch-sized copy. Products come out as
-//! `out_c × N`; moving them to and from NCHW copies `P`-long runs.
+//! The patch matrix is `K × N` (`K = in_c·k·k` rows in the weights' order, `N = samples · out_h ·
+//! phase_width` columns: output rows as wide as a phase image, so that each kernel tap's row is one
+//! contiguous run; the extra columns are computed and dropped). It is built and multiplied one chunk of
+//! samples at a time, sized to stay in L2 between im2col and the GEMM's packing; the backward pass rebuilds
+//! it instead of keeping a batch-sized copy. With 16 or more input channels the forward pass skips the
+//! patch matrix: one GEMM per kernel tap reads the phase images through strides.
 
 use super::linalg::{Mat, gemm};
 use super::{LayerInfo, simd};
@@ -98,6 +100,23 @@ impl Geom {
     pub fn scratch(&self, batch: usize) -> (usize, usize, usize) {
         let n = self.chunk(batch) * self.pwide();
         (self.kk() * n, self.oc * n, self.phase_size())
+    }
+    /// With many input channels, the forward pass is a sum over kernel taps of `(out_c × in_c) · (in_c ×
+    /// positions)` GEMMs whose right operand is a strided view of the phase images: no patch matrix is
+    /// written (Nature CNN conv3 forward, batch 64: 9.1 -> 8.0 ms CPU time). With few channels the inner
+    /// dimension would be too small for a GEMM, so im2col stays; the backward pass, where per-tap GEMMs
+    /// measured slower, always uses im2col.
+    fn by_taps(&self) -> bool {
+        self.c >= 16
+    }
+    /// Distance between two channels in the phase images (or the input).
+    fn channel_stride(&self) -> usize {
+        self.s * self.s * self.ph * self.pw
+    }
+    /// Where kernel tap `(ki, kj)`'s window starts in channel 0 of the phase images.
+    fn tap_offset(&self, ki: usize, kj: usize) -> usize {
+        let s = self.s;
+        ((ki % s) * s + kj % s) * self.ph * self.pw + (ki / s) * self.pw + kj / s
     }
 
     /// Calls `f(phase index, a, input row, b range → input columns)` for every phase row `a` whose input row
@@ -254,6 +273,9 @@ pub(crate) fn forward(
     batch: usize,
 ) {
     let (kk, outsz, pwd) = (g.kk(), g.oc * g.p(), g.pwide());
+    if g.by_taps() {
+        return forward_taps(g, x, w, b, y, t, xp, batch);
+    }
     let chunk = g.chunk(batch);
     for s0 in (0..batch).step_by(chunk) {
         let m = chunk.min(batch - s0);
@@ -270,19 +292,102 @@ pub(crate) fn forward(
             t,
             n,
         );
-        simd::dispatch(
-            #[inline(always)]
-            || {
-                for (s, ys) in y[s0 * outsz..].chunks_exact_mut(outsz).take(m).enumerate() {
-                    for (o, (yc, &bias)) in ys.chunks_exact_mut(g.p()).zip(b).enumerate() {
-                        let tc = &t[o * n + s * pwd..][..pwd];
-                        for (yrow, trow) in yc.chunks_exact_mut(g.ow).zip(tc.chunks_exact(g.pw)) {
-                            yrow.iter_mut().zip(trow).for_each(|(y, &v)| *y = v + bias);
-                        }
+        unwiden(g, t, n, b, &mut y[s0 * outsz..][..m * outsz]);
+    }
+}
+
+/// Copies the real output positions of the samples' wide products `t` (`out_c × n`) into NCHW `y`, adding
+/// the bias.
+fn unwiden(g: &Geom, t: &[f32], n: usize, b: &[f32], y: &mut [f32]) {
+    let (outsz, pwd) = (g.oc * g.p(), g.pwide());
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            for (s, ys) in y.chunks_exact_mut(outsz).enumerate() {
+                for (o, (yc, &bias)) in ys.chunks_exact_mut(g.p()).zip(b).enumerate() {
+                    let tc = &t[o * n + s * pwd..];
+                    for (oy, yrow) in yc.chunks_exact_mut(g.ow).enumerate() {
+                        let trow = &tc[oy * g.pw..][..g.ow];
+                        yrow.iter_mut().zip(trow).for_each(|(y, &v)| *y = v + bias);
                     }
                 }
-            },
-        );
+            }
+        },
+    );
+}
+
+/// NCHW `dy` to the wide layout `t` (`out_c × n`) with zeros on the extra columns; adds the bias gradient
+/// on the way.
+fn widen(g: &Geom, dy: &[f32], n: usize, t: &mut [f32], db: &mut [f32]) {
+    let (outsz, pwd) = (g.oc * g.p(), g.pwide());
+    for (s, ds) in dy.chunks_exact(outsz).enumerate() {
+        for (o, (dc, dbo)) in ds.chunks_exact(g.p()).zip(db.iter_mut()).enumerate() {
+            let tc = &mut t[o * n + s * pwd..][..pwd];
+            for (trow, drow) in tc.chunks_exact_mut(g.pw).zip(dc.chunks_exact(g.ow)) {
+                trow[..g.ow].copy_from_slice(drow);
+                trow[g.ow..].fill(0.0);
+            }
+            *dbo += dc.iter().sum::<f32>();
+        }
+    }
+}
+
+/// The phase images of one sample (the input itself when it serves as its own).
+fn phases_of<'a>(g: &Geom, xs: &'a [f32], xp: &'a mut [f32]) -> &'a [f32] {
+    if g.direct() {
+        return xs;
+    }
+    simd::dispatch(
+        #[inline(always)]
+        || to_phases(g, xs, xp),
+    );
+    xp
+}
+
+/// [`forward`] as a sum of per-tap GEMMs (see [`Geom::by_taps`]), one sample at a time.
+#[allow(clippy::too_many_arguments)]
+fn forward_taps(
+    g: &Geom,
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    t: &mut [f32],
+    xp: &mut [f32],
+    batch: usize,
+) {
+    let (insz, outsz, pwd, run, kk, k2) = (g.in_size(), g.oc * g.p(), g.pwide(), g.run(), g.kk(), g.k * g.k);
+    let cs = g.channel_stride();
+    for s in 0..batch {
+        let src = phases_of(g, &x[s * insz..][..insz], xp);
+        for ki in 0..g.k {
+            for kj in 0..g.k {
+                let tap = ki * g.k + kj;
+                // This tap's weights: (out_c × in_c) with strides (K, k²).
+                let wt = Mat {
+                    data: &w[tap..],
+                    rs: kk,
+                    cs: k2,
+                };
+                let xt = Mat {
+                    data: &src[g.tap_offset(ki, kj)..],
+                    rs: cs,
+                    cs: 1,
+                };
+                gemm(
+                    g.oc,
+                    g.c,
+                    run,
+                    1.0,
+                    wt,
+                    xt,
+                    if tap == 0 { 0.0 } else { 1.0 },
+                    t,
+                    pwd,
+                );
+            }
+        }
+        unwiden(g, t, pwd, b, &mut y[s * outsz..][..outsz]);
     }
 }
 
@@ -309,18 +414,7 @@ pub(crate) fn backward(
         let m = chunk.min(batch - s0);
         let n = m * pwd;
         patches(g, x, s0, m, col, xp);
-        let dys = &dy[s0 * outsz..][..m * outsz];
-        // NCHW to the wide layout, zero on the extra columns; the bias gradient on the way.
-        for (s, ds) in dys.chunks_exact(outsz).enumerate() {
-            for (o, (dc, dbo)) in ds.chunks_exact(g.p()).zip(db.iter_mut()).enumerate() {
-                let tc = &mut t[o * n + s * pwd..][..pwd];
-                for (trow, drow) in tc.chunks_exact_mut(g.pw).zip(dc.chunks_exact(g.ow)) {
-                    trow[..g.ow].copy_from_slice(drow);
-                    trow[g.ow..].fill(0.0);
-                }
-                *dbo += dc.iter().sum::<f32>();
-            }
-        }
+        widen(g, &dy[s0 * outsz..][..m * outsz], n, t, db);
         let tm = Mat::rows(&t[..g.oc * n], n);
         gemm(g.oc, n, kk, 1.0, tm, Mat::rows_t(&col[..kk * n], n), 1.0, dw, kk);
         if let Some(dx) = dx.as_deref_mut() {

@@ -142,6 +142,26 @@ fn grad_check_conv_strides_and_paddings() {
                 .conv2d(2, 5, 5, Padding::Valid)
                 .elu(),
         ),
+        // 16+ input channels take the per-tap GEMM forward path (checked against the im2col backward pass):
+        // strided with padding, direct, strided valid.
+        (
+            "taps same k3 s2",
+            Spec::new(Shape::image(16, 5, 6))
+                .conv2d(3, 3, 2, Padding::Same)
+                .tanh(),
+        ),
+        (
+            "taps direct k2",
+            Spec::new(Shape::image(16, 4, 5))
+                .conv2d(2, 2, 1, Padding::Valid)
+                .tanh(),
+        ),
+        (
+            "taps valid k4 s2 relu",
+            Spec::new(Shape::image(16, 7, 6))
+                .conv2d(2, 4, 2, Padding::Valid)
+                .relu(),
+        ),
     ];
     for (name, b) in specs {
         let spec = b.flatten().linear(3).build().unwrap();
