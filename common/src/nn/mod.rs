@@ -76,6 +76,37 @@
 //! # Ok(()) }
 //! ```
 //!
+//! # A Gaussian policy (continuous actions)
+//! The log-std is part of the flat parameter vector; its gradient goes straight into its slice of `grads`.
+//! ```
+//! use hive_common::nn::{gaussian, Activation, ActorCritic, ActorCriticWorkspace, PolicyHead};
+//! # fn main() -> Result<(), hive_common::nn::NnError> {
+//! let (dims, batch) = (2, 4);
+//! let ac = ActorCritic::mlp(3, &[64, 64], Activation::Tanh, PolicyHead::Gaussian { dims }, false)?;
+//! let params = ac.init(7);
+//! let mut grads = vec![0.0; ac.num_params()];
+//! let mut ws = ActorCriticWorkspace::new(&ac);
+//! let obs = vec![0.5f32; batch * 3];
+//! let (mean, _values) = ws.forward(&ac, &params, &obs, batch)?;
+//! let log_std = ac.log_std(&params);
+//! // Actor side: sample actions (the deterministic action is `mean` itself).
+//! let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+//! let mut actions = vec![0.0; batch * dims];
+//! gaussian::sample(mean, log_std, &mut rng, &mut actions)?;
+//! // Learner side: d(loss)/d(log-prob) from the surrogate, then into means and log-std.
+//! let d_logp = vec![-0.25f32; batch];
+//! let mut d_mean = vec![0.0; batch * dims];
+//! let mut d_log_std = vec![0.0; dims];
+//! gaussian::log_prob_backward(mean, log_std, &actions, &d_logp, &mut d_mean, &mut d_log_std)?;
+//! gaussian::entropy_backward(log_std, -0.01, &mut d_log_std)?; // loss -= 0.01 · mean entropy
+//! let d_value = vec![0.0; batch];
+//! grads.fill(0.0);
+//! ws.backward(&ac, &params, &d_mean, &d_value, &mut grads)?;
+//! grads[ac.log_std_params()].iter_mut().zip(&d_log_std).for_each(|(g, d)| *g += d);
+//! assert!(grads[ac.log_std_params()].iter().all(|g| *g != 0.0));
+//! # Ok(()) }
+//! ```
+//!
 //! # A DQN-style update
 //! ```
 //! use hive_common::nn::{polyak, Activation, Adam, Gains, Spec, Workspace};
