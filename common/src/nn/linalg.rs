@@ -125,6 +125,9 @@ pub(crate) const SMALL_OUT: usize = 4;
 pub(crate) fn linear_forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usize, inp: usize) {
     let out = b.len();
     assert!(x.len() >= batch * inp && w.len() >= out * inp && y.len() >= batch * out);
+    if batch == 0 {
+        return;
+    }
     if batch <= GEMV_BATCH_AVX512 {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
@@ -180,7 +183,8 @@ unsafe fn gemv_avx512(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usi
             5 => gemv_avx512_b::<5>(x, w, b, y, inp),
             6 => gemv_avx512_b::<6>(x, w, b, y, inp),
             7 => gemv_avx512_b::<7>(x, w, b, y, inp),
-            _ => gemv_avx512_b::<8>(x, w, b, y, inp),
+            8 => gemv_avx512_b::<8>(x, w, b, y, inp),
+            _ => unreachable!("gemv_avx512 takes batches of 1 to 8"),
         }
     }
 }

@@ -360,6 +360,21 @@ fn wrong_inputs_are_errors() {
         ws.forward(&other, &p, &[0.0; 2], 1).unwrap_err(),
         NnError::WrongSpec
     );
+    // An empty batch is no error and gives no output (conv layers too).
+    assert!(ws.forward(&spec, &p, &[], 0).unwrap().is_empty());
+    let conv = Spec::new(Shape::image(16, 5, 5))
+        .conv2d(2, 3, 1, Padding::Same)
+        .flatten()
+        .linear(2)
+        .build();
+    let conv = conv.unwrap();
+    let pc = conv.init(0, Gains::VALUE);
+    assert!(
+        Workspace::new(&conv)
+            .forward(&conv, &pc, &[], 0)
+            .unwrap()
+            .is_empty()
+    );
     ws.forward(&spec, &p, &[0.0; 4], 2).unwrap();
     assert!(matches!(
         ws.backward(&spec, &p, &[0.0], &mut g),
