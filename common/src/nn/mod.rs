@@ -15,8 +15,18 @@
 //! - Distributions with gradients: [`categorical`] (logits) and [`gaussian`] (means and a learned,
 //!   state-independent log-std clipped to [-20, 2]).
 //!
-//! Everything runs on the calling thread: one thread per process is the default the design asks for
-//! (oversubscribing the cores made PyTorch 14x slower here).
+//! Threads: the thread count is 1 and explicit — nothing here spawns a thread, and `matrixmultiply` is built
+//! without its `threading` feature (if another crate ever turns that feature on, its GEMMs would use every
+//! core unless `MATMUL_NUM_THREADS=1`). One thread per process is what the design asks for: oversubscribing
+//! the cores made PyTorch 14x slower here. A caller that wants parallelism runs one [`Workspace`] per
+//! thread.
+//!
+//! Performance, and what made it (each measured; numbers in BENCHMARKS.md): dense layers are
+//! `matrixmultiply` GEMMs over strided views (transposes in the backward pass are free); batches of at most
+//! 4 and heads of at most 4 outputs skip GEMM packing; elementwise loops (tanh and ELU approximations,
+//! Adam, copies) run compiled for AVX-512/AVX2 chosen at run time (the `simd` module). Convolutions
+//! split each sample into zero-padded stride-phase images so that im2col is contiguous copies, then run
+//! one GEMM per L2-sized chunk of samples.
 //!
 //! Data layout: a batch is sample-major (`batch × features`); images are channel-major (`c × h × w`) per
 //! sample, like PyTorch's NCHW. Linear weights are `out × in` and conv weights `out_c × in_c × k × k`, each
@@ -63,6 +73,37 @@
 //! let _norm_before_clip = clip_grad_norm(&mut grads, 0.5);
 //! let lr = 2.5e-4 * (1.0 - 0.0 / 100.0); // linear annealing: the caller's schedule
 //! adam.step(&mut params, &grads, lr)?;
+//! # Ok(()) }
+//! ```
+//!
+//! # A Gaussian policy (continuous actions)
+//! The log-std is part of the flat parameter vector; its gradient goes straight into its slice of `grads`.
+//! ```
+//! use hive_common::nn::{gaussian, Activation, ActorCritic, ActorCriticWorkspace, PolicyHead};
+//! # fn main() -> Result<(), hive_common::nn::NnError> {
+//! let (dims, batch) = (2, 4);
+//! let ac = ActorCritic::mlp(3, &[64, 64], Activation::Tanh, PolicyHead::Gaussian { dims }, false)?;
+//! let params = ac.init(7);
+//! let mut grads = vec![0.0; ac.num_params()];
+//! let mut ws = ActorCriticWorkspace::new(&ac);
+//! let obs = vec![0.5f32; batch * 3];
+//! let (mean, _values) = ws.forward(&ac, &params, &obs, batch)?;
+//! let log_std = ac.log_std(&params);
+//! // Actor side: sample actions (the deterministic action is `mean` itself).
+//! let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+//! let mut actions = vec![0.0; batch * dims];
+//! gaussian::sample(mean, log_std, &mut rng, &mut actions)?;
+//! // Learner side: d(loss)/d(log-prob) from the surrogate, then into means and log-std.
+//! let d_logp = vec![-0.25f32; batch];
+//! let mut d_mean = vec![0.0; batch * dims];
+//! let mut d_log_std = vec![0.0; dims];
+//! gaussian::log_prob_backward(mean, log_std, &actions, &d_logp, &mut d_mean, &mut d_log_std)?;
+//! gaussian::entropy_backward(log_std, -0.01, &mut d_log_std)?; // loss -= 0.01 · mean entropy
+//! let d_value = vec![0.0; batch];
+//! grads.fill(0.0);
+//! ws.backward(&ac, &params, &d_mean, &d_value, &mut grads)?;
+//! grads[ac.log_std_params()].iter_mut().zip(&d_log_std).for_each(|(g, d)| *g += d);
+//! assert!(grads[ac.log_std_params()].iter().all(|g| *g != 0.0));
 //! # Ok(()) }
 //! ```
 //!
