@@ -1,4 +1,5 @@
-//! Deterministic evaluation: the greedy action (argmax or Gaussian mean) for a number of episodes.
+//! Evaluation episodes on a fresh env: the policy's action function (greedy, argmax or Gaussian mean, or
+//! sampled) for a number of episodes, optionally shown step by step to an observer (rendering).
 
 use hive_common::env::{Action, UnknownEnv, make};
 use hive_common::normalize::RunningMeanStd;
@@ -30,12 +31,28 @@ impl EvalResult {
     }
 }
 
-/// How the greedy action is chosen from one observation.
+/// How the action is chosen from one (normalised) observation: usually greedy, but any function.
 pub enum Greedy<'a> {
     /// `f(obs) -> action index`.
     Discrete(&'a mut dyn FnMut(&[f32]) -> usize),
     /// `f(obs, action_out)`; the action is clipped to the space by the caller's function.
     Continuous(&'a mut dyn FnMut(&[f32], &mut [f32])),
+}
+
+/// What an observer of [`evaluate_observed`] sees: the raw (unnormalised) observation after every
+/// reset (`step` 0, no action) and after every step, with the action that led to it.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalStep<'a> {
+    pub env_id: &'a str,
+    pub episode: usize,
+    pub step: usize,
+    pub obs: &'a [f32],
+    pub action: Option<Action<'a>>,
+    pub reward: f64,
+    /// The episode's return so far.
+    pub episode_return: f64,
+    /// This step ended the episode (terminated or truncated).
+    pub done: bool,
 }
 
 /// Run `episodes` episodes on a fresh env seeded once with `seed`, normalising observations with
@@ -45,7 +62,19 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
     obs_stats: Option<&RunningMeanStd>,
+    policy: Greedy<'_>,
+) -> Result<EvalResult, UnknownEnv> {
+    evaluate_observed(env_id, episodes, seed, obs_stats, policy, &mut |_| {})
+}
+
+/// [`evaluate`], showing every observation to `observer` (for rendering and recording).
+pub fn evaluate_observed(
+    env_id: &str,
+    episodes: usize,
+    seed: u64,
+    obs_stats: Option<&RunningMeanStd>,
     mut policy: Greedy<'_>,
+    observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, UnknownEnv> {
     let mut env = make(env_id)?;
     let d = env.observation_space().flat_len();
@@ -60,24 +89,48 @@ pub fn evaluate(
     for ep in 0..episodes {
         env.reset(if ep == 0 { Some(seed) } else { None }, &mut obs);
         let (mut ret, mut len) = (0.0, 0);
+        observer(&EvalStep {
+            env_id,
+            episode: ep,
+            step: 0,
+            obs: &obs,
+            action: None,
+            reward: 0.0,
+            episode_return: 0.0,
+            done: false,
+        });
         loop {
             seen.copy_from_slice(&obs);
             if let Some(s) = obs_stats {
                 s.normalize(&mut seen, 10.0);
             }
-            let step = match &mut policy {
+            let (step, taken) = match &mut policy {
                 Greedy::Discrete(f) => {
                     let a = f(&seen);
-                    env.step(Action::Discrete(a), &mut obs)
+                    (env.step(Action::Discrete(a), &mut obs), Action::Discrete(a))
                 }
                 Greedy::Continuous(f) => {
                     f(&seen, &mut action);
-                    env.step(Action::Continuous(&action), &mut obs)
+                    (
+                        env.step(Action::Continuous(&action), &mut obs),
+                        Action::Continuous(&action),
+                    )
                 }
             };
             ret += step.reward;
             len += 1;
-            if step.terminated || step.truncated {
+            let done = step.terminated || step.truncated;
+            observer(&EvalStep {
+                env_id,
+                episode: ep,
+                step: len,
+                obs: &obs,
+                action: Some(taken),
+                reward: step.reward,
+                episode_return: ret,
+                done,
+            });
+            if done {
                 break;
             }
         }

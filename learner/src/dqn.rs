@@ -14,13 +14,13 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use hive_actor::dqn_actor::DqnActor;
-use hive_actor::eval::{Greedy, evaluate};
 use hive_actor::rollout::Transitions;
 use hive_common::config::Config;
 use hive_common::env::{Space, make};
 use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
 
 use crate::LearnError;
+use crate::eval::EvalOptions;
 use crate::ppo::activation;
 use crate::replay::{Batch, Replay, Transition};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
@@ -217,6 +217,11 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
         eval_returns: eval.returns,
         eval_lengths: eval.lengths,
         final_params: params,
+        obs_stats: None,
+        updates: update,
+        adam: Some(adam),
+        target_params: Some(target),
+        rng: Some(rng),
     })
 }
 
@@ -227,20 +232,11 @@ pub fn evaluate_dqn(
     params: &[f32],
     episodes: usize,
 ) -> Result<hive_actor::eval::EvalResult, LearnError> {
-    let mut ws = Workspace::new(spec);
-    let mut best = [0usize];
-    let n = spec.output_size();
-    let mut f = |obs: &[f32]| match ws.forward(spec, params, obs, 1) {
-        Ok(q) if categorical::argmax(q, n, &mut best).is_ok() => best[0],
-        _ => 0,
-    };
-    Ok(evaluate(
-        &cfg.run.env,
+    let opts = EvalOptions {
         episodes,
-        cfg.run.seed + 100_000,
-        None,
-        Greedy::Discrete(&mut f),
-    )?)
+        ..EvalOptions::final_eval(cfg)
+    };
+    crate::eval::evaluate_dqn_with(cfg, spec, params, &opts, &mut |_| {})
 }
 
 /// The TD loss of DQN and its gradient, with the buffers it reuses.

@@ -6,10 +6,14 @@
 //! - [`replay`]: DQN's replay buffer.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
 //! - [`report`]: per-update metrics and the run's outcome.
+//! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically.
+//! - [`eval`]: evaluation of trained weights or a checkpoint, greedy or sampled, with a per-step observer.
 //!
 //! [`train`] picks the algorithm a config names.
 
+pub mod checkpoint;
 pub mod dqn;
+pub mod eval;
 pub mod gae;
 pub mod ppo;
 pub mod replay;

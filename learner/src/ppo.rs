@@ -15,7 +15,6 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use hive_actor::eval::{Greedy, evaluate};
 use hive_actor::ppo_actor::{PpoActor, PpoActorOptions};
 use hive_actor::rollout::Rollout;
 use hive_common::config::Config;
@@ -27,6 +26,7 @@ use hive_common::nn::{
 use hive_common::normalize::RunningMeanStd;
 
 use crate::LearnError;
+use crate::eval::EvalOptions;
 use crate::gae::{GaeInput, gae};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 use crate::schedule::linear_decay;
@@ -352,6 +352,11 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
         eval_returns: eval.returns,
         eval_lengths: eval.lengths,
         final_params: params,
+        obs_stats,
+        updates: num_updates,
+        adam: Some(adam),
+        target_params: None,
+        rng: Some(rng),
     })
 }
 
@@ -364,35 +369,11 @@ pub fn evaluate_ppo(
     obs_stats: Option<&RunningMeanStd>,
     episodes: usize,
 ) -> Result<hive_actor::eval::EvalResult, LearnError> {
-    let mut ws = ActorCriticWorkspace::new(net);
-    let seed = cfg.run.seed + 100_000;
-    let result = match make(&cfg.run.env)?.action_space() {
-        Space::Box { low, high, .. } => {
-            let mut f = |obs: &[f32], out: &mut [f32]| {
-                if let Ok((mean, _)) = ws.forward(net, params, obs, 1) {
-                    for j in 0..out.len() {
-                        out[j] = mean[j].clamp(low[j], high[j]);
-                    }
-                }
-            };
-            evaluate(
-                &cfg.run.env,
-                episodes,
-                seed,
-                obs_stats,
-                Greedy::Continuous(&mut f),
-            )?
-        }
-        _ => {
-            let (n, mut best) = (net.head().size(), [0usize]);
-            let mut f = |obs: &[f32]| match ws.forward(net, params, obs, 1) {
-                Ok((logits, _)) if categorical::argmax(logits, n, &mut best).is_ok() => best[0],
-                _ => 0,
-            };
-            evaluate(&cfg.run.env, episodes, seed, obs_stats, Greedy::Discrete(&mut f))?
-        }
+    let opts = EvalOptions {
+        episodes,
+        ..EvalOptions::final_eval(cfg)
     };
-    Ok(result)
+    crate::eval::evaluate_ppo_with(cfg, net, params, obs_stats, &opts, &mut |_| {})
 }
 
 /// One minibatch gathered out of the update's batch.

@@ -2,7 +2,11 @@
 
 use std::collections::VecDeque;
 
+use rand_chacha::ChaCha8Rng;
+
 use hive_common::env::EpisodeStats;
+use hive_common::nn::Adam;
+use hive_common::normalize::RunningMeanStd;
 
 /// One update's metrics, under CleanRL's TensorBoard names.
 #[derive(Debug, Clone)]
@@ -26,6 +30,14 @@ pub struct Outcome {
     pub eval_returns: Vec<f64>,
     pub eval_lengths: Vec<usize>,
     pub final_params: Vec<f32>,
+    /// The observation normaliser the policy was trained behind (PPO with `norm_obs`).
+    pub obs_stats: Option<RunningMeanStd>,
+    /// The learner's state at the end, for the final checkpoint: updates done, the optimiser, DQN's
+    /// target network, the learner's generator (minibatch shuffling / replay sampling).
+    pub updates: u64,
+    pub adam: Option<Adam>,
+    pub target_params: Option<Vec<f32>>,
+    pub rng: Option<ChaCha8Rng>,
 }
 
 /// The last 100 training episodes and the first step at which their mean reached the threshold.

@@ -5,7 +5,7 @@
 //! the run live with `tensorboard --logdir runs` and compare finished runs with `hive plot`.
 //! Scalars go under CleanRL's names ([`names`]) so curves line up with the ones users already know.
 
-mod crc32c;
+pub mod crc32c;
 pub mod csv;
 pub mod names;
 pub mod tensorboard;

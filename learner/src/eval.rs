@@ -1,0 +1,158 @@
+//! Evaluating trained weights: the greedy policy (what `hive train` reports at the end) or a sampled
+//! one, for any number of episodes from any seed, with every step shown to an observer (`hive eval
+//! --render` draws frames from it).
+//!
+//! [`crate::ppo::evaluate_ppo`] and [`crate::dqn::evaluate_dqn`] are [`EvalOptions::final_eval`] of
+//! these, so evaluating a checkpoint with the training run's seed and episode count reproduces the
+//! run's final evaluation exactly.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use hive_actor::eval::{EvalResult, EvalStep, Greedy, evaluate_observed};
+use hive_common::config::Config;
+use hive_common::env::{Space, make};
+use hive_common::nn::{ActorCritic, ActorCriticWorkspace, Spec, Workspace, categorical, gaussian};
+use hive_common::normalize::RunningMeanStd;
+
+use crate::LearnError;
+use crate::checkpoint::Checkpoint;
+
+/// How many episodes, from which seed, and whether actions are sampled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalOptions {
+    pub episodes: usize,
+    /// The evaluation env is reset with this seed once, before the first episode.
+    pub seed: u64,
+    /// Sample actions from the policy (PPO) or act ε-greedily with the final exploration ε (DQN),
+    /// drawing from a generator seeded with `seed`; otherwise greedy.
+    pub stochastic: bool,
+}
+
+impl EvalOptions {
+    /// The evaluation at the end of `hive train`: `eval_episodes` greedy episodes seeded
+    /// `seed + 100_000`, so they never share episodes with training.
+    pub fn final_eval(cfg: &Config) -> EvalOptions {
+        EvalOptions {
+            episodes: cfg.run.eval_episodes,
+            seed: cfg.run.seed + 100_000,
+            stochastic: false,
+        }
+    }
+}
+
+/// Evaluate PPO weights; the Gaussian policy's actions are clipped to the action bounds.
+pub fn evaluate_ppo_with(
+    cfg: &Config,
+    net: &ActorCritic,
+    params: &[f32],
+    obs_stats: Option<&RunningMeanStd>,
+    opts: &EvalOptions,
+    observer: &mut dyn FnMut(&EvalStep<'_>),
+) -> Result<EvalResult, LearnError> {
+    let mut ws = ActorCriticWorkspace::new(net);
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let stochastic = opts.stochastic;
+    let env = &cfg.run.env;
+    let result = match make(env)?.action_space() {
+        Space::Box { low, high, .. } => {
+            let log_std = net.log_std(params);
+            let mut f = |obs: &[f32], out: &mut [f32]| {
+                if let Ok((mean, _)) = ws.forward(net, params, obs, 1) {
+                    out.copy_from_slice(mean);
+                    if stochastic {
+                        let _ = gaussian::sample(mean, log_std, &mut rng, out);
+                    }
+                    for j in 0..out.len() {
+                        out[j] = out[j].clamp(low[j], high[j]);
+                    }
+                }
+            };
+            evaluate_observed(
+                env,
+                opts.episodes,
+                opts.seed,
+                obs_stats,
+                Greedy::Continuous(&mut f),
+                observer,
+            )?
+        }
+        _ => {
+            let (n, mut best) = (net.head().size(), [0usize]);
+            let mut f = |obs: &[f32]| {
+                let Ok((logits, _)) = ws.forward(net, params, obs, 1) else {
+                    return 0;
+                };
+                let chosen = if stochastic {
+                    categorical::sample(logits, n, &mut rng, &mut best)
+                } else {
+                    categorical::argmax(logits, n, &mut best)
+                };
+                if chosen.is_ok() { best[0] } else { 0 }
+            };
+            evaluate_observed(
+                env,
+                opts.episodes,
+                opts.seed,
+                obs_stats,
+                Greedy::Discrete(&mut f),
+                observer,
+            )?
+        }
+    };
+    Ok(result)
+}
+
+/// Evaluate a Q-network: argmax, or ε-greedy with `dqn.exploration_final_eps` when stochastic.
+pub fn evaluate_dqn_with(
+    cfg: &Config,
+    spec: &Spec,
+    params: &[f32],
+    opts: &EvalOptions,
+    observer: &mut dyn FnMut(&EvalStep<'_>),
+) -> Result<EvalResult, LearnError> {
+    let mut ws = Workspace::new(spec);
+    let mut best = [0usize];
+    let n = spec.output_size();
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let eps = if opts.stochastic {
+        cfg.dqn.exploration_final_eps
+    } else {
+        0.0
+    };
+    let mut f = |obs: &[f32]| {
+        if eps > 0.0 && rng.random::<f64>() < eps {
+            return rng.random_range(0..n);
+        }
+        match ws.forward(spec, params, obs, 1) {
+            Ok(q) if categorical::argmax(q, n, &mut best).is_ok() => best[0],
+            _ => 0,
+        }
+    };
+    Ok(evaluate_observed(
+        &cfg.run.env,
+        opts.episodes,
+        opts.seed,
+        None,
+        Greedy::Discrete(&mut f),
+        observer,
+    )?)
+}
+
+/// Evaluate a checkpoint's weights (and observation normaliser) with the network `cfg` builds;
+/// `cfg` is normally [`Checkpoint::config`], already checked against the weights by
+/// [`crate::checkpoint::read`].
+pub fn evaluate_checkpoint(
+    cfg: &Config,
+    ckpt: &Checkpoint,
+    opts: &EvalOptions,
+    observer: &mut dyn FnMut(&EvalStep<'_>),
+) -> Result<EvalResult, LearnError> {
+    if cfg.run.algo == "dqn" {
+        let (spec, _) = crate::dqn::network(cfg)?;
+        evaluate_dqn_with(cfg, &spec, &ckpt.weights, opts, observer)
+    } else {
+        let net = crate::ppo::network(cfg)?;
+        evaluate_ppo_with(cfg, &net, &ckpt.weights, ckpt.obs_norm.as_ref(), opts, observer)
+    }
+}
