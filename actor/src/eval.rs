@@ -1,7 +1,7 @@
 //! Evaluation episodes on a fresh env: the policy's action function (greedy, argmax or Gaussian mean, or
 //! sampled) for a number of episodes, optionally shown step by step to an observer (rendering).
 
-use hive_common::env::{Action, UnknownEnv, make};
+use hive_common::env::{Action, Env, UnknownEnv, make};
 use hive_common::normalize::RunningMeanStd;
 
 /// Returns and lengths of the evaluation episodes.
@@ -41,9 +41,10 @@ pub enum Greedy<'a> {
 
 /// What an observer of [`evaluate_observed`] sees: the raw (unnormalised) observation after every
 /// reset (`step` 0, no action) and after every step, with the action that led to it.
-#[derive(Debug, Clone, Copy)]
+#[derive(Clone, Copy)]
 pub struct EvalStep<'a> {
-    pub env_id: &'a str,
+    /// The env after the step, for [`Env::scene`] and [`Env::success`].
+    pub env: &'a dyn Env,
     pub episode: usize,
     pub step: usize,
     pub obs: &'a [f32],
@@ -90,7 +91,7 @@ pub fn evaluate_observed(
         env.reset(if ep == 0 { Some(seed) } else { None }, &mut obs);
         let (mut ret, mut len) = (0.0, 0);
         observer(&EvalStep {
-            env_id,
+            env: &*env,
             episode: ep,
             step: 0,
             obs: &obs,
@@ -121,7 +122,7 @@ pub fn evaluate_observed(
             len += 1;
             let done = step.terminated || step.truncated;
             observer(&EvalStep {
-                env_id,
+                env: &*env,
                 episode: ep,
                 step: len,
                 obs: &obs,

@@ -38,6 +38,9 @@ enum Command {
     },
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
+    /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
+    /// Prints one JSON summary line.
+    Eval(hive_deploy::eval::EvalArgs),
     /// Inspect configs: `hive config keys`, `hive config show configs/cartpole-dqn.toml`.
     Config {
         #[command(subcommand)]
@@ -83,6 +86,7 @@ fn main() -> ExitCode {
             quiet,
         })
         .map(|_| ()),
+        Command::Eval(args) => hive_deploy::eval::run(&args).map(|_| ()),
         Command::Plot(args) => hive_deploy::plot::plot(&args).map(|report| println!("{report}")).map_err(|e| e.to_string()),
         Command::Config {
             what: ConfigCommand::Keys,

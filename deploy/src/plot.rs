@@ -433,7 +433,8 @@ const PALETTE: [RGBColor; 10] = [
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
 
-fn register_font() -> Result<(), String> {
+/// Registers the embedded font under the usual family names (once per process); `render` uses it too.
+pub(crate) fn register_font() -> Result<(), String> {
     static ONCE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     ONCE.get_or_init(|| {
         for family in ["sans-serif", "serif", "monospace"] {

@@ -1,9 +1,11 @@
-//! `hive train`: resolve the config, make a run directory, train, evaluate, print the summary line.
+//! `hive train`: resolve the config, make a run directory, train, evaluate, save the final checkpoint
+//! (`checkpoints/final.ckpt`), print the summary line.
 
 use std::path::{Path, PathBuf};
 
 use hive_common::config::{self, Config};
 use hive_common::metrics::MetricsLog;
+use hive_learner::checkpoint::{self, Checkpoint};
 
 use crate::progress::Progress;
 use crate::run_dir;
@@ -73,6 +75,11 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
     if let Some(e) = metrics_error {
         return Err(format!("training finished but writing its metrics failed: {e}"));
     }
+    let ckpt_path = dir.join("checkpoints").join(checkpoint::FINAL_NAME);
+    Checkpoint::from_outcome(&cfg, &outcome)
+        .map_err(|e| e.at(&ckpt_path))
+        .and_then(|c| checkpoint::write(&ckpt_path, &c))
+        .map_err(|e| format!("training finished but its checkpoint was not saved: {e}"))?;
     let n = outcome.eval_returns.len() as f64;
     let mean = outcome.eval_returns.iter().sum::<f64>() / n.max(1.0);
     let std = (outcome
@@ -94,6 +101,7 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         "eval_episodes": outcome.eval_returns.len(),
         "first_step_mean100_at": outcome.first_step_mean100_at,
         "run_dir": dir.display().to_string(),
+        "checkpoint": ckpt_path.display().to_string(),
     });
     write(&dir.join("summary.json"), &format!("{summary}\n"))?;
     println!("{summary}");

@@ -47,6 +47,8 @@ use hive_common::metrics::crc32c::crc32c;
 use hive_common::nn::{ActorCritic, Layer, Spec};
 use hive_common::normalize::RunningMeanStd;
 
+use crate::Outcome;
+
 /// The first eight bytes of every Hive checkpoint.
 pub const MAGIC: [u8; 8] = *b"HIVECKPT";
 /// The format version this code writes and reads.
@@ -118,6 +120,32 @@ impl Checkpoint {
             rngs: Vec::new(),
             replay: None,
         })
+    }
+
+    /// The checkpoint of a finished in-process run: weights, Adam, DQN's target, the observation
+    /// normaliser and the learner's generator (`rng.learner`). The actors' env and sampler generators
+    /// are not in an [`Outcome`], so a resume from it continues with fresh actor streams.
+    pub fn from_outcome(cfg: &Config, outcome: &Outcome) -> Result<Self, CheckpointError> {
+        let mut c = Checkpoint::new(
+            cfg,
+            outcome.final_params.clone(),
+            outcome.env_steps,
+            outcome.updates,
+        )?;
+        c.adam = outcome.adam.as_ref().map(|a| {
+            let (m, v) = a.moments();
+            AdamState {
+                m: m.to_vec(),
+                v: v.to_vec(),
+                steps: a.steps(),
+            }
+        });
+        c.target = outcome.target_params.clone();
+        c.obs_norm = outcome.obs_stats.clone();
+        if let Some(rng) = &outcome.rng {
+            c.rngs.push(("learner".into(), rng_bytes(rng)));
+        }
+        Ok(c)
     }
 
     /// The config stored in the checkpoint, parsed and checked.

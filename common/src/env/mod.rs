@@ -11,6 +11,7 @@ mod mountain_car_continuous;
 pub mod numpy_math;
 pub mod numpy_rng;
 mod pendulum;
+pub mod scene;
 mod space;
 mod vec_env;
 
@@ -58,6 +59,16 @@ pub trait Env: Send {
     fn reward_threshold(&self) -> Option<f64> {
         None
     }
+    /// A picture of the current state, for `hive eval --render`. `None` (the default) for an env that
+    /// cannot draw itself or is drawn from its observation ([`scene::from_observation`]).
+    fn scene(&self) -> Option<scene::Scene> {
+        None
+    }
+    /// Whether the episode so far counts as a success, for an env that defines one (evaluation reports
+    /// the success rate); `None` (the default) where there is no such notion, as in classic control.
+    fn success(&self) -> Option<bool> {
+        None
+    }
 }
 
 /// A boxed env is an env (so [`VecEnv::from_envs`] and generic code take `Box<dyn Env>`).
@@ -82,6 +93,12 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn reward_threshold(&self) -> Option<f64> {
         (**self).reward_threshold()
+    }
+    fn scene(&self) -> Option<scene::Scene> {
+        (**self).scene()
+    }
+    fn success(&self) -> Option<bool> {
+        (**self).success()
     }
 }
 
