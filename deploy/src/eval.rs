@@ -18,11 +18,11 @@ use crate::progress::Progress;
 use crate::render::{Frame, GifWriter, rasterize, write_png};
 
 /// Evaluate a saved policy, and watch it.
-///
-/// Examples:
-///   hive eval runs/cartpole-ppo-20261215-051000
-///   hive eval runs/cartpole-ppo-20261215-051000/checkpoints/final.ckpt --episodes 3 --render frames/
 #[derive(clap::Args, Debug, Clone, Default)]
+#[command(after_help = "Examples:
+  hive eval runs/cartpole-ppo-20261215-051000          # the run's final evaluation, again
+  hive eval runs/cartpole-ppo-20261215-051000/checkpoints/final.ckpt --episodes 100 --stochastic
+  hive eval runs/cartpole-ppo-20261215-051000 --episodes 1 --render frames/   # frames/episode-1.gif")]
 pub struct EvalArgs {
     /// A run directory (its newest checkpoint is used) or a checkpoint file.
     #[arg(value_name = "RUN_DIR|CHECKPOINT")]
@@ -193,6 +193,13 @@ pub fn run(args: &EvalArgs) -> Result<serde_json::Value, String> {
     let mut observer = |step: &EvalStep<'_>| {
         if let Some(r) = &mut recorder {
             r.observe(step);
+            // Drawing takes milliseconds a frame: show where it is within the episode too.
+            if let Some(p) = &mut progress
+                && step.episode < r.episodes
+            {
+                let msg = format!("drawing episode {} step {}", step.episode + 1, step.step);
+                p.set(step.episode as u64, &msg);
+            }
         }
         if step.done {
             if let Some(s) = step.env.success() {

@@ -119,17 +119,11 @@ fn polygons(scene: &Scene) -> Vec<(Vec<(f64, f64)>, Rgb)> {
 pub fn rasterize(scene: &Scene, text: &str) -> Result<Frame, String> {
     let (width, height) = frame_size(scene);
     let (bw, bh) = (width * SS, height * SS);
-    let mut big = vec![0u8; (bw * bh * 3) as usize];
+    let Rgb(r, g, b) = scene.background;
+    let mut big = [r, g, b].repeat((bw * bh) as usize);
     let err = |e: plotters::drawing::DrawingAreaErrorKind<_>| format!("drawing a frame failed: {e}");
     {
         let mut backend = BitMapBackend::with_buffer(&mut big, (bw, bh));
-        let bg = color(scene.background);
-        backend
-            .fill_polygon(
-                [(0, 0), (bw as i32, 0), (bw as i32, bh as i32), (0, bh as i32)],
-                &bg,
-            )
-            .map_err(|e| format!("drawing a frame failed: {e}"))?;
         // World to supersampled pixels, uniform scale (the frame has the window's aspect ratio).
         let sx = bw as f64 / (scene.x.1 - scene.x.0);
         let sy = bh as f64 / (scene.y.1 - scene.y.0);
@@ -168,6 +162,19 @@ pub fn rasterize(scene: &Scene, text: &str) -> Result<Frame, String> {
         crate::plot::register_font()?;
         let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
         let style = ("sans-serif", 15).into_font().color(&RGBColor(40, 40, 40));
+        // A pale box behind the text keeps it readable on dark scenes (grid cells).
+        let text_w = text
+            .lines()
+            .filter_map(|l| root.estimate_text_size(l, &style).ok())
+            .map(|(w, _)| w as i32)
+            .max()
+            .unwrap_or(0);
+        let lines = text.lines().filter(|l| !l.is_empty()).count() as i32;
+        root.draw(&Rectangle::new(
+            [(0, 0), (text_w + 16, 10 + 18 * lines)],
+            WHITE.mix(0.75).filled(),
+        ))
+        .map_err(err)?;
         for (i, line) in text.lines().enumerate() {
             root.draw(&Text::new(
                 line.to_string(),
@@ -236,13 +243,50 @@ impl GifWriter {
                 self.size.1
             ));
         }
-        // NeuQuant at its fastest setting: the drawings have few colours, so it loses nothing visible.
-        let mut f = gif::Frame::from_rgb_speed(self.size.0 as u16, self.size.1 as u16, &frame.rgb, 30);
+        let (w, h) = (self.size.0 as u16, self.size.1 as u16);
+        let mut f = match exact_palette(&frame.rgb) {
+            Some((palette, indices)) => gif::Frame::from_palette_pixels(w, h, indices, palette, None),
+            // More than 256 colours: NeuQuant at its fastest setting (the drawings are flat colours
+            // and their edges, so it loses nothing visible).
+            None => gif::Frame::from_rgb_speed(w, h, &frame.rgb, 30),
+        };
         f.delay = self.delay_cs;
         self.encoder
             .write_frame(&f)
             .map_err(|e| format!("cannot write {}: {e}", self.path.display()))
     }
+}
+
+/// The frame's own colours as a palette and one index per pixel, if there are at most 256 of them
+/// (flat shapes, their 2 × 2-averaged edges and the text usually are): exact, and faster than
+/// quantising.
+fn exact_palette(rgb: &[u8]) -> Option<(Vec<u8>, Vec<u8>)> {
+    let mut index: std::collections::HashMap<[u8; 3], u8> = std::collections::HashMap::with_capacity(256);
+    let mut palette = Vec::with_capacity(256 * 3);
+    let mut indices = Vec::with_capacity(rgb.len() / 3);
+    let mut last: Option<([u8; 3], u8)> = None;
+    for px in rgb.chunks_exact(3) {
+        let key = [px[0], px[1], px[2]];
+        // Runs of one colour are the common case; skip the hash for them.
+        if let Some((k, i)) = last
+            && k == key
+        {
+            indices.push(i);
+            continue;
+        }
+        let i = match index.get(&key) {
+            Some(&i) => i,
+            None => {
+                let i = u8::try_from(index.len()).ok()?;
+                index.insert(key, i);
+                palette.extend_from_slice(&key);
+                i
+            }
+        };
+        last = Some((key, i));
+        indices.push(i);
+    }
+    Some((palette, indices))
 }
 
 #[cfg(test)]
@@ -260,9 +304,9 @@ mod tests {
         let scene = from_observation("CartPole-v1", &[1.0, 0.0, 0.0, 0.0], None).unwrap();
         let f = rasterize(&scene, "").unwrap();
         assert_eq!((f.width, f.height), (600, 400));
-        // Cart centre: x = 1 -> 300 + 125 px, 100 px above the bottom; black. The far left is white.
+        // Cart centre: x = 1 -> 300 + 125 px, 100 px above the bottom; black. Above the track on the left: white.
         assert_eq!(pixel(&f, 425, 300), [0, 0, 0]);
-        assert_eq!(pixel(&f, 100, 300), [255, 255, 255]);
+        assert_eq!(pixel(&f, 100, 250), [255, 255, 255]);
         // The pole is straight up above the axle: tan at 60 px above the cart.
         assert_eq!(pixel(&f, 425, 220), [202, 152, 101]);
     }
@@ -277,5 +321,39 @@ mod tests {
         let c = heat(0.0);
         assert_eq!(pixel(&f, 100, 100), [c.0, c.1, c.2]);
         assert_eq!(pixel(&f, 500, 300), [230, 30, 30]);
+    }
+
+    #[test]
+    fn exact_palette_keeps_colours_or_gives_up() {
+        let rgb = [10, 20, 30, 10, 20, 30, 200, 0, 0, 10, 20, 30];
+        let (palette, idx) = exact_palette(&rgb).unwrap();
+        assert_eq!(palette, vec![10, 20, 30, 200, 0, 0]);
+        assert_eq!(idx, vec![0, 0, 1, 0]);
+        let many: Vec<u8> = (0..257u32)
+            .flat_map(|i| [(i % 256) as u8, (i / 256) as u8, 0])
+            .collect();
+        assert!(exact_palette(&many).is_none(), "257 colours");
+        assert!(exact_palette(&many[..256 * 3]).is_some(), "256 colours");
+    }
+
+    /// Writes example frames for a person to look at (`cargo test -p hive-deploy render -- --ignored`).
+    #[test]
+    #[ignore]
+    fn write_example_frames() {
+        let mut grid = hive_common::env::scene::Scene::grid(6, 6, |r, c| {
+            let d = ((r as f64 - 2.0).powi(2) + (c as f64 - 3.0).powi(2)).sqrt();
+            heat((0.8 * (-d * d / 4.0).exp()).max(0.05))
+        });
+        grid.ring(6, 2, 3, 0.8, Rgb(230, 30, 30));
+        grid.disc(6, 4, 1, 0.55, Rgb::WHITE);
+        grid.caption = "drone grid seam: cells, a drone (disc), a target (ring)".into();
+        let f = rasterize(&grid, &grid.caption).unwrap();
+        write_png(Path::new("/tmp/hive-grid-example.png"), &f).unwrap();
+        let p = from_observation("Pendulum-v1", &[0.0, 1.0, 0.0], Some(&[-1.6])).unwrap();
+        write_png(
+            Path::new("/tmp/hive-pendulum-example.png"),
+            &rasterize(&p, &p.caption).unwrap(),
+        )
+        .unwrap();
     }
 }
