@@ -149,6 +149,19 @@ fn bad_checkpoints_are_refused_with_the_reason() {
     assert!(refusal(&["eval", "flipped.ckpt"]).contains("is corrupt"));
 
     assert!(refusal(&["eval", "run/config.toml"]).contains("is not a Hive checkpoint"));
+
+    // Weights of a 16-unit network under a config that builds 64 units: refused, naming both.
+    use hive_learner::checkpoint::{self, Checkpoint};
+    let small = hive_common::config::from_str("", "x", &["ppo.hidden=[16]".into()]).unwrap();
+    let (_, n) = checkpoint::network_description(&small).unwrap();
+    let mut other = Checkpoint::new(&small, vec![0.1; n], 10, 1).unwrap();
+    other.config_toml = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    checkpoint::write(&tmp.0.join("other.ckpt"), &other).unwrap();
+    let msg = refusal(&["eval", "other.ckpt"]);
+    assert!(
+        msg.contains("another network") && msg.contains("linear 16") && msg.contains("linear 64"),
+        "{msg}"
+    );
     std::fs::create_dir_all(tmp.0.join("empty")).unwrap();
     assert!(refusal(&["eval", "empty"]).contains("no checkpoint in"));
     assert!(refusal(&["eval", "run", "--deterministic", "--stochastic"]).contains("cannot be used with"));
