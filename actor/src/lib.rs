@@ -4,11 +4,18 @@
 //! - [`ppo_actor`]: sample from the policy, record log-probs and values, bootstrap truncations.
 //! - [`dqn_actor`]: epsilon-greedy on the Q-network, record transitions.
 //! - [`eval`]: deterministic evaluation episodes.
+//! - [`transport`]: the shared-memory end ([`transport::RolloutSink`]): credits, heartbeats, weights,
+//!   goodbye.
+//! - [`bench`]: `hive actor` for the bench (random policy over the sink).
+//! - [`random_policy`]: the bench's actor loop body, a fixed random policy filling PPO-layout rollouts.
 
+pub mod bench;
 pub mod dqn_actor;
 pub mod eval;
 pub mod ppo_actor;
+pub mod random_policy;
 pub mod rollout;
+pub mod transport;
 
 use hive_common::env::VecStepError;
 use hive_common::nn::NnError;

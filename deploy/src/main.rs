@@ -36,6 +36,17 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Environments: list them, or trace one step by step (diffable against Gymnasium).
+    #[command(subcommand)]
+    Env(hive_deploy::env_cmd::EnvCommand),
+    /// Benchmark the actor -> learner transport (random policy, no training): `hive bench --actors 4`.
+    Bench(hive_deploy::bench::BenchArgs),
+    /// Internal: one actor process (spawned by the launcher).
+    #[command(hide = true)]
+    Actor(hive_deploy::roles::ActorArgs),
+    /// Internal: the learner process (spawned by the launcher).
+    #[command(hide = true)]
+    Learner(hive_deploy::roles::LearnerArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
     /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
@@ -87,7 +98,14 @@ fn main() -> ExitCode {
         })
         .map(|_| ()),
         Command::Eval(args) => hive_deploy::eval::run(&args).map(|_| ()),
-        Command::Plot(args) => hive_deploy::plot::plot(&args).map(|report| println!("{report}")).map_err(|e| e.to_string()),
+        // These three own their exit status (130 after SIGINT, 1 on error).
+        Command::Bench(a) => std::process::exit(hive_deploy::bench::run_cli(&a)),
+        Command::Actor(a) => std::process::exit(hive_deploy::roles::actor(a)),
+        Command::Learner(a) => std::process::exit(hive_deploy::roles::learner(a)),
+        Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(|e| e.to_string()),
+        Command::Plot(args) => hive_deploy::plot::plot(&args)
+            .map(|report| println!("{report}"))
+            .map_err(|e| e.to_string()),
         Command::Config {
             what: ConfigCommand::Keys,
         } => {

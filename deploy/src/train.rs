@@ -10,6 +10,9 @@ use hive_learner::checkpoint::{self, Checkpoint};
 use crate::progress::Progress;
 use crate::run_dir;
 
+/// What `hive train` runs with no config: PPO on CartPole-v1 at rl-zoo's hyper-parameters.
+pub const DEFAULT_CONFIG: &str = include_str!("../../configs/cartpole-ppo.toml");
+
 /// The command line of `hive train`, already parsed.
 #[derive(Debug, Clone, Default)]
 pub struct TrainArgs {
@@ -34,7 +37,7 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
     }
     let config = match &args.config {
         Some(path) => config::load(path, &sets),
-        None => config::from_str("", "default", &sets),
+        None => config::from_str(DEFAULT_CONFIG, "cartpole-ppo", &sets),
     };
     config.map_err(|e| e.to_string())
 }
@@ -65,7 +68,10 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         if let Some(p) = &mut progress {
             let sps = r.env_steps as f64 / r.wall_s.max(1e-9);
             let ret = r.mean100.map(|m| format!("{m:.1}")).unwrap_or_else(|| "-".into());
-            p.set(r.env_steps.min(r.total_steps), &format!("{sps:.0} steps/s, return (last 100) {ret}"));
+            p.set(
+                r.env_steps.min(r.total_steps),
+                &format!("{sps:.0} steps/s, return (last 100) {ret}"),
+            );
         }
     };
     let outcome = hive_learner::train(&cfg, &mut on_update).map_err(|e| e.to_string())?;

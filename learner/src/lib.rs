@@ -8,17 +8,24 @@
 //! - [`report`]: per-update metrics and the run's outcome.
 //! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically.
 //! - [`eval`]: evaluation of trained weights or a checkpoint, greedy or sampled, with a per-step observer.
+//! - [`transport`]: the shared-memory end ([`transport::RolloutSource`]): batches with their
+//!   (actor, seq, policy version), credits returned on drop, per-actor accounting, weights publishing.
+//! - [`bench`]: `hive learner` for the bench (consume batches, publish weights, report).
+//! - [`latency`]: a fixed-size latency histogram (p50 / p99 without storing samples).
 //!
 //! [`train`] picks the algorithm a config names.
 
+pub mod bench;
 pub mod checkpoint;
 pub mod dqn;
 pub mod eval;
 pub mod gae;
+pub mod latency;
 pub mod ppo;
 pub mod replay;
 pub mod report;
 pub mod schedule;
+pub mod transport;
 
 use hive_common::config::Config;
 use hive_common::env::UnknownEnv;

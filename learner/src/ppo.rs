@@ -532,6 +532,8 @@ pub fn loss_and_grad(
     }
     let mut parts = LossParts::default();
     let inv_m = 1.0 / m as f32;
+    // `j` indexes nine parallel arrays: a range reads better than a nine-way zip.
+    #[allow(clippy::needless_range_loop)]
     for j in 0..m {
         // Ratio and the clipped surrogate.
         let log_ratio = s.logp[j] - mb.old_logp[j];
