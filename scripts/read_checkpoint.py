@@ -61,7 +61,7 @@ def load(path):
             out[name] = np.frombuffer(raw, dtype="<f4")
         elif name == "config":
             out[name] = raw.decode()
-        elif name == "obs_norm":
+        elif name in ("obs_norm", "reward_norm"):
             (dim,) = struct.unpack_from("<Q", raw)
             (count,) = struct.unpack_from("<d", raw, 8)
             values = np.frombuffer(raw, dtype="<f8", offset=16)

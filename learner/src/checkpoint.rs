@@ -24,6 +24,7 @@
 //! | `adam.v`     | `num_params` × f32, Adam's second moment (optional)               |
 //! | `target`     | `num_params` × f32, DQN's target network (optional)               |
 //! | `obs_norm`   | u64 dim, f64 count, dim × f64 mean, dim × f64 var (optional)       |
+//! | `reward_norm`| the same, for the reward scaler's return statistics (optional)    |
 //! | `rng.<name>` | raw bytes the caller supplies, e.g. [`rng_bytes`] (optional)      |
 //! | `replay`     | raw bytes of the replay buffer (optional)                         |
 //!
@@ -87,6 +88,9 @@ pub struct Checkpoint {
     pub target: Option<Vec<f32>>,
     /// The observation normaliser the policy was trained behind.
     pub obs_norm: Option<RunningMeanStd>,
+    /// The reward scaler's running statistics of the discounted return (PPO `norm_reward`); training
+    /// only, evaluation does not use it.
+    pub reward_norm: Option<RunningMeanStd>,
     /// Named generator states, as raw bytes the caller encodes (see [`rng_bytes`]).
     pub rngs: Vec<(String, Vec<u8>)>,
     /// The replay buffer, encoded by the caller.
@@ -117,6 +121,7 @@ impl Checkpoint {
             adam: None,
             target: None,
             obs_norm: None,
+            reward_norm: None,
             rngs: Vec::new(),
             replay: None,
         })
@@ -174,6 +179,20 @@ impl Checkpoint {
                 path: PathBuf::new(),
                 reason,
             })?;
+        if let Some(s) = &self.obs_norm
+            && cfg.run.algo != "dqn"
+            && let Ok(net) = crate::ppo::network(cfg)
+            && s.mean.len() != net.obs_size()
+        {
+            return Err(CheckpointError::Malformed {
+                path: PathBuf::new(),
+                reason: format!(
+                    "its observation normaliser has {} dimensions, the network takes {}",
+                    s.mean.len(),
+                    net.obs_size()
+                ),
+            });
+        }
         if self.network != expected || self.weights.len() != expected_params {
             return Err(CheckpointError::NetworkMismatch {
                 path: PathBuf::new(),
@@ -443,13 +462,10 @@ pub fn encode(ckpt: &Checkpoint) -> Vec<u8> {
         sections.push(("target".into(), f32_bytes(t)));
     }
     if let Some(s) = &ckpt.obs_norm {
-        let mut b = Vec::with_capacity(16 + 16 * s.mean.len());
-        b.extend_from_slice(&(s.mean.len() as u64).to_le_bytes());
-        b.extend_from_slice(&s.count.to_le_bytes());
-        for x in s.mean.iter().chain(&s.var) {
-            b.extend_from_slice(&x.to_le_bytes());
-        }
-        sections.push(("obs_norm".into(), b));
+        sections.push(("obs_norm".into(), stats_bytes(s)));
+    }
+    if let Some(s) = &ckpt.reward_norm {
+        sections.push(("reward_norm".into(), stats_bytes(s)));
     }
     for (name, bytes) in &ckpt.rngs {
         sections.push((format!("rng.{name}"), bytes.clone()));
@@ -535,10 +551,12 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
         }
     };
     let target = floats("target")?;
-    let obs_norm = match find("obs_norm") {
-        None => None,
-        Some(d) => Some(decode_obs_norm(d).map_err(malformed)?),
+    let stats = |name: &str| match find(name) {
+        None => Ok(None),
+        Some(d) => decode_stats(name, d).map(Some).map_err(malformed),
     };
+    let obs_norm = stats("obs_norm")?;
+    let reward_norm = stats("reward_norm")?;
     let rngs = sections
         .iter()
         .filter_map(|(name, d)| name.strip_prefix("rng.").map(|n| (n.to_string(), d.to_vec())))
@@ -554,16 +572,28 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
         adam,
         target,
         obs_norm,
+        reward_norm,
         rngs,
         replay: find("replay").map(<[u8]>::to_vec),
     })
 }
 
-fn decode_obs_norm(d: &[u8]) -> Result<RunningMeanStd, String> {
+/// u64 dim, f64 count, dim × f64 mean, dim × f64 var.
+fn stats_bytes(s: &RunningMeanStd) -> Vec<u8> {
+    let mut b = Vec::with_capacity(16 + 16 * s.mean.len());
+    b.extend_from_slice(&(s.mean.len() as u64).to_le_bytes());
+    b.extend_from_slice(&s.count.to_le_bytes());
+    for x in s.mean.iter().chain(&s.var) {
+        b.extend_from_slice(&x.to_le_bytes());
+    }
+    b
+}
+
+fn decode_stats(name: &str, d: &[u8]) -> Result<RunningMeanStd, String> {
     let f64_at = |i: usize| f64::from_le_bytes(d[i..i + 8].try_into().unwrap_or_default());
     if d.len() < 16 {
         return Err(format!(
-            "section `obs_norm` has {} bytes, expected at least 16",
+            "section `{name}` has {} bytes, expected at least 16",
             d.len()
         ));
     }
@@ -571,7 +601,7 @@ fn decode_obs_norm(d: &[u8]) -> Result<RunningMeanStd, String> {
     let expected = dim.checked_mul(16).and_then(|x| x.checked_add(16));
     if expected != Some(d.len()) {
         return Err(format!(
-            "section `obs_norm` has {} bytes, expected 16 + 16 × {dim}",
+            "section `{name}` has {} bytes, expected 16 + 16 × {dim}",
             d.len()
         ));
     }
@@ -867,6 +897,9 @@ mod tests {
         let mut stats = RunningMeanStd::new(4);
         stats.update(&[0.1, -2.0, 3.0, 0.5, 0.2, 1.0, -1.0, 0.25]);
         c.obs_norm = Some(stats);
+        let mut returns = RunningMeanStd::new(1);
+        returns.update(&[3.0, 4.5]);
+        c.reward_norm = Some(returns);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let _: u64 = rng.random();
         c.rngs.push(("learner".into(), rng_bytes(&rng)));
@@ -986,6 +1019,17 @@ mod tests {
         let msg = read(&path).unwrap_err().to_string();
         assert!(msg.contains("another network") && msg.contains("a.ckpt"), "{msg}");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn refuses_a_normaliser_of_another_width() {
+        let mut c = full(&cfg(&[]));
+        c.obs_norm = Some(RunningMeanStd::new(3));
+        let msg = c.check_network(&cfg(&[])).unwrap_err().to_string();
+        assert!(
+            msg.contains("normaliser has 3 dimensions, the network takes 4"),
+            "{msg}"
+        );
     }
 
     #[test]
