@@ -355,5 +355,19 @@ mod tests {
             &rasterize(&p, &p.caption).unwrap(),
         )
         .unwrap();
+        let (t1, t2) = (2.0f32, 1.0f32);
+        let obs = [t1.cos(), t1.sin(), t2.cos(), t2.sin(), 0.0, 0.0];
+        let a = from_observation("Acrobot-v1", &obs, None).unwrap();
+        write_png(
+            Path::new("/tmp/hive-acrobot-example.png"),
+            &rasterize(&a, &a.caption).unwrap(),
+        )
+        .unwrap();
+        let m = from_observation("MountainCarContinuous-v0", &[0.3, 0.0], None).unwrap();
+        write_png(
+            Path::new("/tmp/hive-mountaincar-example.png"),
+            &rasterize(&m, &m.caption).unwrap(),
+        )
+        .unwrap();
     }
 }
