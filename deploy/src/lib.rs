@@ -3,6 +3,8 @@
 //! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
 //! - [`config_cmd`]: `hive config show|keys`.
 //! - [`env_cmd`]: `hive env list|trace`.
+//! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
+//! - [`render`]: scenes rasterised into PNG frames and animated GIFs.
 //! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
 //! - [`bench`]: `hive bench`, the transport benchmark, and its in-process baseline.
 //! - [`roles`]: `hive actor …` / `hive learner …`, the processes the launcher spawns.
@@ -15,8 +17,10 @@
 pub mod bench;
 pub mod config_cmd;
 pub mod env_cmd;
+pub mod eval;
 pub mod plot;
 pub mod progress;
+pub mod render;
 pub mod roles;
 pub mod run_dir;
 pub mod signals;

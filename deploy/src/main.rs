@@ -70,6 +70,9 @@ enum Command {
     Learner(hive_deploy::roles::LearnerArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
+    /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
+    /// Prints one JSON summary line.
+    Eval(hive_deploy::eval::EvalArgs),
     /// Inspect configs: `hive config keys`, `hive config show configs/cartpole-dqn.toml`.
     Config {
         #[command(subcommand)]
@@ -125,6 +128,7 @@ fn main() -> ExitCode {
         }
         Command::TrainLearner(a) => std::process::exit(train::learner_role(&a)),
         Command::TrainActor(a) => std::process::exit(train::actor_role(&a)),
+        Command::Eval(args) => hive_deploy::eval::run(&args).map(|_| ()),
         // These three own their exit status (130 after SIGINT, 1 on error).
         Command::Bench(a) => std::process::exit(hive_deploy::bench::run_cli(&a)),
         Command::Actor(a) => std::process::exit(hive_deploy::roles::actor(a)),

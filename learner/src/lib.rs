@@ -7,6 +7,8 @@
 //! - [`replay`]: DQN's replay buffer.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
 //! - [`report`]: per-update metrics and the run's outcome.
+//! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically.
+//! - [`eval`]: evaluation of trained weights or a checkpoint, greedy or sampled, with a per-step observer.
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSource`]): batches with their
 //!   (actor, seq, policy version), credits returned on drop, per-actor accounting, weights publishing.
 //! - [`bench`]: `hive learner` for the bench (consume batches, publish weights, report).
@@ -15,7 +17,9 @@
 //! [`train`] picks the algorithm a config names.
 
 pub mod bench;
+pub mod checkpoint;
 pub mod dqn;
+pub mod eval;
 pub mod feed;
 pub mod gae;
 pub mod latency;

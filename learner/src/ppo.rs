@@ -13,11 +13,9 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use hive_actor::eval::{Greedy, evaluate};
 use hive_common::config::Config;
 use hive_common::config::PpoConfig;
 use hive_common::env::EpisodeStats;
-use hive_common::env::Space;
 use hive_common::env::make;
 use hive_common::nn::{
     ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
@@ -27,6 +25,7 @@ use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
+use crate::eval::EvalOptions;
 use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
@@ -232,13 +231,8 @@ pub fn train_on(
         });
     }
     let wall_s = start.elapsed().as_secs_f64();
-    let eval = evaluate_ppo(
-        cfg,
-        net,
-        &params,
-        feed.obs_stats().as_ref(),
-        cfg.run.eval_episodes,
-    )?;
+    let obs_stats = feed.obs_stats();
+    let eval = evaluate_ppo(cfg, net, &params, obs_stats.as_ref(), cfg.run.eval_episodes)?;
     Ok(Outcome {
         env_steps,
         wall_s,
@@ -247,6 +241,11 @@ pub fn train_on(
         eval_returns: eval.returns,
         eval_lengths: eval.lengths,
         final_params: params,
+        obs_stats,
+        updates: num_updates,
+        adam: Some(adam),
+        target_params: None,
+        rng: Some(rng),
     })
 }
 
@@ -259,35 +258,11 @@ pub fn evaluate_ppo(
     obs_stats: Option<&RunningMeanStd>,
     episodes: usize,
 ) -> Result<hive_actor::eval::EvalResult, LearnError> {
-    let mut ws = ActorCriticWorkspace::new(net);
-    let seed = cfg.run.seed + 100_000;
-    let result = match make(&cfg.run.env)?.action_space() {
-        Space::Box { low, high, .. } => {
-            let mut f = |obs: &[f32], out: &mut [f32]| {
-                if let Ok((mean, _)) = ws.forward(net, params, obs, 1) {
-                    for j in 0..out.len() {
-                        out[j] = mean[j].clamp(low[j], high[j]);
-                    }
-                }
-            };
-            evaluate(
-                &cfg.run.env,
-                episodes,
-                seed,
-                obs_stats,
-                Greedy::Continuous(&mut f),
-            )?
-        }
-        _ => {
-            let (n, mut best) = (net.head().size(), [0usize]);
-            let mut f = |obs: &[f32]| match ws.forward(net, params, obs, 1) {
-                Ok((logits, _)) if categorical::argmax(logits, n, &mut best).is_ok() => best[0],
-                _ => 0,
-            };
-            evaluate(&cfg.run.env, episodes, seed, obs_stats, Greedy::Discrete(&mut f))?
-        }
+    let opts = EvalOptions {
+        episodes,
+        ..EvalOptions::final_eval(cfg)
     };
-    Ok(result)
+    crate::eval::evaluate_ppo_with(cfg, net, params, obs_stats, &opts, &mut |_| {})
 }
 
 /// What the learner keeps for each actor between its rollouts: the running return and length of each

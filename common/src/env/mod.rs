@@ -19,6 +19,7 @@ mod mountain_car_continuous;
 pub mod numpy_math;
 pub mod numpy_rng;
 mod pendulum;
+pub mod scene;
 mod space;
 mod vec_env;
 
@@ -65,6 +66,16 @@ pub trait Env: Send {
     fn step(&mut self, action: Action<'_>, obs: &mut [f32]) -> Step;
     /// The reward at which Gymnasium / rl-zoo consider the env solved (CartPole 475), if it has one.
     fn reward_threshold(&self) -> Option<f64> {
+        None
+    }
+    /// A picture of the current state, for `hive eval --render`. `None` (the default) for an env that
+    /// cannot draw itself or is drawn from its observation ([`scene::from_observation`]).
+    fn scene(&self) -> Option<scene::Scene> {
+        None
+    }
+    /// Whether the episode so far counts as a success, for an env that defines one (evaluation reports
+    /// the success rate); `None` (the default) where there is no such notion, as in classic control.
+    fn success(&self) -> Option<bool> {
         None
     }
 }
