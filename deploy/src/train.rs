@@ -76,6 +76,8 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
 /// Run `hive train`; returns the summary JSON line that was printed.
 pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
     let cfg = resolve(args)?;
+    // Refuse an unknown env before a run directory exists for it.
+    hive_common::env::make(&cfg.run.env).map_err(|e| e.to_string())?;
     let dir = run_dir::create(args.run_dir.as_deref(), &cfg.run.name)
         .map_err(|e| format!("cannot create the run directory: {e}"))?;
     write(&dir.join("config.toml"), &cfg.to_toml())?;
