@@ -57,7 +57,8 @@ enum Command {
     /// Internal: an actor process of `hive train --actors N`.
     #[command(hide = true)]
     TrainActor(hive_deploy::train::ActorRoleArgs),
-    /// Environments: list them, or trace one step by step (diffable against Gymnasium).
+    /// Environments: list them, or trace one step by step (diffable against Gymnasium):
+    /// `hive env trace CartPole-v1 --seed 42 --actions 1,0,1`.
     #[command(subcommand)]
     Env(hive_deploy::env_cmd::EnvCommand),
     /// Benchmark the actor -> learner transport (random policy, no training): `hive bench --actors 4`.

@@ -30,6 +30,8 @@ pub trait RolloutFeed {
     ) -> Result<(), LearnError>;
     /// The observation statistics actor 0 normalises with, if it does and they are visible here.
     fn obs_stats(&self) -> Option<RunningMeanStd>;
+    /// Rollouts lost on the way (sent, never received) and dropped as stale, so far.
+    fn lost_and_stale(&self) -> (u64, u64);
 }
 
 /// What the learner sends an actor thread.
@@ -148,6 +150,10 @@ impl RolloutFeed for ThreadFeed {
     fn obs_stats(&self) -> Option<RunningMeanStd> {
         self.obs_stats.clone()
     }
+
+    fn lost_and_stale(&self) -> (u64, u64) {
+        (0, 0) // a channel loses nothing, and every rollout is of the version asked for
+    }
 }
 
 /// Actor processes over iceoryx2: publish the weights, then wait (blocking on the source's listener)
@@ -212,5 +218,9 @@ impl RolloutFeed for ShmFeed<'_> {
 
     fn obs_stats(&self) -> Option<RunningMeanStd> {
         None
+    }
+
+    fn lost_and_stale(&self) -> (u64, u64) {
+        (self.source.stats(false).lost(), self.stale)
     }
 }

@@ -122,8 +122,12 @@ pub fn train_on(
         let t_rollout = Instant::now();
         env_steps += batch_size as u64;
         let mut ingest_s = 0.0;
+        let (mut lag_min, mut lag_max, mut lag_sum) = (u64::MAX, 0u64, 0u64);
         feed.collect(&params, update, &mut |a, view| {
             let t = Instant::now();
+            // Policy lag: how many versions behind the current weights this rollout was collected.
+            let lag = update.saturating_sub(view.header().policy_version);
+            (lag_min, lag_max, lag_sum) = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
             let finished =
                 batch.ingest(a * k * p.n_steps, view, &mut streams[a], net, &params, &mut ws, p)?;
             tracker.record(finished, env_steps);
@@ -201,6 +205,11 @@ pub fn train_on(
         let mut scalars = vec![
             ("charts/learning_rate", lr_now),
             ("charts/clip_range", clip as f64),
+            ("charts/policy_lag", lag_sum as f64 / n_actors as f64),
+            ("charts/policy_lag_min", lag_min as f64),
+            ("charts/policy_lag_max", lag_max as f64),
+            ("charts/lost_batches", feed.lost_and_stale().0 as f64),
+            ("charts/stale_batches", feed.lost_and_stale().1 as f64),
             ("charts/SPS", env_steps as f64 / wall_s),
             ("losses/policy_loss", stats.pg_loss / n),
             ("losses/value_loss", stats.v_loss / n),
