@@ -83,7 +83,9 @@ fn main() -> ExitCode {
             quiet,
         })
         .map(|_| ()),
-        Command::Plot(args) => hive_deploy::plot::plot(&args).map(|report| println!("{report}")).map_err(|e| e.to_string()),
+        Command::Plot(args) => hive_deploy::plot::plot(&args)
+            .map(|report| println!("{report}"))
+            .map_err(|e| e.to_string()),
         Command::Config {
             what: ConfigCommand::Keys,
         } => {

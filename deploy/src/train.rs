@@ -63,7 +63,10 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         if let Some(p) = &mut progress {
             let sps = r.env_steps as f64 / r.wall_s.max(1e-9);
             let ret = r.mean100.map(|m| format!("{m:.1}")).unwrap_or_else(|| "-".into());
-            p.set(r.env_steps.min(r.total_steps), &format!("{sps:.0} steps/s, return (last 100) {ret}"));
+            p.set(
+                r.env_steps.min(r.total_steps),
+                &format!("{sps:.0} steps/s, return (last 100) {ret}"),
+            );
         }
     };
     let outcome = hive_learner::train(&cfg, &mut on_update).map_err(|e| e.to_string())?;

@@ -146,12 +146,101 @@ config_section! {
     }
 }
 
+const JOINT_REWARDS: &[&str] = &["mean", "min"];
+const EPS_PROFILES: &[&str] = &["linear", "fast", "slow"];
+const REPLAY_KINDS: &[&str] = &["uniform", "prioritized", "bucketed", "prioritized_bucketed"];
+const PRIORITY_SOURCES: &[&str] = &["td", "maxq"];
+
+config_section! {
+    /// The drone world of `env = "Drone-v0"` (distributed view) or `"DroneCentralized-v0"` (centralized).
+    pub struct DroneConfig in "drone" {
+        /// Side of the square grid.
+        grid: usize = 6, Check::Range(2.0, 4096.0);
+        /// Number of drones.
+        drones: usize = 1, Check::Range(1.0, 65536.0);
+        /// Number of Gaussian targets, placed one per region of a ceil(sqrt(targets))^2 partition.
+        targets: usize = 1, Check::Range(1.0, 65536.0);
+        /// Peak value of each target, in (0, 1]; the last one repeats for further targets.
+        peaks: Vec<f64> = vec![0.8], Check::Any;
+        /// Standard deviation of each target's Gaussian, in cells.
+        spread: f64 = 1.5, Check::AboveRange(0.0, 1e6);
+        /// A drone reveals the (2r+1)x(2r+1) window around itself.
+        reveal_radius: usize = 1, Check::Range(0.0, 4096.0);
+        /// Steps per episode.
+        episode_steps: usize = 100, Check::Range(1.0, 1e9);
+        /// Reward of success (one drone on the highest target; all drones on distinct targets).
+        target_reward: f64 = 1.0, Check::Range(-1e6, 1e6);
+        /// Every drone earns its cell's real value each step instead of target_reward on success.
+        proportional_reward: bool = false, Check::Any;
+        /// Added to the reward of each drone that shares its cell.
+        overlap_malus: f64 = -0.4, Check::Range(-1e6, 1e6);
+        /// Added to the reward of a drone that tries to leave the grid (it stays).
+        leave_malus: f64 = -1.0, Check::Range(-1e6, 1e6);
+        /// All drones move every step instead of one per step, in turn.
+        simultaneous: bool = false, Check::Any;
+        /// Fixed target centres [row0, col0, row1, col1, ...]; empty: random placement per episode.
+        fixed_targets: Vec<usize> = Vec::new(), Check::Any;
+        /// Fixed drone start cells [row0, col0, ...]; empty: random distinct cells per episode.
+        fixed_starts: Vec<usize> = Vec::new(), Check::Any;
+        /// Centralized view: the joint reward is the mean or the min of the drones' rewards.
+        joint_reward: String = "mean".into(), Check::OneOf(JOINT_REWARDS);
+        /// Centralized view: refuse more joint actions (5^drones) than this.
+        max_joint_actions: usize = 625, Check::Range(1.0, 1e9);
+    }
+}
+
+config_section! {
+    /// The drone DQN's budget in episodes (the thesis's 500 random + 1000 training episodes), its
+    /// epsilon profile over the training episodes and its network. For drone envs `total_steps` is unused.
+    pub struct DroneTrainConfig in "drone_train" {
+        /// Random-policy episodes loaded into the replay before training.
+        pretrain_episodes: usize = 500, Check::Range(0.0, 1e9);
+        /// Store the pre-training set here and reload it when it matches; empty: keep it in memory only.
+        pretrain_file: String = String::new(), Check::Any;
+        /// Training episodes (epsilon-greedy).
+        train_episodes: usize = 1000, Check::Range(0.0, 1e9);
+        /// Epsilon over the training episodes: linear, fast (early exponential decay), slow (late decay).
+        eps_profile: String = "linear".into(), Check::OneOf(EPS_PROFILES);
+        /// Epsilon at the end of the profile.
+        eps_final: f64 = 0.05, Check::Range(0.0, 1.0);
+        /// Filters of each of the three conv layers of the thesis CNN.
+        conv_channels: usize = 20, Check::Range(1.0, 4096.0);
+        /// Greedy test episodes after training (success rate, mean reward per step).
+        eval_episodes: usize = 200, Check::Range(0.0, 1e7);
+    }
+}
+
+config_section! {
+    /// DQN replay variants (read by the drone DQN).
+    pub struct ReplayConfig in "replay" {
+        /// uniform, prioritized (sum tree), bucketed (by reward sign), or prioritized_bucketed.
+        kind: String = "uniform".into(), Check::OneOf(REPLAY_KINDS);
+        /// What sets a priority: td (|TD error|, Schaul et al.) or maxq (the thesis: transitions whose greedy action changed since the last sweep).
+        priority: String = "td".into(), Check::OneOf(PRIORITY_SOURCES);
+        /// Priority exponent alpha (0 = uniform).
+        alpha: f64 = 0.6, Check::Range(0.0, 10.0);
+        /// Importance-sampling exponent at the start; annealed linearly to 1 over training.
+        beta0: f64 = 0.4, Check::Range(0.0, 1.0);
+        /// Added to |TD error| so that no transition gets priority 0.
+        priority_eps: f64 = 1e-3, Check::AboveRange(0.0, 1e6);
+        /// maxq priorities: recompute every this many episodes.
+        maxq_interval_episodes: usize = 50, Check::Range(1.0, 1e9);
+        /// maxq priorities: priority of a changed transition is 1 + boost (unchanged: 1).
+        maxq_boost: f64 = 1.0, Check::Range(0.0, 1e6);
+        /// Bucketed: share of each minibatch from the positive, zero and negative reward buffers.
+        bucket_ratios: Vec<f64> = vec![0.25, 0.5, 0.25], Check::Any;
+    }
+}
+
 /// A whole experiment, every value checked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Config {
     pub run: RunConfig,
     pub ppo: PpoConfig,
     pub dqn: DqnConfig,
+    pub drone: DroneConfig,
+    pub drone_train: DroneTrainConfig,
+    pub replay: ReplayConfig,
 }
 
 /// Every key of every section, in the order `hive config keys` prints them.
@@ -159,6 +248,9 @@ pub fn all_keys() -> Vec<KeyDoc> {
     let mut keys = RunConfig::keys();
     keys.extend(PpoConfig::keys());
     keys.extend(DqnConfig::keys());
+    keys.extend(DroneConfig::keys());
+    keys.extend(DroneTrainConfig::keys());
+    keys.extend(ReplayConfig::keys());
     keys
 }
 
@@ -169,6 +261,9 @@ impl Config {
             run: RunConfig::default(),
             ppo: PpoConfig::default(),
             dqn: DqnConfig::default(),
+            drone: DroneConfig::default(),
+            drone_train: DroneTrainConfig::default(),
+            replay: ReplayConfig::default(),
         }
     }
 
@@ -184,7 +279,7 @@ impl Config {
                     .map(|k| k.name.clone())
                     .collect();
                 if section_keys.is_empty() {
-                    section_keys = vec!["sections: (top level), ppo, dqn".into()];
+                    section_keys = vec!["sections: (top level), ppo, dqn, drone, drone_train, replay".into()];
                 }
                 return Err(ConfigError::UnknownKey {
                     key: key.clone(),
@@ -197,6 +292,9 @@ impl Config {
             run: RunConfig::from_flat(flat)?,
             ppo: PpoConfig::from_flat(flat)?,
             dqn: DqnConfig::from_flat(flat)?,
+            drone: DroneConfig::from_flat(flat)?,
+            drone_train: DroneTrainConfig::from_flat(flat)?,
+            replay: ReplayConfig::from_flat(flat)?,
         };
         config.check_consistency()?;
         Ok(config)
@@ -224,7 +322,59 @@ impl Config {
                 });
             }
         }
+        self.check_drone()?;
         Ok(())
+    }
+
+    /// The drone world's relations (grid vs targets, fixed layouts, peaks) and the replay's ratios.
+    fn check_drone(&self) -> Result<(), ConfigError> {
+        let r = &self.replay.bucket_ratios;
+        if r.len() != 3 || r.iter().any(|x| !(*x >= 0.0)) || r.iter().sum::<f64>() <= 0.0 {
+            return Err(ConfigError::Invalid {
+                key: "replay.bucket_ratios".into(),
+                message: format!(
+                    "{r:?}: expected 3 non-negative shares (positive, zero, negative rewards), not all 0"
+                ),
+            });
+        }
+        if let Err(e) = self.drone_params().check() {
+            let key = match &e {
+                crate::env::drone::DroneError::Invalid { field, .. } => format!("drone.{field}"),
+                _ => "drone".into(),
+            };
+            return Err(ConfigError::Invalid {
+                key,
+                message: e.to_string(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The drone world these keys describe.
+    pub fn drone_params(&self) -> crate::env::DroneParams {
+        let d = &self.drone;
+        crate::env::DroneParams {
+            grid: d.grid,
+            drones: d.drones,
+            targets: d.targets,
+            peaks: d.peaks.clone(),
+            spread: d.spread,
+            reveal_radius: d.reveal_radius,
+            episode_steps: d.episode_steps,
+            target_reward: d.target_reward,
+            proportional_reward: d.proportional_reward,
+            overlap_malus: d.overlap_malus,
+            leave_malus: d.leave_malus,
+            simultaneous: d.simultaneous,
+            fixed_targets: d.fixed_targets.clone(),
+            fixed_starts: d.fixed_starts.clone(),
+            joint_reward: if d.joint_reward == "min" {
+                crate::env::drone::JointReward::Min
+            } else {
+                crate::env::drone::JointReward::Mean
+            },
+            max_joint_actions: d.max_joint_actions,
+        }
     }
 
     /// The resolved config as TOML, every key present: written as a run's `config.toml`.
@@ -232,6 +382,12 @@ impl Config {
         let mut top = self.run.to_table();
         top.insert("ppo".into(), toml::Value::Table(self.ppo.to_table()));
         top.insert("dqn".into(), toml::Value::Table(self.dqn.to_table()));
+        top.insert("drone".into(), toml::Value::Table(self.drone.to_table()));
+        top.insert(
+            "drone_train".into(),
+            toml::Value::Table(self.drone_train.to_table()),
+        );
+        top.insert("replay".into(), toml::Value::Table(self.replay.to_table()));
         toml::to_string(&top).unwrap_or_default()
     }
 }
@@ -328,6 +484,26 @@ mod tests {
         assert_eq!(c.ppo.gamma, 0.5);
         assert_eq!(c.run.env, "Acrobot-v1");
         assert!(matches!(parse_set("nokey"), Err(ConfigError::BadSet { .. })));
+    }
+
+    #[test]
+    fn drone_keys_are_checked_together() {
+        let c = from_str(
+            "[drone]\ndrones = 2\ntargets = 3\npeaks = [0.4, 0.8]\n",
+            "d.toml",
+            &[],
+        )
+        .unwrap();
+        assert_eq!(c.drone_params().peaks, vec![0.4, 0.8]);
+        let e = from_str("[drone]\ngrid = 2\ntargets = 9\n", "d.toml", &[]).unwrap_err();
+        assert!(e.to_string().contains("drone.targets"), "{e}");
+        let e = from_str("[replay]\nbucket_ratios = [1.0, 2.0]\n", "d.toml", &[]).unwrap_err();
+        assert!(e.to_string().contains("replay.bucket_ratios"), "{e}");
+        let e = from_str("[drone]\noverlap_malis = -1\n", "d.toml", &[]).unwrap_err();
+        assert!(
+            e.to_string().contains("did you mean `drone.overlap_malus`"),
+            "{e}"
+        );
     }
 
     #[test]

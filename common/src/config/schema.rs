@@ -210,6 +210,19 @@ impl ConfigType for Vec<usize> {
     }
 }
 
+impl ConfigType for Vec<f64> {
+    const KIND: &'static str = "list of floats";
+    fn from_toml(v: &toml::Value) -> Option<Self> {
+        v.as_array()?
+            .iter()
+            .map(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64)))
+            .collect()
+    }
+    fn to_toml(&self) -> toml::Value {
+        toml::Value::Array(self.iter().map(|&x| toml::Value::Float(x)).collect())
+    }
+}
+
 /// Dotted key -> value, after flattening a TOML document.
 pub type Flat = BTreeMap<String, toml::Value>;
 

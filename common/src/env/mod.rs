@@ -7,6 +7,7 @@
 
 mod acrobot;
 mod cartpole;
+pub mod drone;
 mod mountain_car_continuous;
 pub mod numpy_math;
 pub mod numpy_rng;
@@ -16,6 +17,7 @@ mod vec_env;
 
 pub use acrobot::Acrobot;
 pub use cartpole::CartPole;
+pub use drone::{Centralized as DroneCentralized, Distributed as DroneDistributed, DroneParams};
 pub use mountain_car_continuous::MountainCarContinuous;
 pub use pendulum::Pendulum;
 pub use space::{ActionError, Space};
@@ -86,7 +88,14 @@ impl<E: Env + ?Sized> Env for Box<E> {
 }
 
 /// Every environment id that [`make`] knows, in the order `hive env list` prints them.
-pub const ENV_IDS: &[&str] = &[CartPole::ID, Acrobot::ID, Pendulum::ID, MountainCarContinuous::ID];
+pub const ENV_IDS: &[&str] = &[
+    CartPole::ID,
+    Acrobot::ID,
+    Pendulum::ID,
+    MountainCarContinuous::ID,
+    DroneDistributed::ID,
+    DroneCentralized::ID,
+];
 
 /// Build an environment by its Gymnasium id. It needs a `reset` before the first `step`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
@@ -95,6 +104,16 @@ pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
         Acrobot::ID => Box::new(Acrobot::new()),
         Pendulum::ID => Box::new(Pendulum::new()),
         MountainCarContinuous::ID => Box::new(MountainCarContinuous::new()),
+        // The drone ids with the default world (one drone, 6x6); `hive train` builds them from `[drone]`.
+        // (The defaults always pass the checks; the arms map an impossible refusal to "unknown".)
+        DroneDistributed::ID => match DroneDistributed::new(DroneParams::default()) {
+            Ok(env) => Box::new(env),
+            Err(_) => return Err(UnknownEnv { id: id.to_string() }),
+        },
+        DroneCentralized::ID => match DroneCentralized::new(DroneParams::default()) {
+            Ok(env) => Box::new(env),
+            Err(_) => return Err(UnknownEnv { id: id.to_string() }),
+        },
         _ => return Err(UnknownEnv { id: id.to_string() }),
     })
 }
