@@ -36,6 +36,11 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Iterative adaptive hyper-parameter search: `hive sweep configs/drone-swarm-distributed.toml
+    /// --param gamma=0.5..0.99 --param overlap_malus=-1..0 --rounds 3 --attempts 2 --parallel 2`.
+    Sweep(hive_deploy::sweep::SweepArgs),
+    /// Test a drone model: `hive drone-eval RUN_DIR --drones 1,2,3,4 --targets 1,2,3,4 --lookahead 1,2,3`.
+    DroneEval(hive_deploy::drone_cmd::DroneEvalArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
     /// Inspect configs: `hive config keys`, `hive config show configs/cartpole-dqn.toml`.
@@ -83,6 +88,8 @@ fn main() -> ExitCode {
             quiet,
         })
         .map(|_| ()),
+        Command::Sweep(args) => hive_deploy::sweep::run(&args).map(|t| print!("{t}")),
+        Command::DroneEval(args) => hive_deploy::drone_cmd::run(&args).map(|t| print!("{t}")),
         Command::Plot(args) => hive_deploy::plot::plot(&args)
             .map(|report| println!("{report}"))
             .map_err(|e| e.to_string()),

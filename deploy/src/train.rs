@@ -69,7 +69,16 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
             );
         }
     };
-    let outcome = hive_learner::train(&cfg, &mut on_update).map_err(|e| e.to_string())?;
+    // Drone envs: the drone DQN, whose test reports success rates; the model is kept for `hive drone-eval`.
+    let drone = if hive_learner::drone::is_drone_env(&cfg.run.env) && cfg.run.algo == "dqn" {
+        Some(hive_learner::drone::train_with_eval(&cfg, &mut on_update).map_err(|e| e.to_string())?)
+    } else {
+        None
+    };
+    let outcome = match &drone {
+        Some(d) => d.outcome.clone(),
+        None => hive_learner::train(&cfg, &mut on_update).map_err(|e| e.to_string())?,
+    };
     if let Some(p) = progress {
         p.finish("done");
     }
@@ -98,6 +107,13 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         "first_step_mean100_at": outcome.first_step_mean100_at,
         "run_dir": dir.display().to_string(),
     });
+    let mut summary = summary;
+    if let Some(d) = &drone {
+        crate::drone_cmd::save_model(&dir, &outcome.final_params)?;
+        summary["success_rate"] = serde_json::json!(d.eval.success_rate);
+        summary["reached_rate"] = serde_json::json!(d.eval.reached_rate);
+        summary["mean_reward_per_step"] = serde_json::json!(d.eval.mean_reward_per_step);
+    }
     write(&dir.join("summary.json"), &format!("{summary}\n"))?;
     println!("{summary}");
     Ok(summary)

@@ -257,6 +257,7 @@ pub struct TdLoss {
     target: Workspace,
     a_star: Vec<usize>,
     d_q: Vec<f32>,
+    td: Vec<f32>,
 }
 
 impl TdLoss {
@@ -270,6 +271,7 @@ impl TdLoss {
             target: Workspace::new(spec),
             a_star: vec![0; batch],
             d_q: vec![0.0; batch * spec.output_size()],
+            td: vec![0.0; batch],
         }
     }
 
@@ -280,6 +282,25 @@ impl TdLoss {
         params: &[f32],
         target: &[f32],
         batch: &Batch,
+        grads: &mut [f32],
+    ) -> Result<(f64, f64), LearnError> {
+        self.weighted_loss_and_grad(spec, params, target, batch, &[], grads)
+    }
+
+    /// The TD errors `Q(s, a) - y` of the last call's rows (for prioritized replay).
+    pub fn td_errors(&self) -> &[f32] {
+        &self.td
+    }
+
+    /// [`TdLoss::loss_and_grad`] with a weight per row (prioritized replay's importance weights):
+    /// loss = mean(w_j · loss_j). Empty `weights` means every weight is 1.
+    pub fn weighted_loss_and_grad(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        target: &[f32],
+        batch: &Batch,
+        weights: &[f32],
         grads: &mut [f32],
     ) -> Result<(f64, f64), LearnError> {
         let bs = batch.actions.len();
@@ -295,12 +316,15 @@ impl TdLoss {
         }
         let q_now = self.online.forward(spec, params, &batch.obs, bs)?;
         self.d_q.fill(0.0);
+        self.td.resize(bs, 0.0);
         let (mut total, mut q_mean) = (0.0f64, 0.0f64);
         for j in 0..bs {
             let not_done = if batch.terminated[j] { 0.0 } else { 1.0 };
             let y = batch.rewards[j] + self.gamma * not_done * q_next_target[j * n_actions + self.a_star[j]];
             let q_sa = q_now[j * n_actions + batch.actions[j]];
             let diff = q_sa - y;
+            self.td[j] = diff;
+            let w = weights.get(j).copied().unwrap_or(1.0);
             q_mean += q_sa as f64;
             let (loss, d) = if !self.huber {
                 (diff * diff, 2.0 * diff)
@@ -309,8 +333,8 @@ impl TdLoss {
             } else {
                 (diff.abs() - 0.5, diff.signum())
             };
-            total += loss as f64;
-            self.d_q[j * n_actions + batch.actions[j]] = d / bs as f32;
+            total += (w * loss) as f64;
+            self.d_q[j * n_actions + batch.actions[j]] = w * d / bs as f32;
         }
         self.online.backward(spec, params, &self.d_q, grads)?;
         Ok((total / bs as f64, q_mean / bs as f64))

@@ -3,18 +3,24 @@
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
 //! - [`gae`]: advantages with bootstrap on truncation, none on termination.
-//! - [`replay`]: DQN's replay buffer.
+//! - [`replay`]: DQN's replay buffer; [`memory`]: the thesis's replay variants over it (prioritized with
+//!   a [`sum_tree`], reward-bucketed, both).
+//! - [`drone`]: the drone-swarm DQN of the thesis (episodes, pre-training, CNN), its evaluation and the
+//!   look-ahead baseline.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
 //! - [`report`]: per-update metrics and the run's outcome.
 //!
 //! [`train`] picks the algorithm a config names.
 
 pub mod dqn;
+pub mod drone;
 pub mod gae;
+pub mod memory;
 pub mod ppo;
 pub mod replay;
 pub mod report;
 pub mod schedule;
+pub mod sum_tree;
 
 use hive_common::config::Config;
 use hive_common::env::UnknownEnv;
@@ -62,6 +68,7 @@ impl From<NnError> for LearnError {
 /// Train with the algorithm `cfg.run.algo` names.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
     match cfg.run.algo.as_str() {
+        "dqn" if drone::is_drone_env(&cfg.run.env) => drone::train(cfg, on_update),
         "dqn" => dqn::train(cfg, on_update),
         _ => ppo::train(cfg, on_update),
     }

@@ -76,6 +76,48 @@ impl Replay {
         self.len = (self.len + 1).min(self.capacity);
     }
 
+    /// The slot the next [`Replay::push`] writes (variants keep per-slot data such as priorities).
+    pub fn next_slot(&self) -> usize {
+        self.next
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// The observations of the stored rows `0..len`, flat (rows are slots, not ages).
+    pub fn stored_obs(&self) -> &[f32] {
+        &self.obs[..self.len * self.obs_dim]
+    }
+
+    /// The reward stored in slot `i`.
+    pub fn reward(&self, i: usize) -> f32 {
+        self.rewards[i]
+    }
+
+    /// Empty `batch` (keeping its allocations).
+    pub fn clear_batch(batch: &mut Batch) {
+        batch.obs.clear();
+        batch.next_obs.clear();
+        batch.actions.clear();
+        batch.rewards.clear();
+        batch.terminated.clear();
+        batch.indices.clear();
+    }
+
+    /// Append slot `i` to `batch`, recording `index` (the caller's name for the row) in `batch.indices`.
+    pub fn append_row(&self, i: usize, index: usize, batch: &mut Batch) {
+        let d = self.obs_dim;
+        batch.indices.push(index);
+        batch.obs.extend_from_slice(&self.obs[i * d..(i + 1) * d]);
+        batch
+            .next_obs
+            .extend_from_slice(&self.next_obs[i * d..(i + 1) * d]);
+        batch.actions.push(self.actions[i]);
+        batch.rewards.push(self.rewards[i]);
+        batch.terminated.push(self.terminated[i]);
+    }
+
     /// Fill `batch` with `n` rows drawn uniformly with replacement (as SB3 does).
     pub fn sample(&self, n: usize, rng: &mut impl rand::Rng, batch: &mut Batch) {
         let d = self.obs_dim;

@@ -50,9 +50,58 @@ pub fn epsilon(shape: EpsShape, initial: f64, last: f64, fraction: f64, progress
     }
 }
 
+/// The three exploration profiles of the thesis (its Figure 3.6), over the training *episodes*: epsilon
+/// goes from 1 at the first training episode to `last` at the end, along a curve that explores less
+/// (`fast`), as much (`linear`) or more (`slow`) than a straight line. The figure's exact curves are not in
+/// the text; these are cubic shapes with the same start and end: at half-way `fast` is at 1/8 of the
+/// way from `last` to 1, `linear` at 1/2, `slow` at 7/8.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EpsProfile {
+    Linear,
+    Fast,
+    Slow,
+}
+
+impl EpsProfile {
+    pub fn parse(name: &str) -> Option<EpsProfile> {
+        match name {
+            "linear" => Some(EpsProfile::Linear),
+            "fast" => Some(EpsProfile::Fast),
+            "slow" => Some(EpsProfile::Slow),
+            _ => None,
+        }
+    }
+
+    /// Epsilon at `progress` = training episode / training episodes, in [0, 1].
+    pub fn epsilon(self, last: f64, progress: f64) -> f64 {
+        let p = progress.clamp(0.0, 1.0);
+        let remaining = match self {
+            EpsProfile::Linear => 1.0 - p,
+            EpsProfile::Fast => (1.0 - p).powi(3),
+            EpsProfile::Slow => 1.0 - p.powi(3),
+        };
+        last + (1.0 - last) * remaining
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn eps_profiles_share_their_ends_and_order_in_between() {
+        for p in [EpsProfile::Linear, EpsProfile::Fast, EpsProfile::Slow] {
+            assert_eq!(p.epsilon(0.05, 0.0), 1.0);
+            assert!((p.epsilon(0.05, 1.0) - 0.05).abs() < 1e-12);
+        }
+        let at = |p: EpsProfile| p.epsilon(0.0, 0.5);
+        assert_eq!(
+            (at(EpsProfile::Fast), at(EpsProfile::Linear), at(EpsProfile::Slow)),
+            (0.125, 0.5, 0.875)
+        );
+        assert_eq!(EpsProfile::parse("slow"), Some(EpsProfile::Slow));
+        assert_eq!(EpsProfile::parse("steep"), None);
+    }
 
     #[test]
     fn linear_epsilon_matches_sb3() {

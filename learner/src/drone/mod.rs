@@ -1,0 +1,84 @@
+//! The drone-swarm DQN of the thesis (chapters 3–5): double DQN on the thesis CNN, trained in *episodes*
+//! (500 random-policy pre-training episodes, then 1000 epsilon-greedy ones, by default), with the replay
+//! variants of [`crate::memory`] and the epsilon profiles of [`crate::schedule::EpsProfile`].
+//!
+//! - [`runner`]: steps a [`DroneSwarm`] in the distributed or centralized view and hands out transitions.
+//! - [`pretrain`]: the random-policy pre-training set, stored to and reloaded from disk.
+//! - [`train()`]: the training loop (`hive train` runs it for `env = "Drone-v0"` / `"DroneCentralized-v0"`
+//!   with `algo = "dqn"`); it reads `[dqn]` for the learning rate, batch, gamma, target interval,
+//!   train_freq, gradient_steps, buffer, loss and clip, `[drone]` for the world, `[drone_train]` for the
+//!   episode budget, epsilon profile and network, `[replay]` for the replay variant.
+//! - [`eval`]: success rate and mean reward per step of a model (or of the look-ahead heuristic) over test
+//!   episodes, on any world (a distributed model runs with any number of drones and targets).
+//! - [`lookahead`]: the exhaustive look-ahead baseline.
+//!
+//! It is a loop of its own, not [`crate::dqn::train`], because the thesis's budget is episodes with a
+//! schedule per episode, a pre-training set and (simultaneous mode) several transitions per env step; the
+//! TD loss, optimizer and target update are the DQN ones ([`crate::dqn::TdLoss`], `Adam`, `polyak`).
+
+pub mod eval;
+pub mod lookahead;
+pub mod pretrain;
+pub mod runner;
+mod train;
+
+pub use eval::{DroneEval, Policy, evaluate, evaluate_params};
+pub use runner::{Runner, View};
+pub use train::{TrainedDrone, train, train_with_eval};
+
+use hive_common::config::Config;
+use hive_common::env::drone::NUM_ACTIONS;
+use hive_common::env::{DroneCentralized, DroneDistributed};
+use hive_common::nn::{Padding, Shape, Spec};
+
+use crate::LearnError;
+
+/// Whether `env` names a drone view (`Drone-v0`, `DroneCentralized-v0`).
+pub fn is_drone_env(env: &str) -> bool {
+    env == DroneDistributed::ID || env == DroneCentralized::ID
+}
+
+/// The view a config's `env` names.
+pub fn view_of(cfg: &Config) -> Result<View, LearnError> {
+    match cfg.run.env.as_str() {
+        DroneDistributed::ID => Ok(View::Distributed),
+        DroneCentralized::ID => Ok(View::Centralized),
+        other => Err(LearnError::Unsupported(format!(
+            "`{other}` is not a drone env; expected {} or {}",
+            DroneDistributed::ID,
+            DroneCentralized::ID
+        ))),
+    }
+}
+
+/// The thesis CNN (section 3.2.1): conv `c` k3 same, conv `c` k2 valid, conv `c` k2 valid (ReLU after
+/// each), flatten, dense to `actions`.
+pub fn network(channels: usize, grid: usize, conv: usize, actions: usize) -> Result<Spec, LearnError> {
+    Ok(Spec::new(Shape::image(channels, grid, grid))
+        .conv2d(conv, 3, 1, Padding::Same)
+        .relu()
+        .conv2d(conv, 2, 1, Padding::Valid)
+        .relu()
+        .conv2d(conv, 2, 1, Padding::Valid)
+        .relu()
+        .flatten()
+        .linear(actions)
+        .build()?)
+}
+
+/// The network a config trains: 3 input channels and 5 actions (distributed), or 1 + N channels and 5^N
+/// actions (centralized).
+pub fn network_for(cfg: &Config) -> Result<Spec, LearnError> {
+    let params = cfg.drone_params();
+    let runner = Runner::new(&params, view_of(cfg)?)?;
+    let channels = runner.row_len() / (params.grid * params.grid);
+    let actions = runner.num_actions();
+    debug_assert!(actions >= NUM_ACTIONS);
+    network(channels, params.grid, cfg.drone_train.conv_channels, actions)
+}
+
+impl From<hive_common::env::drone::DroneError> for LearnError {
+    fn from(e: hive_common::env::drone::DroneError) -> Self {
+        LearnError::Unsupported(e.to_string())
+    }
+}
