@@ -3,9 +3,11 @@
 //! Round 1 tries, for every parameter, its two limits plus `attempts − 2` more values inside (equally
 //! spaced for `--search grid`, uniform for `random`; `attempts = 0` tries only the middle), and trains one
 //! run per combination (the Cartesian product). Each later round narrows every parameter to its *best
-//! region* — the interval between its best value so far and the better of that value's two neighbours
-//! among the values tried — and tries 2 new values inside it (at 1/3 and 2/3 for grid, uniform for
+//! region* — the interval between the two neighbours of its best value so far among the values tried
+//! in the current region — and tries 2 new values inside it (at 1/3 and 2/3 for grid, uniform for
 //! random), again over all combinations. A value's score is the best score of the trials that used it.
+//! (The thesis says "the best region" without defining it; the bracket around the best value is the
+//! reading that never loses the optimum of a unimodal score. Grid narrows it to ≤ 2/3 per round.)
 //!
 //! Each trial is a separate `hive train CONFIG --set key=value … --quiet --run-dir DIR` child process,
 //! `--parallel` at a time; its score is a field of the JSON summary line (`--metric`, default
@@ -59,7 +61,7 @@ pub fn parse_param(arg: &str, algo: &str) -> Result<Param, String> {
             .map_err(|_| format!("--param {arg}: `{s}` is not a number"))
     };
     let (lo, hi) = (num(lo)?, num(hi)?);
-    if !(lo < hi) {
+    if lo >= hi || lo.is_nan() || hi.is_nan() {
         return Err(format!("--param {arg}: the low limit must be below the high one"));
     }
     let keys = all_keys();
@@ -126,8 +128,9 @@ pub fn first_values(p: &Param, attempts: usize, search: Search, rng: &mut ChaCha
     v
 }
 
-/// The best region of parameter `j` after `state`'s trials: `[a, b]` between its best value and the
-/// better of its neighbours among the values tried inside the current region `(lo, hi)`.
+/// The best region of parameter `j` after `state`'s trials: the interval between the two neighbours of
+/// its best value among the values tried inside the current region (the best value itself where it is
+/// an end), which brackets the optimum when the score is unimodal in that parameter.
 pub fn best_region(state: &SearchState, j: usize, region: (f64, f64)) -> (f64, f64) {
     let mut scored: Vec<(f64, f64)> = Vec::new();
     for (values, score) in &state.trials {
@@ -147,21 +150,17 @@ pub fn best_region(state: &SearchState, j: usize, region: (f64, f64)) -> (f64, f
     let b = (0..scored.len())
         .max_by(|&a, &b| scored[a].1.total_cmp(&scored[b].1).then(b.cmp(&a)))
         .unwrap_or(0);
-    let left = b.checked_sub(1).map(|i| scored[i]);
-    let right = scored.get(b + 1).copied();
-    let other = match (left, right) {
-        (Some(l), Some(r)) => {
-            if l.1 >= r.1 {
-                l
-            } else {
-                r
-            }
-        }
-        (Some(l), None) => l,
-        (None, Some(r)) => r,
-        (None, None) => return region,
-    };
-    let (a, c) = (scored[b].0.min(other.0), scored[b].0.max(other.0));
+    // The neighbours of the best value bracket the optimum of a unimodal score.
+    let a = b
+        .checked_sub(1)
+        .map(|i| scored[i].0)
+        .unwrap_or(scored[b].0)
+        .max(region.0);
+    let c = scored
+        .get(b + 1)
+        .map(|s| s.0)
+        .unwrap_or(scored[b].0)
+        .min(region.1);
     (a, c)
 }
 
@@ -195,6 +194,9 @@ pub fn product(values: &[Vec<f64>]) -> Vec<Vec<f64>> {
     out
 }
 
+/// Scores a round's settings: `(round, settings) -> one score per setting`.
+pub type Objective<'a> = dyn FnMut(usize, &[Vec<f64>]) -> Result<Vec<f64>, String> + 'a;
+
 /// Run the search with `objective` scoring a batch of settings (in the command: training runs; in the
 /// tests: a function). Returns every trial.
 pub fn search(
@@ -203,7 +205,7 @@ pub fn search(
     attempts: usize,
     kind: Search,
     seed: u64,
-    objective: &mut dyn FnMut(usize, &[Vec<f64>]) -> Result<Vec<f64>, String>,
+    objective: &mut Objective<'_>,
 ) -> Result<SearchState, String> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut state = SearchState::default();

@@ -164,9 +164,7 @@ impl Memory {
     }
 
     pub fn push(&mut self, t: Transition<'_>) {
-        let b = if self.buffers.len() == 1 {
-            0
-        } else if t.reward > 0.0 {
+        let b = if self.buffers.len() == 1 || t.reward > 0.0 {
             0
         } else if t.reward == 0.0 {
             1

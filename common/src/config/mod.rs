@@ -329,7 +329,7 @@ impl Config {
     /// The drone world's relations (grid vs targets, fixed layouts, peaks) and the replay's ratios.
     fn check_drone(&self) -> Result<(), ConfigError> {
         let r = &self.replay.bucket_ratios;
-        if r.len() != 3 || r.iter().any(|x| !(*x >= 0.0)) || r.iter().sum::<f64>() <= 0.0 {
+        if r.len() != 3 || r.iter().any(|x| x.is_nan() || *x < 0.0) || r.iter().sum::<f64>() <= 0.0 {
             return Err(ConfigError::Invalid {
                 key: "replay.bucket_ratios".into(),
                 message: format!(

@@ -18,6 +18,9 @@ pub enum View {
     Centralized,
 }
 
+/// A policy as the runner asks it: `(world, acting rows, number of rows, one action per row out)`.
+pub type Choose<'a> = dyn FnMut(&DroneSwarm, &[f32], usize, &mut [usize]) + 'a;
+
 /// One transition as a runner hands it out (rows are views into the runner's buffers).
 pub struct Row<'a> {
     pub obs: &'a [f32],
@@ -116,7 +119,7 @@ impl Runner {
     /// step's flags.
     pub fn step(
         &mut self,
-        choose: &mut dyn FnMut(&DroneSwarm, &[f32], usize, &mut [usize]),
+        choose: &mut Choose<'_>,
         sink: &mut dyn FnMut(Row<'_>),
     ) -> Result<(f64, SwarmStep), DroneError> {
         let n_rows = self.fill_rows(false);

@@ -126,7 +126,7 @@ pub fn train_with_eval(
             ep_success |= step.success;
             env_steps += 1;
 
-            if env_steps % q.train_freq == 0 && memory.len() >= q.batch_size {
+            if env_steps.is_multiple_of(q.train_freq) && memory.len() >= q.batch_size {
                 let beta =
                     cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / total.max(1) as f64);
                 for _ in 0..q.gradient_steps {
@@ -143,7 +143,7 @@ pub fn train_with_eval(
                     n_grad += 1;
                 }
             }
-            if env_steps % q.target_update_interval == 0 {
+            if env_steps.is_multiple_of(q.target_update_interval) {
                 polyak(&mut target, &params, q.tau as f32)?;
             }
             if step.truncated {

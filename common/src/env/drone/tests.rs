@@ -243,8 +243,10 @@ fn observation_channels_and_bad_parameters() {
     assert_eq!(o[36 + 4 * 6 + 4], 1.0, "own cell");
     assert_eq!(o[72 + 6 + 1], 1.0, "the other drone");
     assert_eq!(o[36..].iter().sum::<f32>(), 2.0);
-    let mut p = DroneParams::default();
-    p.targets = 50;
+    let p = DroneParams {
+        targets: 50,
+        ..DroneParams::default()
+    };
     assert!(matches!(
         DroneSwarm::new(p).unwrap_err(),
         DroneError::Invalid { field: "targets", .. }
