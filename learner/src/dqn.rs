@@ -21,8 +21,9 @@ use hive_common::env::{Space, make};
 use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
 
 use crate::LearnError;
+use crate::memory::Memory;
 use crate::ppo::activation;
-use crate::replay::{Batch, Replay, Transition};
+use crate::replay::{Batch, Transition};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 use crate::schedule::{EpsShape, epsilon};
 
@@ -74,7 +75,14 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let mut target = params.clone();
     let mut adam = Adam::new(params.len(), q.adam_eps as f32);
     let mut grads = vec![0.0f32; params.len()];
-    let mut replay = Replay::new(q.buffer_size, obs_dim);
+    // `[replay]` picks the variant; uniform draws exactly as `Replay` does (same rng calls, same rows).
+    if cfg.replay.priority == "maxq" && cfg.replay.kind.starts_with("prioritized") {
+        return Err(LearnError::Unsupported(
+            "replay.priority = \"maxq\" sweeps priorities every N episodes: only the drone trainer does that; use \"td\"".into(),
+        ));
+    }
+    let mut replay = Memory::new(&cfg.replay, q.buffer_size, obs_dim);
+    let mut weights = Vec::new();
     let mut batch = Batch::default();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
     let mut td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
@@ -164,9 +172,13 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
             let (mut td_loss, mut q_mean) = (0.0f64, 0.0f64);
             let bs = q.batch_size;
             for _ in 0..q.gradient_steps {
-                replay.sample(bs, &mut rng, &mut batch);
+                let beta = cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / total as f64);
+                replay.sample(bs, beta.min(1.0), &mut rng, &mut batch, &mut weights);
                 grads.fill(0.0);
-                let (loss, q_sa) = td.loss_and_grad(&spec, &params, &target, &batch, &mut grads)?;
+                let w: &[f32] = if replay.is_prioritized() { &weights } else { &[] };
+                let (loss, q_sa) =
+                    td.weighted_loss_and_grad(&spec, &params, &target, &batch, w, &mut grads)?;
+                replay.update_td(&batch.indices, td.td_errors());
                 td_loss += loss;
                 q_mean += q_sa;
                 clip_grad_norm(&mut grads, q.max_grad_norm as f32);
