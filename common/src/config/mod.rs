@@ -186,6 +186,8 @@ config_section! {
         joint_reward: String = "mean".into(), Check::OneOf(JOINT_REWARDS);
         /// Centralized view: refuse more joint actions (5^drones) than this.
         max_joint_actions: usize = 625, Check::Range(1.0, 1e9);
+        /// Potential-based shaping coefficient (0 = the thesis's reward): each target taken by exactly one drone is a potential of this size, with dqn.gamma; optimal policies are unchanged.
+        shaping: f64 = 0.0, Check::Range(-1e6, 1e6);
     }
 }
 
@@ -374,6 +376,8 @@ impl Config {
                 crate::env::drone::JointReward::Mean
             },
             max_joint_actions: d.max_joint_actions,
+            shaping: d.shaping,
+            shaping_gamma: self.dqn.gamma,
         }
     }
 

@@ -3,7 +3,8 @@
 //! *Success* of an episode: at its last step, a single drone sits on a highest target's centre, or the
 //! drones sit on min(N, K) distinct target centres with no two on one cell (the swarm reward's
 //! condition). *Reached* counts an episode where that held at any step. The mean reward per step is the
-//! team's (mean over drones) per step, over all test episodes.
+//! team's (mean over drones) per step, over all test episodes, always on the thesis's reward (the
+//! shaping term of training is switched off in tests).
 
 use std::time::Instant;
 
@@ -50,7 +51,10 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
 ) -> Result<DroneEval, LearnError> {
-    let mut runner = Runner::new(params, view)?;
+    // Test on the thesis's reward: shaping is a training aid, and success does not depend on it.
+    let mut unshaped = params.clone();
+    unshaped.shaping = 0.0;
+    let mut runner = Runner::new(&unshaped, view)?;
     let n_actions = runner.num_actions();
     let mut ws = None;
     if let Policy::Greedy(spec, p) = policy {

@@ -71,6 +71,13 @@ pub struct DroneParams {
     pub joint_reward: JointReward,
     /// Centralized view: refuse joint action spaces larger than this (5^N grows fast).
     pub max_joint_actions: usize,
+    /// Potential-based shaping (Ng, Harada & Russell 1999), 0 = off (the thesis's reward): every drone's
+    /// reward also gets `shaping · (γ · c' − c)`, where `c` counts the targets occupied by exactly one
+    /// drone (one drone: 1 on a highest target). It pays for each target taken on the way to full
+    /// success and, being a difference of potentials, leaves the optimal policies unchanged.
+    pub shaping: f64,
+    /// The γ of the shaping term: the learner's discount, for the invariance to hold.
+    pub shaping_gamma: f64,
 }
 
 impl Default for DroneParams {
@@ -92,6 +99,8 @@ impl Default for DroneParams {
             fixed_starts: Vec::new(),
             joint_reward: JointReward::Mean,
             max_joint_actions: 625,
+            shaping: 0.0,
+            shaping_gamma: 0.9,
         }
     }
 }

@@ -265,3 +265,24 @@ fn observation_channels_and_bad_parameters() {
     let mut r = [0.0];
     assert!(w.step(&[7], &mut r).is_err());
 }
+
+#[test]
+fn shaping_pays_each_target_taken_as_a_difference_of_potentials() {
+    let mut p = fixed(&[0, 1, 3, 2], &[0, 0, 3, 3]);
+    p.shaping = 0.5;
+    p.shaping_gamma = 0.9;
+    let mut w = DroneSwarm::new(p).unwrap();
+    w.reset(Some(0));
+    let mut r = [0.0; 2];
+    w.step(&[LEFT, STAND], &mut r).unwrap(); // drone 0 takes a target: 0.5 * (0.9 * 1 - 0)
+    assert!(
+        (r[0] - 0.45).abs() < 1e-12 && (r[1] - 0.45).abs() < 1e-12,
+        "{r:?}"
+    );
+    w.step(&[STAND, RIGHT], &mut r).unwrap(); // both: success 1 + 0.5 * (0.9 * 2 - 1)
+    assert!((r[0] - 1.4).abs() < 1e-12, "{r:?}");
+    w.step(&[STAND, STAND], &mut r).unwrap(); // staying: 1 + 0.5 * (0.9 * 2 - 2)
+    assert!((r[0] - 0.9).abs() < 1e-12, "{r:?}");
+    w.step(&[STAND, LEFT], &mut r).unwrap(); // drone 1 leaves its target: 0.5 * (0.9 - 2)
+    assert!((r[0] + 0.55).abs() < 1e-12, "{r:?}");
+}

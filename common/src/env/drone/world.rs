@@ -36,6 +36,8 @@ pub struct DroneSwarm {
     /// Scratch: which drones tried to leave the grid this step; a shuffled region order.
     left: Vec<bool>,
     regions: Vec<usize>,
+    /// Targets covered before the step (the shaping potential's count).
+    covered: usize,
 }
 
 impl DroneSwarm {
@@ -55,6 +57,7 @@ impl DroneSwarm {
             turn: 0,
             left: vec![false; n],
             regions: (0..r * r).collect(),
+            covered: 0,
             p: params,
         })
     }
@@ -167,6 +170,18 @@ impl DroneSwarm {
         }
         self.t = 0;
         self.turn = 0;
+        self.covered = self.covered_targets();
+    }
+
+    /// Targets occupied by exactly one drone (one drone: 1 on a highest target, else 0).
+    pub fn covered_targets(&self) -> usize {
+        if self.p.drones == 1 {
+            return usize::from(self.success());
+        }
+        self.centres
+            .iter()
+            .filter(|c| self.pos.iter().filter(|p| p == c).count() == 1)
+            .count()
     }
 
     /// Copy the real values of the window around drone `i` into its known map.
@@ -209,6 +224,13 @@ impl DroneSwarm {
             self.reveal(i);
         }
         let success = self.success();
+        let covered = self.covered_targets();
+        let shaping = if self.p.shaping != 0.0 {
+            self.p.shaping * (self.p.shaping_gamma * covered as f64 - self.covered as f64)
+        } else {
+            0.0
+        };
+        self.covered = covered;
         for (i, r) in rewards.iter_mut().enumerate() {
             let (y, x) = self.pos[i];
             let mut reward = if self.p.proportional_reward {
@@ -230,7 +252,7 @@ impl DroneSwarm {
             {
                 reward += self.p.overlap_malus;
             }
-            *r = reward;
+            *r = reward + shaping;
         }
         self.t += 1;
         self.turn = (self.turn + 1) % n;
