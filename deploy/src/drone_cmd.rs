@@ -50,6 +50,9 @@ pub struct DroneEvalArgs {
     /// Target counts of a generalisation table, e.g. `1,2,3,4`.
     #[arg(long, value_delimiter = ',')]
     pub targets: Vec<usize>,
+    /// Test the model epsilon-greedily with this epsilon (0: greedy).
+    #[arg(long, default_value_t = 0.0)]
+    pub epsilon: f64,
     /// Also run the look-ahead heuristic with these horizons, e.g. `1,2,3,4,5`.
     #[arg(long, value_delimiter = ',')]
     pub lookahead: Vec<usize>,
@@ -118,15 +121,17 @@ pub fn run(args: &DroneEvalArgs) -> Result<String, String> {
             if let Some(params) = &model {
                 // The network of the *trained* world (a distributed one fits every drone count).
                 let spec = drone::network_for(&base).map_err(|e| e.to_string())?;
-                let e = drone::evaluate(
-                    &cfg.drone_params(),
-                    view,
-                    Policy::Greedy(&spec, params),
-                    args.episodes,
-                    seed,
-                )
-                .map_err(|e| e.to_string())?;
-                out.push_str(&format!("{}\n", line("dqn", n, k, &e)));
+                let (policy, name) = if args.epsilon > 0.0 {
+                    (
+                        Policy::EpsGreedy(&spec, params, args.epsilon),
+                        format!("dqn-eps{}", args.epsilon),
+                    )
+                } else {
+                    (Policy::Greedy(&spec, params), "dqn".to_string())
+                };
+                let e = drone::evaluate(&cfg.drone_params(), view, policy, args.episodes, seed)
+                    .map_err(|e| e.to_string())?;
+                out.push_str(&format!("{}\n", line(&name, n, k, &e)));
                 table.push((n, k, e.success_rate));
             }
             for &t in &args.lookahead {

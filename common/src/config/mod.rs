@@ -178,6 +178,8 @@ config_section! {
         leave_malus: f64 = -1.0, Check::Range(-1e6, 1e6);
         /// All drones move every step instead of one per step, in turn.
         simultaneous: bool = false, Check::Any;
+        /// The drones share what they see (every reveal goes into every known map).
+        shared_map: bool = false, Check::Any;
         /// Fixed target centres [row0, col0, row1, col1, ...]; empty: random placement per episode.
         fixed_targets: Vec<usize> = Vec::new(), Check::Any;
         /// Fixed drone start cells [row0, col0, ...]; empty: random distinct cells per episode.
@@ -368,6 +370,7 @@ impl Config {
             overlap_malus: d.overlap_malus,
             leave_malus: d.leave_malus,
             simultaneous: d.simultaneous,
+            shared_map: d.shared_map,
             fixed_targets: d.fixed_targets.clone(),
             fixed_starts: d.fixed_starts.clone(),
             joint_reward: if d.joint_reward == "min" {

@@ -24,6 +24,9 @@ use crate::LearnError;
 pub enum Policy<'a> {
     /// The greedy action of a Q-network.
     Greedy(&'a Spec, &'a [f32]),
+    /// The greedy action, or with this probability a random one (the ε = 0.05 test of Mnih et al. 2015:
+    /// it breaks the loops a deterministic policy can fall into).
+    EpsGreedy(&'a Spec, &'a [f32], f64),
     /// The look-ahead heuristic over this many steps.
     Lookahead(usize),
     /// Uniformly random actions (seeded).
@@ -57,7 +60,7 @@ pub fn evaluate(
     let mut runner = Runner::new(&unshaped, view)?;
     let n_actions = runner.num_actions();
     let mut ws = None;
-    if let Policy::Greedy(spec, p) = policy {
+    if let Policy::Greedy(spec, p) | Policy::EpsGreedy(spec, p, _) = policy {
         if spec.input_size() != runner.row_len() || spec.output_size() != n_actions {
             return Err(LearnError::Unsupported(format!(
                 "the model takes {} inputs and gives {} actions, but this world's {view:?} view has {} inputs \
@@ -80,7 +83,7 @@ pub fn evaluate(
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xe7a1);
     let mut per_drone = vec![0usize; params.drones];
     let mut choose = |world: &DroneSwarm, rows: &[f32], n: usize, out: &mut [usize]| match policy {
-        Policy::Greedy(spec, p) => {
+        Policy::Greedy(spec, p) | Policy::EpsGreedy(spec, p, _) => {
             let ok = ws
                 .as_mut()
                 .and_then(|w| w.forward(spec, p, rows, n).ok())
@@ -88,6 +91,13 @@ pub fn evaluate(
                 .unwrap_or(false);
             if !ok {
                 out[..n].fill(0);
+            }
+            if let Policy::EpsGreedy(_, _, eps) = policy {
+                for a in out[..n].iter_mut() {
+                    if rng.random::<f64>() < eps {
+                        *a = rng.random_range(0..n_actions);
+                    }
+                }
             }
         }
         Policy::Random => out[..n]

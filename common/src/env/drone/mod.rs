@@ -63,6 +63,8 @@ pub struct DroneParams {
     pub leave_malus: f64,
     /// All drones move every step instead of one per step, in turn.
     pub simultaneous: bool,
+    /// The drones share what they see: every reveal goes into every drone's known map.
+    pub shared_map: bool,
     /// Target centres as `[row0, col0, row1, col1, ...]` (2 × targets values); empty: random each episode.
     pub fixed_targets: Vec<usize>,
     /// Drone start cells as `[row0, col0, ...]` (2 × drones values); empty: random distinct cells.
@@ -95,6 +97,7 @@ impl Default for DroneParams {
             overlap_malus: -0.4,
             leave_malus: -1.0,
             simultaneous: false,
+            shared_map: false,
             fixed_targets: Vec::new(),
             fixed_starts: Vec::new(),
             joint_reward: JointReward::Mean,

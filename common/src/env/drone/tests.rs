@@ -286,3 +286,20 @@ fn shaping_pays_each_target_taken_as_a_difference_of_potentials() {
     w.step(&[STAND, LEFT], &mut r).unwrap(); // drone 1 leaves its target: 0.5 * (0.9 - 2)
     assert!((r[0] + 0.55).abs() < 1e-12, "{r:?}");
 }
+
+#[test]
+fn a_shared_map_gives_every_drone_what_any_drone_saw() {
+    for shared in [false, true] {
+        let mut p = fixed(&[0, 0, 5, 5], &[3, 3]);
+        p.shared_map = shared;
+        let mut w = DroneSwarm::new(p).unwrap();
+        w.reset(Some(0));
+        let real = w.real_map()[5 * 6 + 5];
+        assert_eq!(
+            w.known_map(0)[5 * 6 + 5] == real,
+            shared,
+            "drone 0 sees drone 1's corner: {shared}"
+        );
+        assert_eq!(w.known_map(1)[0], if shared { w.real_map()[0] } else { 1.0 });
+    }
+}

@@ -184,14 +184,22 @@ impl DroneSwarm {
             .count()
     }
 
-    /// Copy the real values of the window around drone `i` into its known map.
+    /// Copy the real values of the window around drone `i` into its known map (every drone's, with
+    /// `shared_map`).
     fn reveal(&mut self, i: usize) {
         let (w, r) = (self.p.grid, self.p.reveal_radius);
         let (y, x) = self.pos[i];
-        let known = &mut self.known[i * w * w..(i + 1) * w * w];
-        for yy in y.saturating_sub(r)..(y + r + 1).min(w) {
-            for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
-                known[yy * w + xx] = self.real[yy * w + xx];
+        let maps = if self.p.shared_map {
+            0..self.p.drones
+        } else {
+            i..i + 1
+        };
+        for m in maps {
+            let known = &mut self.known[m * w * w..(m + 1) * w * w];
+            for yy in y.saturating_sub(r)..(y + r + 1).min(w) {
+                for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                    known[yy * w + xx] = self.real[yy * w + xx];
+                }
             }
         }
     }
