@@ -11,7 +11,7 @@
 //!
 //! Each trial is a separate `hive train CONFIG --set key=value … --quiet --run-dir DIR` child process,
 //! `--parallel` at a time; its score is a field of the JSON summary line (`--metric`, default
-//! `success_rate` for drone configs, else `eval_return_mean`). The results table is printed and written
+//! `mean_reward_per_step` for drone configs, as the thesis's Figure 5.1, else `eval_return_mean`). The results table is printed and written
 //! with the best setting to `DIR/sweep.md` and `DIR/best.toml`.
 
 use std::path::{Path, PathBuf};
@@ -250,7 +250,7 @@ pub struct SweepArgs {
     pub parallel: usize,
     #[arg(long, value_enum, default_value_t = Search::Grid)]
     pub search: Search,
-    /// Summary field to maximise (default: success_rate for drone configs, else eval_return_mean).
+    /// Summary field to maximise (default: mean_reward_per_step for drone configs, else eval_return_mean).
     #[arg(long)]
     pub metric: Option<String>,
     /// More `--set` overrides for every trial (e.g. a smaller budget for the search, as the thesis did).
@@ -284,7 +284,7 @@ pub fn run(args: &SweepArgs) -> Result<String, String> {
         .collect::<Result<_, _>>()?;
     let metric = args.metric.clone().unwrap_or_else(|| {
         if hive_learner::drone::is_drone_env(&base.run.env) {
-            "success_rate".into()
+            "mean_reward_per_step".into()
         } else {
             "eval_return_mean".into()
         }

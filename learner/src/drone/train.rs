@@ -82,6 +82,9 @@ pub fn train_with_eval(
     let mut first_at = None;
     let (mut loss_sum, mut q_sum, mut n_grad) = (0.0f64, 0.0f64, 0usize);
     let mut greedy = vec![0usize; params_world.drones.max(1)];
+    // The best validated network so far: DQN's last snapshot can be a bad one (the swarm's greedy test
+    // fell from ~80% in training to ~45% at the end), so the result is the best of periodic checks.
+    let mut best: Option<(f64, f64, Vec<f32>)> = None;
     runner.reset(Some(cfg.run.seed));
     for ep in 0..dt.train_episodes {
         let progress = ep as f64 / (dt.train_episodes.max(2) - 1) as f64;
@@ -151,6 +154,19 @@ pub fn train_with_eval(
             }
         }
         runner.reset(None);
+        if dt.validate_every > 0 && (ep + 1) % dt.validate_every == 0 {
+            let v = evaluate(
+                &params_world,
+                view,
+                Policy::Greedy(&spec, &params),
+                dt.validate_episodes,
+                cfg.run.seed + 200_000 + ep as u64,
+            )?;
+            let key = (v.success_rate, v.mean_reward_per_step);
+            if best.as_ref().is_none_or(|b| key >= (b.0, b.1)) {
+                best = Some((key.0, key.1, params.clone()));
+            }
+        }
         recent_returns.push(ep_return);
         recent_success.push(ep_success);
         if recent_returns.len() > 100 {
@@ -188,6 +204,9 @@ pub fn train_with_eval(
             });
             (loss_sum, q_sum, n_grad) = (0.0, 0.0, 0);
         }
+    }
+    if let Some((_, _, p)) = best {
+        params = p;
     }
     let wall_s = start.elapsed().as_secs_f64();
     let eval = evaluate(
