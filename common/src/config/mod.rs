@@ -211,8 +211,8 @@ config_section! {
         conv_channels: usize = 20, Check::Range(1.0, 4096.0);
         /// Greedy test episodes after training (success rate, mean reward per step).
         eval_episodes: usize = 200, Check::Range(0.0, 1e7);
-        /// Every this many training episodes, test greedily on validation episodes (their own seeds) and keep the best network as the result (0: keep the last).
-        validate_every: usize = 50, Check::Range(0.0, 1e9);
+        /// Every this many training episodes, test greedily on validation episodes (their own seeds) and keep the best network as the result (0: keep the last). Off by default: on the swarm, 30-episode checks picked a network that tested at 68.5% where the last one tested at 80%.
+        validate_every: usize = 0, Check::Range(0.0, 1e9);
         /// Validation episodes per check.
         validate_episodes: usize = 30, Check::Range(1.0, 1e7);
     }

@@ -82,8 +82,8 @@ pub fn train_with_eval(
     let mut first_at = None;
     let (mut loss_sum, mut q_sum, mut n_grad) = (0.0f64, 0.0f64, 0usize);
     let mut greedy = vec![0usize; params_world.drones.max(1)];
-    // The best validated network so far: DQN's last snapshot can be a bad one (the swarm's greedy test
-    // fell from ~80% in training to ~45% at the end), so the result is the best of periodic checks.
+    // The best validated network so far (with drone_train.validate_every > 0): DQN's last snapshot can be
+    // a bad one, but short checks are noisy too (docs/drone-swarm.md has one case each way).
     let mut best: Option<(f64, f64, Vec<f32>)> = None;
     runner.reset(Some(cfg.run.seed));
     for ep in 0..dt.train_episodes {
