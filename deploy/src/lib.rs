@@ -13,9 +13,12 @@
 //! - [`signals`]: SIGINT / SIGTERM flags.
 //! - [`progress`]: progress bars on a terminal, plain periodic lines elsewhere.
 //! - [`run_dir`]: where a run's files go.
+//! - [`sweep`]: `hive sweep` — the thesis's iterative adaptive hyper-parameter search over `hive train` runs.
+//! - [`drone_cmd`]: `hive drone-eval` — success rates of drone models, generalisation grids, look-ahead.
 
 pub mod bench;
 pub mod config_cmd;
+pub mod drone_cmd;
 pub mod env_cmd;
 pub mod eval;
 pub mod plot;
@@ -25,4 +28,5 @@ pub mod roles;
 pub mod run_dir;
 pub mod signals;
 pub mod supervisor;
+pub mod sweep;
 pub mod train;

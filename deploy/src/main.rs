@@ -69,6 +69,11 @@ enum Command {
     /// Internal: the learner process (spawned by the launcher).
     #[command(hide = true)]
     Learner(hive_deploy::roles::LearnerArgs),
+    /// Iterative adaptive hyper-parameter search: `hive sweep configs/drone-swarm-distributed.toml
+    /// --param gamma=0.5..0.99 --param overlap_malus=-1..0 --rounds 3 --attempts 2 --parallel 2`.
+    Sweep(hive_deploy::sweep::SweepArgs),
+    /// Test a drone model: `hive drone-eval RUN_DIR --drones 1,2,3,4 --targets 1,2,3,4 --lookahead 1,2,3`.
+    DroneEval(hive_deploy::drone_cmd::DroneEvalArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
     /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
@@ -135,6 +140,8 @@ fn main() -> ExitCode {
         Command::Actor(a) => std::process::exit(hive_deploy::roles::actor(a)),
         Command::Learner(a) => std::process::exit(hive_deploy::roles::learner(a)),
         Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(|e| e.to_string()),
+        Command::Sweep(args) => hive_deploy::sweep::run(&args).map(|t| print!("{t}")),
+        Command::DroneEval(args) => hive_deploy::drone_cmd::run(&args).map(|t| print!("{t}")),
         Command::Plot(args) => hive_deploy::plot::plot(&args)
             .map(|report| println!("{report}"))
             .map_err(|e| e.to_string()),

@@ -99,6 +99,24 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
     }
     let summary = if cfg.run.transport == "processes" {
         launch(&cfg, &dir, args.quiet)?
+    } else if hive_learner::drone::is_drone_env(&cfg.run.env) && cfg.run.algo == "dqn" {
+        // Drone envs: the drone DQN, whose test reports success rates; the model is kept for
+        // `hive drone-eval`.
+        let mut drone = None;
+        let mut summary = train_in(&cfg, &dir, args.quiet, &mut |cfg, on_update| {
+            let d = hive_learner::drone::train_with_eval(cfg, on_update)?;
+            let outcome = d.outcome.clone();
+            drone = Some(d);
+            Ok(outcome)
+        })?;
+        if let Some(d) = &drone {
+            crate::drone_cmd::save_model(&dir, &d.outcome.final_params)?;
+            summary["success_rate"] = serde_json::json!(d.eval.success_rate);
+            summary["reached_rate"] = serde_json::json!(d.eval.reached_rate);
+            summary["mean_reward_per_step"] = serde_json::json!(d.eval.mean_reward_per_step);
+            write(&dir.join("summary.json"), &format!("{summary}\n"))?;
+        }
+        summary
     } else {
         train_in(&cfg, &dir, args.quiet, &mut |cfg, on_update| {
             hive_learner::train(cfg, on_update)

@@ -21,8 +21,9 @@ use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm,
 
 use crate::LearnError;
 use crate::eval::EvalOptions;
+use crate::memory::Memory;
 use crate::ppo::activation;
-use crate::replay::{Batch, Replay, Transition};
+use crate::replay::{Batch, Transition};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 use crate::schedule::{EpsShape, epsilon};
 
@@ -77,7 +78,14 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let mut target = params.clone();
     let mut adam = Adam::new(params.len(), q.adam_eps as f32);
     let mut grads = vec![0.0f32; params.len()];
-    let mut replay = Replay::new(q.buffer_size, obs_dim);
+    // `[replay]` picks the variant; uniform draws exactly as `Replay` does (same rng calls, same rows).
+    if cfg.replay.priority == "maxq" && cfg.replay.kind.starts_with("prioritized") {
+        return Err(LearnError::Unsupported(
+            "replay.priority = \"maxq\" sweeps priorities every N episodes: only the drone trainer does that; use \"td\"".into(),
+        ));
+    }
+    let mut replay = Memory::new(&cfg.replay, q.buffer_size, obs_dim);
+    let mut weights = Vec::new();
     let mut batch = Batch::default();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
     let mut td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
@@ -167,9 +175,13 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
             let (mut td_loss, mut q_mean) = (0.0f64, 0.0f64);
             let bs = q.batch_size;
             for _ in 0..q.gradient_steps {
-                replay.sample(bs, &mut rng, &mut batch);
+                let beta = cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / total as f64);
+                replay.sample(bs, beta.min(1.0), &mut rng, &mut batch, &mut weights);
                 grads.fill(0.0);
-                let (loss, q_sa) = td.loss_and_grad(&spec, &params, &target, &batch, &mut grads)?;
+                let w: &[f32] = if replay.is_prioritized() { &weights } else { &[] };
+                let (loss, q_sa) =
+                    td.weighted_loss_and_grad(&spec, &params, &target, &batch, w, &mut grads)?;
+                replay.update_td(&batch.indices, td.td_errors());
                 td_loss += loss;
                 q_mean += q_sa;
                 clip_grad_norm(&mut grads, q.max_grad_norm as f32);
@@ -256,6 +268,7 @@ pub struct TdLoss {
     target: Workspace,
     a_star: Vec<usize>,
     d_q: Vec<f32>,
+    td: Vec<f32>,
 }
 
 impl TdLoss {
@@ -269,6 +282,7 @@ impl TdLoss {
             target: Workspace::new(spec),
             a_star: vec![0; batch],
             d_q: vec![0.0; batch * spec.output_size()],
+            td: vec![0.0; batch],
         }
     }
 
@@ -279,6 +293,25 @@ impl TdLoss {
         params: &[f32],
         target: &[f32],
         batch: &Batch,
+        grads: &mut [f32],
+    ) -> Result<(f64, f64), LearnError> {
+        self.weighted_loss_and_grad(spec, params, target, batch, &[], grads)
+    }
+
+    /// The TD errors `Q(s, a) - y` of the last call's rows (for prioritized replay).
+    pub fn td_errors(&self) -> &[f32] {
+        &self.td
+    }
+
+    /// [`TdLoss::loss_and_grad`] with a weight per row (prioritized replay's importance weights):
+    /// loss = mean(w_j · loss_j). Empty `weights` means every weight is 1.
+    pub fn weighted_loss_and_grad(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        target: &[f32],
+        batch: &Batch,
+        weights: &[f32],
         grads: &mut [f32],
     ) -> Result<(f64, f64), LearnError> {
         let bs = batch.actions.len();
@@ -294,12 +327,15 @@ impl TdLoss {
         }
         let q_now = self.online.forward(spec, params, &batch.obs, bs)?;
         self.d_q.fill(0.0);
+        self.td.resize(bs, 0.0);
         let (mut total, mut q_mean) = (0.0f64, 0.0f64);
         for j in 0..bs {
             let not_done = if batch.terminated[j] { 0.0 } else { 1.0 };
             let y = batch.rewards[j] + self.gamma * not_done * q_next_target[j * n_actions + self.a_star[j]];
             let q_sa = q_now[j * n_actions + batch.actions[j]];
             let diff = q_sa - y;
+            self.td[j] = diff;
+            let w = weights.get(j).copied().unwrap_or(1.0);
             q_mean += q_sa as f64;
             let (loss, d) = if !self.huber {
                 (diff * diff, 2.0 * diff)
@@ -308,8 +344,8 @@ impl TdLoss {
             } else {
                 (diff.abs() - 0.5, diff.signum())
             };
-            total += loss as f64;
-            self.d_q[j * n_actions + batch.actions[j]] = d / bs as f32;
+            total += (w * loss) as f64;
+            self.d_q[j * n_actions + batch.actions[j]] = w * d / bs as f32;
         }
         self.online.backward(spec, params, &self.d_q, grads)?;
         Ok((total / bs as f64, q_mean / bs as f64))

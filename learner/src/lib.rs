@@ -4,7 +4,10 @@
 //! - [`dqn`]: double DQN with a target network and replay.
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
 //! - [`gae`]: advantages with bootstrap on truncation, none on termination.
-//! - [`replay`]: DQN's replay buffer.
+//! - [`replay`]: DQN's replay buffer; [`memory`]: the thesis's replay variants over it (prioritized with
+//!   a [`sum_tree`], reward-bucketed, both).
+//! - [`drone`]: the drone-swarm DQN of the thesis (episodes, pre-training, CNN), its evaluation and the
+//!   look-ahead baseline.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
 //! - [`report`]: per-update metrics and the run's outcome.
 //! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically.
@@ -19,14 +22,17 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod dqn;
+pub mod drone;
 pub mod eval;
 pub mod feed;
 pub mod gae;
 pub mod latency;
+pub mod memory;
 pub mod ppo;
 pub mod replay;
 pub mod report;
 pub mod schedule;
+pub mod sum_tree;
 pub mod transport;
 
 use hive_common::config::Config;
@@ -87,6 +93,7 @@ impl From<NnError> for LearnError {
 /// Train with the algorithm `cfg.run.algo` names.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
     match cfg.run.algo.as_str() {
+        "dqn" if drone::is_drone_env(&cfg.run.env) => drone::train(cfg, on_update),
         "dqn" => dqn::train(cfg, on_update),
         _ => ppo::train(cfg, on_update),
     }
