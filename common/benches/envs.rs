@@ -11,7 +11,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use hive_common::env::{Action, ENV_IDS, Space, VecEnv, make};
+use hive_common::env::{Action, GYMNASIUM_IDS, Space, VecEnv, make};
 
 const ACTIONS: usize = 1 << 16;
 
@@ -117,7 +117,7 @@ fn main() {
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     let m = |x: f64| format!("{:.2}M", x / 1e6);
-    for id in ENV_IDS {
+    for id in GYMNASIUM_IDS {
         let s = single(id);
         let v8 = vectorised(VecEnv::new(id, 8, 0).unwrap());
         let v64 = vectorised(VecEnv::new(id, 64, 0).unwrap());

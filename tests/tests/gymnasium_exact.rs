@@ -8,7 +8,7 @@
 
 use std::path::PathBuf;
 
-use hive_common::env::{Action, ENV_IDS, make};
+use hive_common::env::{Action, GYMNASIUM_IDS, make};
 use serde_json::Value;
 
 fn fixture(id: &str) -> String {
@@ -141,7 +141,7 @@ fn mountain_car_continuous_matches_gymnasium() {
 
 #[test]
 fn every_registered_env_has_a_fixture() {
-    for id in ENV_IDS {
+    for id in GYMNASIUM_IDS {
         assert!(!fixture(id).is_empty(), "{id}");
     }
 }

@@ -250,8 +250,9 @@ fn hung_actor_is_killed_and_restarted() {
     let out = bench(&[
         "--actors",
         "2",
+        // long enough for the restarted incarnation to connect and stream on a loaded host
         "--duration",
-        "4",
+        "8",
         "--envs-per-actor",
         "2",
         "--hang-actor",

@@ -92,6 +92,9 @@ pub const ENV_IDS: &[&str] = &[
     DroneCentralized::ID,
 ];
 
+/// The ids that are Gymnasium's own environments, checked bit for bit against Gymnasium's fixtures.
+pub const GYMNASIUM_IDS: &[&str] = &[CartPole::ID, Acrobot::ID, Pendulum::ID, MountainCarContinuous::ID];
+
 /// Build an environment by its Gymnasium id. It needs a `reset` before the first `step`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
     Ok(match id {
