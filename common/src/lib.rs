@@ -13,3 +13,4 @@ pub mod env;
 pub mod metrics;
 pub mod nn;
 pub mod normalize;
+pub mod shm;

@@ -2,16 +2,31 @@
 //!
 //! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
 //! - [`config_cmd`]: `hive config show|keys`.
+//! - [`env_cmd`]: `hive env list|trace`.
+//! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
+//! - [`render`]: scenes rasterised into PNG frames and animated GIFs.
 //! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
+//! - [`bench`]: `hive bench`, the transport benchmark, and its in-process baseline.
+//! - [`roles`]: `hive actor …` / `hive learner …`, the processes the launcher spawns.
+//! - [`supervisor`]: spawning children (before any iceoryx2 object exists in the parent, and with
+//!   inherited descriptors closed), restarts with back-off, heartbeat deadlines, orderly shutdown.
+//! - [`signals`]: SIGINT / SIGTERM flags.
 //! - [`progress`]: progress bars on a terminal, plain periodic lines elsewhere.
 //! - [`run_dir`]: where a run's files go.
 //! - [`sweep`]: `hive sweep` — the thesis's iterative adaptive hyper-parameter search over `hive train` runs.
 //! - [`drone_cmd`]: `hive drone-eval` — success rates of drone models, generalisation grids, look-ahead.
 
+pub mod bench;
 pub mod config_cmd;
 pub mod drone_cmd;
+pub mod env_cmd;
+pub mod eval;
 pub mod plot;
 pub mod progress;
+pub mod render;
+pub mod roles;
 pub mod run_dir;
+pub mod signals;
+pub mod supervisor;
 pub mod sweep;
 pub mod train;

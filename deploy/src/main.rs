@@ -7,7 +7,16 @@ use hive_deploy::{config_cmd, train};
 
 /// Hive: actor processes stream experience through shared memory to one learner that trains PPO or DQN.
 #[derive(Parser)]
-#[command(name = "hive", version, about, long_about = None)]
+#[command(
+    name = "hive",
+    version,
+    about = "Hive: actors stream experience to one learner that trains PPO or DQN",
+    long_about = "Hive: actors stream experience to one learner that trains PPO or DQN.\n\n\
+                  Examples:\n  hive train                                # PPO on CartPole-v1, 2 actor processes (the default)\n  \
+                  hive train configs/cartpole-dqn.toml --seed 2\n  hive config keys\n  \
+                  hive env trace CartPole-v1 --seed 42 --actions 1,0,1\n  hive plot runs --out curves.png\n  \
+                  hive bench --actors 4 --duration 10"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -15,8 +24,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Train a policy: `hive train configs/cartpole-ppo.toml --seed 2`. With no config, the built-in
-    /// default (PPO on CartPole-v1). Prints one JSON summary line at the end.
+    /// Train a policy: `hive train configs/cartpole-ppo.toml --seed 2 [--actors 4]`. With no config, the
+    /// built-in default: PPO on CartPole-v1 with 2 actor processes. Prints one JSON summary line at the end.
     Train {
         /// Experiment file (TOML); see `hive config keys`.
         config: Option<PathBuf>,
@@ -35,14 +44,41 @@ enum Command {
         /// Print only the final JSON line.
         #[arg(long, short)]
         quiet: bool,
+        /// Run N actor processes that stream to the learner process through shared memory (PPO).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+        actors: Option<u64>,
+        /// Envs stepped by each actor.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=65536))]
+        envs_per_actor: Option<u64>,
     },
     /// Iterative adaptive hyper-parameter search: `hive sweep configs/drone-swarm-distributed.toml
     /// --param gamma=0.5..0.99 --param overlap_malus=-1..0 --rounds 3 --attempts 2 --parallel 2`.
     Sweep(hive_deploy::sweep::SweepArgs),
     /// Test a drone model: `hive drone-eval RUN_DIR --drones 1,2,3,4 --targets 1,2,3,4 --lookahead 1,2,3`.
     DroneEval(hive_deploy::drone_cmd::DroneEvalArgs),
+    /// Internal: the learner process of `hive train --actors N`.
+    #[command(hide = true)]
+    TrainLearner(hive_deploy::train::LearnerRoleArgs),
+    /// Internal: an actor process of `hive train --actors N`.
+    #[command(hide = true)]
+    TrainActor(hive_deploy::train::ActorRoleArgs),
+    /// Environments: list them, or trace one step by step (diffable against Gymnasium):
+    /// `hive env trace CartPole-v1 --seed 42 --actions 1,0,1`.
+    #[command(subcommand)]
+    Env(hive_deploy::env_cmd::EnvCommand),
+    /// Benchmark the actor -> learner transport (random policy, no training): `hive bench --actors 4`.
+    Bench(hive_deploy::bench::BenchArgs),
+    /// Internal: one actor process (spawned by the launcher).
+    #[command(hide = true)]
+    Actor(hive_deploy::roles::ActorArgs),
+    /// Internal: the learner process (spawned by the launcher).
+    #[command(hide = true)]
+    Learner(hive_deploy::roles::LearnerArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
+    /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
+    /// Prints one JSON summary line.
+    Eval(hive_deploy::eval::EvalArgs),
     /// Inspect configs: `hive config keys`, `hive config show configs/cartpole-dqn.toml`.
     Config {
         #[command(subcommand)]
@@ -71,6 +107,8 @@ fn main() -> ExitCode {
         sets: Vec::new(),
         run_dir: None,
         quiet: false,
+        actors: None,
+        envs_per_actor: None,
     }) {
         Command::Train {
             config,
@@ -79,15 +117,29 @@ fn main() -> ExitCode {
             sets,
             run_dir,
             quiet,
-        } => train::run(&train::TrainArgs {
-            config,
-            seed,
-            steps,
-            sets,
-            run_dir,
-            quiet,
-        })
-        .map(|_| ()),
+            actors,
+            envs_per_actor,
+        } => {
+            let args = train::TrainArgs {
+                config,
+                seed,
+                steps,
+                sets,
+                run_dir,
+                quiet,
+                actor_processes: actors.map(|n| n as usize),
+                envs_per_actor: envs_per_actor.map(|k| k as usize),
+            };
+            train::run(&args).map(|_| ())
+        }
+        Command::TrainLearner(a) => std::process::exit(train::learner_role(&a)),
+        Command::TrainActor(a) => std::process::exit(train::actor_role(&a)),
+        Command::Eval(args) => hive_deploy::eval::run(&args).map(|_| ()),
+        // These three own their exit status (130 after SIGINT, 1 on error).
+        Command::Bench(a) => std::process::exit(hive_deploy::bench::run_cli(&a)),
+        Command::Actor(a) => std::process::exit(hive_deploy::roles::actor(a)),
+        Command::Learner(a) => std::process::exit(hive_deploy::roles::learner(a)),
+        Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(|e| e.to_string()),
         Command::Sweep(args) => hive_deploy::sweep::run(&args).map(|t| print!("{t}")),
         Command::DroneEval(args) => hive_deploy::drone_cmd::run(&args).map(|t| print!("{t}")),
         Command::Plot(args) => hive_deploy::plot::plot(&args)

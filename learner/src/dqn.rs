@@ -14,13 +14,13 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use hive_actor::dqn_actor::DqnActor;
-use hive_actor::eval::{Greedy, evaluate};
 use hive_actor::rollout::Transitions;
 use hive_common::config::Config;
 use hive_common::env::{Space, make};
 use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
 
 use crate::LearnError;
+use crate::eval::EvalOptions;
 use crate::memory::Memory;
 use crate::ppo::activation;
 use crate::replay::{Batch, Transition};
@@ -71,7 +71,10 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
 
     // Online and target networks are two flat vectors over one spec.
-    let mut params = spec.init(cfg.run.seed, Gains::VALUE);
+    let mut params = match q.init.as_str() {
+        "orthogonal" => spec.init(cfg.run.seed, Gains::VALUE),
+        _ => spec.init_torch_default(cfg.run.seed),
+    };
     let mut target = params.clone();
     let mut adam = Adam::new(params.len(), q.adam_eps as f32);
     let mut grads = vec![0.0f32; params.len()];
@@ -229,6 +232,11 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
         eval_returns: eval.returns,
         eval_lengths: eval.lengths,
         final_params: params,
+        obs_stats: None,
+        updates: update,
+        adam: Some(adam),
+        target_params: Some(target),
+        rng: Some(rng),
     })
 }
 
@@ -239,20 +247,11 @@ pub fn evaluate_dqn(
     params: &[f32],
     episodes: usize,
 ) -> Result<hive_actor::eval::EvalResult, LearnError> {
-    let mut ws = Workspace::new(spec);
-    let mut best = [0usize];
-    let n = spec.output_size();
-    let mut f = |obs: &[f32]| match ws.forward(spec, params, obs, 1) {
-        Ok(q) if categorical::argmax(q, n, &mut best).is_ok() => best[0],
-        _ => 0,
-    };
-    Ok(evaluate(
-        &cfg.run.env,
+    let opts = EvalOptions {
         episodes,
-        cfg.run.seed + 100_000,
-        None,
-        Greedy::Discrete(&mut f),
-    )?)
+        ..EvalOptions::final_eval(cfg)
+    };
+    crate::eval::evaluate_dqn_with(cfg, spec, params, &opts, &mut |_| {})
 }
 
 /// The TD loss of DQN and its gradient, with the buffers it reuses.

@@ -2,6 +2,7 @@
 //!
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
+//! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
 //! - [`gae`]: advantages with bootstrap on truncation, none on termination.
 //! - [`replay`]: DQN's replay buffer; [`memory`]: the thesis's replay variants over it (prioritized with
 //!   a [`sum_tree`], reward-bucketed, both).
@@ -9,18 +10,30 @@
 //!   look-ahead baseline.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
 //! - [`report`]: per-update metrics and the run's outcome.
+//! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically.
+//! - [`eval`]: evaluation of trained weights or a checkpoint, greedy or sampled, with a per-step observer.
+//! - [`transport`]: the shared-memory end ([`transport::RolloutSource`]): batches with their
+//!   (actor, seq, policy version), credits returned on drop, per-actor accounting, weights publishing.
+//! - [`bench`]: `hive learner` for the bench (consume batches, publish weights, report).
+//! - [`latency`]: a fixed-size latency histogram (p50 / p99 without storing samples).
 //!
 //! [`train`] picks the algorithm a config names.
 
+pub mod bench;
+pub mod checkpoint;
 pub mod dqn;
 pub mod drone;
+pub mod eval;
+pub mod feed;
 pub mod gae;
+pub mod latency;
 pub mod memory;
 pub mod ppo;
 pub mod replay;
 pub mod report;
 pub mod schedule;
 pub mod sum_tree;
+pub mod transport;
 
 use hive_common::config::Config;
 use hive_common::env::UnknownEnv;
@@ -36,6 +49,14 @@ pub enum LearnError {
     Unsupported(String),
     /// An actor thread's channel closed: it ended before the learner asked it to.
     ActorGone(usize),
+    /// An actor failed with this message.
+    Actor(usize, String),
+    /// A rollout from this actor does not fit the run (foreign or corrupt).
+    Rollout(usize, String),
+    /// The shared-memory transport failed.
+    Transport(String),
+    /// A signal asked the run to stop.
+    Stopped,
     ActorPanicked,
 }
 
@@ -46,6 +67,10 @@ impl std::fmt::Display for LearnError {
             LearnError::Network(e) => write!(f, "network: {e}"),
             LearnError::Unsupported(m) => write!(f, "{m}"),
             LearnError::ActorGone(a) => write!(f, "actor {a} stopped unexpectedly"),
+            LearnError::Actor(a, m) => write!(f, "actor {a}: {m}"),
+            LearnError::Rollout(a, m) => write!(f, "rollout from actor {a} refused: {m}"),
+            LearnError::Transport(m) => write!(f, "shared-memory transport: {m}"),
+            LearnError::Stopped => write!(f, "stopped by a signal"),
             LearnError::ActorPanicked => write!(f, "an actor thread panicked"),
         }
     }

@@ -7,71 +7,35 @@
 //! clipped surrogate, the value loss and the entropy bonus, clips the global gradient norm, and steps
 //! Adam. Every implementation detail is a config key (see `hive config keys`).
 
-use std::sync::Arc;
 use std::time::Instant;
 
-use crossbeam::channel;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use hive_actor::eval::{Greedy, evaluate};
-use hive_actor::ppo_actor::{PpoActor, PpoActorOptions};
-use hive_actor::rollout::Rollout;
 use hive_common::config::Config;
-use hive_common::env::Space;
+use hive_common::config::PpoConfig;
+use hive_common::env::EpisodeStats;
 use hive_common::env::make;
 use hive_common::nn::{
-    Activation, ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
+    ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
 };
+use hive_common::normalize::RewardScaler;
 use hive_common::normalize::RunningMeanStd;
+use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
+use crate::eval::EvalOptions;
+use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 use crate::schedule::linear_decay;
 
-/// What the learner sends an actor thread.
-enum Job {
-    /// Collect one rollout with these weights into this (recycled) buffer.
-    Collect {
-        params: Arc<Vec<f32>>,
-        version: u64,
-        buffer: Box<Rollout>,
-    },
-    Stop,
-}
+pub use hive_actor::ppo_actor::activation;
 
-/// A config's activation name as the network library's enum.
-pub fn activation(name: &str) -> Activation {
-    match name {
-        "relu" => Activation::Relu,
-        "elu" => Activation::Elu,
-        _ => Activation::Tanh,
-    }
-}
-
-/// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
-/// means (plus a learned log-std) for a Box.
+/// The network PPO trains for a config (see [`hive_actor::ppo_actor::network`]).
 pub fn network(cfg: &Config) -> Result<ActorCritic, LearnError> {
-    let env = make(&cfg.run.env)?;
-    let head = match env.action_space() {
-        Space::Discrete(n) => PolicyHead::Categorical { actions: n },
-        Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
-        other => {
-            return Err(LearnError::Unsupported(format!(
-                "PPO does not handle the action space {other} yet"
-            )));
-        }
-    };
-    let obs_dim = env.observation_space().flat_len();
-    Ok(ActorCritic::mlp(
-        obs_dim,
-        &cfg.ppo.hidden,
-        activation(&cfg.ppo.activation),
-        head,
-        cfg.ppo.shared_trunk,
-    )?)
+    hive_actor::ppo_actor::network(cfg).map_err(LearnError::Unsupported)
 }
 
 /// Floats one action takes in a rollout: a discrete index is stored as one `f32`.
@@ -82,12 +46,27 @@ fn action_len(head: PolicyHead) -> usize {
     }
 }
 
-/// Train PPO as `cfg` says; `on_update` sees every update's metrics.
+/// Train PPO as `cfg` says with `cfg.run.actors` actor threads; `on_update` sees every update.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    let p = &cfg.ppo;
     let net = network(cfg)?;
+    crossbeam::scope(|scope| {
+        let mut feed = ThreadFeed::spawn(scope, cfg, &net)?;
+        train_on(cfg, &net, &mut feed, on_update)
+        // dropping the feed closes the job channels: the actor threads end
+    })
+    .map_err(|_| LearnError::ActorPanicked)?
+}
+
+/// The PPO loop over any rollout feed (actor threads or actor processes).
+pub fn train_on(
+    cfg: &Config,
+    net: &ActorCritic,
+    feed: &mut dyn RolloutFeed,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
+    let p = &cfg.ppo;
     let threshold = make(&cfg.run.env)?.reward_threshold();
-    let n_actors = cfg.run.actors;
+    let n_actors = feed.actors();
     let k = cfg.run.num_envs;
     let batch_size = n_actors * k * p.n_steps;
     let num_updates = cfg.run.total_steps.div_ceil(batch_size as u64);
@@ -102,21 +81,15 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let mut adam = Adam::new(params.len(), p.adam_eps as f32);
     let mut grads = vec![0.0f32; params.len()];
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
-    let mut ws = ActorCriticWorkspace::new(&net);
+    let mut ws = ActorCriticWorkspace::new(net);
     let mut lr_now = p.learning_rate;
 
-    // The whole batch of one update, flat, time-major per actor: obs, actions, old log-probs, values,
-    // advantages, returns.
-    let mut b_obs = vec![0.0f32; batch_size * obs_dim];
-    let mut b_actions = vec![0.0f32; batch_size * a_len];
-    let mut b_logprobs = vec![0.0f32; batch_size];
-    let mut b_values = vec![0.0f32; batch_size];
-    let mut b_advantages = vec![0.0f32; batch_size];
-    let mut b_returns = vec![0.0f32; batch_size];
+    // The whole batch of one update, flat, time-major per actor.
+    let mut batch = UpdateBatch::new(batch_size, obs_dim, a_len);
     // One minibatch, gathered from the batch, and the loss's scratch buffers.
     let mb = p.minibatch_size;
     let mut minibatch = Minibatch::with_capacity(mb, obs_dim, a_len);
-    let mut scratch = LossScratch::new(&net, mb);
+    let mut scratch = LossScratch::new(net, mb);
     let coefs = LossCoefs {
         clip: p.clip_coef as f32,
         ent_coef: p.ent_coef as f32,
@@ -125,225 +98,150 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
         vf_clip: p.vf_clip_coef as f32,
     };
     let mut indices: Vec<usize> = (0..batch_size).collect();
+    // What the learner keeps per actor: its envs' running episodes and reward normaliser.
+    let mut streams: Vec<ActorStream> = (0..n_actors).map(|_| ActorStream::new(k, p)).collect();
 
     let mut tracker = EpisodeTracker::new(threshold);
     let start = Instant::now();
     let mut env_steps = 0u64;
-    let opts = PpoActorOptions {
-        norm_obs: p.norm_obs,
-        norm_reward: p.norm_reward,
-        reward_scale: p.reward_scale as f32,
-        gamma: p.gamma,
-    };
 
-    let obs_stats: Option<RunningMeanStd> = crossbeam::scope(|scope| -> Result<_, LearnError> {
-        // Actor threads: each owns K envs seeded seed + 1000 a + i, and answers Collect jobs.
-        let (done_tx, done_rx) = channel::unbounded::<(usize, Box<Rollout>, Option<RunningMeanStd>)>();
-        let mut job_txs = Vec::new();
-        for a in 0..n_actors {
-            let (tx, rx) = channel::bounded::<Job>(1);
-            job_txs.push(tx);
-            let mut actor = PpoActor::new(
-                &cfg.run.env,
-                k,
-                cfg.run.seed + 1000 * a as u64,
-                net.clone(),
-                opts.clone(),
-            )?;
-            let done_tx = done_tx.clone();
-            scope.spawn(move |_| {
-                while let Ok(Job::Collect {
-                    params,
-                    version,
-                    mut buffer,
-                }) = rx.recv()
-                {
-                    buffer.n_steps = buffer.n_steps.max(1);
-                    if actor.collect(&params, &mut buffer).is_err() {
-                        break;
-                    }
-                    buffer.id.actor = a as u32;
-                    buffer.id.seq += 1;
-                    buffer.id.policy_version = version;
-                    let stats = if a == 0 { actor.obs_stats.clone() } else { None };
-                    if done_tx.send((a, buffer, stats)).is_err() {
-                        break;
-                    }
-                }
-            });
+    for update in 1..=num_updates {
+        // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
+        let progress = (update - 1) as f64 / num_updates as f64;
+        if p.anneal_lr {
+            lr_now = linear_decay(p.learning_rate, progress);
         }
-        drop(done_tx);
-        let mut buffers: Vec<Option<Box<Rollout>>> = (0..n_actors)
-            .map(|_| {
-                Some(Box::new(Rollout {
-                    n_steps: p.n_steps,
-                    ..Default::default()
-                }))
-            })
-            .collect();
-        let mut obs_stats = None;
+        let clip = if p.anneal_clip {
+            linear_decay(p.clip_coef, progress)
+        } else {
+            p.clip_coef
+        } as f32;
 
-        for update in 1..=num_updates {
-            // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
-            let progress = (update - 1) as f64 / num_updates as f64;
-            if p.anneal_lr {
-                lr_now = linear_decay(p.learning_rate, progress);
-            }
-            let clip = if p.anneal_clip {
-                linear_decay(p.clip_coef, progress)
-            } else {
-                p.clip_coef
-            } as f32;
+        // 1. Rollouts: one per actor, all from the current weights; each is ingested into the batch in
+        //    actor order (deterministic): rewards, episode statistics, bootstrap values, GAE.
+        let t_rollout = Instant::now();
+        env_steps += batch_size as u64;
+        let mut ingest_s = 0.0;
+        let (mut lag_min, mut lag_max, mut lag_sum) = (u64::MAX, 0u64, 0u64);
+        feed.collect(&params, update, &mut |a, view| {
+            let t = Instant::now();
+            // Policy lag: how many versions behind the current weights this rollout was collected.
+            let lag = update.saturating_sub(view.header().policy_version);
+            (lag_min, lag_max, lag_sum) = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
+            let finished =
+                batch.ingest(a * k * p.n_steps, view, &mut streams[a], net, &params, &mut ws, p)?;
+            tracker.record(finished, env_steps);
+            ingest_s += t.elapsed().as_secs_f64();
+            Ok(())
+        })?;
+        let rollout_s = t_rollout.elapsed().as_secs_f64() - ingest_s;
+        let t_learn = Instant::now();
+        let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
+            &batch.obs,
+            &batch.actions,
+            &batch.logprobs,
+            &batch.values,
+            &batch.advantages,
+            &batch.returns,
+        );
 
-            // 1. Rollouts: one per actor, all from the current weights.
-            let t_rollout = Instant::now();
-            let shared = Arc::new(params.clone());
-            for (a, tx) in job_txs.iter().enumerate() {
-                let buffer = buffers[a].take().unwrap_or_default();
-                tx.send(Job::Collect {
-                    params: shared.clone(),
-                    version: update,
-                    buffer,
-                })
-                .map_err(|_| LearnError::ActorGone(a))?;
-            }
-            let mut rollouts: Vec<Option<Box<Rollout>>> = (0..n_actors).map(|_| None).collect();
-            for _ in 0..n_actors {
-                let (a, r, stats) = done_rx.recv().map_err(|_| LearnError::ActorGone(0))?;
-                if stats.is_some() {
-                    obs_stats = stats;
+        // 3. Optimise the policy and value network: epochs of shuffled minibatches.
+        let mut stats = LossStats::default();
+        'epochs: for _epoch in 0..p.epochs {
+            indices.shuffle(&mut rng);
+            let mut epoch_kl = 0.0;
+            let mut epoch_mbs = 0;
+            for mb_idx in indices.chunks(mb) {
+                minibatch.gather(
+                    mb_idx,
+                    b_obs,
+                    b_actions,
+                    b_logprobs,
+                    b_advantages,
+                    b_returns,
+                    b_values,
+                );
+                if p.norm_adv {
+                    minibatch.normalize_advantages();
                 }
-                rollouts[a] = Some(r);
+                grads.fill(0.0);
+                let coefs = LossCoefs { clip, ..coefs };
+                let parts = loss_and_grad(
+                    net,
+                    &mut ws,
+                    &params,
+                    &minibatch,
+                    &coefs,
+                    &mut scratch,
+                    &mut grads,
+                )?;
+                // Global gradient-norm clip, then Adam.
+                stats.grad_norm += clip_grad_norm(&mut grads, p.max_grad_norm as f32) as f64;
+                adam.step(&mut params, &grads, lr_now as f32)?;
+                stats.add(&parts);
+                epoch_kl += parts.approx_kl;
+                epoch_mbs += 1;
             }
-            let rollout_s = t_rollout.elapsed().as_secs_f64();
-            env_steps += batch_size as u64;
-
-            // 2. GAE per actor's rollout, concatenated into the batch in actor order (deterministic).
-            let t_learn = Instant::now();
-            for (a, r) in rollouts.iter().enumerate() {
-                let Some(r) = r else { continue };
-                tracker.record(&r.episodes, env_steps);
-                let n = r.len();
-                let at = a * n;
-                b_obs[at * obs_dim..(at + n) * obs_dim].copy_from_slice(&r.obs);
-                b_actions[at * a_len..(at + n) * a_len].copy_from_slice(&r.actions);
-                b_logprobs[at..at + n].copy_from_slice(&r.logprobs);
-                b_values[at..at + n].copy_from_slice(&r.values);
-                let input = GaeInput {
-                    num_envs: r.num_envs,
-                    rewards: &r.rewards,
-                    values: &r.values,
-                    terminated: &r.terminated,
-                    truncated: &r.truncated,
-                    truncated_values: &r.truncated_values,
-                    last_values: &r.last_values,
-                    gamma: p.gamma as f32,
-                    lambda: p.gae_lambda as f32,
-                };
-                gae(&input, &mut b_advantages[at..at + n], &mut b_returns[at..at + n]);
-            }
-            for (a, r) in rollouts.into_iter().enumerate() {
-                buffers[a] = r;
-            }
-
-            // 3. Optimise the policy and value network: epochs of shuffled minibatches.
-            let mut stats = LossStats::default();
-            'epochs: for _epoch in 0..p.epochs {
-                indices.shuffle(&mut rng);
-                let mut epoch_kl = 0.0;
-                let mut epoch_mbs = 0;
-                for mb_idx in indices.chunks(mb) {
-                    minibatch.gather(
-                        mb_idx,
-                        &b_obs,
-                        &b_actions,
-                        &b_logprobs,
-                        &b_advantages,
-                        &b_returns,
-                        &b_values,
-                    );
-                    if p.norm_adv {
-                        minibatch.normalize_advantages();
-                    }
-                    grads.fill(0.0);
-                    let coefs = LossCoefs { clip, ..coefs };
-                    let parts = loss_and_grad(
-                        &net,
-                        &mut ws,
-                        &params,
-                        &minibatch,
-                        &coefs,
-                        &mut scratch,
-                        &mut grads,
-                    )?;
-                    // Global gradient-norm clip, then Adam.
-                    stats.grad_norm += clip_grad_norm(&mut grads, p.max_grad_norm as f32) as f64;
-                    adam.step(&mut params, &grads, lr_now as f32)?;
-                    stats.add(&parts);
-                    epoch_kl += parts.approx_kl;
-                    epoch_mbs += 1;
-                }
-                let epoch_kl = epoch_kl / epoch_mbs.max(1) as f64;
-                // skrl's KLAdaptiveLR, stepped once per epoch on the epoch's mean KL.
-                if p.kl_adaptive_lr {
-                    if epoch_kl > p.kl_threshold * 2.0 {
-                        lr_now = (lr_now / 1.5).max(1e-6);
-                    } else if epoch_kl < p.kl_threshold / 2.0 {
-                        lr_now = (lr_now * 1.5).min(1e-2);
-                    }
-                }
-                // CleanRL's target_kl: stop this update's epochs once the policy moved too far.
-                if p.target_kl > 0.0 && epoch_kl > p.target_kl {
-                    break 'epochs;
+            let epoch_kl = epoch_kl / epoch_mbs.max(1) as f64;
+            // skrl's KLAdaptiveLR, stepped once per epoch on the epoch's mean KL.
+            if p.kl_adaptive_lr {
+                if epoch_kl > p.kl_threshold * 2.0 {
+                    lr_now = (lr_now / 1.5).max(1e-6);
+                } else if epoch_kl < p.kl_threshold / 2.0 {
+                    lr_now = (lr_now * 1.5).min(1e-2);
                 }
             }
-            let learn_s = t_learn.elapsed().as_secs_f64();
-
-            // 4. Report: losses, diagnostics, explained variance, speed, episode statistics.
-            let explained_variance = explained_variance(&b_values, &b_returns);
-            let wall_s = start.elapsed().as_secs_f64();
-            let n = stats.minibatches.max(1) as f64;
-            let mut scalars = vec![
-                ("charts/learning_rate", lr_now),
-                ("charts/clip_range", clip as f64),
-                ("charts/SPS", env_steps as f64 / wall_s),
-                ("losses/policy_loss", stats.pg_loss / n),
-                ("losses/value_loss", stats.v_loss / n),
-                ("losses/entropy", stats.entropy / n),
-                ("losses/old_approx_kl", stats.old_approx_kl / n),
-                ("losses/approx_kl", stats.approx_kl / n),
-                ("losses/clipfrac", stats.clipfrac / n),
-                ("losses/explained_variance", explained_variance),
-                ("losses/grad_norm", stats.grad_norm / n),
-                ("time/rollout_s", rollout_s),
-                ("time/learn_s", learn_s),
-            ];
-            if let PolicyHead::Gaussian { .. } = head {
-                let ls = net.log_std(&params);
-                scalars.push((
-                    "charts/action_std",
-                    (ls.iter().sum::<f32>() / ls.len() as f32).exp() as f64,
-                ));
+            // CleanRL's target_kl: stop this update's epochs once the policy moved too far.
+            if p.target_kl > 0.0 && epoch_kl > p.target_kl {
+                break 'epochs;
             }
-            tracker.scalars(&mut scalars);
-            on_update(&UpdateReport {
-                update,
-                env_steps,
-                total_steps: cfg.run.total_steps,
-                wall_s,
-                mean100: tracker.mean_return(),
-                scalars,
-            });
         }
-        for tx in &job_txs {
-            let _ = tx.send(Job::Stop);
-        }
-        Ok(obs_stats)
-    })
-    .map_err(|_| LearnError::ActorPanicked)??;
+        let learn_s = t_learn.elapsed().as_secs_f64();
 
+        // 4. Report: losses, diagnostics, explained variance, speed, episode statistics.
+        let explained_variance = explained_variance(b_values, b_returns);
+        let wall_s = start.elapsed().as_secs_f64();
+        let n = stats.minibatches.max(1) as f64;
+        let mut scalars = vec![
+            ("charts/learning_rate", lr_now),
+            ("charts/clip_range", clip as f64),
+            ("charts/policy_lag", lag_sum as f64 / n_actors as f64),
+            ("charts/policy_lag_min", lag_min as f64),
+            ("charts/policy_lag_max", lag_max as f64),
+            ("charts/lost_batches", feed.lost_and_stale().0 as f64),
+            ("charts/stale_batches", feed.lost_and_stale().1 as f64),
+            ("charts/SPS", env_steps as f64 / wall_s),
+            ("losses/policy_loss", stats.pg_loss / n),
+            ("losses/value_loss", stats.v_loss / n),
+            ("losses/entropy", stats.entropy / n),
+            ("losses/old_approx_kl", stats.old_approx_kl / n),
+            ("losses/approx_kl", stats.approx_kl / n),
+            ("losses/clipfrac", stats.clipfrac / n),
+            ("losses/explained_variance", explained_variance),
+            ("losses/grad_norm", stats.grad_norm / n),
+            ("time/rollout_s", rollout_s),
+            ("time/learn_s", learn_s),
+        ];
+        if let PolicyHead::Gaussian { .. } = head {
+            let ls = net.log_std(&params);
+            scalars.push((
+                "charts/action_std",
+                (ls.iter().sum::<f32>() / ls.len() as f32).exp() as f64,
+            ));
+        }
+        tracker.scalars(&mut scalars);
+        on_update(&UpdateReport {
+            update,
+            env_steps,
+            total_steps: cfg.run.total_steps,
+            wall_s,
+            mean100: tracker.mean_return(),
+            scalars,
+        });
+    }
     let wall_s = start.elapsed().as_secs_f64();
-    let eval = evaluate_ppo(cfg, &net, &params, obs_stats.as_ref(), cfg.run.eval_episodes)?;
+    let obs_stats = feed.obs_stats();
+    let eval = evaluate_ppo(cfg, net, &params, obs_stats.as_ref(), cfg.run.eval_episodes)?;
     Ok(Outcome {
         env_steps,
         wall_s,
@@ -352,6 +250,11 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
         eval_returns: eval.returns,
         eval_lengths: eval.lengths,
         final_params: params,
+        obs_stats,
+        updates: num_updates,
+        adam: Some(adam),
+        target_params: None,
+        rng: Some(rng),
     })
 }
 
@@ -364,35 +267,173 @@ pub fn evaluate_ppo(
     obs_stats: Option<&RunningMeanStd>,
     episodes: usize,
 ) -> Result<hive_actor::eval::EvalResult, LearnError> {
-    let mut ws = ActorCriticWorkspace::new(net);
-    let seed = cfg.run.seed + 100_000;
-    let result = match make(&cfg.run.env)?.action_space() {
-        Space::Box { low, high, .. } => {
-            let mut f = |obs: &[f32], out: &mut [f32]| {
-                if let Ok((mean, _)) = ws.forward(net, params, obs, 1) {
-                    for j in 0..out.len() {
-                        out[j] = mean[j].clamp(low[j], high[j]);
-                    }
-                }
-            };
-            evaluate(
-                &cfg.run.env,
-                episodes,
-                seed,
-                obs_stats,
-                Greedy::Continuous(&mut f),
-            )?
-        }
-        _ => {
-            let (n, mut best) = (net.head().size(), [0usize]);
-            let mut f = |obs: &[f32]| match ws.forward(net, params, obs, 1) {
-                Ok((logits, _)) if categorical::argmax(logits, n, &mut best).is_ok() => best[0],
-                _ => 0,
-            };
-            evaluate(&cfg.run.env, episodes, seed, obs_stats, Greedy::Discrete(&mut f))?
-        }
+    let opts = EvalOptions {
+        episodes,
+        ..EvalOptions::final_eval(cfg)
     };
-    Ok(result)
+    crate::eval::evaluate_ppo_with(cfg, net, params, obs_stats, &opts, &mut |_| {})
+}
+
+/// What the learner keeps for each actor between its rollouts: the running return and length of each
+/// of its envs' episodes (episode statistics come from raw rewards) and, with `norm_reward`, the
+/// discounted-return statistics VecNormalize scales rewards by.
+pub struct ActorStream {
+    ret: Vec<f64>,
+    len: Vec<usize>,
+    done: Vec<bool>,
+    scaler: Option<RewardScaler>,
+}
+
+impl ActorStream {
+    pub fn new(num_envs: usize, p: &PpoConfig) -> ActorStream {
+        ActorStream {
+            ret: vec![0.0; num_envs],
+            len: vec![0; num_envs],
+            done: vec![false; num_envs],
+            scaler: p.norm_reward.then(|| RewardScaler::new(num_envs, p.gamma)),
+        }
+    }
+}
+
+/// One update's batch: every actor's rollout, side by side (`at` = the actor's first row).
+pub struct UpdateBatch {
+    obs_dim: usize,
+    a_len: usize,
+    pub obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub logprobs: Vec<f32>,
+    pub values: Vec<f32>,
+    pub advantages: Vec<f32>,
+    pub returns: Vec<f32>,
+    rewards: Vec<f32>,
+    truncated_values: Vec<f32>,
+    finished: Vec<EpisodeStats>,
+}
+
+impl UpdateBatch {
+    pub fn new(rows: usize, obs_dim: usize, a_len: usize) -> UpdateBatch {
+        UpdateBatch {
+            obs_dim,
+            a_len,
+            obs: vec![0.0; rows * obs_dim],
+            actions: vec![0.0; rows * a_len],
+            logprobs: vec![0.0; rows],
+            values: vec![0.0; rows],
+            advantages: vec![0.0; rows],
+            returns: vec![0.0; rows],
+            rewards: vec![0.0; rows],
+            truncated_values: vec![0.0; rows],
+            finished: Vec::new(),
+        }
+    }
+
+    /// Copy one actor's rollout into rows `at..`, turn its raw rewards into training rewards, value its
+    /// truncated episodes' final observations and its bootstrap observations with `params`, and run
+    /// GAE. Returns the episodes that finished in it.
+    #[allow(clippy::too_many_arguments)]
+    pub fn ingest(
+        &mut self,
+        at: usize,
+        view: &RolloutView<'_>,
+        stream: &mut ActorStream,
+        net: &ActorCritic,
+        params: &[f32],
+        ws: &mut ActorCriticWorkspace,
+        p: &PpoConfig,
+    ) -> Result<&[EpisodeStats], LearnError> {
+        let actor = view.header().actor_id as usize;
+        let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
+        let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
+        let n = k * steps;
+        let (d, a_len) = (self.obs_dim, self.a_len);
+        let obs = view.f32s(ColumnKind::Obs).map_err(bad)?;
+        let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
+        if k != stream.ret.len()
+            || obs.len() != n * d
+            || actions.len() != n * a_len
+            || at + n > self.values.len()
+        {
+            return Err(LearnError::Rollout(
+                actor,
+                format!(
+                    "a rollout of {steps} steps x {k} envs with {} obs and {} action values does not fit \
+                     this run ({} envs, {d} obs and {a_len} action values per step)",
+                    obs.len(),
+                    actions.len(),
+                    stream.ret.len()
+                ),
+            ));
+        }
+        let rows = at..at + n;
+        self.obs[at * d..(at + n) * d].copy_from_slice(obs);
+        self.actions[at * a_len..(at + n) * a_len].copy_from_slice(actions);
+        self.logprobs[rows.clone()].copy_from_slice(view.f32s(ColumnKind::LogProbs).map_err(bad)?);
+        self.values[rows.clone()].copy_from_slice(view.f32s(ColumnKind::Values).map_err(bad)?);
+        let raw = view.f32s(ColumnKind::Rewards).map_err(bad)?;
+        let terminated = view.u8s(ColumnKind::Terminated).map_err(bad)?;
+        let truncated = view.u8s(ColumnKind::Truncated).map_err(bad)?;
+
+        // Rewards as trained on: the constant reward_scale, then (norm_reward) division by the running
+        // std of the discounted return. Episode statistics come from the raw rewards.
+        self.finished.clear();
+        for t in 0..steps {
+            for e in 0..k {
+                let i = t * k + e;
+                stream.ret[e] += raw[i] as f64;
+                stream.len[e] += 1;
+                self.rewards[at + i] = raw[i] * p.reward_scale as f32;
+                stream.done[e] = terminated[i] != 0 || truncated[i] != 0;
+                if stream.done[e] {
+                    self.finished.push(EpisodeStats {
+                        ret: stream.ret[e],
+                        len: stream.len[e],
+                    });
+                    (stream.ret[e], stream.len[e]) = (0.0, 0);
+                }
+            }
+            if let Some(scaler) = &mut stream.scaler {
+                scaler.scale(&mut self.rewards[at + t * k..at + (t + 1) * k], &stream.done);
+            }
+        }
+
+        // Truncated episodes bootstrap from V(true final observation); the rollout bootstraps from
+        // V(observation after its last step).
+        let final_obs = view.f32s(ColumnKind::FinalObs).map_err(bad)?;
+        let final_index = view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?;
+        self.truncated_values[rows.clone()].fill(0.0);
+        if !final_index.is_empty() {
+            let (_, v) = ws.forward(net, params, final_obs, final_index.len())?;
+            for (&i, &v) in final_index.iter().zip(v) {
+                let i = i as usize;
+                if i >= n {
+                    return Err(LearnError::Rollout(
+                        actor,
+                        format!("final observation for row {i} of {n}"),
+                    ));
+                }
+                self.truncated_values[at + i] = v;
+            }
+        }
+        let bootstrap = view.f32s(ColumnKind::BootstrapObs).map_err(bad)?;
+        let (_, last_values) = ws.forward(net, params, bootstrap, k)?;
+        let input = GaeInput {
+            num_envs: k,
+            rewards: &self.rewards[rows.clone()],
+            values: &self.values[rows.clone()],
+            terminated,
+            truncated,
+            truncated_values: &self.truncated_values[rows.clone()],
+            last_values,
+            gamma: p.gamma as f32,
+            lambda: p.gae_lambda as f32,
+        };
+        gae(
+            &input,
+            &mut self.advantages[rows.clone()],
+            &mut self.returns[rows],
+        );
+        Ok(&self.finished)
+    }
 }
 
 /// One minibatch gathered out of the update's batch.
@@ -551,6 +592,8 @@ pub fn loss_and_grad(
     }
     let mut parts = LossParts::default();
     let inv_m = 1.0 / m as f32;
+    // `j` indexes nine parallel arrays: a range reads better than a nine-way zip.
+    #[allow(clippy::needless_range_loop)]
     for j in 0..m {
         // Ratio and the clipped surrogate.
         let log_ratio = s.logp[j] - mb.old_logp[j];

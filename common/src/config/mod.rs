@@ -20,6 +20,8 @@ const ALGOS: &[&str] = &["ppo", "dqn"];
 const ACTIVATIONS: &[&str] = &["tanh", "relu", "elu"];
 const EPS_SCHEDULES: &[&str] = &["linear", "exponential", "step"];
 const LOSSES: &[&str] = &["huber", "mse"];
+const INITS: &[&str] = &["torch", "orthogonal"];
+const TRANSPORTS: &[&str] = &["threads", "processes"];
 const MAX: f64 = f64::MAX;
 
 config_section! {
@@ -37,8 +39,10 @@ config_section! {
         seed: u64 = 1, Check::Range(0.0, 4294967295.0);
         /// Envs stepped together by each actor.
         num_envs: usize = 8, Check::Range(1.0, 65536.0);
-        /// Actor threads (in-process run). 1 gives bit-identical runs for a seed.
+        /// Actors: threads (transport = "threads") or processes (transport = "processes").
         actors: usize = 1, Check::Range(1.0, 256.0);
+        /// How actors reach the learner: threads in this process, or processes over shared memory (PPO).
+        transport: String = "threads".into(), Check::OneOf(TRANSPORTS);
         /// Deterministic evaluation episodes at the end of training.
         eval_episodes: usize = 10, Check::Range(0.0, 100000.0);
     }
@@ -141,6 +145,8 @@ config_section! {
         exploration_final_eps: f64 = 0.05, Check::Range(0.0, 1.0);
         /// Hidden layer sizes of the Q-network.
         hidden: Vec<usize> = vec![64, 64], Check::Any;
+        /// Weight initialisation: PyTorch's default (uniform +-1/sqrt(fan_in), as SB3 and CleanRL) or orthogonal.
+        init: String = "torch".into(), Check::OneOf(INITS);
         /// Hidden activation.
         activation: String = "relu".into(), Check::OneOf(ACTIVATIONS);
     }
@@ -312,7 +318,7 @@ impl Config {
     fn check_consistency(&self) -> Result<(), ConfigError> {
         if self.run.algo == "ppo" {
             let rollout = self.run.actors * self.run.num_envs * self.ppo.n_steps;
-            if rollout % self.ppo.minibatch_size != 0 || self.ppo.minibatch_size > rollout {
+            if !rollout.is_multiple_of(self.ppo.minibatch_size) || self.ppo.minibatch_size > rollout {
                 return Err(ConfigError::Invalid {
                     key: "ppo.minibatch_size".into(),
                     message: format!(

@@ -1,11 +1,20 @@
-//! 2-D convolution as im2col + GEMM, one sample at a time, NCHW layout.
+//! 2-D convolution as im2col + GEMM, a chunk of samples at a time, NCHW layout.
 //!
-//! The patch matrix of a sample is `P × K` (`P = out_h·out_w` output positions, `K = in_c·k·k` patch values)
-//! so that each kernel row is one contiguous copy from the input row (copying element by element was 3x
-//! slower on the Nature CNN's first layer). The GEMMs read it transposed through strides.
+//! Each sample is first split into zero-padded *phase images*: for stride `s`, phase `(pi, pj)` holds the
+//! input pixels `(a·s + pi - pad_top, b·s + pj - pad_left)`. A kernel tap `(ki, kj)` then reads phase
+//! `(ki % s, kj % s)` at `(oy + ki / s, ox + kj / s)`: a stride-1 window with no bounds checks, so every row
+//! of the patch matrix is built from contiguous copies (gathering strided and bounds-checked elements
+//! one by one was the im2col's main cost on the Nature CNN). Stride 1 without padding uses the input as is.
+//!
+//! The patch matrix is `K × N` (`K = in_c·k·k` rows in the weights' order, `N = samples · out_h ·
+//! phase_width` columns: output rows as wide as a phase image, so that each kernel tap's row is one
+//! contiguous run; the extra columns are computed and dropped). It is built and multiplied one chunk of
+//! samples at a time, sized to stay in L2 between im2col and the GEMM's packing; the backward pass rebuilds
+//! it instead of keeping a batch-sized copy. With 16 or more input channels the forward pass skips the
+//! patch matrix: one GEMM per kernel tap reads the phase images through strides.
 
-use super::LayerInfo;
 use super::linalg::{Mat, gemm};
+use super::{LayerInfo, simd};
 
 /// Sizes of one conv layer, derived from its [`LayerInfo`].
 #[derive(Clone, Copy)]
@@ -20,7 +29,13 @@ pub(crate) struct Geom {
     pub oc: usize,
     pub oh: usize,
     pub ow: usize,
+    /// Rows and columns of one phase image.
+    pub ph: usize,
+    pub pw: usize,
 }
+
+/// Patch-matrix floats per chunk of samples (256 KiB; 128 KiB to 4 MiB measured, smaller was faster).
+const CHUNK_FLOATS: usize = 1 << 16;
 
 impl Geom {
     pub fn of(l: &LayerInfo) -> Geom {
@@ -28,6 +43,7 @@ impl Geom {
             super::Layer::Conv2d { kernel, stride, .. } => (kernel, stride),
             _ => unreachable!("Geom::of on a non-conv layer"),
         };
+        let (oh, ow) = (l.output.h, l.output.w);
         Geom {
             c: l.input.c,
             h: l.input.h,
@@ -37,86 +53,213 @@ impl Geom {
             pt: l.pad_top,
             pl: l.pad_left,
             oc: l.output.c,
-            oh: l.output.h,
-            ow: l.output.w,
+            oh,
+            ow,
+            ph: oh + (k - 1) / s,
+            pw: ow + (k - 1) / s,
         }
     }
     /// Output positions per sample.
     pub fn p(&self) -> usize {
         self.oh * self.ow
     }
+    /// Columns per sample in the patch matrix: output rows `pw` wide instead of `ow`, so that each kernel
+    /// tap's row is one contiguous run of a phase image. The `pw - ow` extra columns per row are computed and
+    /// dropped (forward) or given zero gradient (backward).
+    pub fn pwide(&self) -> usize {
+        self.oh * self.pw
+    }
+    /// Length of a tap's contiguous run: up to the last real output position.
+    fn run(&self) -> usize {
+        (self.oh - 1) * self.pw + self.ow
+    }
     /// Values per patch (the GEMM's inner dimension).
     pub fn kk(&self) -> usize {
         self.c * self.k * self.k
     }
-    /// Range of kernel columns `kj` that land inside the input for output column `ox`, and the input column
-    /// of `kj = 0` (may be negative).
-    #[inline]
-    fn cols(&self, ox: usize) -> (usize, usize, isize) {
-        let x0 = (ox * self.s) as isize - self.pl as isize;
-        let lo = (-x0).max(0) as usize;
-        let hi = ((self.w as isize - x0).max(0) as usize).min(self.k);
-        (lo, hi.max(lo), x0)
+    fn in_size(&self) -> usize {
+        self.c * self.h * self.w
     }
-}
+    /// Whether the input itself serves as the (single) phase image.
+    fn direct(&self) -> bool {
+        self.s == 1 && self.pt == 0 && self.pl == 0 && self.ph == self.h && self.pw == self.w
+    }
+    /// Floats of one sample's phase images (0 when the input is used directly).
+    fn phase_size(&self) -> usize {
+        if self.direct() {
+            0
+        } else {
+            self.c * self.s * self.s * self.ph * self.pw
+        }
+    }
+    /// Samples per chunk.
+    pub fn chunk(&self, batch: usize) -> usize {
+        (CHUNK_FLOATS / (self.kk() * self.pwide()).max(1)).clamp(1, batch.max(1))
+    }
+    /// Scratch floats [`forward`]/[`backward`] need: (patch matrix, products, phase images).
+    pub fn scratch(&self, batch: usize) -> (usize, usize, usize) {
+        let n = self.chunk(batch) * self.pwide();
+        (self.kk() * n, self.oc * n, self.phase_size())
+    }
+    /// With many input channels, the forward pass is a sum over kernel taps of `(out_c × in_c) · (in_c ×
+    /// positions)` GEMMs whose right operand is a strided view of the phase images: no patch matrix is
+    /// written (Nature CNN conv3 forward, batch 64: 9.1 -> 8.0 ms CPU time). With few channels the inner
+    /// dimension would be too small for a GEMM, so im2col stays; the backward pass, where per-tap GEMMs
+    /// measured slower, always uses im2col.
+    fn by_taps(&self) -> bool {
+        self.c >= 16
+    }
+    /// Distance between two channels in the phase images (or the input).
+    fn channel_stride(&self) -> usize {
+        self.s * self.s * self.ph * self.pw
+    }
+    /// Where kernel tap `(ki, kj)`'s window starts in channel 0 of the phase images.
+    fn tap_offset(&self, ki: usize, kj: usize) -> usize {
+        let s = self.s;
+        ((ki % s) * s + kj % s) * self.ph * self.pw + (ki / s) * self.pw + kj / s
+    }
 
-/// Fills the `P × K` patch matrix of one sample `x` (`c × h × w`).
-pub(crate) fn im2col(g: &Geom, x: &[f32], col: &mut [f32]) {
-    let kk = g.kk();
-    for oy in 0..g.oh {
-        let y0 = (oy * g.s) as isize - g.pt as isize;
-        for ox in 0..g.ow {
-            let row = &mut col[(oy * g.ow + ox) * kk..][..kk];
-            let (lo, hi, x0) = g.cols(ox);
-            for c in 0..g.c {
-                for ki in 0..g.k {
-                    let seg = &mut row[(c * g.k + ki) * g.k..][..g.k];
-                    let iy = y0 + ki as isize;
-                    if iy < 0 || iy >= g.h as isize || lo >= hi {
-                        seg.fill(0.0);
+    /// Calls `f(phase index, a, input row, b range → input columns)` for every phase row `a` whose input row
+    /// is inside the image: `f(plane, a, iy, b_lo, b_hi, ix0)` where columns `b_lo..b_hi` map to input
+    /// columns `ix0 + (b - b_lo)·s`.
+    #[inline(always)]
+    fn for_each_phase_row(&self, mut f: impl FnMut(usize, usize, usize, usize, usize, usize)) {
+        let s = self.s;
+        for c in 0..self.c {
+            for pi in 0..s {
+                for pj in 0..s {
+                    let plane = (c * s + pi) * s + pj;
+                    // Input column of b is b·s + pj - pl: find the b with 0 <= it < w.
+                    let b_lo = self.pl.saturating_sub(pj).div_ceil(s);
+                    let b_hi = if self.w + self.pl > pj {
+                        ((self.w + self.pl - pj - 1) / s + 1).min(self.pw)
+                    } else {
+                        0
+                    };
+                    if b_lo >= b_hi {
                         continue;
                     }
-                    let src = (c * g.h + iy as usize) * g.w;
-                    let start = (src as isize + x0) as usize; // input index of kj = 0 (if it existed)
-                    seg[..lo].fill(0.0);
-                    seg[lo..hi].copy_from_slice(&x[start + lo..start + hi]);
-                    seg[hi..].fill(0.0);
+                    let ix0 = b_lo * s + pj - self.pl;
+                    for a in 0..self.ph {
+                        let iy = (a * s + pi) as isize - self.pt as isize;
+                        if iy >= 0 && (iy as usize) < self.h {
+                            f(plane, a, c * self.h + iy as usize, b_lo, b_hi, ix0);
+                        }
+                    }
                 }
             }
         }
     }
 }
 
-/// The transpose of [`im2col`]: adds every patch value back onto the input position it came from.
-pub(crate) fn col2im_add(g: &Geom, col: &[f32], dx: &mut [f32]) {
-    let kk = g.kk();
-    for oy in 0..g.oh {
-        let y0 = (oy * g.s) as isize - g.pt as isize;
-        for ox in 0..g.ow {
-            let row = &col[(oy * g.ow + ox) * kk..][..kk];
-            let (lo, hi, x0) = g.cols(ox);
-            if lo >= hi {
-                continue;
-            }
-            for c in 0..g.c {
-                for ki in 0..g.k {
-                    let iy = y0 + ki as isize;
-                    if iy < 0 || iy >= g.h as isize {
-                        continue;
-                    }
-                    let seg = &row[(c * g.k + ki) * g.k..][..g.k];
-                    let start = (((c * g.h + iy as usize) * g.w) as isize + x0) as usize;
-                    dx[start + lo..start + hi]
-                        .iter_mut()
-                        .zip(&seg[lo..hi])
-                        .for_each(|(d, v)| *d += v);
-                }
+/// Splits one sample `x` into its zero-padded phase images.
+#[inline(always)]
+fn to_phases(g: &Geom, x: &[f32], xp: &mut [f32]) {
+    xp.fill(0.0);
+    let (s, pp) = (g.s, g.ph * g.pw);
+    g.for_each_phase_row(|plane, a, row, b_lo, b_hi, ix0| {
+        let dst = &mut xp[plane * pp + a * g.pw..][b_lo..b_hi];
+        let src = &x[row * g.w + ix0..][..(dst.len() - 1) * s + 1];
+        match s {
+            1 => dst.copy_from_slice(src),
+            2 => gather::<2>(dst, src),
+            3 => gather::<3>(dst, src),
+            4 => gather::<4>(dst, src),
+            _ => dst
+                .iter_mut()
+                .zip(src.iter().step_by(s))
+                .for_each(|(d, v)| *d = *v),
+        }
+    });
+}
+
+/// `dst[i] = src[i·S]` (`src` holds exactly `(dst.len() - 1)·S + 1` values); a constant stride lets the
+/// compiler turn it into vector shuffles.
+#[inline(always)]
+fn gather<const S: usize>(dst: &mut [f32], src: &[f32]) {
+    let (last, head) = dst.split_last_mut().expect("phase rows are not empty");
+    head.iter_mut()
+        .zip(src.chunks_exact(S))
+        .for_each(|(d, c)| *d = c[0]);
+    *last = src[src.len() - 1];
+}
+
+/// The transpose of [`to_phases`]: writes the phase images' gradients back onto the input pixels (each
+/// pixel is in at most one phase; pixels no window covers get 0).
+#[inline(always)]
+fn from_phases(g: &Geom, dxp: &[f32], dx: &mut [f32]) {
+    dx.fill(0.0);
+    let (s, pp) = (g.s, g.ph * g.pw);
+    g.for_each_phase_row(|plane, a, row, b_lo, b_hi, ix0| {
+        let src = &dxp[plane * pp + a * g.pw..][b_lo..b_hi];
+        let dst = &mut dx[row * g.w + ix0..];
+        if s == 1 {
+            dst[..src.len()].copy_from_slice(src);
+        } else {
+            src.iter().enumerate().for_each(|(i, &v)| dst[i * s] = v);
+        }
+    });
+}
+
+/// Calls `f(patch row, phase plane offset + window start)` for every kernel tap.
+#[inline(always)]
+fn for_each_tap(g: &Geom, mut f: impl FnMut(usize, usize)) {
+    let (k, s, pp) = (g.k, g.s, g.ph * g.pw);
+    for c in 0..g.c {
+        for ki in 0..k {
+            for kj in 0..k {
+                let plane = (c * s + ki % s) * s + kj % s;
+                f((c * k + ki) * k + kj, plane * pp + (ki / s) * g.pw + kj / s);
             }
         }
     }
 }
 
-/// `y = conv(x)` for `batch` samples; keeps each sample's patch matrix in `cols` for the backward pass.
+/// Fills columns `off..off + pwide` of the `K × n` patch matrix `col` from one sample's phase images `xp`.
+#[inline(always)]
+fn im2col(g: &Geom, xp: &[f32], col: &mut [f32], n: usize, off: usize) {
+    let run = g.run();
+    for_each_tap(g, |r, start| {
+        let dst = &mut col[r * n + off..][..g.pwide()];
+        dst[..run].copy_from_slice(&xp[start..start + run]);
+        dst[run..].fill(0.0);
+    });
+}
+
+/// The transpose of [`im2col`]: adds columns `off..off + pwide` of `col` onto the phase gradients `dxp`
+/// (the extra columns carry zero gradient, so adding them changes nothing).
+#[inline(always)]
+fn col2im_add(g: &Geom, col: &[f32], n: usize, off: usize, dxp: &mut [f32]) {
+    let run = g.run();
+    for_each_tap(g, |r, start| {
+        let src = &col[r * n + off..][..run];
+        dxp[start..start + run]
+            .iter_mut()
+            .zip(src)
+            .for_each(|(d, v)| *d += v);
+    });
+}
+
+/// Builds the patch matrix of samples `s0..s0 + m` into `col` (`K × m·pwide`).
+fn patches(g: &Geom, x: &[f32], s0: usize, m: usize, col: &mut [f32], xp: &mut [f32]) {
+    let (insz, n, pwd) = (g.in_size(), m * g.pwide(), g.pwide());
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            for s in 0..m {
+                let xs = &x[(s0 + s) * insz..][..insz];
+                if g.direct() {
+                    im2col(g, xs, col, n, s * pwd);
+                } else {
+                    to_phases(g, xs, xp);
+                    im2col(g, xp, col, n, s * pwd);
+                }
+            }
+        },
+    );
+}
+
+/// `y = conv(x)` for `batch` samples; `col`, `t` and `xp` are scratch of the sizes [`Geom::scratch`] gives.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward(
     g: &Geom,
@@ -124,78 +267,174 @@ pub(crate) fn forward(
     w: &[f32],
     b: &[f32],
     y: &mut [f32],
-    cols: &mut [f32],
+    col: &mut [f32],
+    t: &mut [f32],
+    xp: &mut [f32],
     batch: usize,
 ) {
-    let (p, kk, insz, outsz) = (g.p(), g.kk(), g.c * g.h * g.w, g.oc * g.p());
-    for s in 0..batch {
-        let col = &mut cols[s * p * kk..][..p * kk];
-        im2col(g, &x[s * insz..][..insz], col);
-        let ys = &mut y[s * outsz..][..outsz];
-        for (row, &bias) in ys.chunks_exact_mut(p).zip(b) {
-            row.fill(bias);
-        }
+    let (kk, outsz, pwd) = (g.kk(), g.oc * g.p(), g.pwide());
+    if g.by_taps() {
+        return forward_taps(g, x, w, b, y, t, xp, batch);
+    }
+    let chunk = g.chunk(batch);
+    for s0 in (0..batch).step_by(chunk) {
+        let m = chunk.min(batch - s0);
+        let n = m * pwd;
+        patches(g, x, s0, m, col, xp);
         gemm(
             g.oc,
             kk,
-            p,
+            n,
             1.0,
             Mat::rows(w, kk),
-            Mat::rows_t(col, kk),
-            1.0,
-            ys,
-            p,
+            Mat::rows(&col[..kk * n], n),
+            0.0,
+            t,
+            n,
         );
+        unwiden(g, t, n, b, &mut y[s0 * outsz..][..m * outsz]);
     }
 }
 
-/// Backward of [`forward`]: `dw += dy·col`, `db += Σ dy`, and if asked `dx = col2im(dyᵀ·w)`.
+/// Copies the real output positions of the samples' wide products `t` (`out_c × n`) into NCHW `y`, adding
+/// the bias.
+fn unwiden(g: &Geom, t: &[f32], n: usize, b: &[f32], y: &mut [f32]) {
+    let (outsz, pwd) = (g.oc * g.p(), g.pwide());
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            for (s, ys) in y.chunks_exact_mut(outsz).enumerate() {
+                for (o, (yc, &bias)) in ys.chunks_exact_mut(g.p()).zip(b).enumerate() {
+                    let tc = &t[o * n + s * pwd..];
+                    for (oy, yrow) in yc.chunks_exact_mut(g.ow).enumerate() {
+                        let trow = &tc[oy * g.pw..][..g.ow];
+                        yrow.iter_mut().zip(trow).for_each(|(y, &v)| *y = v + bias);
+                    }
+                }
+            }
+        },
+    );
+}
+
+/// NCHW `dy` to the wide layout `t` (`out_c × n`) with zeros on the extra columns; adds the bias gradient
+/// on the way.
+fn widen(g: &Geom, dy: &[f32], n: usize, t: &mut [f32], db: &mut [f32]) {
+    let (outsz, pwd) = (g.oc * g.p(), g.pwide());
+    for (s, ds) in dy.chunks_exact(outsz).enumerate() {
+        for (o, (dc, dbo)) in ds.chunks_exact(g.p()).zip(db.iter_mut()).enumerate() {
+            let tc = &mut t[o * n + s * pwd..][..pwd];
+            for (trow, drow) in tc.chunks_exact_mut(g.pw).zip(dc.chunks_exact(g.ow)) {
+                trow[..g.ow].copy_from_slice(drow);
+                trow[g.ow..].fill(0.0);
+            }
+            *dbo += dc.iter().sum::<f32>();
+        }
+    }
+}
+
+/// The phase images of one sample (the input itself when it serves as its own).
+fn phases_of<'a>(g: &Geom, xs: &'a [f32], xp: &'a mut [f32]) -> &'a [f32] {
+    if g.direct() {
+        return xs;
+    }
+    simd::dispatch(
+        #[inline(always)]
+        || to_phases(g, xs, xp),
+    );
+    xp
+}
+
+/// [`forward`] as a sum of per-tap GEMMs (see [`Geom::by_taps`]), one sample at a time.
+#[allow(clippy::too_many_arguments)]
+fn forward_taps(
+    g: &Geom,
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    t: &mut [f32],
+    xp: &mut [f32],
+    batch: usize,
+) {
+    let (insz, outsz, pwd, run, kk, k2) = (g.in_size(), g.oc * g.p(), g.pwide(), g.run(), g.kk(), g.k * g.k);
+    let cs = g.channel_stride();
+    for s in 0..batch {
+        let src = phases_of(g, &x[s * insz..][..insz], xp);
+        for ki in 0..g.k {
+            for kj in 0..g.k {
+                let tap = ki * g.k + kj;
+                // This tap's weights: (out_c × in_c) with strides (K, k²).
+                let wt = Mat {
+                    data: &w[tap..],
+                    rs: kk,
+                    cs: k2,
+                };
+                let xt = Mat {
+                    data: &src[g.tap_offset(ki, kj)..],
+                    rs: cs,
+                    cs: 1,
+                };
+                gemm(
+                    g.oc,
+                    g.c,
+                    run,
+                    1.0,
+                    wt,
+                    xt,
+                    if tap == 0 { 0.0 } else { 1.0 },
+                    t,
+                    pwd,
+                );
+            }
+        }
+        unwiden(g, t, pwd, b, &mut y[s * outsz..][..outsz]);
+    }
+}
+
+/// Backward of [`forward`]: `dw += dy·colᵀ`, `db += Σ dy`, and if asked `dx = col2im(wᵀ·dy)`. `x` is the
+/// forward input; `col`, `t`, `xp` and `dcol` (as large as `col`) are scratch.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward(
     g: &Geom,
+    x: &[f32],
     w: &[f32],
     dy: &[f32],
     dw: &mut [f32],
     db: &mut [f32],
     mut dx: Option<&mut [f32]>,
-    cols: &[f32],
+    col: &mut [f32],
+    t: &mut [f32],
+    xp: &mut [f32],
     dcol: &mut [f32],
     batch: usize,
 ) {
-    let (p, kk, insz, outsz) = (g.p(), g.kk(), g.c * g.h * g.w, g.oc * g.p());
-    for s in 0..batch {
-        let col = &cols[s * p * kk..][..p * kk];
-        let dys = &dy[s * outsz..][..outsz];
-        gemm(
-            g.oc,
-            p,
-            kk,
-            1.0,
-            Mat::rows(dys, p),
-            Mat::rows(col, kk),
-            1.0,
-            dw,
-            kk,
-        );
-        for (d, row) in db.iter_mut().zip(dys.chunks_exact(p)) {
-            *d += row.iter().sum::<f32>();
-        }
+    let (kk, insz, outsz, pwd) = (g.kk(), g.in_size(), g.oc * g.p(), g.pwide());
+    let chunk = g.chunk(batch);
+    for s0 in (0..batch).step_by(chunk) {
+        let m = chunk.min(batch - s0);
+        let n = m * pwd;
+        patches(g, x, s0, m, col, xp);
+        widen(g, &dy[s0 * outsz..][..m * outsz], n, t, db);
+        let tm = Mat::rows(&t[..g.oc * n], n);
+        gemm(g.oc, n, kk, 1.0, tm, Mat::rows_t(&col[..kk * n], n), 1.0, dw, kk);
         if let Some(dx) = dx.as_deref_mut() {
-            let dcol = &mut dcol[..p * kk];
-            gemm(
-                p,
-                g.oc,
-                kk,
-                1.0,
-                Mat::rows_t(dys, p),
-                Mat::rows(w, kk),
-                0.0,
-                dcol,
-                kk,
+            gemm(kk, g.oc, n, 1.0, Mat::rows_t(w, kk), tm, 0.0, dcol, n);
+            simd::dispatch(
+                #[inline(always)]
+                || {
+                    for s in 0..m {
+                        let dxs = &mut dx[(s0 + s) * insz..][..insz];
+                        if g.direct() {
+                            dxs.fill(0.0);
+                            col2im_add(g, dcol, n, s * pwd, dxs);
+                        } else {
+                            xp.fill(0.0);
+                            col2im_add(g, dcol, n, s * pwd, xp);
+                            from_phases(g, xp, dxs);
+                        }
+                    }
+                },
             );
-            let dxs = &mut dx[s * insz..][..insz];
-            dxs.fill(0.0);
-            col2im_add(g, dcol, dxs);
         }
     }
 }

@@ -123,6 +123,45 @@ fn grad_check_conv_strides_and_paddings() {
                 .relu()
                 .conv2d(2, 3, 1, Padding::Valid),
         ),
+        // Strides 3, 4 and 5 take the other phase-gather paths; k5 s3 `same` pads 1 top, 2 left.
+        (
+            "same k5 s3",
+            Spec::new(Shape::image(2, 8, 7))
+                .conv2d(2, 5, 3, Padding::Same)
+                .tanh(),
+        ),
+        (
+            "valid k4 s4",
+            Spec::new(Shape::image(1, 13, 12))
+                .conv2d(2, 4, 4, Padding::Valid)
+                .tanh(),
+        ),
+        (
+            "valid k5 s5",
+            Spec::new(Shape::image(1, 11, 11))
+                .conv2d(2, 5, 5, Padding::Valid)
+                .elu(),
+        ),
+        // 16+ input channels take the per-tap GEMM forward path (checked against the im2col backward pass):
+        // strided with padding, direct, strided valid.
+        (
+            "taps same k3 s2",
+            Spec::new(Shape::image(16, 5, 6))
+                .conv2d(3, 3, 2, Padding::Same)
+                .tanh(),
+        ),
+        (
+            "taps direct k2",
+            Spec::new(Shape::image(16, 4, 5))
+                .conv2d(2, 2, 1, Padding::Valid)
+                .tanh(),
+        ),
+        (
+            "taps valid k4 s2 relu",
+            Spec::new(Shape::image(16, 7, 6))
+                .conv2d(2, 4, 2, Padding::Valid)
+                .relu(),
+        ),
     ];
     for (name, b) in specs {
         let spec = b.flatten().linear(3).build().unwrap();
@@ -280,17 +319,24 @@ fn gaussian_clips_log_std_and_samples_with_its_std() {
     assert!((m - 1.0).abs() < 0.02 && (sd - 0.5).abs() < 0.02, "{m} {sd}");
 }
 
+/// Batches up to 8 take the matrix-vector path (blocked over 1024 inputs: 1500 has a block, a remainder
+/// and a masked tail), batch 16 the GEMM path; every row agrees.
 #[test]
 fn small_batch_path_matches_gemm_path() {
-    let spec = Spec::mlp(9, &[33], 5, Activation::Tanh).unwrap();
-    let params = spec.init(4, Gains::POLICY);
+    let spec = Spec::mlp(1500, &[33], 5, Activation::Tanh).unwrap();
+    let params = spec.init(4, Gains::VALUE);
     let mut rng = ChaCha8Rng::seed_from_u64(4);
-    let input = randn(&mut rng, 8 * 9, 1.0);
+    let input = randn(&mut rng, 16 * 1500, 1.0);
     let mut ws = Workspace::new(&spec);
-    let big = ws.forward(&spec, &params, &input, 8).unwrap().to_vec();
-    let small = ws.forward(&spec, &params, &input[..2 * 9], 2).unwrap();
-    for (a, b) in small.iter().zip(&big) {
-        assert!((a - b).abs() < 1e-6);
+    let big = ws.forward(&spec, &params, &input, 16).unwrap().to_vec();
+    for batch in [1, 2, 3, 4, 5, 8] {
+        let small = ws.forward(&spec, &params, &input[..batch * 1500], batch).unwrap();
+        for (a, b) in small.iter().zip(&big) {
+            assert!(
+                (a - b).abs() < 1e-4 * (1.0 + b.abs()),
+                "batch {batch}: {a} vs {b}"
+            );
+        }
     }
 }
 
@@ -313,6 +359,21 @@ fn wrong_inputs_are_errors() {
     assert_eq!(
         ws.forward(&other, &p, &[0.0; 2], 1).unwrap_err(),
         NnError::WrongSpec
+    );
+    // An empty batch is no error and gives no output (conv layers too).
+    assert!(ws.forward(&spec, &p, &[], 0).unwrap().is_empty());
+    let conv = Spec::new(Shape::image(16, 5, 5))
+        .conv2d(2, 3, 1, Padding::Same)
+        .flatten()
+        .linear(2)
+        .build();
+    let conv = conv.unwrap();
+    let pc = conv.init(0, Gains::VALUE);
+    assert!(
+        Workspace::new(&conv)
+            .forward(&conv, &pc, &[], 0)
+            .unwrap()
+            .is_empty()
     );
     ws.forward(&spec, &p, &[0.0; 4], 2).unwrap();
     assert!(matches!(
@@ -350,4 +411,39 @@ fn regression_trains_to_near_zero_loss() {
     }
     let first = first.unwrap();
     assert!(mse < 1e-3 && mse < first / 100.0, "mse {first} -> {mse}");
+}
+
+/// A conv layer big enough to be processed in chunks of 2 samples (K·out_h·in_w = 32·27·30; the last holds 1,
+/// which takes the one-sample path) gives the same outputs and gradients as the samples run one at a time.
+/// The small layers of the gradient checks take the several-samples path.
+#[test]
+fn chunked_conv_batch_matches_single_samples() {
+    let spec = Spec::new(Shape::image(2, 30, 30))
+        .conv2d(3, 4, 1, Padding::Valid)
+        .tanh()
+        .build()
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let params = randn(&mut rng, spec.num_params(), 0.3);
+    let (batch, n_in, n_out) = (3, spec.input_size(), spec.output_size());
+    let x = randn(&mut rng, batch * n_in, 1.0);
+    let dy = randn(&mut rng, batch * n_out, 1.0);
+    let mut ws = Workspace::new(&spec);
+    let mut g = vec![0.0; spec.num_params()];
+    let y = ws.forward(&spec, &params, &x, batch).unwrap().to_vec();
+    let dx = ws.backward_input(&spec, &params, &dy, &mut g).unwrap().to_vec();
+    let mut g1 = vec![0.0; spec.num_params()];
+    for s in 0..batch {
+        let ys = ws.forward(&spec, &params, &x[s * n_in..][..n_in], 1).unwrap();
+        assert!(ys.iter().zip(&y[s * n_out..]).all(|(a, b)| (a - b).abs() < 1e-5));
+        let dxs = ws
+            .backward_input(&spec, &params, &dy[s * n_out..][..n_out], &mut g1)
+            .unwrap();
+        assert!(dxs.iter().zip(&dx[s * n_in..]).all(|(a, b)| (a - b).abs() < 1e-5));
+    }
+    assert!(
+        g.iter()
+            .zip(&g1)
+            .all(|(a, b)| (a - b).abs() < 1e-3 * (1.0 + a.abs()))
+    );
 }
