@@ -82,15 +82,12 @@ pub trait Env: Send {
     }
 }
 
-/// Every environment id that [`make`] knows, in the order `hive env list` prints them.
-pub const ENV_IDS: &[&str] = &[
-    CartPole::ID,
-    Acrobot::ID,
-    Pendulum::ID,
-    MountainCarContinuous::ID,
-    DroneDistributed::ID,
-    DroneCentralized::ID,
-];
+/// Every Gymnasium environment id that [`make`] knows, in the order `hive env list` prints them (each
+/// has a Gymnasium fixture; the drone ids, which Gymnasium does not have, are in [`DRONE_ENV_IDS`]).
+pub const ENV_IDS: &[&str] = &[CartPole::ID, Acrobot::ID, Pendulum::ID, MountainCarContinuous::ID];
+
+/// The drone views [`make`] also builds (default world; `hive train` builds them from `[drone]`).
+pub const DRONE_ENV_IDS: &[&str] = &[DroneDistributed::ID, DroneCentralized::ID];
 
 /// Build an environment by its Gymnasium id. It needs a `reset` before the first `step`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
@@ -133,9 +130,10 @@ impl std::fmt::Display for UnknownEnv {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "unknown environment `{}`; known: {}",
+            "unknown environment `{}`; known: {}, {}",
             self.id,
-            ENV_IDS.join(", ")
+            ENV_IDS.join(", "),
+            DRONE_ENV_IDS.join(", ")
         )
     }
 }
