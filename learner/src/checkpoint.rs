@@ -377,7 +377,13 @@ struct Header {
 /// The network a config trains, as one line (`ppo actor-critic obs 4: policy [linear 64, tanh, …] …`),
 /// and its parameter count. Two configs with the same line have interchangeable weights.
 pub fn network_description(cfg: &Config) -> Result<(String, usize), String> {
-    if cfg.run.algo == "dqn" {
+    if cfg.run.algo == "dqn" && crate::drone::is_drone_env(&cfg.run.env) {
+        let spec = crate::drone::network_for(cfg).map_err(|e| e.to_string())?;
+        Ok((
+            format!("drone dqn q-network {}", describe_spec(&spec)),
+            spec.num_params(),
+        ))
+    } else if cfg.run.algo == "dqn" {
         let (spec, _) = crate::dqn::network(cfg).map_err(|e| e.to_string())?;
         Ok((
             format!("dqn q-network {}", describe_spec(&spec)),
