@@ -254,30 +254,9 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         rss_mark: Duration::from_secs_f64(a.rss_mark_s.unwrap_or((a.duration / 2.0).min(10.0))),
         cpu_from: warmup(a),
     };
-    // Progress on stderr (a bar on a terminal, periodic lines elsewhere) while the supervisor runs.
-    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let ticker = {
-        let done = done.clone();
-        let total_ms = (a.duration * 1000.0) as u64;
-        let label = format!("bench {} actors", a.actors);
-        std::thread::spawn(move || {
-            let mut p = crate::progress::Progress::new(total_ms, &label);
-            let t0 = Instant::now();
-            while !done.load(std::sync::atomic::Ordering::Relaxed) {
-                let ms = (t0.elapsed().as_millis() as u64).min(total_ms);
-                p.set(
-                    ms,
-                    &format!("{:.1} s of {:.1} s", ms as f64 / 1e3, total_ms as f64 / 1e3),
-                );
-                std::thread::sleep(Duration::from_millis(200));
-            }
-            p.finish("stopping");
-        })
-    };
-    let rep = supervise(plan, stop);
-    done.store(true, std::sync::atomic::Ordering::Relaxed);
-    let _ = ticker.join();
-    let rep = rep?;
+    // No progress thread here: the supervisor forks restarted actors, and a second thread holding the
+    // allocator or stderr lock at fork time deadlocks the child before exec (measured: restarts hung).
+    let rep = supervise(plan, stop)?;
     Ok(report(a, &run, payload_bytes, baseline_sps, &rep))
 }
 

@@ -116,7 +116,8 @@ fn killed_actor_is_restarted_and_only_its_in_flight_batches_can_be_lost() {
             .into_iter()
             .find(|&p| cmdline(p).contains("--incarnation 1 "));
         if r.is_some() || t0.elapsed() > Duration::from_secs(5) {
-            break r.expect("restarted actor");
+            let seen: Vec<String> = children_of(parent).into_iter().map(cmdline).collect();
+            break r.unwrap_or_else(|| panic!("no restarted actor among the children: {seen:?}"));
         }
         std::thread::sleep(Duration::from_millis(20));
     };
