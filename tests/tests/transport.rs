@@ -54,36 +54,6 @@ fn bench_two_actors_is_lossless() {
     assert!(shm_files(j["run"].as_str().unwrap()).is_empty());
 }
 
-/// Wait for `child` up to `limit`; returns its output if it exited in time.
-fn wait_output(child: std::process::Child, limit: Duration) -> Option<std::process::Output> {
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    rx.recv_timeout(limit).ok().and_then(Result::ok)
-}
-
-/// Children of `parent` whose command line names `role` (and, if given, `--id N`), waiting until they
-/// exist (the supervisor spawns them right away; they connect within a second or two).
-fn wait_children(parent: u32, role: &str, want: usize) -> Vec<u32> {
-    let t0 = Instant::now();
-    loop {
-        let c: Vec<u32> = children_of(parent)
-            .into_iter()
-            .filter(|&p| cmdline(p).contains(&format!(" {role} ")))
-            .collect();
-        if c.len() >= want || t0.elapsed() > Duration::from_secs(10) {
-            return c;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn kill(pid: u32, sig: i32) {
-    // SAFETY: kill(2) on a pid this test started (or one of its children).
-    unsafe { libc::kill(pid as i32, sig) };
-}
-
 /// (b) `kill -9` one actor mid-run: the supervisor restarts it, the run completes, and only the
 /// killed actor can have lost batches (at most its credits' worth in flight).
 #[test]
@@ -108,7 +78,7 @@ fn killed_actor_is_restarted_and_only_its_in_flight_batches_can_be_lost() {
         .iter()
         .find(|&&p| cmdline(p).contains("--id 0 "))
         .expect("actor 0");
-    kill(victim, libc::SIGKILL);
+    send_signal(victim, libc::SIGKILL);
     // the restarted actor is spawned by a parent that holds iceoryx2 descriptors: it must not inherit them
     let t0 = Instant::now();
     let restarted = loop {
@@ -168,7 +138,7 @@ fn signal_mid_run(sig: i32, expect_code: i32) {
     assert_eq!(pids.len(), 3, "learner + 2 actors");
     std::thread::sleep(Duration::from_millis(2000));
     let t0 = Instant::now();
-    kill(parent, sig);
+    send_signal(parent, sig);
     let out =
         wait_output(child, Duration::from_secs(5)).expect("hive bench still running 5 s after the signal");
     while pids.iter().any(|&p| alive(p)) && t0.elapsed() < Duration::from_secs(5) {
@@ -221,7 +191,7 @@ fn after_sigkill_of_the_whole_tree_the_next_start_cleans_up_and_works() {
         .expect("--run")
         .to_string();
     for &p in pids.iter().chain([&parent]) {
-        kill(p, libc::SIGKILL);
+        send_signal(p, libc::SIGKILL);
     }
     let _ = wait_output(child, Duration::from_secs(5));
     let t0 = Instant::now();
@@ -360,7 +330,7 @@ fn learner_crash_stops_the_run_with_a_message() {
     let mut pids = wait_children(parent, "learner", 1);
     pids.extend(wait_children(parent, "actor", 2));
     std::thread::sleep(Duration::from_millis(2000));
-    kill(pids[0], libc::SIGKILL);
+    send_signal(pids[0], libc::SIGKILL);
     let t0 = Instant::now();
     let out =
         wait_output(child, Duration::from_secs(10)).expect("hive bench did not stop after the learner died");
@@ -394,7 +364,7 @@ fn restart_limit_gives_up_with_a_message() {
     let parent = child.id();
     let actors = wait_children(parent, "actor", 1);
     std::thread::sleep(Duration::from_millis(1500));
-    kill(actors[0], libc::SIGKILL);
+    send_signal(actors[0], libc::SIGKILL);
     let out = wait_output(child, Duration::from_secs(10)).expect("hive bench did not give up");
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
