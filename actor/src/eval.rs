@@ -74,10 +74,28 @@ pub fn evaluate_observed(
     episodes: usize,
     seed: u64,
     obs_stats: Option<&RunningMeanStd>,
-    mut policy: Greedy<'_>,
+    policy: Greedy<'_>,
     observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, UnknownEnv> {
-    let mut env = make(env_id)?;
+    Ok(evaluate_env(
+        make(env_id)?,
+        episodes,
+        seed,
+        obs_stats,
+        policy,
+        observer,
+    ))
+}
+
+/// [`evaluate_observed`] on an env built by the caller (e.g. a drone world from a run's `[drone]`).
+pub fn evaluate_env(
+    mut env: Box<dyn hive_common::env::Env>,
+    episodes: usize,
+    seed: u64,
+    obs_stats: Option<&RunningMeanStd>,
+    mut policy: Greedy<'_>,
+    observer: &mut dyn FnMut(&EvalStep<'_>),
+) -> EvalResult {
     let d = env.observation_space().flat_len();
     let a_len = env.action_space().flat_len();
     let mut obs = vec![0.0f32; d];
@@ -138,5 +156,5 @@ pub fn evaluate_observed(
         result.returns.push(ret);
         result.lengths.push(len);
     }
-    Ok(result)
+    result
 }

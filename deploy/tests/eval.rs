@@ -166,3 +166,38 @@ fn bad_checkpoints_are_refused_with_the_reason() {
     assert!(refusal(&["eval", "empty"]).contains("no checkpoint in"));
     assert!(refusal(&["eval", "run", "--deterministic", "--stochastic"]).contains("cannot be used with"));
 }
+
+/// A drone run is evaluated on the world of its own `[drone]` section, reports a success rate, and
+/// draws itself as a grid (cells, drones, targets).
+#[test]
+fn drone_runs_evaluate_on_their_world_and_render_as_a_grid() {
+    let tmp = TempDir::new("drone");
+    let config = format!("{}/../configs/drone-single.toml", env!("CARGO_MANIFEST_DIR"));
+    let sets = [
+        "drone_train.pretrain_episodes=5",
+        "drone_train.train_episodes=5",
+        "drone_train.eval_episodes=3",
+        "drone.grid=5",
+    ];
+    let mut args = vec!["train", config.as_str(), "-q", "--run-dir", "run"];
+    for s in &sets {
+        args.extend(["--set", s]);
+    }
+    json(&hive(&args, &tmp.0));
+    let out = json(&hive(
+        &["eval", "run", "-q", "--episodes", "2", "--render", "frames"],
+        &tmp.0,
+    ));
+    let rate = out["success_rate"]
+        .as_f64()
+        .expect("a drone env has a success rate");
+    assert!((0.0..=1.0).contains(&rate), "{out}");
+    // Episodes last drone.episode_steps (100 by default): one frame after the reset and one per step.
+    assert_eq!(out["lengths"][0], 100, "{out}");
+    assert_eq!(out["frames"].as_u64(), Some(101), "{out}");
+    let decoder =
+        png::Decoder::new(std::fs::File::open(tmp.0.join("frames/episode-1/frame-0000.png")).unwrap());
+    let reader = decoder.read_info().unwrap();
+    let (w, h) = (reader.info().width, reader.info().height);
+    assert_eq!(w, h, "a square grid gives a square frame: {w}x{h}");
+}

@@ -148,11 +148,47 @@ pub fn evaluate_checkpoint(
     opts: &EvalOptions,
     observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, LearnError> {
-    if cfg.run.algo == "dqn" {
+    if crate::drone::is_drone_env(&cfg.run.env) {
+        evaluate_drone_with(cfg, &ckpt.weights, opts, observer)
+    } else if cfg.run.algo == "dqn" {
         let (spec, _) = crate::dqn::network(cfg)?;
         evaluate_dqn_with(cfg, &spec, &ckpt.weights, opts, observer)
     } else {
         let net = crate::ppo::network(cfg)?;
         evaluate_ppo_with(cfg, &net, &ckpt.weights, ckpt.obs_norm.as_ref(), opts, observer)
     }
+}
+
+/// Evaluate a drone Q-network (the thesis CNN of `[drone_train]`) greedily on the world of the run's
+/// `[drone]` section, so `hive eval` scores, and can draw, the world the model was trained on.
+pub fn evaluate_drone_with(
+    cfg: &Config,
+    params: &[f32],
+    opts: &EvalOptions,
+    observer: &mut dyn FnMut(&EvalStep<'_>),
+) -> Result<EvalResult, LearnError> {
+    use hive_common::env::{DroneCentralized, DroneDistributed, Env};
+    let spec = crate::drone::network_for(cfg)?;
+    let world = cfg.drone_params();
+    let bad = |e: hive_common::env::drone::DroneError| LearnError::Unsupported(e.to_string());
+    let env: Box<dyn Env> = if cfg.run.env == DroneCentralized::ID {
+        Box::new(DroneCentralized::new(world).map_err(bad)?)
+    } else {
+        Box::new(DroneDistributed::new(world).map_err(bad)?)
+    };
+    let mut ws = Workspace::new(&spec);
+    let mut best = [0usize];
+    let n = spec.output_size();
+    let mut f = |obs: &[f32]| match ws.forward(&spec, params, obs, 1) {
+        Ok(q) if categorical::argmax(q, n, &mut best).is_ok() => best[0],
+        _ => 0,
+    };
+    Ok(hive_actor::eval::evaluate_env(
+        env,
+        opts.episodes,
+        opts.seed,
+        None,
+        Greedy::Discrete(&mut f),
+        observer,
+    ))
 }

@@ -48,6 +48,12 @@ impl Env for Distributed {
     fn id(&self) -> &'static str {
         Self::ID
     }
+    fn scene(&self) -> Option<crate::env::scene::Scene> {
+        Some(self.world.scene())
+    }
+    fn success(&self) -> Option<bool> {
+        Some(self.world.success())
+    }
     fn observation_space(&self) -> Space {
         image_space(DroneSwarm::OBS_CHANNELS, self.world.grid())
     }
@@ -145,6 +151,12 @@ impl Centralized {
 impl Env for Centralized {
     fn id(&self) -> &'static str {
         Self::ID
+    }
+    fn scene(&self) -> Option<crate::env::scene::Scene> {
+        Some(self.world.scene())
+    }
+    fn success(&self) -> Option<bool> {
+        Some(self.world.success())
     }
     fn observation_space(&self) -> Space {
         image_space(self.world.state_channels(), self.world.grid())

@@ -272,6 +272,44 @@ impl DroneSwarm {
 
     /// Success now: one drone on the centre of a highest target; several drones on min(N, K) distinct
     /// target centres with no two drones on one cell.
+    /// The world as a picture: every cell coloured by its value where some drone has seen it (grey
+    /// where none has), targets as red rings, drones as discs, the caption the step and coverage.
+    pub fn scene(&self) -> crate::env::scene::Scene {
+        use crate::env::scene::{Rgb, Scene, heat};
+        let w = self.grid();
+        let real = self.real_map();
+        let seen = |r: usize, c: usize| {
+            (0..self.num_agents()).any(|i| (self.known_map(i)[r * w + c] - real[r * w + c]).abs() < 1e-6)
+        };
+        let mut s = Scene::grid(w, w, |r, c| {
+            if seen(r, c) {
+                heat(real[r * w + c] as f64)
+            } else {
+                Rgb(70, 70, 70)
+            }
+        });
+        for &(r, c) in self.target_centres() {
+            s.ring(w, r, c, 0.8, Rgb(230, 30, 30));
+        }
+        const DRONES: [Rgb; 4] = [
+            Rgb(255, 255, 255),
+            Rgb(255, 140, 0),
+            Rgb(0, 200, 255),
+            Rgb(255, 60, 200),
+        ];
+        for (i, &(r, c)) in self.positions().iter().enumerate() {
+            s.disc(w, r, c, 0.55, DRONES[i % DRONES.len()]);
+        }
+        s.caption = format!(
+            "drones {}, targets covered {}/{}, step {}",
+            self.num_agents(),
+            self.covered_targets(),
+            self.target_centres().len(),
+            self.t()
+        );
+        s
+    }
+
     pub fn success(&self) -> bool {
         if self.p.drones == 1 {
             let c = self.pos[0];
