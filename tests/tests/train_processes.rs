@@ -4,6 +4,13 @@ use hive_tests::*;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// Real process trees on a 2-core host: one test at a time, so a restart is never starved.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn config(file: &str) -> String {
     format!("{}/../configs/{file}", env!("CARGO_MANIFEST_DIR"))
 }
@@ -43,6 +50,7 @@ fn metrics(dir: &str) -> Vec<String> {
 /// exactly like two actor threads with the same seed.
 #[test]
 fn two_actor_processes_reach_475_and_match_two_threads() {
+    let _serial = serial();
     let (dp, dt) = (tmp("processes"), tmp("threads"));
     let cfg = config("cartpole-ppo.toml");
     let out = train(&[
@@ -92,6 +100,7 @@ fn two_actor_processes_reach_475_and_match_two_threads() {
 /// left in /dev/shm.
 #[test]
 fn sigterm_mid_training_stops_every_process() {
+    let _serial = serial();
     let dir = tmp("sigterm");
     let child = train(&[
         &config("cartpole-ppo.toml"),
@@ -143,6 +152,7 @@ fn sigterm_mid_training_stops_every_process() {
 /// Issue 4, test 2: `kill -9` one actor mid-run: the supervisor restarts it and training finishes.
 #[test]
 fn killed_actor_is_restarted_and_training_finishes() {
+    let _serial = serial();
     let dir = tmp("kill9");
     let child = train(&[
         &config("cartpole-ppo.toml"),

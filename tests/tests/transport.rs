@@ -5,6 +5,14 @@ use hive_tests::*;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// These tests start, kill and restart real process trees on a 2-core host; run one at a time so a
+/// restart is not starved by nine other benches (in parallel they failed about one run in two).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn bench(args: &[&str]) -> Command {
     let mut c = Command::new(hive_bin());
     c.arg("bench")
@@ -27,6 +35,7 @@ fn per_actor(j: &serde_json::Value, key: &str) -> Vec<u64> {
 /// (a) two actors, clean start and stop: every batch arrives, nothing is left behind.
 #[test]
 fn bench_two_actors_is_lossless() {
+    let _serial = serial();
     let out = bench(&["--actors", "2", "--duration", "2", "--envs-per-actor", "4"])
         .output()
         .unwrap();
@@ -58,11 +67,14 @@ fn bench_two_actors_is_lossless() {
 /// killed actor can have lost batches (at most its credits' worth in flight).
 #[test]
 fn killed_actor_is_restarted_and_only_its_in_flight_batches_can_be_lost() {
+    let _serial = serial();
+    // 10 s: on a loaded 2-core CI host (ten of these tests run at once) the restart and the new
+    // incarnation's hello can take seconds.
     let child = bench(&[
         "--actors",
         "2",
         "--duration",
-        "5",
+        "10",
         "--envs-per-actor",
         "4",
         "--credits",
@@ -85,7 +97,7 @@ fn killed_actor_is_restarted_and_only_its_in_flight_batches_can_be_lost() {
         let r = children_of(parent)
             .into_iter()
             .find(|&p| cmdline(p).contains("--incarnation 1 "));
-        if r.is_some() || t0.elapsed() > Duration::from_secs(5) {
+        if r.is_some() || t0.elapsed() > Duration::from_secs(7) {
             let seen: Vec<String> = children_of(parent).into_iter().map(cmdline).collect();
             break r.unwrap_or_else(|| panic!("no restarted actor among the children: {seen:?}"));
         }
@@ -166,17 +178,20 @@ fn signal_mid_run(sig: i32, expect_code: i32) {
 
 #[test]
 fn sigterm_stops_everything_cleanly_with_status_0() {
+    let _serial = serial();
     signal_mid_run(libc::SIGTERM, 0);
 }
 
 #[test]
 fn sigint_stops_everything_cleanly_with_status_130() {
+    let _serial = serial();
     signal_mid_run(libc::SIGINT, 130);
 }
 
 /// (e) SIGKILL of the whole tree leaves stale resources; the next start removes them and works.
 #[test]
 fn after_sigkill_of_the_whole_tree_the_next_start_cleans_up_and_works() {
+    let _serial = serial();
     let child = bench(&["--actors", "2", "--duration", "60", "--envs-per-actor", "2"])
         .spawn()
         .unwrap();
@@ -218,6 +233,7 @@ fn after_sigkill_of_the_whole_tree_the_next_start_cleans_up_and_works() {
 /// A hung actor (alive, silent) misses its heartbeat deadline, is killed and restarted.
 #[test]
 fn hung_actor_is_killed_and_restarted() {
+    let _serial = serial();
     let out = bench(&[
         "--actors",
         "2",
@@ -250,6 +266,7 @@ fn hung_actor_is_killed_and_restarted() {
 /// (f) bad input is refused with a message naming the problem and a non-zero status.
 #[test]
 fn bad_input_is_refused_clearly() {
+    let _serial = serial();
     let cases: &[(&[&str], &str)] = &[
         (&["--actors", "0"], "--actors"),
         (&["--actors", "-1"], "invalid value '-1' for '--actors"),
@@ -281,6 +298,7 @@ fn bad_input_is_refused_clearly() {
 /// process grows by 5% or more between 10 s and the end.
 #[test]
 fn soak_four_actors_sixty_seconds_no_loss_no_growth() {
+    let _serial = serial();
     let out = bench(&[
         "--actors",
         "4",
@@ -323,6 +341,7 @@ fn soak_four_actors_sixty_seconds_no_loss_no_growth() {
 /// run is left.
 #[test]
 fn learner_crash_stops_the_run_with_a_message() {
+    let _serial = serial();
     let child = bench(&["--actors", "2", "--duration", "60", "--envs-per-actor", "2"])
         .spawn()
         .unwrap();
@@ -349,6 +368,7 @@ fn learner_crash_stops_the_run_with_a_message() {
 /// The restart limit: an actor that keeps failing ends the run (here: limit 0, one crash).
 #[test]
 fn restart_limit_gives_up_with_a_message() {
+    let _serial = serial();
     let child = bench(&[
         "--actors",
         "1",
