@@ -93,10 +93,7 @@ impl PpoActor {
 
     /// The rollout layout of `n_steps` steps of this actor's envs.
     pub fn layout(&self, n_steps: usize) -> RolloutLayout {
-        let act_len = match self.net.head() {
-            PolicyHead::Categorical { .. } => 1,
-            PolicyHead::Gaussian { dims } => dims,
-        };
+        let act_len = self.net.head().action_len();
         let obs = ObsFormat {
             len: self.net.obs_size(),
             dtype: DType::F32,

@@ -43,10 +43,7 @@ fn ppo_row(file: &str) {
     let net = ppo::network(&cfg).unwrap();
     let mut params = net.init(1);
     let d = net.obs_size();
-    let a_len = match net.head() {
-        hive_common::nn::PolicyHead::Categorical { .. } => 1,
-        hive_common::nn::PolicyHead::Gaussian { dims } => dims,
-    };
+    let a_len = net.head().action_len();
     let m = p.minibatch_size;
     let mut mb = Minibatch::with_capacity(m, d, a_len);
     let idx: Vec<usize> = (0..m).collect();

@@ -38,14 +38,6 @@ pub fn network(cfg: &Config) -> Result<ActorCritic, LearnError> {
     hive_actor::ppo_actor::network(cfg).map_err(LearnError::Unsupported)
 }
 
-/// Floats one action takes in a rollout: a discrete index is stored as one `f32`.
-fn action_len(head: PolicyHead) -> usize {
-    match head {
-        PolicyHead::Categorical { .. } => 1,
-        PolicyHead::Gaussian { dims } => dims,
-    }
-}
-
 /// Train PPO as `cfg` says with `cfg.run.actors` actor threads; `on_update` sees every update.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
     let net = network(cfg)?;
@@ -72,7 +64,7 @@ pub fn train_on(
     let num_updates = cfg.run.total_steps.div_ceil(batch_size as u64);
     let obs_dim = net.obs_size();
     let head = net.head();
-    let a_len = action_len(head);
+    let a_len = head.action_len();
 
     // Parameters (orthogonal init; log-std at log_std_init), Adam (eps 1e-5 as CleanRL), and the
     // learner's RNG for minibatch shuffling.
@@ -365,6 +357,9 @@ impl UpdateBatch {
             ));
         }
         let rows = at..at + n;
+        // The one copy of the rollout on the learner side: the batch holds every actor's rows at once,
+        // so each shared-memory sample (and its actor's credit) is released right after ingest, and the
+        // epochs' shuffled minibatches read across actors.
         self.obs[at * d..(at + n) * d].copy_from_slice(obs);
         self.actions[at * a_len..(at + n) * a_len].copy_from_slice(actions);
         self.logprobs[rows.clone()].copy_from_slice(view.f32s(ColumnKind::LogProbs).map_err(bad)?);
@@ -714,7 +709,7 @@ mod tests {
     /// A tiny minibatch whose ratios sit on both sides of the clip range, away from its kinks.
     fn minibatch(net: &ActorCritic, params: &[f32], m: usize) -> Minibatch {
         let d = net.obs_size();
-        let a_len = action_len(net.head());
+        let a_len = net.head().action_len();
         let mut mb = Minibatch::with_capacity(m, d, a_len);
         mb.m = m;
         mb.obs = (0..m * d).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();

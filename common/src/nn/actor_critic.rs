@@ -29,6 +29,13 @@ impl PolicyHead {
             PolicyHead::Gaussian { dims } => dims,
         }
     }
+    /// Floats one action takes in a rollout: a discrete index is stored as one `f32`.
+    pub fn action_len(&self) -> usize {
+        match *self {
+            PolicyHead::Categorical { .. } => 1,
+            PolicyHead::Gaussian { dims } => dims,
+        }
+    }
     fn log_std_len(&self) -> usize {
         match *self {
             PolicyHead::Categorical { .. } => 0,
