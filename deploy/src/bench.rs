@@ -3,7 +3,8 @@
 //! runs the same actors as threads in one process without IPC, so the transport efficiency is measured
 //! in the same invocation.
 
-use crate::supervisor::{Plan, RestartPolicy, StopReason, SupervisorReport, supervise};
+use crate::progress::Progress;
+use crate::supervisor::{Plan, RestartPolicy, StopReason, SupervisorReport, Tick, supervise_with};
 use hive_actor::random_policy::RandomPolicyActor;
 use hive_common::shm::resources::check_shm_space;
 use hive_common::shm::{OwnedRollout, Qos, RunId};
@@ -254,10 +255,55 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         rss_mark: Duration::from_secs_f64(a.rss_mark_s.unwrap_or((a.duration / 2.0).min(10.0))),
         cpu_from: warmup(a),
     };
-    // No progress thread here: the supervisor forks restarted actors, and a second thread holding the
-    // allocator or stderr lock at fork time deadlocks the child before exec (measured: restarts hung).
-    let rep = supervise(plan, stop)?;
+    // Progress is drawn from the supervisor's own loop, never from a thread: the supervisor forks
+    // restarted actors, and a second thread holding the allocator or stderr lock at fork time deadlocks
+    // the child before exec (measured: restarts hung). Hence `polled`, which has no ticker thread.
+    let total_ms = (a.duration * 1000.0) as u64;
+    let mut progress = Progress::polled(total_ms, "bench");
+    let rep = supervise_with(plan, stop, &mut |t| {
+        let (pos, msg) = progress_message(t);
+        progress.set(pos, &msg);
+    })?;
+    let streamed_ms = ((rep.run_s * 1000.0) as u64).min(total_ms);
+    progress.finish_at(
+        streamed_ms,
+        &format!(
+            "{:.1} s streamed, {} restarts, stopped in {:.2} s",
+            rep.run_s, rep.restarts, rep.shutdown_s
+        ),
+    );
     Ok(report(a, &run, payload_bytes, baseline_sps, &rep))
+}
+
+/// Position (ms streamed) and status text of the bench's progress at a supervisor tick.
+fn progress_message(t: &Tick) -> (u64, String) {
+    let faults = if t.restarts + t.hung_killed + t.crashed > 0 {
+        format!(
+            ", {} restarts ({} crashed, {} hung)",
+            t.restarts, t.crashed, t.hung_killed
+        )
+    } else {
+        String::new()
+    };
+    match t.running {
+        None => (
+            0,
+            format!("connecting: {}/{} actors ready{faults}", t.ready, t.actors),
+        ),
+        Some(r) => {
+            let r = r.min(t.run_for);
+            (
+                r.as_millis() as u64,
+                format!(
+                    "{:.1} of {:.1} s streamed, {}/{} actors alive{faults}",
+                    r.as_secs_f64(),
+                    t.run_for.as_secs_f64(),
+                    t.alive,
+                    t.actors
+                ),
+            )
+        }
+    }
 }
 
 fn report(
@@ -419,5 +465,42 @@ pub fn run_cli(a: &BenchArgs) -> i32 {
             eprintln!("hive bench: error: {e}");
             1
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tick(running: Option<f64>, alive: u32, restarts: u32) -> Tick {
+        Tick {
+            running: running.map(Duration::from_secs_f64),
+            run_for: Duration::from_secs(5),
+            actors: 2,
+            alive,
+            ready: alive,
+            restarts,
+            hung_killed: 0,
+            crashed: restarts,
+        }
+    }
+
+    #[test]
+    fn progress_says_connecting_then_time_streamed_and_actors_alive() {
+        assert_eq!(
+            progress_message(&tick(None, 1, 0)),
+            (0, "connecting: 1/2 actors ready".to_string())
+        );
+        assert_eq!(
+            progress_message(&tick(Some(1.25), 2, 0)),
+            (1250, "1.2 of 5.0 s streamed, 2/2 actors alive".to_string())
+        );
+        // past the end (the stop takes a moment) the position stays at the total; faults are named
+        let (pos, msg) = progress_message(&tick(Some(6.0), 1, 1));
+        assert_eq!(pos, 5000);
+        assert!(
+            msg.ends_with("1/2 actors alive, 1 restarts (1 crashed, 0 hung)"),
+            "{msg}"
+        );
     }
 }

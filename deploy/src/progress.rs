@@ -5,13 +5,22 @@
 //! `train: 40960/100000 (41%) 12s, 3413/s, return 187.2` goes to stderr every few seconds, plus one at the
 //! end. The caller formats its own message (steps/s, mean return, ...); `set` is cheap to call every
 //! update: a message is only built into the bar or a line a few times a second.
+//!
+//! `HIVE_PROGRESS_EVERY=S` sets the seconds between plain lines (default [`LINE_INTERVAL`]); it is an
+//! environment variable so it also reaches the processes a command starts (learner roles, sweep trials).
+//!
+//! A process that forks (the supervisor of `hive bench`) must stay single-threaded: there
+//! [`Progress::polled`] draws only when `set` is called, without indicatif's ticker thread.
 
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::{IsTerminal, Write};
 use std::time::{Duration, Instant};
 
-/// How often a plain line is written when stderr is not a terminal.
+/// How often a plain line is written when stderr is not a terminal (unless `HIVE_PROGRESS_EVERY` says).
 pub const LINE_INTERVAL: Duration = Duration::from_secs(10);
+
+/// The environment variable that overrides [`LINE_INTERVAL`], in seconds.
+pub const LINE_INTERVAL_VAR: &str = "HIVE_PROGRESS_EVERY";
 
 /// The bar is redrawn at most this often; messages in between are dropped, not copied.
 const BAR_INTERVAL: Duration = Duration::from_millis(100);
@@ -41,10 +50,21 @@ impl Progress {
     /// A bar on stderr if it is a terminal, plain lines on stderr every [`LINE_INTERVAL`] if not.
     /// `total` 0 means unknown: a spinner, and lines without a percentage.
     pub fn new(total: u64, label: &str) -> Progress {
+        Progress::on_stderr(total, label, true)
+    }
+
+    /// Like [`Progress::new`], but the bar is redrawn only from `set` (call it a few times a second):
+    /// no ticker thread, for a process that forks children (a thread holding a lock at fork time
+    /// deadlocks the child before exec).
+    pub fn polled(total: u64, label: &str) -> Progress {
+        Progress::on_stderr(total, label, false)
+    }
+
+    fn on_stderr(total: u64, label: &str, ticker: bool) -> Progress {
         if std::io::stderr().is_terminal() {
-            Progress::bar(total, label)
+            Progress::bar(total, label, ticker)
         } else {
-            Progress::lines(total, label, Box::new(std::io::stderr()), LINE_INTERVAL)
+            Progress::lines(total, label, Box::new(std::io::stderr()), line_interval())
         }
     }
 
@@ -64,7 +84,7 @@ impl Progress {
         }
     }
 
-    fn bar(total: u64, label: &str) -> Progress {
+    fn bar(total: u64, label: &str, ticker: bool) -> Progress {
         let (bar, template) = if total > 0 {
             (
                 ProgressBar::new(total),
@@ -82,7 +102,10 @@ impl Progress {
             bar.set_style(style.progress_chars("=> "));
         }
         bar.set_prefix(label.to_string());
-        bar.enable_steady_tick(Duration::from_millis(250));
+        if ticker {
+            // keeps elapsed time and the spinner moving between updates (a thread of indicatif's)
+            bar.enable_steady_tick(Duration::from_millis(250));
+        }
         Progress {
             total,
             pos: 0,
@@ -114,7 +137,17 @@ impl Progress {
     }
 
     /// Ends the display with a final message: the bar stays on screen; a last plain line is written.
-    pub fn finish(mut self, msg: &str) {
+    pub fn finish(self, msg: &str) {
+        let pos = self.pos;
+        self.finish_at(pos, msg);
+    }
+
+    /// [`Progress::finish`] at position `pos` (where the work really ended, past the last `set`).
+    pub fn finish_at(mut self, pos: u64, msg: &str) {
+        self.pos = pos;
+        if let Output::Bar { bar, .. } = &self.output {
+            bar.set_position(pos);
+        }
         match &self.output {
             Output::Bar { bar, .. } => bar.finish_with_message(msg.to_string()),
             Output::Lines { .. } => self.write_line(msg, " done"),
@@ -140,6 +173,26 @@ impl Progress {
         let sep = if msg.is_empty() { "" } else { ", " };
         format!("{}{done}: {pos}{of_total} {elapsed:.0}s{sep}{msg}\n", self.label)
     }
+}
+
+/// Seconds between plain lines: `HIVE_PROGRESS_EVERY` if it is a positive number, else [`LINE_INTERVAL`].
+pub fn line_interval() -> Duration {
+    match std::env::var(LINE_INTERVAL_VAR) {
+        Err(_) => LINE_INTERVAL,
+        Ok(v) => parse_interval(&v).unwrap_or_else(|e| {
+            eprintln!("hive: {e}; using {} s", LINE_INTERVAL.as_secs());
+            LINE_INTERVAL
+        }),
+    }
+}
+
+fn parse_interval(v: &str) -> Result<Duration, String> {
+    v.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .map(Duration::from_secs_f64)
+        .ok_or_else(|| format!("{LINE_INTERVAL_VAR}={v}: expected a positive number of seconds"))
 }
 
 #[cfg(test)]
@@ -168,13 +221,26 @@ mod tests {
         progress.set(10, "too early");
         std::thread::sleep(Duration::from_millis(40));
         progress.set(400, "return 12.5");
-        progress.set(1000, "throttled");
-        progress.finish("return 99.0");
+        progress.set(900, "throttled");
+        progress.finish_at(1000, "return 99.0");
         let text = String::from_utf8(sink.0.lock().unwrap().clone()).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2, "{text}");
         assert!(lines[0].starts_with("train: 400/1000 (40%) ") && lines[0].ends_with(", return 12.5"));
         assert!(lines[1].starts_with("train done: 1000/1000 (100%) ") && lines[1].ends_with("return 99.0"));
+    }
+
+    #[test]
+    fn the_line_interval_variable_takes_positive_seconds_only() {
+        assert_eq!(parse_interval("0.5"), Ok(Duration::from_millis(500)));
+        assert_eq!(parse_interval(" 2 "), Ok(Duration::from_secs(2)));
+        for bad in ["0", "-1", "abc", "inf", ""] {
+            let e = parse_interval(bad).unwrap_err();
+            assert!(
+                e.contains(LINE_INTERVAL_VAR) && e.contains("positive"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

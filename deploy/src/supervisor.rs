@@ -93,6 +93,25 @@ pub struct SupervisorReport {
     pub cpu_window_s: f64,
 }
 
+/// What the supervisor knows at one moment, for a progress display (see [`supervise_with`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tick {
+    /// Time since every actor first said hello; `None` while they connect.
+    pub running: Option<Duration>,
+    /// How long the plan runs after that.
+    pub run_for: Duration,
+    pub actors: u32,
+    /// Actors with a live process, and of those the ones whose current incarnation said hello.
+    pub alive: u32,
+    pub ready: u32,
+    pub restarts: u32,
+    pub hung_killed: u32,
+    pub crashed: u32,
+}
+
+/// How often [`supervise_with`] calls its hook.
+pub const TICK_EVERY: Duration = Duration::from_millis(250);
+
 /// `/proc/<pid>/status` VmRSS in kB.
 pub fn rss_kb(pid: u32) -> Option<u64> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
@@ -262,6 +281,17 @@ struct Slot {
 
 /// Start the plan, supervise it until `run_for` passed (or a signal / fatal error), stop everything.
 pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport, String> {
+    supervise_with(plan, stop, &mut |_| {})
+}
+
+/// [`supervise`], calling `on_tick` from the supervising loop about every [`TICK_EVERY`] until the
+/// stop begins. Progress comes from here, not from a thread: this process forks restarted actors, and
+/// a second thread holding a lock at fork time deadlocks the child before exec.
+pub fn supervise_with(
+    plan: Plan,
+    stop: &dyn Fn() -> bool,
+    on_tick: &mut dyn FnMut(&Tick),
+) -> Result<SupervisorReport, String> {
     let stale_cleanup = resources::cleanup_stale();
     // children first: the parent has no iceoryx2 object yet, so nothing leaks into them
     let learner = spawn_self(&plan.learner_args, true).map_err(|e| format!("spawning the learner: {e}"))?;
@@ -286,6 +316,7 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
     let mut t_cpu0: Option<Instant> = None;
     let mut cpu_done: u64 = 0; // ticks of processes that already ended
     let mut self_cpu0: u64 = 0; // the supervisor's own ticks: its wake-ups are part of the cost
+    let mut last_tick: Option<Instant> = None;
     let reason = loop {
         let w = match &mut sup {
             Ok(w) => w,
@@ -393,6 +424,20 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
         }
         if let Some(f) = fatal {
             break StopReason::Fatal(f);
+        }
+        if last_tick.is_none_or(|t| now.duration_since(t) >= TICK_EVERY) {
+            last_tick = Some(now);
+            let live = || slots.iter().filter_map(|s| s.proc.as_ref());
+            on_tick(&Tick {
+                running: t_ready.map(|t| now.duration_since(t)),
+                run_for: plan.run_for,
+                actors: plan.actors,
+                alive: live().count() as u32,
+                ready: live().filter(|p| p.ready).count() as u32,
+                restarts,
+                hung_killed,
+                crashed,
+            });
         }
         if now.duration_since(last_rss) >= Duration::from_secs(1) {
             last_rss = now;

@@ -63,6 +63,38 @@ fn bench_two_actors_is_lossless() {
     assert!(shm_files(j["run"].as_str().unwrap()).is_empty());
 }
 
+/// Progress without a terminal: plain periodic lines on stderr, drawn from the supervisor's loop
+/// (no thread), while stdout stays exactly the one JSON line of `--json`.
+#[test]
+fn bench_progress_is_periodic_lines_on_stderr_and_stdout_is_one_json_line() {
+    let _serial = serial();
+    let out = bench(&["--actors", "1", "--duration", "2", "--envs-per-actor", "2"])
+        .env("HIVE_PROGRESS_EVERY", "0.3")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 1, "stdout: {stdout}");
+    assert!(serde_json::from_str::<serde_json::Value>(lines[0]).is_ok_and(|j| j.is_object()));
+    // 2 s streamed at one line per 0.3 s: several lines, at growing positions, then the final one.
+    let ticks: Vec<u64> = stderr
+        .lines()
+        .filter_map(|l| l.strip_prefix("bench: "))
+        .filter(|l| l.contains("actors alive") || l.contains("actors ready"))
+        .map(|l| l.split('/').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(ticks.len() >= 3, "{stderr}");
+    assert!(ticks.windows(2).all(|w| w[0] <= w[1]), "{ticks:?}");
+    assert!(
+        stderr
+            .lines()
+            .any(|l| l.starts_with("bench done: 2000/2000 (100%)")),
+        "{stderr}"
+    );
+}
+
 /// (b) `kill -9` one actor mid-run: the supervisor restarts it, the run completes, and only the
 /// killed actor can have lost batches (at most its credits' worth in flight).
 #[test]
