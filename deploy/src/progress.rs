@@ -85,22 +85,12 @@ impl Progress {
     }
 
     fn bar(total: u64, label: &str, ticker: bool) -> Progress {
-        let (bar, template) = if total > 0 {
-            (
-                ProgressBar::new(total),
-                "{prefix} [{bar:30.cyan/blue}] {human_pos}/{human_len} {percent}% \
-                 {elapsed_precise} ETA {eta} {msg}",
-            )
+        let bar = if total > 0 {
+            ProgressBar::new(total)
         } else {
-            (
-                ProgressBar::new_spinner(),
-                "{prefix} {spinner} {human_pos} {elapsed_precise} {msg}",
-            )
+            ProgressBar::new_spinner()
         };
-        // The templates are constants; a failure would be a bug here, so fall back to indicatif's default.
-        if let Ok(style) = ProgressStyle::with_template(template) {
-            bar.set_style(style.progress_chars("=> "));
-        }
+        style(&bar, total);
         bar.set_prefix(label.to_string());
         if ticker {
             // keeps elapsed time and the spinner moving between updates (a thread of indicatif's)
@@ -132,6 +122,27 @@ impl Progress {
                     *last = now;
                     self.write_line(msg, "");
                 }
+            }
+        }
+    }
+
+    /// Changes the total (work whose size becomes known, or better known, as it goes).
+    pub fn set_total(&mut self, total: u64) {
+        if let Output::Bar { bar, .. } = &self.output {
+            bar.set_length(total);
+            if (self.total > 0) != (total > 0) {
+                style(bar, total); // a spinner becomes a bar once the total is known
+            }
+        }
+        self.total = total;
+    }
+
+    /// Writes `line` as it is: above the bar on a terminal (so the bar stays intact), else to the lines.
+    pub fn println(&mut self, line: &str) {
+        match &mut self.output {
+            Output::Bar { bar, .. } => bar.println(line),
+            Output::Lines { out, .. } => {
+                let _ = writeln!(out, "{line}").and_then(|_| out.flush());
             }
         }
     }
@@ -170,8 +181,42 @@ impl Progress {
         } else {
             String::new()
         };
+        // ETA from the rate so far, as the bar shows it; not once done or before any progress
+        let eta = if self.total > pos && pos > 0 && done.is_empty() {
+            let left = elapsed * (self.total - pos) as f64 / pos as f64;
+            format!(" ETA {}", human_secs(left))
+        } else {
+            String::new()
+        };
         let sep = if msg.is_empty() { "" } else { ", " };
-        format!("{}{done}: {pos}{of_total} {elapsed:.0}s{sep}{msg}\n", self.label)
+        format!(
+            "{}{done}: {pos}{of_total} {elapsed:.0}s{eta}{sep}{msg}\n",
+            self.label
+        )
+    }
+}
+
+/// `42s`, `3m05s`, `2h07m`: a duration at the precision a person reads an ETA with.
+fn human_secs(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    match s {
+        0..60 => format!("{s}s"),
+        60..3600 => format!("{}m{:02}s", s / 60, s % 60),
+        _ => format!("{}h{:02}m", s / 3600, s % 3600 / 60),
+    }
+}
+
+/// A bar with position / total, rate and ETA when the total is known, else a spinner.
+fn style(bar: &ProgressBar, total: u64) {
+    let template = if total > 0 {
+        "{prefix} [{bar:30.cyan/blue}] {human_pos}/{human_len} {percent}% \
+         {elapsed_precise} ETA {eta} {msg}"
+    } else {
+        "{prefix} {spinner} {human_pos} {elapsed_precise} {msg}"
+    };
+    // The templates are constants; a failure would be a bug here, so fall back to indicatif's default.
+    if let Ok(style) = ProgressStyle::with_template(template) {
+        bar.set_style(style.progress_chars("=> "));
     }
 }
 
@@ -227,6 +272,7 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2, "{text}");
         assert!(lines[0].starts_with("train: 400/1000 (40%) ") && lines[0].ends_with(", return 12.5"));
+        assert!(lines[0].contains(" ETA "), "{}", lines[0]);
         assert!(lines[1].starts_with("train done: 1000/1000 (100%) ") && lines[1].ends_with("return 99.0"));
     }
 
@@ -241,6 +287,27 @@ mod tests {
                 "{bad}: {e}"
             );
         }
+    }
+
+    #[test]
+    fn eta_reads_like_a_person_would_write_it() {
+        assert_eq!(human_secs(41.6), "42s");
+        assert_eq!(human_secs(185.0), "3m05s");
+        assert_eq!(human_secs(7620.0), "2h07m");
+        assert_eq!(human_secs(-1.0), "0s");
+    }
+
+    #[test]
+    fn printed_lines_pass_through_and_the_total_can_grow() {
+        let sink = Shared::default();
+        let mut progress = Progress::lines(4, "sweep", Box::new(sink.clone()), Duration::ZERO);
+        progress.println("sweep: trial 1 -> 3.5");
+        progress.set_total(6);
+        progress.finish_at(6, "best 3.5");
+        let text = String::from_utf8(sink.0.lock().unwrap().clone()).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], "sweep: trial 1 -> 3.5");
+        assert!(lines[1].starts_with("sweep done: 6/6 (100%) "), "{text}");
     }
 
     #[test]

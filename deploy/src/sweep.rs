@@ -10,17 +10,21 @@
 //! reading that never loses the optimum of a unimodal score. Grid narrows it to ≤ 2/3 per round.)
 //!
 //! Each trial is a separate `hive train CONFIG --set key=value … --quiet --run-dir DIR` child process,
-//! `--parallel` at a time; its score is a field of the JSON summary line (`--metric`, default
+//! `--parallel` at a time, its output in `DIR/trial-NNN.log`, and a progress display counts the trials
+//! done of those planned (at most 2 per parameter in each later round); its score is a field of the JSON summary line (`--metric`, default
 //! `mean_reward_per_step` for drone configs, as the thesis's Figure 5.1, else `eval_return_mean`). The results table is printed and written
 //! with the best setting to `DIR/sweep.md` and `DIR/best.toml`.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::time::Duration;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::{self, all_keys};
+
+use crate::progress::Progress;
 
 /// A parameter and its limits: `gamma=0.5..0.99`.
 #[derive(Debug, Clone, PartialEq)]
@@ -299,11 +303,18 @@ pub fn run(args: &SweepArgs) -> Result<String, String> {
     let exe = std::env::current_exe().map_err(|e| format!("cannot find the hive binary: {e}"))?;
     let mut trial_no = 0usize;
     let mut rows = Vec::new();
+    // Overall progress: trials done of (at most) the planned ones, the trials running, the best so far.
+    let mut progress = Progress::new(0, "sweep");
+    let rounds = args.rounds.max(1);
+    let mut best: Option<(usize, f64)> = None;
     let mut objective = |round: usize, combos: &[Vec<f64>]| -> Result<Vec<f64>, String> {
+        // This round's trials are known now; each later round tries at most 2 values per parameter.
+        let later = 2u64.saturating_pow(params.len() as u32) * (rounds - round) as u64;
+        progress.set_total((trial_no + combos.len()) as u64 + later);
         let mut scores = vec![f64::NAN; combos.len()];
         for chunk_start in (0..combos.len()).step_by(args.parallel.max(1)) {
             let chunk_end = (chunk_start + args.parallel.max(1)).min(combos.len());
-            let mut children = Vec::new();
+            let mut running = Vec::new();
             for (c, combo) in combos.iter().enumerate().take(chunk_end).skip(chunk_start) {
                 trial_no += 1;
                 let run_dir = dir.join(format!("trial-{trial_no:03}"));
@@ -319,38 +330,74 @@ pub fn run(args: &SweepArgs) -> Result<String, String> {
                 for (p, x) in params.iter().zip(combo) {
                     cmd.arg("--set").arg(format!("{}={}", p.key, fmt_value(p, *x)));
                 }
+                // The trial's output goes to a file, not a pipe: this loop polls instead of reading,
+                // and the log stays for a trial that failed.
+                let log_path = dir.join(format!("trial-{trial_no:03}.log"));
+                let log = std::fs::File::create(&log_path)
+                    .map_err(|e| format!("cannot create {}: {e}", log_path.display()))?;
+                let log2 = log
+                    .try_clone()
+                    .map_err(|e| format!("cannot create {}: {e}", log_path.display()))?;
                 let child = cmd
-                    .stdout(Stdio::piped())
-                    .stderr(Stdio::piped())
+                    .stdin(Stdio::null())
+                    .stdout(log)
+                    .stderr(log2)
                     .spawn()
                     .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
-                children.push((c, trial_no, child));
+                running.push((c, trial_no, child, log_path));
             }
-            for (c, no, child) in children {
-                let out = child.wait_with_output().map_err(|e| format!("trial {no}: {e}"))?;
-                let text = String::from_utf8_lossy(&out.stdout);
-                let score = text
-                    .lines()
-                    .rev()
-                    .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-                    .and_then(|v| v.get(&metric).and_then(|m| m.as_f64()));
-                let score = match score {
-                    Some(s) => s,
-                    None => {
-                        let err = String::from_utf8_lossy(&out.stderr);
-                        eprintln!(
-                            "sweep: trial {no} gave no `{metric}` ({}); scored -inf",
-                            err.trim()
-                        );
-                        f64::NEG_INFINITY
+            // Wait for the chunk, updating the display a few times a second.
+            while !running.is_empty() {
+                let mut i = 0;
+                while i < running.len() {
+                    let no = running[i].1;
+                    if running[i]
+                        .2
+                        .try_wait()
+                        .map_err(|e| format!("trial {no}: {e}"))?
+                        .is_none()
+                    {
+                        i += 1;
+                        continue;
                     }
-                };
-                scores[c] = score;
-                rows.push((round, no, combos[c].clone(), score));
-                eprintln!(
-                    "sweep: round {round} trial {no} {:?} -> {metric} {score}",
-                    combos[c]
-                );
+                    let (c, no, _, log_path) = running.remove(i);
+                    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+                    let score = text
+                        .lines()
+                        .rev()
+                        .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+                        .and_then(|v| v.get(&metric).and_then(|m| m.as_f64()));
+                    let score = match score {
+                        Some(s) => s,
+                        None => {
+                            let tail: Vec<&str> = text.lines().rev().take(5).collect();
+                            let tail: Vec<&str> = tail.into_iter().rev().collect();
+                            progress.println(&format!(
+                                "sweep: trial {no} gave no `{metric}` ({}; log {}); scored -inf",
+                                tail.join(" / ").trim(),
+                                log_path.display()
+                            ));
+                            f64::NEG_INFINITY
+                        }
+                    };
+                    scores[c] = score;
+                    if best.is_none_or(|(_, b)| score > b) {
+                        best = Some((no, score));
+                    }
+                    rows.push((round, no, combos[c].clone(), score));
+                    let setting: Vec<String> = (params.iter().zip(&combos[c]))
+                        .map(|(p, x)| format!("{}={}", p.key, fmt_value(p, *x)))
+                        .collect();
+                    progress.println(&format!(
+                        "sweep: round {round} trial {no} {} -> {metric} {score}",
+                        setting.join(" ")
+                    ));
+                }
+                let done = rows.len() as u64;
+                progress.set(done, &status(round, rounds, &running, best, &metric));
+                if !running.is_empty() {
+                    std::thread::sleep(Duration::from_millis(200));
+                }
             }
         }
         Ok(scores)
@@ -363,6 +410,15 @@ pub fn run(args: &SweepArgs) -> Result<String, String> {
         args.seed,
         &mut objective,
     )?;
+    let done = rows.len() as u64;
+    progress.set_total(done); // later rounds may have tried fewer than the most planned
+    progress.finish_at(
+        done,
+        &best.map_or(String::new(), |(no, b)| {
+            format!("best {metric} {b:.4} (trial {no})")
+        }),
+    );
+    rows.sort_by_key(|r| r.1); // trials finish out of order when run in parallel
     let mut table = format!(
         "| round | trial | {} | {metric} |\n|---|---|",
         params
@@ -402,6 +458,25 @@ pub fn run(args: &SweepArgs) -> Result<String, String> {
         dir.join("sweep.md").display(),
         dir.join("best.toml").display()
     ))
+}
+
+/// The sweep's status text: the round, the trials running, the best score so far.
+fn status<T>(
+    round: usize,
+    rounds: usize,
+    running: &[(usize, usize, T, PathBuf)],
+    best: Option<(usize, f64)>,
+    metric: &str,
+) -> String {
+    let nos: Vec<String> = running.iter().map(|r| r.1.to_string()).collect();
+    let mut s = format!("round {round}/{rounds}");
+    if !nos.is_empty() {
+        s.push_str(&format!(", running trial {}", nos.join(", ")));
+    }
+    if let Some((no, b)) = best {
+        s.push_str(&format!(", best {metric} {b:.4} (trial {no})"));
+    }
+    s
 }
 
 fn write(path: &Path, text: &str) -> Result<(), String> {
