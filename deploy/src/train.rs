@@ -144,12 +144,19 @@ fn train_in(
             metrics_error.get_or_insert(e.to_string());
         }
         if let Some(p) = &mut progress {
+            use hive_common::metrics::names;
             let sps = r.env_steps as f64 / r.wall_s.max(1e-9);
             let ret = r.mean100.map(|m| format!("{m:.1}")).unwrap_or_else(|| "-".into());
-            p.set(
-                r.env_steps.min(r.total_steps),
-                &format!("{sps:.0} steps/s, return (last 100) {ret}"),
-            );
+            let mut msg = format!("{sps:.0} steps/s, return (last 100) {ret}");
+            // What the trainer reports of the actors (every PPO and DQN update does; other trainers may not).
+            let scalar = |name: &str| r.scalars.iter().find(|s| s.0 == name).map(|s| s.1);
+            if let Some(lag) = scalar(names::POLICY_LAG) {
+                msg.push_str(&format!(", policy lag {lag:.1}"));
+            }
+            if let Some(alive) = scalar(names::ACTORS_ALIVE) {
+                msg.push_str(&format!(", actors alive {alive:.0}"));
+            }
+            p.set(r.env_steps.min(r.total_steps), &msg);
         }
     };
     let outcome = train(cfg, &mut on_update).map_err(|e| e.to_string())?;

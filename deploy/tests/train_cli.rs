@@ -143,3 +143,71 @@ fn config_keys_and_show_print_every_key() {
         "{text}"
     );
 }
+
+/// The progress line of `hive train` (plain lines when stderr is not a terminal) carries the policy lag
+/// and the actors alive, as the trainer reports them.
+#[test]
+fn train_progress_lines_show_steps_rate_return_lag_and_actors_alive() {
+    let dir = tmp_dir("train-progress");
+    let out = Command::new(env!("CARGO_BIN_EXE_hive"))
+        .args(["train", &configs("cartpole-ppo.toml"), "--steps", "2048"])
+        .args(["--run-dir", dir.to_str().unwrap()])
+        .env("HIVE_PROGRESS_EVERY", "0.000001")
+        .output()
+        .expect("run hive");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("train: 2048/2048 (100%) "))
+        .unwrap_or_else(|| panic!("no progress line at the last update: {err}"));
+    for part in [
+        " steps/s, return (last 100) ",
+        ", policy lag 0.0",
+        ", actors alive 1",
+    ] {
+        assert!(line.contains(part), "`{part}` missing: {line}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// DQN's metrics.csv has the columns PPO's has about the actors: policy lag (mean, min, max), lost and
+/// stale batches, actors alive; in-process they are 0 and 1, and said so, not left empty.
+#[test]
+fn dqn_metrics_have_the_policy_lag_and_batch_columns() {
+    let dir = tmp_dir("dqn-metrics");
+    let out = hive(&[
+        "train",
+        &configs("cartpole-dqn.toml"),
+        "--steps",
+        "1536",
+        "--set",
+        "dqn.gradient_steps=4",
+        "--set",
+        "eval_episodes=1",
+        "--run-dir",
+        dir.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(!rows.is_empty(), "{csv}");
+    for (name, value) in [
+        ("charts/policy_lag", "0"),
+        ("charts/policy_lag_min", "0"),
+        ("charts/policy_lag_max", "0"),
+        ("charts/lost_batches", "0"),
+        ("charts/stale_batches", "0"),
+        ("charts/actors_alive", "1"),
+    ] {
+        let i = header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("{name} missing from {header:?}"));
+        assert!(rows.iter().all(|r| r[i] == value), "{name}: {csv}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -203,6 +203,14 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
                 ("losses/q_values", q_mean / n),
                 ("charts/epsilon", eps_now),
                 ("charts/learning_rate", q.learning_rate),
+                // In-process, the actor thread acts with a copy of the current weights and hands every
+                // transition over a channel: no lag, nothing lost or dropped, one actor.
+                ("charts/policy_lag", 0.0),
+                ("charts/policy_lag_min", 0.0),
+                ("charts/policy_lag_max", 0.0),
+                ("charts/lost_batches", 0.0),
+                ("charts/stale_batches", 0.0),
+                ("charts/actors_alive", 1.0),
                 ("charts/SPS", env_steps as f64 / wall_s),
                 ("time/rollout_s", rollout_s),
                 ("time/learn_s", learn_s),

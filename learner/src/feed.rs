@@ -32,6 +32,10 @@ pub trait RolloutFeed {
     fn obs_stats(&self) -> Option<RunningMeanStd>;
     /// Rollouts lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
+    /// Actors alive now, as far as the learner can tell (threads: all of them while the run goes on).
+    fn actors_alive(&self) -> usize {
+        self.actors()
+    }
 }
 
 /// What the learner sends an actor thread.
@@ -222,5 +226,10 @@ impl RolloutFeed for ShmFeed<'_> {
 
     fn lost_and_stale(&self) -> (u64, u64) {
         (self.source.stats(false).lost(), self.stale)
+    }
+
+    fn actors_alive(&self) -> usize {
+        // connected publishers: a crashed actor counts until the supervisor cleaned up its node
+        self.source.publishers()
     }
 }

@@ -202,6 +202,7 @@ pub fn train_on(
             ("charts/policy_lag_max", lag_max as f64),
             ("charts/lost_batches", feed.lost_and_stale().0 as f64),
             ("charts/stale_batches", feed.lost_and_stale().1 as f64),
+            ("charts/actors_alive", feed.actors_alive() as f64),
             ("charts/SPS", env_steps as f64 / wall_s),
             ("losses/policy_loss", stats.pg_loss / n),
             ("losses/value_loss", stats.v_loss / n),
