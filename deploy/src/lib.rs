@@ -6,6 +6,7 @@
 //! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
 //! - [`render`]: scenes rasterised into PNG frames and animated GIFs.
 //! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
+//! - [`typeset`]: text in plots and frames, glyphs placed where the font says.
 //! - [`bench`]: `hive bench`, the transport benchmark, and its in-process baseline.
 //! - [`roles`]: `hive actor …` / `hive learner …`, the processes the launcher spawns.
 //! - [`supervisor`]: spawning children (before any iceoryx2 object exists in the parent, and with
@@ -30,3 +31,4 @@ pub mod signals;
 pub mod supervisor;
 pub mod sweep;
 pub mod train;
+pub mod typeset;

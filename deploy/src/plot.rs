@@ -11,6 +11,8 @@
 
 use hive_common::metrics::{CSV_FILE, MetricsError, MetricsTable, csv::STEP_COLUMN, names, read_csv};
 use plotters::prelude::*;
+
+use crate::typeset::Typeset;
 use std::path::{Path, PathBuf};
 
 /// The size of the picture, in pixels.
@@ -431,7 +433,7 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
-static FONT: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
+pub(crate) static FONT: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
 
 /// Registers the embedded font under the usual family names (once per process); `render` uses it too.
 pub(crate) fn register_font() -> Result<(), String> {
@@ -467,7 +469,8 @@ fn draw(out: &Path, metric: &str, curves: &[(String, usize, Summary)]) -> Result
     };
     let (y_lo, y_hi) = (y_min - pad, y_max + pad);
 
-    let root = BitMapBackend::new(out, (WIDTH, HEIGHT)).into_drawing_area();
+    // Typeset: plotters' own text path misplaces glyphs (see typeset.rs).
+    let root = Typeset::new(BitMapBackend::new(out, (WIDTH, HEIGHT)), FONT)?.into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(metric, ("sans-serif", 30))

@@ -160,7 +160,8 @@ pub fn rasterize(scene: &Scene, text: &str) -> Result<Frame, String> {
     }
     if !text.is_empty() {
         crate::plot::register_font()?;
-        let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+        let backend = BitMapBackend::with_buffer(&mut rgb, (width, height));
+        let root = crate::typeset::Typeset::new(backend, crate::plot::FONT)?.into_drawing_area();
         let style = ("sans-serif", 15).into_font().color(&RGBColor(40, 40, 40));
         // A pale box behind the text keeps it readable on dark scenes (grid cells).
         let text_w = text
