@@ -27,6 +27,13 @@ pub fn activation(name: &str) -> Activation {
     }
 }
 
+/// The first env seed of actor `actor` (env i gets this + i): `seed + 1000 actor`, as in-process, so
+/// one actor process reproduces one actor thread. A restarted actor (`incarnation` > 0) and a resumed
+/// run (`resumed_updates` > 0) start new episodes from other seeds instead of replaying old ones.
+pub fn actor_seed(seed: u64, actor: u32, incarnation: u64, resumed_updates: u64) -> u64 {
+    seed + 1000 * actor as u64 + 7919 * incarnation + 1_000_003 * resumed_updates
+}
+
 /// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
 /// means (plus a learned log-std) for a Box. Actor and learner build it from the same config.
 pub fn network(cfg: &Config) -> Result<ActorCritic, String> {

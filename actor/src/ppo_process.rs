@@ -6,15 +6,19 @@ use std::time::Duration;
 
 use hive_common::config::Config;
 
-use crate::ppo_actor::{PpoActor, network};
+use crate::ppo_actor::{PpoActor, actor_seed, network};
 use crate::transport::{RolloutSink, SinkConfig};
 
 /// Run until `stop()` (the supervisor's SIGTERM), then say goodbye.
-pub fn run(cfg: &Config, sink: SinkConfig, stop: &dyn Fn() -> bool) -> Result<(), String> {
+/// `resumed_updates`: the updates a resumed run's checkpoint had done (0 for a new run).
+pub fn run(
+    cfg: &Config,
+    sink: SinkConfig,
+    resumed_updates: u64,
+    stop: &dyn Fn() -> bool,
+) -> Result<(), String> {
     let net = network(cfg).map_err(|e| e.to_string())?;
-    // Env i of actor a is seeded seed + 1000 a + i, as in-process; a restarted actor starts new
-    // episodes from other seeds.
-    let seed = cfg.run.seed + 1000 * sink.actor_id as u64 + 7919 * sink.incarnation;
+    let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resumed_updates);
     let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net, cfg.ppo.norm_obs)
         .map_err(|e| e.to_string())?;
     let layout = actor.layout(cfg.ppo.n_steps);

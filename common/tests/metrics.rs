@@ -205,3 +205,36 @@ fn reads_an_event_file_written_by_tensorboard() {
         assert_eq!(event.scalars, expected);
     }
 }
+
+#[test]
+fn append_continues_a_resumed_runs_csv_and_drops_a_cut_off_line() {
+    let dir = TempDir::new("append");
+    {
+        let mut log = MetricsLog::create(&dir.0).unwrap();
+        log.log(10, 1.5, &[("a", 1.0), ("b", 2.0)]).unwrap();
+        log.log(20, 3.25, &[("a", 3.0), ("b", 4.0)]).unwrap();
+    }
+    // A process killed mid-row leaves half a line.
+    let path = dir.0.join(CSV_FILE);
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    text.push_str("30,4.");
+    std::fs::write(&path, &text).unwrap();
+
+    let (mut log, last_wall) = MetricsLog::append(&dir.0).unwrap();
+    assert_eq!(last_wall, 3.25, "wall time goes on from the last complete row");
+    assert_eq!(log.csv_columns(), ["a", "b"], "columns come from the old header");
+    log.log(30, 5.0, &[("b", 6.0), ("a", 5.0)]).unwrap();
+    drop(log);
+
+    let table = read_csv(&path).unwrap();
+    assert_eq!(table.columns, ["env_steps", "wall_s", "a", "b"]);
+    assert_eq!(table.column("env_steps").unwrap(), [10.0, 20.0, 30.0]);
+    assert_eq!(table.column("a").unwrap(), [1.0, 3.0, 5.0]);
+    assert_eq!(table.column("b").unwrap(), [2.0, 4.0, 6.0]);
+    let events: Vec<_> = std::fs::read_dir(&dir.0)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("events.out.tfevents"))
+        .collect();
+    assert_eq!(events.len(), 2, "the resumed run writes its own event file");
+}

@@ -50,6 +50,10 @@ enum Command {
         /// Envs stepped by each actor.
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=65536))]
         envs_per_actor: Option<u64>,
+        /// Continue a stopped run from its newest checkpoint, in its own directory, with any actor
+        /// count: `hive train --resume runs/cartpole-ppo-20261215-101500 --actors 4` (PPO).
+        #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "run_dir"])]
+        resume: Option<PathBuf>,
     },
     /// Internal: the learner process of `hive train --actors N`.
     #[command(hide = true)]
@@ -109,6 +113,7 @@ fn main() -> ExitCode {
         quiet: false,
         actors: None,
         envs_per_actor: None,
+        resume: None,
     }) {
         Command::Train {
             config,
@@ -119,6 +124,7 @@ fn main() -> ExitCode {
             quiet,
             actors,
             envs_per_actor,
+            resume,
         } => {
             let args = train::TrainArgs {
                 config,
@@ -129,6 +135,7 @@ fn main() -> ExitCode {
                 quiet,
                 actor_processes: actors.map(|n| n as usize),
                 envs_per_actor: envs_per_actor.map(|k| k as usize),
+                resume,
             };
             train::run(&args).map(|_| ())
         }

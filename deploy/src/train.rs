@@ -11,7 +11,7 @@ use hive_common::config::{self, Config};
 use hive_common::metrics::MetricsLog;
 use hive_common::shm::resources::check_shm_space;
 use hive_common::shm::{Qos, RunId};
-use hive_learner::checkpoint::{self, Checkpoint};
+use hive_learner::checkpoint::{self, Checkpoint, Saver};
 use hive_learner::feed::ShmFeed;
 use hive_learner::transport::{RolloutSource, SourceConfig};
 use hive_learner::{LearnError, Outcome, UpdateReport};
@@ -39,25 +39,14 @@ pub struct TrainArgs {
     pub actor_processes: Option<usize>,
     /// Envs per actor (`--envs-per-actor K`): sets `num_envs`.
     pub envs_per_actor: Option<usize>,
+    /// `--resume RUN_DIR`: continue that run from its newest checkpoint.
+    pub resume: Option<PathBuf>,
 }
 
 /// Resolve the config a `hive train` would run: the file (or the built-in default), then `--set`,
 /// then `--seed` / `--steps`.
 pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
-    let mut sets = args.sets.clone();
-    if let Some(s) = args.seed {
-        sets.push(format!("seed={s}"));
-    }
-    if let Some(n) = args.steps {
-        sets.push(format!("total_steps={n}"));
-    }
-    if let Some(n) = args.actor_processes {
-        sets.push(format!("actors={n}"));
-        sets.push("transport=\"processes\"".into());
-    }
-    if let Some(k) = args.envs_per_actor {
-        sets.push(format!("num_envs={k}"));
-    }
+    let sets = overrides(args);
     let config = match &args.config {
         Some(path) => config::load(path, &sets),
         None => {
@@ -73,8 +62,33 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
     config.map_err(|e| e.to_string())
 }
 
+/// The command line's changes to a config, as `key=value` overrides: `--set`, `--seed`, `--steps`,
+/// `--actors`, `--envs-per-actor`.
+fn overrides(args: &TrainArgs) -> Vec<String> {
+    let mut sets = args.sets.clone();
+    if let Some(s) = args.seed {
+        sets.push(format!("seed={s}"));
+    }
+    if let Some(n) = args.steps {
+        sets.push(format!("total_steps={n}"));
+    }
+    if let Some(n) = args.actor_processes {
+        sets.push(format!("actors={n}"));
+        sets.push("transport=\"processes\"".into());
+    }
+    if let Some(k) = args.envs_per_actor {
+        sets.push(format!("num_envs={k}"));
+    }
+    sets
+}
+
 /// Run `hive train`; returns the summary JSON line that was printed.
 pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
+    if let Some(dir) = &args.resume {
+        let summary = resume(args, dir)?;
+        println!("{summary}");
+        return Ok(summary);
+    }
     let cfg = resolve(args)?;
     // Refuse an unknown env before a run directory exists for it.
     hive_common::env::make(&cfg.run.env).map_err(|e| e.to_string())?;
@@ -97,50 +111,145 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
             dir.display()
         );
     }
+    let summary = start(&cfg, &dir, args.quiet, None)?;
+    println!("{summary}");
+    Ok(summary)
+}
+
+/// `hive train --resume RUN_DIR`: the run's newest checkpoint, its config with the command line's
+/// overrides (e.g. another actor count), trained on in the same directory up to `total_steps`.
+fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
+    let path = checkpoint::latest(dir).map_err(|e| e.to_string())?;
+    let ckpt = checkpoint::read(&path).map_err(|e| e.to_string())?;
+    if ckpt.algo != "ppo" {
+        return Err(format!(
+            "--resume continues PPO runs so far; {} is a {} checkpoint",
+            path.display(),
+            ckpt.algo
+        ));
+    }
+    let cfg = config::from_str(&ckpt.config_toml, &path.display().to_string(), &overrides(args))
+        .map_err(|e| e.to_string())?;
+    ckpt.check_network(&cfg).map_err(|e| e.at(&path).to_string())?;
+    if ckpt.env_steps >= cfg.run.total_steps {
+        return Err(format!(
+            "{} already holds {} env steps of the run's total_steps = {}: nothing to resume \
+             (give a larger budget with --steps N)",
+            path.display(),
+            ckpt.env_steps,
+            cfg.run.total_steps
+        ));
+    }
+    write(&dir.join("config.toml"), &cfg.to_toml())?;
+    if !args.quiet {
+        eprintln!(
+            "hive train: resuming {} from {} at step {} of {}, {} actor {}",
+            dir.display(),
+            path.display(),
+            ckpt.env_steps,
+            cfg.run.total_steps,
+            cfg.run.actors,
+            cfg.run.transport
+        );
+    }
+    start(&cfg, dir, args.quiet, Some((&path, &ckpt)))
+}
+
+/// Train `cfg` in the run directory `dir`, fresh or from `resume` (a checkpoint's path and contents).
+fn start(
+    cfg: &Config,
+    dir: &Path,
+    quiet: bool,
+    resume: Option<(&Path, &Checkpoint)>,
+) -> Result<serde_json::Value, String> {
     let summary = if cfg.run.transport == "processes" {
-        launch(&cfg, &dir, args.quiet)?
+        launch(cfg, dir, quiet, resume.map(|(p, c)| (p, c.updates)))?
     } else if hive_learner::drone::is_drone_env(&cfg.run.env) && cfg.run.algo == "dqn" {
         // Drone envs: the drone DQN, whose test reports success rates; the model is also kept as
         // model.f32 for `hive drone-eval`.
         let mut eval = None;
-        let mut summary = train_in(&cfg, &dir, args.quiet, &mut |cfg, on_update| {
+        let mut summary = train_in(cfg, dir, quiet, None, &mut |cfg, _, _, on_update| {
             let t = hive_learner::drone::train_with_eval(cfg, on_update)?;
             eval = Some((t.eval, t.outcome.final_params.clone()));
             Ok(t.outcome)
         })?;
         if let Some((e, params)) = eval {
-            crate::drone_cmd::save_model(&dir, &params)?;
+            crate::drone_cmd::save_model(dir, &params)?;
             summary["success_rate"] = serde_json::json!(e.success_rate);
             summary["reached_rate"] = serde_json::json!(e.reached_rate);
             summary["mean_reward_per_step"] = serde_json::json!(e.mean_reward_per_step);
             write(&dir.join("summary.json"), &format!("{summary}\n"))?;
         }
         summary
+    } else if cfg.run.algo == "ppo" {
+        // A signal stops the run between updates, after a checkpoint.
+        crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
+        let trained = train_in(
+            cfg,
+            dir,
+            quiet,
+            resume.map(|r| r.1),
+            &mut |cfg, resume, saver, on_update| {
+                hive_learner::ppo::train_from(cfg, resume, saver, &crate::signals::stop_requested, on_update)
+            },
+        );
+        match trained {
+            Err(e) if crate::signals::stop_requested() => {
+                eprintln!("hive train: {e}; {}", resume_hint(dir));
+                std::process::exit(crate::signals::exit_code());
+            }
+            other => other?,
+        }
     } else {
-        train_in(&cfg, &dir, args.quiet, &mut |cfg, on_update| {
+        train_in(cfg, dir, quiet, None, &mut |cfg, _, _, on_update| {
             hive_learner::train(cfg, on_update)
         })?
     };
-    println!("{summary}");
     Ok(summary)
 }
 
-/// A training function: the in-process one, or PPO over the shared-memory feed.
-type Trainer<'a> = dyn FnMut(&Config, &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> + 'a;
+/// What a stopped or failed run tells the user about continuing it.
+fn resume_hint(dir: &Path) -> String {
+    match checkpoint::latest(dir).and_then(|p| Ok((checkpoint::read_summary(&p)?, p))) {
+        Ok((s, p)) => format!(
+            "newest checkpoint {} (step {}); continue with: hive train --resume {}",
+            p.display(),
+            s.env_steps,
+            dir.display()
+        ),
+        Err(_) => format!("no checkpoint was written in {}", dir.display()),
+    }
+}
+
+/// A training function: the in-process one, or PPO over the shared-memory feed. It gets the
+/// checkpoint to continue from, if any, and the saver for checkpoints during the run.
+type Trainer<'a> = dyn FnMut(
+        &Config,
+        Option<&Checkpoint>,
+        &mut Saver,
+        &mut dyn FnMut(&UpdateReport),
+    ) -> Result<Outcome, LearnError>
+    + 'a;
 
 /// The learner's side of a run, whatever the transport: metrics, progress, training, evaluation, and
-/// the summary (also written to `summary.json`).
+/// the summary (also written to `summary.json`). A resumed run appends to the run's metrics.
 fn train_in(
     cfg: &Config,
     dir: &Path,
     quiet: bool,
+    resume: Option<&Checkpoint>,
     train: &mut Trainer<'_>,
 ) -> Result<serde_json::Value, String> {
-    let mut metrics = MetricsLog::create(dir).map_err(|e| e.to_string())?;
+    let (mut metrics, wall_offset) = if resume.is_some() {
+        MetricsLog::append(dir)
+    } else {
+        MetricsLog::create(dir).map(|m| (m, 0.0))
+    }
+    .map_err(|e| e.to_string())?;
     let mut metrics_error = None;
     let mut progress = (!quiet).then(|| Progress::new(cfg.run.total_steps, "train"));
     let mut on_update = |r: &UpdateReport| {
-        if let Err(e) = metrics.log(r.env_steps, r.wall_s, &r.scalars) {
+        if let Err(e) = metrics.log(r.env_steps, wall_offset + r.wall_s, &r.scalars) {
             metrics_error.get_or_insert(e.to_string());
         }
         if let Some(p) = &mut progress {
@@ -152,7 +261,8 @@ fn train_in(
             );
         }
     };
-    let outcome = train(cfg, &mut on_update).map_err(|e| e.to_string())?;
+    let mut saver = Saver::new(dir, cfg.run.checkpoint_every_s);
+    let outcome = train(cfg, resume, &mut saver, &mut on_update).map_err(|e| e.to_string())?;
     if let Some(e) = metrics_error {
         return Err(format!("training finished but writing its metrics failed: {e}"));
     }
@@ -188,6 +298,7 @@ fn train_in(
         "first_step_mean100_at": outcome.first_step_mean100_at,
         "run_dir": dir.display().to_string(),
         "checkpoint": ckpt_path.display().to_string(),
+        "resumed_from_step": resume.map(|c| c.env_steps),
     });
     write(&dir.join("summary.json"), &format!("{summary}\n"))?;
     Ok(summary)
@@ -204,8 +315,14 @@ fn qos(cfg: &Config) -> Qos {
 
 /// `hive train` with `transport = "processes"`: spawn one learner and `actors` actor processes (the
 /// same binary, in the roles `train-learner` / `train-actor`), supervise them, and return the
-/// learner's summary line.
-fn launch(cfg: &Config, dir: &Path, quiet: bool) -> Result<serde_json::Value, String> {
+/// learner's summary line. `resume`: the checkpoint the learner continues from, and its update count
+/// (the actors seed their envs from it).
+fn launch(
+    cfg: &Config,
+    dir: &Path,
+    quiet: bool,
+    resume: Option<(&Path, u64)>,
+) -> Result<serde_json::Value, String> {
     if cfg.run.algo != "ppo" {
         return Err(format!(
             "transport = \"processes\" runs PPO only so far; algo `{}` runs with transport = \"threads\"",
@@ -246,6 +363,10 @@ fn launch(cfg: &Config, dir: &Path, quiet: bool) -> Result<serde_json::Value, St
     if quiet {
         learner_args.push("--quiet".into());
     }
+    if let Some((path, _)) = resume {
+        learner_args.extend(["--resume".into(), path.display().to_string()]);
+    }
+    let resumed_updates = resume.map_or(0, |r| r.1).to_string();
     let run2 = run.clone();
     let actor_args = Box::new(move |id: u32, incarnation: u64| {
         let v = [
@@ -259,6 +380,7 @@ fn launch(cfg: &Config, dir: &Path, quiet: bool) -> Result<serde_json::Value, St
         ];
         let mut v: Vec<String> = v.iter().map(|s| s.to_string()).collect();
         v.extend(["--incarnation".into(), incarnation.to_string()]);
+        v.extend(["--resumed-updates".into(), resumed_updates.clone()]);
         v
     });
     let plan = Plan {
@@ -288,12 +410,12 @@ fn launch(cfg: &Config, dir: &Path, quiet: bool) -> Result<serde_json::Value, St
         (StopReason::Finished, Some(s)) => Ok(s),
         (StopReason::Signal, _) => {
             eprintln!(
-                "hive train: stopped by a signal; every process ended, run directory {d}",
-                d = dir.display()
+                "hive train: stopped by a signal; every process ended; {}",
+                resume_hint(dir)
             );
             std::process::exit(crate::signals::exit_code());
         }
-        (StopReason::Fatal(e), _) => Err(format!("the run failed: {e}")),
+        (StopReason::Fatal(e), _) => Err(format!("the run failed: {e}; {}", resume_hint(dir))),
         (StopReason::Finished, None) => Err("the learner finished without a summary line".into()),
     }
 }
@@ -308,6 +430,9 @@ pub struct LearnerRoleArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Continue from this checkpoint.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
 }
 
 /// `hive train-actor`: one actor process of a multi-process run.
@@ -321,6 +446,9 @@ pub struct ActorRoleArgs {
     pub id: u32,
     #[arg(long, default_value_t = 0)]
     pub incarnation: u64,
+    /// Updates the resumed run's checkpoint had done (0: a new run); seeds the envs anew.
+    #[arg(long, default_value_t = 0)]
+    pub resumed_updates: u64,
 }
 
 fn run_config(dir: &Path) -> Result<Config, String> {
@@ -349,9 +477,19 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
             stop: &crate::signals::stop_requested,
             stale: 0,
         };
-        let summary = train_in(&cfg, &a.run_dir, a.quiet, &mut |cfg, on_update| {
-            hive_learner::ppo::train_on(cfg, &net, &mut feed, on_update)
-        })?;
+        let resume = match &a.resume {
+            Some(p) => Some(checkpoint::read(p).map_err(|e| e.to_string())?),
+            None => None,
+        };
+        let summary = train_in(
+            &cfg,
+            &a.run_dir,
+            a.quiet,
+            resume.as_ref(),
+            &mut |cfg, resume, saver, on_update| {
+                hive_learner::ppo::train_on(cfg, &net, &mut feed, resume, saver, on_update)
+            },
+        )?;
         let stats = feed.source.stats(false);
         let mut summary = summary;
         summary["lost_batches"] = stats.lost().into();
@@ -387,7 +525,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             heartbeat_every: Duration::from_millis(100),
             spec_hash: net.num_params() as u64,
         };
-        hive_actor::ppo_process::run(&cfg, sink, &crate::signals::stop_requested)
+        hive_actor::ppo_process::run(&cfg, sink, a.resumed_updates, &crate::signals::stop_requested)
     })();
     match res {
         Ok(()) => 0,

@@ -45,7 +45,7 @@ use serde::{Deserialize, Serialize};
 
 use hive_common::config::{self, Config};
 use hive_common::metrics::crc32c::crc32c;
-use hive_common::nn::{ActorCritic, Layer, Spec};
+use hive_common::nn::{ActorCritic, Adam, Layer, Spec};
 use hive_common::normalize::RunningMeanStd;
 
 use crate::Outcome;
@@ -58,6 +58,9 @@ pub const VERSION: u32 = 1;
 pub const PREFIX_LEN: usize = 24;
 /// The file name `hive train` gives the checkpoint written at the end of a run.
 pub const FINAL_NAME: &str = "final.ckpt";
+/// The file name of the checkpoints written during a run (every `checkpoint_every_s`, and when a
+/// signal stops it); each replaces the one before.
+pub const LATEST_NAME: &str = "latest.ckpt";
 /// Checkpoint files end in this.
 pub const EXTENSION: &str = "ckpt";
 
@@ -67,6 +70,17 @@ pub struct AdamState {
     pub m: Vec<f32>,
     pub v: Vec<f32>,
     pub steps: u64,
+}
+
+impl From<&Adam> for AdamState {
+    fn from(a: &Adam) -> AdamState {
+        let (m, v) = a.moments();
+        AdamState {
+            m: m.to_vec(),
+            v: v.to_vec(),
+            steps: a.steps(),
+        }
+    }
 }
 
 /// Everything a checkpoint holds.
@@ -137,14 +151,7 @@ impl Checkpoint {
             outcome.env_steps,
             outcome.updates,
         )?;
-        c.adam = outcome.adam.as_ref().map(|a| {
-            let (m, v) = a.moments();
-            AdamState {
-                m: m.to_vec(),
-                v: v.to_vec(),
-                steps: a.steps(),
-            }
-        });
+        c.adam = outcome.adam.as_ref().map(AdamState::from);
         c.target = outcome.target_params.clone();
         c.obs_norm = outcome.obs_stats.clone();
         if let Some(rng) = &outcome.rng {
@@ -745,6 +752,59 @@ pub fn write(path: &Path, ckpt: &Checkpoint) -> Result<(), CheckpointError> {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Writes a run's checkpoints during training: `checkpoints/latest.ckpt`, at most every `every`
+/// (none when `every` is `None`), and whenever the trainer is stopped early.
+pub struct Saver {
+    path: Option<PathBuf>,
+    every: Option<std::time::Duration>,
+    last: std::time::Instant,
+}
+
+impl Saver {
+    /// Checkpoints into `run_dir/checkpoints/`, every `every_s` seconds (0: only when stopped).
+    pub fn new(run_dir: &Path, every_s: f64) -> Saver {
+        Saver {
+            path: Some(run_dir.join("checkpoints").join(LATEST_NAME)),
+            every: (every_s > 0.0).then(|| std::time::Duration::from_secs_f64(every_s)),
+            last: std::time::Instant::now(),
+        }
+    }
+
+    /// Writes nothing (tests, benchmarks, sweeps that keep only the final checkpoint).
+    pub fn disabled() -> Saver {
+        Saver {
+            path: None,
+            every: None,
+            last: std::time::Instant::now(),
+        }
+    }
+
+    /// Whether the periodic checkpoint is due.
+    pub fn due(&self) -> bool {
+        self.path.is_some() && self.every.is_some_and(|e| self.last.elapsed() >= e)
+    }
+
+    /// Writes `ckpt` (made only if there is somewhere to write it); returns the path written.
+    pub fn save(
+        &mut self,
+        ckpt: impl FnOnce() -> Result<Checkpoint, CheckpointError>,
+    ) -> Result<Option<PathBuf>, CheckpointError> {
+        let Some(path) = &self.path else {
+            return Ok(None);
+        };
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|source| CheckpointError::Io {
+                path: dir.to_path_buf(),
+                action: "create",
+                source,
+            })?;
+        }
+        write(path, &ckpt().map_err(|e| e.at(path))?)?;
+        self.last = std::time::Instant::now();
+        Ok(Some(path.clone()))
+    }
 }
 
 /// Read and check a checkpoint: magic, version, length, CRC, sections, and that its config builds the

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use crossbeam::channel;
 
-use hive_actor::ppo_actor::PpoActor;
+use hive_actor::ppo_actor::{PpoActor, actor_seed};
 use hive_common::config::Config;
 use hive_common::nn::ActorCritic;
 use hive_common::normalize::RunningMeanStd;
@@ -48,26 +48,33 @@ type Done = (usize, Result<Box<OwnedRollout>, String>, Option<RunningMeanStd>);
 
 /// Actor threads, each owning K envs (seeded `seed + 1000 a + i`) and writing into ordinary memory in
 /// the shared-memory layout. Buffers go to the actor and come back: that is the credit.
-pub struct ThreadFeed {
+pub struct ThreadFeed<'a> {
     jobs: Vec<channel::Sender<Job>>,
     done: channel::Receiver<Done>,
     buffers: Vec<Option<Box<OwnedRollout>>>,
     obs_stats: Option<RunningMeanStd>,
+    /// Checked before each update's rollouts: a signal ends the run between updates.
+    stop: &'a dyn Fn() -> bool,
 }
 
-impl ThreadFeed {
-    /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped.
+impl<'a> ThreadFeed<'a> {
+    /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped. A run resumed
+    /// after `resumed_updates` seeds its envs anew (see [`actor_seed`]) and normalises observations
+    /// from the checkpoint's statistics.
     pub fn spawn<'env>(
         scope: &crossbeam::thread::Scope<'env>,
         cfg: &'env Config,
         net: &ActorCritic,
-    ) -> Result<ThreadFeed, LearnError> {
+        resumed_updates: u64,
+        obs_norm: Option<&RunningMeanStd>,
+        stop: &'a dyn Fn() -> bool,
+    ) -> Result<ThreadFeed<'a>, LearnError> {
         let (done_tx, done) = channel::unbounded::<Done>();
         let (mut jobs, mut buffers) = (Vec::new(), Vec::new());
         for a in 0..cfg.run.actors {
             let (tx, rx) = channel::bounded::<Job>(1);
             jobs.push(tx);
-            let seed = cfg.run.seed + 1000 * a as u64;
+            let seed = actor_seed(cfg.run.seed, a as u32, 0, resumed_updates);
             let mut actor = PpoActor::new(
                 &cfg.run.env,
                 cfg.run.num_envs,
@@ -75,6 +82,9 @@ impl ThreadFeed {
                 net.clone(),
                 cfg.ppo.norm_obs,
             )?;
+            if let (Some(stats), Some(s)) = (&mut actor.obs_stats, obs_norm) {
+                stats.clone_from(s);
+            }
             let layout = actor.layout(cfg.ppo.n_steps);
             buffers.push(Some(Box::new(OwnedRollout::new(&layout))));
             let done_tx = done_tx.clone();
@@ -108,11 +118,12 @@ impl ThreadFeed {
             done,
             buffers,
             obs_stats: None,
+            stop,
         })
     }
 }
 
-impl RolloutFeed for ThreadFeed {
+impl RolloutFeed for ThreadFeed<'_> {
     fn actors(&self) -> usize {
         self.jobs.len()
     }
@@ -123,6 +134,9 @@ impl RolloutFeed for ThreadFeed {
         version: u64,
         ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError> {
+        if (self.stop)() {
+            return Err(LearnError::Stopped);
+        }
         let shared = Arc::new(params.to_vec());
         for (a, tx) in self.jobs.iter().enumerate() {
             let buffer = self.buffers[a].take().ok_or(LearnError::ActorGone(a))?;
@@ -177,11 +191,13 @@ impl RolloutFeed for ShmFeed<'_> {
     fn collect(
         &mut self,
         params: &[f32],
-        _version: u64,
+        version: u64,
         ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError> {
         let shm = |e: hive_common::shm::ports::TransportError| LearnError::Transport(e.to_string());
-        let version = self.source.publish_weights(params, self.spec_hash).map_err(shm)?;
+        self.source
+            .publish_weights_as(params, self.spec_hash, version)
+            .map_err(shm)?;
         let mut got: Vec<Option<Batch>> = (0..self.actors).map(|_| None).collect();
         let started = std::time::Instant::now();
         while got.iter().any(Option::is_none) {

@@ -57,6 +57,8 @@ pub enum LearnError {
     Transport(String),
     /// A signal asked the run to stop.
     Stopped,
+    /// A checkpoint could not be written, or one to resume from does not fit.
+    Checkpoint(String),
     ActorPanicked,
 }
 
@@ -71,6 +73,7 @@ impl std::fmt::Display for LearnError {
             LearnError::Rollout(a, m) => write!(f, "rollout from actor {a} refused: {m}"),
             LearnError::Transport(m) => write!(f, "shared-memory transport: {m}"),
             LearnError::Stopped => write!(f, "stopped by a signal"),
+            LearnError::Checkpoint(m) => write!(f, "checkpoint: {m}"),
             LearnError::ActorPanicked => write!(f, "an actor thread panicked"),
         }
     }

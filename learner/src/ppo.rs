@@ -25,6 +25,7 @@ use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
+use crate::checkpoint::{AdamState, Checkpoint, Saver, rng_bytes, rng_from_bytes};
 use crate::eval::EvalOptions;
 use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
@@ -40,20 +41,39 @@ pub fn network(cfg: &Config) -> Result<ActorCritic, LearnError> {
 
 /// Train PPO as `cfg` says with `cfg.run.actors` actor threads; `on_update` sees every update.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
+    train_from(cfg, None, &mut Saver::disabled(), &|| false, on_update)
+}
+
+/// [`train`], continuing from `resume` if given, with checkpoints through `saver`; when `stop()` turns
+/// true (a signal) the run saves a checkpoint and ends with [`LearnError::Stopped`] between updates.
+pub fn train_from(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    stop: &dyn Fn() -> bool,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
     let net = network(cfg)?;
+    let resumed_updates = resume.map_or(0, |c| c.updates);
+    let obs_norm = resume.and_then(|c| c.obs_norm.as_ref());
     crossbeam::scope(|scope| {
-        let mut feed = ThreadFeed::spawn(scope, cfg, &net)?;
-        train_on(cfg, &net, &mut feed, on_update)
+        let mut feed = ThreadFeed::spawn(scope, cfg, &net, resumed_updates, obs_norm, stop)?;
+        train_on(cfg, &net, &mut feed, resume, saver, on_update)
         // dropping the feed closes the job channels: the actor threads end
     })
     .map_err(|_| LearnError::ActorPanicked)?
 }
 
-/// The PPO loop over any rollout feed (actor threads or actor processes).
+/// The PPO loop over any rollout feed (actor threads or actor processes). With `resume`, the weights,
+/// Adam, the learner's generator, the reward scaler and the step and update counters continue from the
+/// checkpoint (the actors' envs start new episodes). `saver` writes a checkpoint every
+/// `checkpoint_every_s` and when a signal stops the run.
 pub fn train_on(
     cfg: &Config,
     net: &ActorCritic,
     feed: &mut dyn RolloutFeed,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     let p = &cfg.ppo;
@@ -61,7 +81,6 @@ pub fn train_on(
     let n_actors = feed.actors();
     let k = cfg.run.num_envs;
     let batch_size = n_actors * k * p.n_steps;
-    let num_updates = cfg.run.total_steps.div_ceil(batch_size as u64);
     let obs_dim = net.obs_size();
     let head = net.head();
     let a_len = head.action_len();
@@ -73,6 +92,21 @@ pub fn train_on(
     let mut adam = Adam::new(params.len(), p.adam_eps as f32);
     let mut grads = vec![0.0f32; params.len()];
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
+    let (mut done_updates, mut env_steps) = (0u64, 0u64);
+    // What the learner keeps per actor: its envs' running episodes and reward normaliser.
+    let mut streams: Vec<ActorStream> = (0..n_actors).map(|_| ActorStream::new(k, p)).collect();
+    if let Some(c) = resume {
+        restore(c, &mut params, &mut adam, &mut rng, &mut streams)?;
+        (done_updates, env_steps) = (c.updates, c.env_steps);
+    }
+    // Updates of this run's batch size that the remaining steps take; a resumed run with the same
+    // actor count anneals exactly as the uninterrupted one.
+    let num_updates = done_updates
+        + cfg
+            .run
+            .total_steps
+            .saturating_sub(env_steps)
+            .div_ceil(batch_size as u64);
     let mut ws = ActorCriticWorkspace::new(net);
     let mut lr_now = p.learning_rate;
 
@@ -90,14 +124,12 @@ pub fn train_on(
         vf_clip: p.vf_clip_coef as f32,
     };
     let mut indices: Vec<usize> = (0..batch_size).collect();
-    // What the learner keeps per actor: its envs' running episodes and reward normaliser.
-    let mut streams: Vec<ActorStream> = (0..n_actors).map(|_| ActorStream::new(k, p)).collect();
 
     let mut tracker = EpisodeTracker::new(threshold);
     let start = Instant::now();
-    let mut env_steps = 0u64;
+    let steps_at_start = env_steps;
 
-    for update in 1..=num_updates {
+    for update in done_updates + 1..=num_updates {
         // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
         let progress = (update - 1) as f64 / num_updates as f64;
         if p.anneal_lr {
@@ -112,20 +144,29 @@ pub fn train_on(
         // 1. Rollouts: one per actor, all from the current weights; each is ingested into the batch in
         //    actor order (deterministic): rewards, episode statistics, bootstrap values, GAE.
         let t_rollout = Instant::now();
-        env_steps += batch_size as u64;
         let mut ingest_s = 0.0;
         let (mut lag_min, mut lag_max, mut lag_sum) = (u64::MAX, 0u64, 0u64);
-        feed.collect(&params, update, &mut |a, view| {
+        let collected = feed.collect(&params, update, &mut |a, view| {
             let t = Instant::now();
             // Policy lag: how many versions behind the current weights this rollout was collected.
             let lag = update.saturating_sub(view.header().policy_version);
             (lag_min, lag_max, lag_sum) = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
             let finished =
                 batch.ingest(a * k * p.n_steps, view, &mut streams[a], net, &params, &mut ws, p)?;
-            tracker.record(finished, env_steps);
+            tracker.record(finished, env_steps + batch_size as u64);
             ingest_s += t.elapsed().as_secs_f64();
             Ok(())
-        })?;
+        });
+        if let Err(LearnError::Stopped) = collected {
+            // A signal: keep what the finished updates learned (this one's rollouts are incomplete).
+            let obs = feed.obs_stats();
+            saver
+                .save(|| checkpoint(cfg, &params, &adam, &rng, &streams, obs, env_steps, update - 1))
+                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+            return Err(LearnError::Stopped);
+        }
+        collected?;
+        env_steps += batch_size as u64;
         let rollout_s = t_rollout.elapsed().as_secs_f64() - ingest_s;
         let t_learn = Instant::now();
         let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
@@ -202,7 +243,7 @@ pub fn train_on(
             ("charts/policy_lag_max", lag_max as f64),
             ("charts/lost_batches", feed.lost_and_stale().0 as f64),
             ("charts/stale_batches", feed.lost_and_stale().1 as f64),
-            ("charts/SPS", env_steps as f64 / wall_s),
+            ("charts/SPS", (env_steps - steps_at_start) as f64 / wall_s),
             ("losses/policy_loss", stats.pg_loss / n),
             ("losses/value_loss", stats.v_loss / n),
             ("losses/entropy", stats.entropy / n),
@@ -230,6 +271,12 @@ pub fn train_on(
             mean100: tracker.mean_return(),
             scalars,
         });
+        if saver.due() {
+            let obs = feed.obs_stats();
+            saver
+                .save(|| checkpoint(cfg, &params, &adam, &rng, &streams, obs, env_steps, update))
+                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+        }
     }
     let wall_s = start.elapsed().as_secs_f64();
     let obs_stats = feed.obs_stats();
@@ -237,7 +284,7 @@ pub fn train_on(
     Ok(Outcome {
         env_steps,
         wall_s,
-        steps_per_s: env_steps as f64 / wall_s,
+        steps_per_s: (env_steps - steps_at_start) as f64 / wall_s,
         first_step_mean100_at: tracker.first_step_mean100_at,
         eval_returns: eval.returns,
         eval_lengths: eval.lengths,
@@ -248,6 +295,65 @@ pub fn train_on(
         target_params: None,
         rng: Some(rng),
     })
+}
+
+/// The learner's state after `updates` updates, as a checkpoint: weights, Adam, the shuffling
+/// generator, the observation normaliser and the reward scaler (actor 0's, which every actor of a
+/// resumed run starts from).
+#[allow(clippy::too_many_arguments)]
+fn checkpoint(
+    cfg: &Config,
+    params: &[f32],
+    adam: &Adam,
+    rng: &ChaCha8Rng,
+    streams: &[ActorStream],
+    obs_norm: Option<RunningMeanStd>,
+    env_steps: u64,
+    updates: u64,
+) -> Result<Checkpoint, crate::checkpoint::CheckpointError> {
+    let mut c = Checkpoint::new(cfg, params.to_vec(), env_steps, updates)?;
+    c.adam = Some(AdamState::from(adam));
+    c.rngs.push(("learner".into(), rng_bytes(rng)));
+    c.obs_norm = obs_norm;
+    c.reward_norm = streams[0].scaler.as_ref().map(|s| s.stats.clone());
+    Ok(c)
+}
+
+/// Put a checkpoint's learner state back (see [`checkpoint`]).
+fn restore(
+    c: &Checkpoint,
+    params: &mut [f32],
+    adam: &mut Adam,
+    rng: &mut ChaCha8Rng,
+    streams: &mut [ActorStream],
+) -> Result<(), LearnError> {
+    let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
+    if c.algo != "ppo" {
+        return Err(bad(format!("it is a {} checkpoint, this run is PPO", c.algo)));
+    }
+    if c.weights.len() != params.len() {
+        return Err(bad(format!(
+            "it holds {} weights, the network has {}",
+            c.weights.len(),
+            params.len()
+        )));
+    }
+    params.copy_from_slice(&c.weights);
+    let a = c
+        .adam
+        .as_ref()
+        .ok_or_else(|| bad("it has no Adam state".into()))?;
+    adam.restore(&a.m, &a.v, a.steps)?;
+    let r = c
+        .rng("learner")
+        .ok_or_else(|| bad("it has no learner generator".into()))?;
+    *rng = rng_from_bytes(r).map_err(|e| bad(e.to_string()))?;
+    for s in streams.iter_mut() {
+        if let (Some(scaler), Some(stats)) = (&mut s.scaler, &c.reward_norm) {
+            scaler.stats = stats.clone();
+        }
+    }
+    Ok(())
 }
 
 /// Deterministic evaluation of a PPO policy: argmax of the logits, or the Gaussian mean clipped to

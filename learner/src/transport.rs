@@ -297,12 +297,29 @@ impl RolloutSource {
 
     /// Publish a new weights version (copied once into shared memory; actors read it in place).
     pub fn publish_weights(&mut self, params: &[f32], spec_hash: u64) -> Result<u64, TransportError> {
+        self.publish_weights_as(params, spec_hash, self.weights_version + 1)
+    }
+
+    /// [`publish_weights`](Self::publish_weights) as version `version`, which must be above every
+    /// version published before (a resumed learner goes on numbering from its checkpoint's updates).
+    pub fn publish_weights_as(
+        &mut self,
+        params: &[f32],
+        spec_hash: u64,
+        version: u64,
+    ) -> Result<u64, TransportError> {
+        if version <= self.weights_version {
+            return Err(TransportError(format!(
+                "publishing weights: version {version} is not above the last one published, {}",
+                self.weights_version
+            )));
+        }
         let s = self
             .weights
             .loan_slice_uninit(params.len())
             .map_err(ctx("loaning a weights sample"))?;
         let mut s = s.write_from_slice(params);
-        self.weights_version += 1;
+        self.weights_version = version;
         *s.user_header_mut() = WeightsHeader::new(self.weights_version, params.len(), spec_hash, now_ns());
         s.send().map_err(ctx("sending weights"))?;
         self.weights_notifier.notify().map_err(ctx("notifying weights"))?;

@@ -147,6 +147,51 @@ fn sigterm_mid_training_stops_every_process() {
         "files of the run left in /dev/shm: {:?}",
         shm_files(&run)
     );
+
+    // The learner checkpointed the last finished update, and says how to continue.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains(&format!("hive train --resume {dir}")), "{stderr}");
+    assert!(std::path::Path::new(&format!("{dir}/checkpoints/latest.ckpt")).exists());
+    let rows = metrics(&dir);
+    let saved: u64 = rows.last().unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(saved > 0, "at least one update before the signal");
+
+    // --resume, with another actor count: continues from the saved step and finishes.
+    let total = saved + 2560;
+    let out = train(&[
+        "--resume",
+        &dir,
+        "--actors",
+        "1",
+        "--envs-per-actor",
+        "8",
+        "--steps",
+        &total.to_string(),
+        "-q",
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("a summary line");
+    assert_eq!(s["resumed_from_step"], saved);
+    assert!(s["env_steps"].as_u64().unwrap() >= total, "{s}");
+    assert_eq!(s["lost_batches"], 0);
+    assert_eq!(s["actors"], 1);
+    let rows = metrics(&dir);
+    let steps: Vec<u64> = rows
+        .iter()
+        .map(|r| r.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    let first_new = steps.iter().position(|&n| n > saved).unwrap();
+    assert_eq!(
+        steps[first_new],
+        saved + 256,
+        "one update of 1 actor x 8 envs x 32 steps after the checkpoint"
+    );
+    assert!(
+        steps.windows(2).all(|w| w[0] < w[1]),
+        "metrics.csv continues, steps increasing"
+    );
 }
 
 /// Issue 4, test 2: `kill -9` one actor mid-run: the supervisor restarts it and training finishes.

@@ -45,6 +45,8 @@ config_section! {
         transport: String = "threads".into(), Check::OneOf(TRANSPORTS);
         /// Deterministic evaluation episodes at the end of training.
         eval_episodes: usize = 10, Check::Range(0.0, 100000.0);
+        /// Seconds between checkpoints (checkpoints/latest.ckpt) during training; 0: only when the run ends or a signal stops it.
+        checkpoint_every_s: f64 = 60.0, Check::Range(0.0, 1e9);
     }
 }
 

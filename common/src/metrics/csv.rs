@@ -46,6 +46,45 @@ impl CsvWriter {
         })
     }
 
+    /// Continues the file a resumed run left: its header fixes the columns, a last line cut off
+    /// mid-write is dropped, and new rows go after the old ones. Returns the writer and the last row's
+    /// `wall_s` (0 when there is none), so wall time can go on from there. A missing file is created.
+    pub fn append(path: &Path) -> Result<(CsvWriter, f64), MetricsError> {
+        if !path.exists() {
+            return Ok((CsvWriter::create(path)?, 0.0));
+        }
+        let io = |action: &'static str| {
+            move |source| MetricsError::Io {
+                path: path.to_path_buf(),
+                action,
+                source,
+            }
+        };
+        let table = read_csv(path)?;
+        let wall = table
+            .column_index(WALL_COLUMN)
+            .ok_or_else(|| MetricsError::MalformedCsv {
+                path: path.to_path_buf(),
+                line: 1,
+                reason: format!("the header has no {WALL_COLUMN} column"),
+            })?;
+        let last_wall = table.rows.last().map_or(0.0, |r| r[wall]);
+        let text = std::fs::read(path).map_err(io("read"))?;
+        let keep = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let file = OpenOptions::new().write(true).open(path).map_err(io("open"))?;
+        file.set_len(keep as u64).map_err(io("truncate"))?;
+        let file = OpenOptions::new().append(true).open(path).map_err(io("open"))?;
+        let columns = table.metric_names().map(str::to_string).collect();
+        let w = CsvWriter {
+            path: path.to_path_buf(),
+            out: BufWriter::new(file),
+            columns,
+            row: Vec::new(),
+            line: String::new(),
+        };
+        Ok((w, if last_wall.is_nan() { 0.0 } else { last_wall }))
+    }
+
     /// The scalar columns (after `env_steps, wall_s`); empty before the first row.
     pub fn columns(&self) -> &[String] {
         &self.columns

@@ -48,6 +48,27 @@ impl MetricsLog {
         })
     }
 
+    /// Continues a run directory's `metrics.csv` (see [`csv::CsvWriter::append`]) and starts a new
+    /// TensorBoard event file next to the old ones (TensorBoard reads them as one run). Returns the log
+    /// and the last logged `wall_s`.
+    pub fn append(run_dir: &Path) -> Result<(MetricsLog, f64), MetricsError> {
+        let start_unix = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0);
+        let (csv, last_wall) = csv::CsvWriter::append(&run_dir.join(CSV_FILE))?;
+        // Event wall times go on from the last one's, as the CSV's do.
+        let events = tensorboard::EventWriter::create(run_dir, start_unix)?;
+        Ok((
+            MetricsLog {
+                csv,
+                events,
+                start_unix: start_unix - last_wall,
+            },
+            last_wall,
+        ))
+    }
+
     /// One row: `step` = env steps so far, `wall_s` since start; `scalars` as (name, value).
     /// CSV columns are fixed by the first call (env_steps, wall_s, then the names in order); later rows
     /// write the value for each known column (empty cell when missing; NaN written as empty too);

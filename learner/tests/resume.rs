@@ -1,0 +1,98 @@
+//! Stop and resume of PPO: the checkpoint a signal leaves holds exactly the learner's state after the
+//! last finished update, and a resumed run continues from it (counters, weights, Adam, generator).
+
+use std::cell::Cell;
+
+use hive_common::config::{self, Config};
+use hive_learner::checkpoint::{self, Saver};
+use hive_learner::{LearnError, ppo};
+
+fn config(sets: &[&str]) -> Config {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/cartpole-ppo.toml");
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    config::load(&path, &sets).expect("the shipped config is valid")
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("hive-resume-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// One update of cartpole-ppo is 8 envs x 32 steps = 256 env steps. Annealing is off, so the first
+/// three updates of any run are the same three updates.
+const BATCH: u64 = 256;
+
+#[test]
+fn a_stop_checkpoints_the_state_after_the_last_update_and_resume_goes_on_from_it() {
+    let sets = ["ppo.anneal_lr=false", "ppo.anneal_clip=false", "eval_episodes=3"];
+    let dir = tmp("stop");
+    // A "signal" arrives while the 4th update's rollouts are being collected.
+    let calls = Cell::new(0);
+    let stop = || {
+        calls.set(calls.get() + 1);
+        calls.get() > 3
+    };
+    let cfg = config(&[&sets[..], &["total_steps=25600"]].concat());
+    let mut saver = Saver::new(&dir, 0.0);
+    let stopped = ppo::train_from(&cfg, None, &mut saver, &stop, &mut |_| {});
+    assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
+    let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
+    assert_eq!((ckpt.updates, ckpt.env_steps), (3, 3 * BATCH));
+
+    // The same three updates, run to completion, end with exactly these weights and optimiser.
+    let three = ppo::train(&config(&[&sets[..], &["total_steps=768"]].concat()), &mut |_| {}).unwrap();
+    assert_eq!(ckpt.weights, three.final_params, "weights after update 3");
+    let adam = three.adam.as_ref().unwrap();
+    assert_eq!(
+        ckpt.adam.as_ref().unwrap().m,
+        adam.moments().0,
+        "Adam's first moment"
+    );
+    assert_eq!(ckpt.adam.as_ref().unwrap().steps, adam.steps());
+
+    // Resumed, the run does the remaining updates only and counts from the checkpoint.
+    let mut updates = Vec::new();
+    let resumed = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
+        updates.push((r.update, r.env_steps))
+    })
+    .unwrap();
+    assert_eq!(updates.first(), Some(&(4, 4 * BATCH)));
+    assert_eq!(updates.last(), Some(&(100, 25_600)));
+    assert_eq!(resumed.env_steps, 25_600);
+    assert_eq!(resumed.updates, 100);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn resuming_a_finished_run_changes_nothing_and_evaluates_the_same() {
+    let cfg = config(&["total_steps=2048", "eval_episodes=4"]);
+    let done = ppo::train(&cfg, &mut |_| {}).unwrap();
+    let ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
+    let again = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {
+        panic!("no update is left to do")
+    })
+    .unwrap();
+    assert_eq!(again.final_params, done.final_params);
+    assert_eq!(again.eval_returns, done.eval_returns);
+}
+
+#[test]
+fn a_checkpoint_of_another_algorithm_or_network_is_refused() {
+    let cfg = config(&["total_steps=512"]);
+    let done = ppo::train(&cfg, &mut |_| {}).unwrap();
+    let mut ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
+    ckpt.weights.pop();
+    let err = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("weights") && err.contains(&done.final_params.len().to_string()),
+        "{err}"
+    );
+    ckpt.algo = "dqn".into();
+    let err = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("dqn"), "{err}");
+}
