@@ -229,3 +229,52 @@ fn killed_actor_is_restarted_and_training_finishes() {
     assert_eq!(s["env_steps"], 100096, "{s}");
     assert!(s["eval_return_mean"].as_f64().unwrap() >= 475.0, "{s}");
 }
+
+/// A learner that dies (here SIGKILL) ends the run with a non-zero status and a message naming the
+/// checkpoint to resume from; nothing of the run stays in /dev/shm.
+#[test]
+fn a_learner_crash_names_the_checkpoint_to_resume_from() {
+    let _serial = serial();
+    let dir = tmp("learner-crash");
+    let child = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--steps",
+        "100000000",
+        "--set",
+        "checkpoint_every_s=0.3",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .spawn()
+    .unwrap();
+    let learner = wait_children(child.id(), "train-learner", 1)[0];
+    let run = cmdline(learner)
+        .split_whitespace()
+        .skip_while(|w| *w != "--run")
+        .nth(1)
+        .unwrap()
+        .to_string();
+    let ckpt = format!("{dir}/checkpoints/latest.ckpt");
+    let t0 = Instant::now();
+    while !std::path::Path::new(&ckpt).exists() && t0.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(
+        std::path::Path::new(&ckpt).exists(),
+        "a periodic checkpoint within 30 s"
+    );
+    send_signal(learner, libc::SIGKILL);
+    let out = wait_output(child, Duration::from_secs(10)).expect("hive train ends after its learner died");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains(&ckpt), "names the checkpoint: {stderr}");
+    assert!(stderr.contains(&format!("hive train --resume {dir}")), "{stderr}");
+    assert!(
+        shm_files(&run).is_empty(),
+        "left in /dev/shm: {:?}",
+        shm_files(&run)
+    );
+}
