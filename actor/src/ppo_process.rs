@@ -1,6 +1,8 @@
 //! `hive train-actor`: a PPO actor process. It waits for each new weights version, loans a rollout in
 //! shared memory, fills it in place with the policy running directly on the weights sample, and sends
 //! it: exactly one rollout per version (sync mode), so the learner sees what the in-process run sees.
+//! In async mode it never waits for new weights: each rollout uses the newest it has, and only the
+//! credits (rollouts in flight) hold it back.
 
 use std::time::Duration;
 
@@ -23,9 +25,11 @@ pub fn run(
         .map_err(|e| e.to_string())?;
     let layout = actor.layout(cfg.ppo.n_steps);
     let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;
+    let asynchronous = cfg.ppo.mode == "async";
     let mut version = 0;
+    // Sync: wait for a version newer than the last rollout's. Async: only for the first weights.
     while sink
-        .wait_weights(version, stop)
+        .wait_weights(if asynchronous { 0 } else { version }, stop)
         .map_err(|e| e.to_string())?
         .is_some()
     {

@@ -12,7 +12,7 @@ use hive_common::metrics::MetricsLog;
 use hive_common::shm::resources::check_shm_space;
 use hive_common::shm::{Qos, RunId};
 use hive_learner::checkpoint::{self, Checkpoint, Saver};
-use hive_learner::feed::ShmFeed;
+use hive_learner::feed::{RolloutFeed, ShmFeed};
 use hive_learner::transport::{RolloutSource, SourceConfig};
 use hive_learner::{LearnError, Outcome, UpdateReport};
 
@@ -462,11 +462,12 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         let cfg = run_config(&a.run_dir)?;
         let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
         let net = hive_learner::ppo::network(&cfg).map_err(|e| e.to_string())?;
+        let asynchronous = cfg.ppo.mode == "async";
         let source = RolloutSource::create(SourceConfig {
             run,
             qos: qos(&cfg),
             weights_params: net.num_params(),
-            max_policy_lag: None,
+            max_policy_lag: asynchronous.then_some(cfg.ppo.max_policy_lag),
         })
         .map_err(|e| e.to_string())?;
         let mut feed = ShmFeed {
@@ -476,6 +477,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
             timeout: Duration::from_secs(60),
             stop: &crate::signals::stop_requested,
             stale: 0,
+            asynchronous,
         };
         let resume = match &a.resume {
             Some(p) => Some(checkpoint::read(p).map_err(|e| e.to_string())?),
@@ -490,10 +492,10 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
                 hive_learner::ppo::train_on(cfg, &net, &mut feed, resume, saver, on_update)
             },
         )?;
-        let stats = feed.source.stats(false);
+        let (lost, stale) = feed.lost_and_stale();
         let mut summary = summary;
-        summary["lost_batches"] = stats.lost().into();
-        summary["stale_batches"] = feed.stale.into();
+        summary["lost_batches"] = lost.into();
+        summary["stale_batches"] = stale.into();
         println!("{summary}");
         Ok(())
     })();

@@ -1,6 +1,8 @@
 //! Where PPO's rollouts come from: actor threads in this process, or actor processes over shared
-//! memory. Both hand the learner the same thing — one [`RolloutView`] per actor, all collected with the
-//! weights version it asked for — so the training loop in `ppo.rs` is one piece of code.
+//! memory. Both hand the learner the same thing — one [`RolloutView`] per actor slot of the batch — so
+//! the training loop in `ppo.rs` is one piece of code. In sync mode every rollout is from the weights
+//! version the learner asked for, one per actor; in async mode (processes only) the slots fill with the
+//! first rollouts to arrive that are at most `max_policy_lag` versions old.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -16,12 +18,12 @@ use hive_common::shm::{OwnedRollout, RolloutView};
 use crate::LearnError;
 use crate::transport::{Batch, RolloutSource};
 
-/// A source of one rollout per actor per weights version (sync PPO).
+/// A source of one batch of rollouts (one per actor slot) per weights version.
 pub trait RolloutFeed {
-    /// Number of actors, each contributing one rollout per version.
+    /// Number of actors, and of rollouts in one update's batch.
     fn actors(&self) -> usize;
-    /// Make `params` the weights of `version`, collect one rollout from every actor with them, and call
-    /// `ingest(actor, view)` for each, in actor order.
+    /// Make `params` the weights of `version`, collect a batch's rollouts, and call
+    /// `ingest(slot, view)` for each (sync: slot = actor, in actor order, all of weights `version`).
     fn collect(
         &mut self,
         params: &[f32],
@@ -180,7 +182,11 @@ pub struct ShmFeed<'a> {
     /// Give up when an update waits longer than this for its rollouts.
     pub timeout: Duration,
     pub stop: &'a dyn Fn() -> bool,
+    /// Sync mode: rollouts of another version than the one asked for, released unused.
     pub stale: u64,
+    /// Async mode: take the first rollouts to arrive (the source drops those older than its
+    /// `max_policy_lag`), any actor, ingesting each at once so its credit goes back early.
+    pub asynchronous: bool,
 }
 
 impl RolloutFeed for ShmFeed<'_> {
@@ -198,6 +204,9 @@ impl RolloutFeed for ShmFeed<'_> {
         self.source
             .publish_weights_as(params, self.spec_hash, version)
             .map_err(shm)?;
+        if self.asynchronous {
+            return self.collect_async(version, ingest);
+        }
         let mut got: Vec<Option<Batch>> = (0..self.actors).map(|_| None).collect();
         let started = std::time::Instant::now();
         while got.iter().any(Option::is_none) {
@@ -237,6 +246,49 @@ impl RolloutFeed for ShmFeed<'_> {
     }
 
     fn lost_and_stale(&self) -> (u64, u64) {
-        (self.source.stats(false).lost(), self.stale)
+        let stats = self.source.stats(false);
+        (stats.lost(), self.stale + stats.stale())
+    }
+}
+
+impl ShmFeed<'_> {
+    fn collect_async(
+        &mut self,
+        version: u64,
+        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
+    ) -> Result<(), LearnError> {
+        let shm = |e: hive_common::shm::ports::TransportError| LearnError::Transport(e.to_string());
+        let started = std::time::Instant::now();
+        let mut slot = 0;
+        while slot < self.actors {
+            if (self.stop)() {
+                return Err(LearnError::Stopped);
+            }
+            if started.elapsed() > self.timeout {
+                return Err(LearnError::Transport(format!(
+                    "only {slot} of {} rollouts for weights version {version} within {:.0} s",
+                    self.actors,
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            let Some(b) = self
+                .source
+                .recv(Duration::from_millis(100), self.stop)
+                .map_err(shm)?
+            else {
+                continue;
+            };
+            let a = b.actor_id() as usize;
+            if a >= self.actors {
+                self.stale += 1;
+                continue;
+            }
+            ingest(
+                slot,
+                &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?,
+            )?;
+            slot += 1;
+        }
+        Ok(())
     }
 }

@@ -3,7 +3,8 @@
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
-//! - [`gae`]: advantages with bootstrap on truncation, none on termination.
+//! - [`gae`]: advantages with bootstrap on truncation, none on termination; [`vtrace`]: IMPALA's
+//!   off-policy correction of lagged rollouts (async PPO).
 //! - [`replay`]: DQN's replay buffer; [`memory`]: the thesis's replay variants over it (prioritized with
 //!   a [`sum_tree`], reward-bucketed, both).
 //! - [`drone`]: the drone-swarm DQN of the thesis (episodes, pre-training, CNN), its evaluation and the
@@ -34,6 +35,7 @@ pub mod report;
 pub mod schedule;
 pub mod sum_tree;
 pub mod transport;
+pub mod vtrace;
 
 use hive_common::config::Config;
 use hive_common::env::UnknownEnv;

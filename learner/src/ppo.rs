@@ -31,6 +31,7 @@ use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 use crate::schedule::linear_decay;
+use crate::vtrace::vtrace;
 
 pub use hive_actor::ppo_actor::activation;
 
@@ -146,13 +147,17 @@ pub fn train_on(
         let t_rollout = Instant::now();
         let mut ingest_s = 0.0;
         let (mut lag_min, mut lag_max, mut lag_sum) = (u64::MAX, 0u64, 0u64);
-        let collected = feed.collect(&params, update, &mut |a, view| {
+        let collected = feed.collect(&params, update, &mut |slot, view| {
             let t = Instant::now();
             // Policy lag: how many versions behind the current weights this rollout was collected.
             let lag = update.saturating_sub(view.header().policy_version);
             (lag_min, lag_max, lag_sum) = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
-            let finished =
-                batch.ingest(a * k * p.n_steps, view, &mut streams[a], net, &params, &mut ws, p)?;
+            // Episodes run on across an actor's rollouts: its stream, whichever slot the rollout fills.
+            let a = view.header().actor_id as usize;
+            let stream = streams
+                .get_mut(a)
+                .ok_or_else(|| LearnError::Rollout(a, format!("actor id beyond the run's {n_actors}")))?;
+            let finished = batch.ingest(slot * k * p.n_steps, view, stream, net, &params, &mut ws, p)?;
             tracker.record(finished, env_steps + batch_size as u64);
             ingest_s += t.elapsed().as_secs_f64();
             Ok(())
@@ -405,6 +410,9 @@ pub struct UpdateBatch {
     pub returns: Vec<f32>,
     rewards: Vec<f32>,
     truncated_values: Vec<f32>,
+    /// V-trace: log π(a|x) − log μ(a|x) per row, and discrete actions as indices.
+    log_rhos: Vec<f32>,
+    discrete: Vec<usize>,
     finished: Vec<EpisodeStats>,
 }
 
@@ -421,13 +429,16 @@ impl UpdateBatch {
             returns: vec![0.0; rows],
             rewards: vec![0.0; rows],
             truncated_values: vec![0.0; rows],
+            log_rhos: vec![0.0; rows],
+            discrete: vec![0; rows],
             finished: Vec::new(),
         }
     }
 
     /// Copy one actor's rollout into rows `at..`, turn its raw rewards into training rewards, value its
     /// truncated episodes' final observations and its bootstrap observations with `params`, and run
-    /// GAE. Returns the episodes that finished in it.
+    /// GAE — or, with `vtrace`, value every observation with `params` and run V-trace. Returns the
+    /// episodes that finished in it.
     #[allow(clippy::too_many_arguments)]
     pub fn ingest(
         &mut self,
@@ -515,6 +526,28 @@ impl UpdateBatch {
                 self.truncated_values[at + i] = v;
             }
         }
+        if p.vtrace {
+            // The rollout's policy μ may be older than `params` (π): V-trace needs π's log-probabilities
+            // of the actions taken and the current V of every observation (which replaces the actor's).
+            let (out, v) = ws.forward(net, params, obs, n)?;
+            self.values[rows.clone()].copy_from_slice(v);
+            let log_rhos = &mut self.log_rhos[rows.clone()];
+            match net.head() {
+                PolicyHead::Categorical { actions: num } => {
+                    let discrete = &mut self.discrete[rows.clone()];
+                    for (d, &a) in discrete.iter_mut().zip(actions) {
+                        *d = a as usize;
+                    }
+                    categorical::log_prob(out, num, discrete, log_rhos)?;
+                }
+                PolicyHead::Gaussian { .. } => {
+                    gaussian::log_prob(out, net.log_std(params), actions, log_rhos)?
+                }
+            }
+            for (l, &mu) in log_rhos.iter_mut().zip(&self.logprobs[rows.clone()]) {
+                *l -= mu;
+            }
+        }
         let bootstrap = view.f32s(ColumnKind::BootstrapObs).map_err(bad)?;
         let (_, last_values) = ws.forward(net, params, bootstrap, k)?;
         let input = GaeInput {
@@ -528,11 +561,22 @@ impl UpdateBatch {
             gamma: p.gamma as f32,
             lambda: p.gae_lambda as f32,
         };
-        gae(
-            &input,
-            &mut self.advantages[rows.clone()],
-            &mut self.returns[rows],
-        );
+        if p.vtrace {
+            vtrace(
+                &input,
+                &self.log_rhos[rows.clone()],
+                p.vtrace_rho_bar as f32,
+                p.vtrace_c_bar as f32,
+                &mut self.advantages[rows.clone()],
+                &mut self.returns[rows],
+            );
+        } else {
+            gae(
+                &input,
+                &mut self.advantages[rows.clone()],
+                &mut self.returns[rows],
+            );
+        }
         Ok(&self.finished)
     }
 }

@@ -209,6 +209,11 @@ impl TransportStats {
     pub fn lost(&self) -> u64 {
         self.actors.iter().map(|a| a.lost).sum()
     }
+
+    /// Batches dropped for being older than `max_policy_lag`.
+    pub fn stale(&self) -> u64 {
+        self.actors.iter().map(|a| a.stale).sum()
+    }
 }
 
 pub struct RolloutSource {

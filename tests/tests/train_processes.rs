@@ -278,3 +278,84 @@ fn a_learner_crash_names_the_checkpoint_to_resume_from() {
         shm_files(&run)
     );
 }
+
+/// One column of a run's metrics.csv.
+fn column(dir: &str, name: &str) -> Vec<f64> {
+    let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let i = header.iter().position(|h| *h == name).expect(name);
+    lines
+        .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())
+        .collect()
+}
+
+/// Async PPO: actors never wait for new weights, so rollouts arrive one version behind while the
+/// learner trains; V-trace corrects them and the run still solves CartPole. With max_policy_lag = 0
+/// the lagged rollouts are dropped (counted stale), never trained on.
+#[test]
+fn async_ppo_with_vtrace_learns_and_max_policy_lag_drops_older_rollouts() {
+    let _serial = serial();
+    let dir = tmp("async");
+    let out = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "4",
+        "--set",
+        "ppo.mode=\"async\"",
+        "--set",
+        "ppo.vtrace=true",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert!(s["eval_return_mean"].as_f64().unwrap() >= 475.0, "{s}");
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    let lag_max = column(&dir, "charts/policy_lag_max");
+    assert!(
+        lag_max.iter().all(|&l| l <= 4.0),
+        "max_policy_lag = 4 holds: {lag_max:?}"
+    );
+    assert!(
+        lag_max.iter().filter(|&&l| l >= 1.0).count() > lag_max.len() / 2,
+        "actors ran ahead of the learner (async): {lag_max:?}"
+    );
+
+    let dir = tmp("async-lag0");
+    let out = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "4",
+        "--steps",
+        "20000",
+        "--set",
+        "ppo.mode=\"async\"",
+        "--set",
+        "ppo.max_policy_lag=0",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    assert!(
+        s["stale_batches"].as_u64().unwrap() > 0,
+        "lagged rollouts were dropped: {s}"
+    );
+    let lag_max = column(&dir, "charts/policy_lag_max");
+    assert!(
+        lag_max.iter().all(|&l| l == 0.0),
+        "only current rollouts trained on: {lag_max:?}"
+    );
+}

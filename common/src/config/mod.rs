@@ -22,6 +22,7 @@ const EPS_SCHEDULES: &[&str] = &["linear", "exponential", "step"];
 const LOSSES: &[&str] = &["huber", "mse"];
 const INITS: &[&str] = &["torch", "orthogonal"];
 const TRANSPORTS: &[&str] = &["threads", "processes"];
+const PPO_MODES: &[&str] = &["sync", "async"];
 const MAX: f64 = f64::MAX;
 
 config_section! {
@@ -105,6 +106,16 @@ config_section! {
         kl_adaptive_lr: bool = false, Check::Any;
         /// KL threshold of the adaptive learning rate.
         kl_threshold: f64 = 0.008, Check::AboveRange(0.0, MAX);
+        /// sync: each update trains on one rollout per actor from the current weights. async (transport = "processes"): actors never wait for new weights; the learner takes the first rollouts to arrive.
+        mode: String = "sync".into(), Check::OneOf(PPO_MODES);
+        /// async: drop rollouts collected more than this many weights versions ago (counted as stale).
+        max_policy_lag: u64 = 4, Check::Range(0.0, 1e9);
+        /// Correct lagged rollouts with V-trace (IMPALA): value targets and advantages from truncated importance weights instead of GAE.
+        vtrace: bool = false, Check::Any;
+        /// V-trace's rho-bar: clip of the importance weight in the TD error and the advantage.
+        vtrace_rho_bar: f64 = 1.0, Check::AboveRange(0.0, MAX);
+        /// V-trace's c-bar: clip of the importance weight in the trace (times gae_lambda).
+        vtrace_c_bar: f64 = 1.0, Check::AboveRange(0.0, MAX);
     }
 }
 
@@ -330,6 +341,14 @@ impl Config {
                 });
             }
         }
+        if self.run.algo == "ppo" && self.ppo.mode == "async" && self.run.transport != "processes" {
+            return Err(ConfigError::Invalid {
+                key: "ppo.mode".into(),
+                message: "\"async\" needs transport = \"processes\" (actor threads always collect with the \
+                          current weights)"
+                    .into(),
+            });
+        }
         for (key, hidden) in [("ppo.hidden", &self.ppo.hidden), ("dqn.hidden", &self.dqn.hidden)] {
             if hidden.iter().any(|&h| h == 0 || h > 65536) {
                 return Err(ConfigError::Invalid {
@@ -534,5 +553,18 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("must divide"), "{e}");
+    }
+    #[test]
+    fn async_ppo_needs_actor_processes() {
+        let e = from_str("ppo.mode = \"async\"\n", "t", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("ppo.mode") && e.contains("processes"), "{e}");
+        let c = from_str("ppo.mode = \"async\"\ntransport = \"processes\"\n", "t", &[]).unwrap();
+        assert_eq!(c.ppo.mode, "async");
+        let e = from_str("ppo.mode = \"later\"\n", "t", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sync") && e.contains("async"), "{e}");
     }
 }
