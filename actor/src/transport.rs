@@ -68,6 +68,8 @@ pub struct RolloutSink {
     ack_sub: AckSubscriber,
     ack_listener: IoxListener,
     weights_sub: WeightsSubscriber,
+    /// Woken by the learner's notify after each weights publish: actors block here, never spin.
+    weights_listener: IoxListener,
     newest_weights: Option<Sample<Srv, [f32], WeightsHeader>>,
     sent: u64,
     consumed: u64,
@@ -130,6 +132,11 @@ impl RolloutSink {
                 .subscriber_builder()
                 .create()
                 .map_err(ctx("weights subscriber"))?,
+            weights_listener: services
+                .weights_event
+                .listener_builder()
+                .create()
+                .map_err(ctx("weights listener"))?,
             publisher,
             newest_weights: None,
             _node: node,
@@ -316,9 +323,13 @@ impl RolloutSink {
                 return Ok(None);
             }
             self.beat_if_due()?;
-            // The weights service has no listener of ours yet: a short sleep keeps this from spinning
-            // while costing at most 0.2 ms of latency per update.
-            std::thread::sleep(Duration::from_micros(200));
+            // Block until the learner's weights event, the next heartbeat, or 50 ms at most: a late
+            // joiner's history sample arrives without an event, and the signal flags need a look.
+            let until_beat = self.cfg.heartbeat_every.saturating_sub(self.last_beat.elapsed());
+            wait(
+                &self.weights_listener,
+                until_beat.clamp(Duration::from_millis(1), Duration::from_millis(50)),
+            )?;
         }
     }
 
