@@ -143,3 +143,54 @@ fn config_keys_and_show_print_every_key() {
         "{text}"
     );
 }
+
+/// `hive train --resume` refuses what it cannot continue, naming the problem: a run directory without
+/// checkpoints, a truncated checkpoint, another network shape, a finished budget.
+#[test]
+fn resume_refuses_what_it_cannot_continue() {
+    let dir = tmp_dir("resume-bad");
+    let d = dir.to_str().unwrap();
+    let out = hive(&[
+        "train",
+        &configs("cartpole-ppo.toml"),
+        "--steps",
+        "1024",
+        "-q",
+        "--run-dir",
+        d,
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let refused = |args: &[&str], needle: &str| {
+        let out = hive(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(
+            err.contains(needle),
+            "{args:?}: stderr does not say `{needle}`:\n{err}"
+        );
+    };
+    refused(&["train", "--resume", d], "already holds 1024 env steps");
+    refused(
+        &[
+            "train",
+            "--resume",
+            d,
+            "--steps",
+            "4096",
+            "--set",
+            "ppo.hidden=[32]",
+        ],
+        "network",
+    );
+    let ckpt = dir.join("checkpoints/final.ckpt");
+    let bytes = std::fs::read(&ckpt).unwrap();
+    std::fs::write(&ckpt, &bytes[..bytes.len() / 2]).unwrap();
+    refused(&["train", "--resume", d, "--steps", "4096"], "truncated");
+    std::fs::remove_file(&ckpt).unwrap();
+    refused(&["train", "--resume", d, "--steps", "4096"], "no checkpoint");
+    refused(
+        &["train", "--resume", "/nonexistent/run", "--steps", "4096"],
+        "/nonexistent/run",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
