@@ -386,6 +386,8 @@ pub struct ActorStream {
     len: Vec<usize>,
     done: Vec<bool>,
     scaler: Option<RewardScaler>,
+    /// The actor process incarnation these episodes belong to: a restarted actor starts new ones.
+    incarnation: u64,
 }
 
 impl ActorStream {
@@ -395,6 +397,20 @@ impl ActorStream {
             len: vec![0; num_envs],
             done: vec![false; num_envs],
             scaler: p.norm_reward.then(|| RewardScaler::new(num_envs, p.gamma)),
+            incarnation: 0,
+        }
+    }
+
+    /// A rollout from another incarnation of the actor (restarted after a crash): its envs began new
+    /// episodes, so the killed one's partial episodes and discounted returns end here, unrecorded.
+    fn follow(&mut self, incarnation: u64) {
+        if incarnation != self.incarnation {
+            self.incarnation = incarnation;
+            self.ret.fill(0.0);
+            self.len.fill(0);
+            if let Some(s) = &mut self.scaler {
+                s.returns.fill(0.0);
+            }
         }
     }
 }
@@ -474,6 +490,7 @@ impl UpdateBatch {
                 ),
             ));
         }
+        stream.follow(view.header().incarnation);
         let rows = at..at + n;
         // The one copy of the rollout on the learner side: the batch holds every actor's rows at once,
         // so each shared-memory sample (and its actor's credit) is released right after ingest, and the

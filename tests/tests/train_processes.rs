@@ -205,6 +205,8 @@ fn killed_actor_is_restarted_and_training_finishes() {
         "2",
         "--envs-per-actor",
         "4",
+        "--steps",
+        "150000",
         "-q",
         "--run-dir",
         &dir,
@@ -214,7 +216,16 @@ fn killed_actor_is_restarted_and_training_finishes() {
     let parent = child.id();
     let actors = wait_children(parent, "train-actor", 2);
     assert_eq!(actors.len(), 2);
-    std::thread::sleep(Duration::from_millis(1500));
+    // Kill it once episodes are long, so a restarted actor's episodes could add onto the killed
+    // one's partial episodes (they must not).
+    let t0 = Instant::now();
+    let metrics_csv = format!("{dir}/metrics.csv");
+    while t0.elapsed() < Duration::from_secs(60)
+        && !(std::path::Path::new(&metrics_csv).exists()
+            && column(&dir, "charts/episodic_return").iter().any(|&m| m >= 450.0))
+    {
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let victim = *actors
         .iter()
         .find(|&&p| cmdline(p).contains("--id 0 "))
@@ -226,8 +237,14 @@ fn killed_actor_is_restarted_and_training_finishes() {
     assert!(err.contains("actor 0 exited unexpectedly (signal 9)"), "{err}");
     assert!(err.contains("restarting actor 0"), "{err}");
     let s = last_json(&out.stdout).expect("summary");
-    assert_eq!(s["env_steps"], 100096, "{s}");
+    assert_eq!(s["env_steps"], 150016, "{s}");
     assert!(s["eval_return_mean"].as_f64().unwrap() >= 475.0, "{s}");
+    // Only the killed actor's in-flight rollouts (its 2 credits) can be lost.
+    assert!(s["lost_batches"].as_u64().unwrap() <= 2, "{s}");
+    // The restarted actor's episodes start afresh: none adds onto the killed one's (CartPole caps at 500).
+    let max = column(&dir, "charts/episodic_return_max");
+    let highest = max.iter().copied().filter(|m| !m.is_nan()).fold(0.0, f64::max);
+    assert!(highest <= 500.0, "an episode of return {highest} > 500");
 }
 
 /// A learner that dies (here SIGKILL) ends the run with a non-zero status and a message naming the
@@ -279,14 +296,24 @@ fn a_learner_crash_names_the_checkpoint_to_resume_from() {
     );
 }
 
-/// One column of a run's metrics.csv.
+/// One column of a run's metrics.csv (NaN for an empty cell or a row still being written; empty
+/// while the file has no header yet).
 fn column(dir: &str, name: &str) -> Vec<f64> {
     let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
     let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let i = header.iter().position(|h| *h == name).expect(name);
+    let Some(header) = lines.next() else {
+        return Vec::new();
+    };
+    let Some(i) = header.split(',').position(|h| h == name) else {
+        return Vec::new();
+    };
     lines
-        .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())
+        .map(|l| {
+            l.split(',')
+                .nth(i)
+                .and_then(|c| c.parse().ok())
+                .unwrap_or(f64::NAN)
+        })
         .collect()
 }
 
