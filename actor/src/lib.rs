@@ -1,6 +1,5 @@
 //! The actor: steps K envs, runs batched inference on the newest weights, fills rollouts.
 //!
-//! - [`rollout`]: the batches an actor hands the learner (PPO rollouts, DQN transitions).
 //! - [`ppo_actor`]: sample from the policy, record log-probs and values, bootstrap truncations.
 //! - [`ppo_process`]: `hive train-actor`, a PPO actor process over the shared-memory sink.
 //! - [`dqn_actor`]: epsilon-greedy on the Q-network, record transitions.
@@ -16,7 +15,6 @@ pub mod eval;
 pub mod ppo_actor;
 pub mod ppo_process;
 pub mod random_policy;
-pub mod rollout;
 pub mod transport;
 
 use hive_common::env::VecStepError;

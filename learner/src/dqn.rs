@@ -1,74 +1,82 @@
 //! Deep Q-Networks (Mnih et al. 2015) with double-DQN targets (van Hasselt et al. 2016), read top to
 //! bottom like CleanRL's `dqn.py`.
 //!
-//! An actor thread steps its envs epsilon-greedily and hands over `train_freq` steps of transitions;
-//! the learner pushes them into the replay and, once `learning_starts` steps are in, takes
-//! `gradient_steps` minibatch steps on the TD loss, copying the online network into the target
-//! network every `target_update_interval` env steps (Polyak with `tau`, a hard copy at tau = 1).
+//! Transitions arrive in batches from a [`TransitionFeed`] (an actor thread stepping epsilon-greedily
+//! with the newest weights, or actor processes over shared memory); the learner pushes them into the
+//! replay and, once `learning_starts` steps are in, takes `gradient_steps` minibatch steps on the TD
+//! loss per `train_freq` env steps received, copying the online network into the target network every
+//! `target_update_interval` env steps (Polyak with `tau`, a hard copy at tau = 1), and publishes the
+//! new weights after each round.
 
-use std::sync::Arc;
 use std::time::Instant;
 
-use crossbeam::channel;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use hive_actor::dqn_actor::DqnActor;
-use hive_actor::rollout::Transitions;
 use hive_common::config::Config;
-use hive_common::env::{Space, make};
+use hive_common::env::{EpisodeStats, make};
 use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
+use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
+use crate::dqn_feed::{ThreadTransitions, TransitionFeed};
 use crate::eval::EvalOptions;
 use crate::memory::Memory;
-use crate::ppo::activation;
 use crate::replay::{Batch, Transition};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
-use crate::schedule::{EpsShape, epsilon};
+use crate::schedule::{EpsShape, apex_epsilon, epsilon};
 
-enum Job {
-    /// Take `steps` vector steps with these weights; the run is at `env_steps` when it starts.
-    Collect {
-        params: Arc<Vec<f32>>,
-        steps: usize,
-        env_steps: u64,
-        buffer: Box<Transitions>,
-    },
-    Stop,
-}
-
-/// The Q-network for a config: obs -> hidden... -> one value per action.
+/// The Q-network for a config (see [`hive_actor::dqn_actor::network`]) and the number of actions.
 pub fn network(cfg: &Config) -> Result<(Spec, usize), LearnError> {
-    let env = make(&cfg.run.env)?;
-    let Space::Discrete(n_actions) = env.action_space() else {
-        return Err(LearnError::Unsupported(format!(
-            "DQN needs a Discrete action space; {} has {}",
-            cfg.run.env,
-            env.action_space()
-        )));
-    };
-    let obs_dim = env.observation_space().flat_len();
-    Ok((
-        Spec::mlp(
-            obs_dim,
-            &cfg.dqn.hidden,
-            n_actions,
-            activation(&cfg.dqn.activation),
-        )?,
-        n_actions,
-    ))
+    hive_actor::dqn_actor::network(cfg).map_err(LearnError::Unsupported)
 }
 
-/// Train DQN as `cfg` says; `on_update` sees the metrics after every round of gradient steps.
+/// The exploration rate of actor `actor` of `actors` at the run's env step `step`: 1 (uniformly
+/// random, as SB3) until `learning_starts`, then the epsilon schedule over the run — or, with
+/// `dqn.apex_eps`, Ape-X's fixed rate for this actor.
+pub fn exploration(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) -> f64 + Send + 'static {
+    let q = &cfg.dqn;
+    let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
+    let (eps0, eps1, frac) = (
+        q.exploration_initial_eps,
+        q.exploration_final_eps,
+        q.exploration_fraction,
+    );
+    let (starts, total) = (q.learning_starts, cfg.run.total_steps);
+    let apex = q.apex_eps.then(|| apex_epsilon(q.apex_eps_base, actor, actors));
+    move |step| match apex {
+        _ if step < starts => 1.0,
+        Some(e) => e,
+        None => epsilon(shape, eps0, eps1, frac, step as f64 / total as f64),
+    }
+}
+
+/// Train DQN as `cfg` says with one actor thread; `on_update` sees the metrics after every round of
+/// gradient steps.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
+    let k = cfg.run.num_envs;
+    let steps_per_round = (cfg.dqn.train_freq as usize).div_ceil(k).max(1);
+    crossbeam::scope(|scope| {
+        let mut feed = ThreadTransitions::spawn(scope, cfg, steps_per_round)?;
+        train_on(cfg, &mut feed, on_update)
+        // dropping the feed closes the job channel: the actor thread ends
+    })
+    .map_err(|_| LearnError::ActorPanicked)?
+}
+
+/// The DQN loop over any transition feed (an actor thread or actor processes).
+pub fn train_on(
+    cfg: &Config,
+    feed: &mut dyn TransitionFeed,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
     let q = &cfg.dqn;
     let (spec, n_actions) = network(cfg)?;
     let threshold = make(&cfg.run.env)?.reward_threshold();
     let k = cfg.run.num_envs;
     let obs_dim = spec.input_size();
     let total = cfg.run.total_steps;
-    let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
+    let actors = cfg.run.actors.max(1);
 
     // Online and target networks are two flat vectors over one spec.
     let mut params = match q.init.as_str() {
@@ -89,89 +97,60 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
     let mut batch = Batch::default();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
     let mut td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
+    let explore: Vec<_> = (0..actors).map(|a| exploration(cfg, a, actors)).collect();
 
     let mut tracker = EpisodeTracker::new(threshold);
+    let mut streams = EpisodeStreams::new(actors, k);
+    let mut lag = Lag::default();
     let start = Instant::now();
     let mut env_steps = 0u64;
     let mut last_target_update = 0u64;
     let mut update = 0u64;
-    // Vector steps per round: train_freq counts env steps (all envs together), as SB3 does.
-    let steps_per_round = (q.train_freq as usize).div_ceil(k).max(1);
+    // A round of gradient steps per `train_freq` env steps received (all envs together, as SB3 counts),
+    // rounded up to whole vector steps of one actor.
+    let train_every = (q.train_freq as usize).div_ceil(k).max(1) as u64 * k as u64;
+    let mut since_train = 0u64;
+    let mut version = feed.publish(&params)?;
+    let (mut rollout_s, mut learn_s) = (0.0f64, 0.0f64);
 
-    crossbeam::scope(|scope| -> Result<(), LearnError> {
-        let (job_tx, job_rx) = channel::bounded::<Job>(1);
-        let (done_tx, done_rx) = channel::bounded::<Box<Transitions>>(1);
-        let mut actor = DqnActor::new(&cfg.run.env, k, cfg.run.seed, spec.clone(), n_actions)?;
-        let (eps0, eps1, frac) = (
-            q.exploration_initial_eps,
-            q.exploration_final_eps,
-            q.exploration_fraction,
-        );
-        let learning_starts = q.learning_starts;
-        scope.spawn(move |_| {
-            while let Ok(Job::Collect {
-                params,
-                steps,
-                env_steps,
-                mut buffer,
-            }) = job_rx.recv()
-            {
-                let eps = |i: usize| {
-                    let at = env_steps + (i * k) as u64;
-                    if at < learning_starts {
-                        1.0
-                    } else {
-                        epsilon(shape, eps0, eps1, frac, at as f64 / total as f64)
-                    }
-                };
-                if actor.collect(&params, steps, eps, &mut buffer).is_err() {
-                    break;
-                }
-                if done_tx.send(buffer).is_err() {
-                    break;
-                }
-            }
-        });
-        let mut buffer = Some(Box::<Transitions>::default());
+    while env_steps < total {
+        // 1. A batch of transitions into the replay, with its policy lag and finished episodes.
+        let want = (train_every - since_train).min(total - env_steps);
+        let t_batch = Instant::now();
+        let mut ingest_s = 0.0;
+        let mut rows = 0;
+        feed.next(env_steps, want, &mut |view| {
+            let t = Instant::now();
+            lag.add(version.saturating_sub(view.header().policy_version));
+            rows = streams.ingest(view, &mut replay, n_actions, obs_dim)?;
+            ingest_s += t.elapsed().as_secs_f64();
+            Ok(())
+        })?;
+        rollout_s += t_batch.elapsed().as_secs_f64() - ingest_s;
+        let t_learn = Instant::now();
+        env_steps += rows as u64;
+        since_train += rows as u64;
+        tracker.record(&streams.finished, env_steps);
+        // The online net does not change while a batch is collected, so the target copies SB3 makes
+        // per env step in it all equal one copy now, if the interval elapsed.
+        if env_steps - last_target_update >= q.target_update_interval {
+            polyak(&mut target, &params, q.tau as f32)?;
+            last_target_update = env_steps - env_steps % q.target_update_interval;
+        }
+        // Rounds due: one per `train_every` steps received, and one for the last, shorter stretch.
+        let mut rounds = since_train / train_every;
+        since_train %= train_every;
+        if env_steps >= total && since_train > 0 {
+            (rounds, since_train) = (rounds + 1, 0);
+        }
+        learn_s += ingest_s + t_learn.elapsed().as_secs_f64();
+        if env_steps < q.learning_starts {
+            continue; // rounds before learning starts are skipped, not made up later (SB3)
+        }
 
-        while env_steps < total {
-            let steps = steps_per_round.min(((total - env_steps) as usize).div_ceil(k));
-            let t_rollout = Instant::now();
-            let job = Job::Collect {
-                params: Arc::new(params.clone()),
-                steps,
-                env_steps,
-                buffer: buffer.take().unwrap_or_default(),
-            };
-            job_tx.send(job).map_err(|_| LearnError::ActorGone(0))?;
-            let chunk = done_rx.recv().map_err(|_| LearnError::ActorGone(0))?;
-            let rollout_s = t_rollout.elapsed().as_secs_f64();
-
-            // Store the transitions, stepping the target-update clock per env step as SB3 does.
+        // 2. Gradient steps on the TD loss.
+        for _ in 0..rounds {
             let t_learn = Instant::now();
-            for i in 0..chunk.len() {
-                replay.push(Transition {
-                    obs: &chunk.obs[i * obs_dim..(i + 1) * obs_dim],
-                    action: chunk.actions[i],
-                    reward: chunk.rewards[i],
-                    next_obs: &chunk.next_obs[i * obs_dim..(i + 1) * obs_dim],
-                    terminated: chunk.terminated[i],
-                });
-            }
-            env_steps += chunk.len() as u64;
-            tracker.record(&chunk.episodes, env_steps);
-            buffer = Some(chunk);
-            // The online net does not change during collection, so the copies SB3 makes there all
-            // equal one copy now, if the interval elapsed.
-            if env_steps - last_target_update >= q.target_update_interval {
-                polyak(&mut target, &params, q.tau as f32)?;
-                last_target_update = env_steps - env_steps % q.target_update_interval;
-            }
-            if env_steps < q.learning_starts {
-                continue;
-            }
-
-            // Gradient steps on the TD loss.
             let (mut td_loss, mut q_mean) = (0.0f64, 0.0f64);
             let bs = q.batch_size;
             for _ in 0..q.gradient_steps {
@@ -188,25 +167,29 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
                 adam.step(&mut params, &grads, q.learning_rate as f32)?;
             }
             update += 1;
-            let learn_s = t_learn.elapsed().as_secs_f64();
+            learn_s += t_learn.elapsed().as_secs_f64();
+
+            // 3. Report: losses, exploration, policy lag and losses on the way, speed, episodes.
             let n = q.gradient_steps as f64;
             let wall_s = start.elapsed().as_secs_f64();
-            let eps_now = epsilon(
-                shape,
-                q.exploration_initial_eps,
-                q.exploration_final_eps,
-                q.exploration_fraction,
-                env_steps as f64 / total as f64,
-            );
+            let eps_now = explore.iter().map(|e| e(env_steps)).sum::<f64>() / actors as f64;
+            let (lost, stale) = feed.lost_and_stale();
+            let (lag_min, lag_mean, lag_max) = lag.take();
             let mut scalars = vec![
                 ("losses/td_loss", td_loss / n),
                 ("losses/q_values", q_mean / n),
                 ("charts/epsilon", eps_now),
                 ("charts/learning_rate", q.learning_rate),
+                ("charts/policy_lag", lag_mean),
+                ("charts/policy_lag_min", lag_min),
+                ("charts/policy_lag_max", lag_max),
+                ("charts/lost_batches", lost as f64),
+                ("charts/stale_batches", stale as f64),
                 ("charts/SPS", env_steps as f64 / wall_s),
                 ("time/rollout_s", rollout_s),
                 ("time/learn_s", learn_s),
             ];
+            (rollout_s, learn_s) = (0.0, 0.0);
             tracker.scalars(&mut scalars);
             on_update(&UpdateReport {
                 update,
@@ -217,10 +200,10 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
                 scalars,
             });
         }
-        let _ = job_tx.send(Job::Stop);
-        Ok(())
-    })
-    .map_err(|_| LearnError::ActorPanicked)??;
+        if rounds > 0 && env_steps < total {
+            version = feed.publish(&params)?;
+        }
+    }
 
     let wall_s = start.elapsed().as_secs_f64();
     let eval = evaluate_dqn(cfg, &spec, &params, cfg.run.eval_episodes)?;
@@ -238,6 +221,132 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
         target_params: Some(target),
         rng: Some(rng),
     })
+}
+
+/// Policy lag (learner version minus the batch's version) of the batches since the last report.
+#[derive(Debug, Default)]
+struct Lag {
+    min: u64,
+    max: u64,
+    sum: u64,
+    n: u64,
+}
+
+impl Lag {
+    fn add(&mut self, lag: u64) {
+        (self.min, self.max) = if self.n == 0 {
+            (lag, lag)
+        } else {
+            (self.min.min(lag), self.max.max(lag))
+        };
+        (self.sum, self.n) = (self.sum + lag, self.n + 1);
+    }
+
+    /// (min, mean, max), NaN when no batch came since the last report; starts a new window.
+    fn take(&mut self) -> (f64, f64, f64) {
+        let out = if self.n == 0 {
+            (f64::NAN, f64::NAN, f64::NAN)
+        } else {
+            (self.min as f64, self.sum as f64 / self.n as f64, self.max as f64)
+        };
+        *self = Lag::default();
+        out
+    }
+}
+
+/// The running episode of every env of every actor, followed through the batches' reward and flag
+/// columns (the learner sees no other episode record). A new incarnation of an actor (restarted by
+/// the supervisor) starts its envs' episodes afresh.
+struct EpisodeStreams {
+    incarnation: Vec<u64>,
+    ret: Vec<Vec<f64>>,
+    len: Vec<Vec<usize>>,
+    /// The episodes that finished in the last ingested batch.
+    finished: Vec<EpisodeStats>,
+}
+
+impl EpisodeStreams {
+    fn new(actors: usize, num_envs: usize) -> EpisodeStreams {
+        EpisodeStreams {
+            incarnation: vec![0; actors],
+            ret: vec![vec![0.0; num_envs]; actors],
+            len: vec![vec![0; num_envs]; actors],
+            finished: Vec::new(),
+        }
+    }
+
+    /// Check a batch against the run (another process wrote it), push its transitions into the replay
+    /// in row order and follow its episodes; returns the number of transitions.
+    fn ingest(
+        &mut self,
+        view: &RolloutView<'_>,
+        replay: &mut Memory,
+        n_actions: usize,
+        d: usize,
+    ) -> Result<usize, LearnError> {
+        let h = view.header();
+        let a = h.actor_id as usize;
+        let bad = |m: String| LearnError::Rollout(a, m);
+        let col = |e: hive_common::shm::LayoutError| bad(e.to_string());
+        if a >= self.ret.len() {
+            return Err(bad(format!("actor id {a}, expected 0..{}", self.ret.len())));
+        }
+        let k = self.ret[a].len();
+        let (steps, n_envs) = (h.n_steps as usize, h.n_envs as usize);
+        let n = steps * n_envs;
+        let obs = view.f32s(ColumnKind::Obs).map_err(col)?;
+        let next_obs = view.f32s(ColumnKind::NextObs).map_err(col)?;
+        let actions = view.f32s(ColumnKind::Actions).map_err(col)?;
+        let rewards = view.f32s(ColumnKind::Rewards).map_err(col)?;
+        let terminated = view.u8s(ColumnKind::Terminated).map_err(col)?;
+        let truncated = view.u8s(ColumnKind::Truncated).map_err(col)?;
+        if n_envs != k
+            || obs.len() != n * d
+            || next_obs.len() != n * d
+            || [actions.len(), rewards.len(), terminated.len(), truncated.len()] != [n; 4]
+        {
+            return Err(bad(format!(
+                "a batch of {steps} steps x {n_envs} envs with {} obs, {} next obs, {} actions, {} rewards \
+                 does not fit this run ({k} envs, {d} values per observation, one action per step)",
+                obs.len(),
+                next_obs.len(),
+                actions.len(),
+                rewards.len()
+            )));
+        }
+        if let Some(x) = actions
+            .iter()
+            .find(|&&x| !(x >= 0.0 && x < n_actions as f32 && x.fract() == 0.0))
+        {
+            return Err(bad(format!("action {x}, expected an integer in 0..{n_actions}")));
+        }
+        if h.incarnation != self.incarnation[a] {
+            self.incarnation[a] = h.incarnation;
+            self.ret[a].fill(0.0);
+            self.len[a].fill(0);
+        }
+        self.finished.clear();
+        for i in 0..n {
+            replay.push(Transition {
+                obs: &obs[i * d..(i + 1) * d],
+                action: actions[i] as usize,
+                reward: rewards[i],
+                next_obs: &next_obs[i * d..(i + 1) * d],
+                terminated: terminated[i] != 0,
+            });
+            let e = i % k;
+            self.ret[a][e] += rewards[i] as f64;
+            self.len[a][e] += 1;
+            if terminated[i] != 0 || truncated[i] != 0 {
+                self.finished.push(EpisodeStats {
+                    ret: self.ret[a][e],
+                    len: self.len[a][e],
+                });
+                (self.ret[a][e], self.len[a][e]) = (0.0, 0);
+            }
+        }
+        Ok(n)
+    }
 }
 
 /// Greedy evaluation of a Q-network, seeded `seed + 100_000`.

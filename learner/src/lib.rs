@@ -3,6 +3,8 @@
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
+//! - [`dqn_feed`]: where DQN's transitions come from: an actor thread, or actor processes over shared
+//!   memory that never wait for training.
 //! - [`gae`]: advantages with bootstrap on truncation, none on termination.
 //! - [`replay`]: DQN's replay buffer; [`memory`]: the thesis's replay variants over it (prioritized with
 //!   a [`sum_tree`], reward-bucketed, both).
@@ -22,6 +24,7 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod dqn;
+pub mod dqn_feed;
 pub mod drone;
 pub mod eval;
 pub mod feed;

@@ -84,9 +84,37 @@ impl EpsProfile {
     }
 }
 
+/// Ape-X's fixed per-actor exploration (Horgan et al. 2018): actor `i` of `n` acts with
+/// `base^(1 + 7 i / (n - 1))`, so actor 0 explores with `base` and the last with `base^8`; a single
+/// actor gets `base`.
+pub fn apex_epsilon(base: f64, actor: usize, actors: usize) -> f64 {
+    let spread = if actors > 1 {
+        actor as f64 / (actors - 1) as f64
+    } else {
+        0.0
+    };
+    base.powf(1.0 + 7.0 * spread)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn apex_epsilon_spreads_from_base_to_base_to_the_eighth() {
+        assert_eq!(apex_epsilon(0.4, 0, 1), 0.4, "one actor explores with the base");
+        assert_eq!(apex_epsilon(0.4, 0, 8), 0.4);
+        assert!((apex_epsilon(0.4, 7, 8) - 0.4f64.powi(8)).abs() < 1e-15);
+        // i = 1 of 2 is the last actor: base^8.
+        assert!((apex_epsilon(0.4, 1, 2) - 0.000_655_36).abs() < 1e-12);
+        // Halfway (i = 2 of 5): base^(1 + 3.5).
+        assert!((apex_epsilon(0.4, 2, 5) - 0.4f64.powf(4.5)).abs() < 1e-15);
+        let eps: Vec<f64> = (0..8).map(|i| apex_epsilon(0.4, i, 8)).collect();
+        assert!(
+            eps.windows(2).all(|w| w[1] < w[0]),
+            "{eps:?}: later actors explore less"
+        );
+    }
 
     #[test]
     fn eps_profiles_share_their_ends_and_order_in_between() {

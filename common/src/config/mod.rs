@@ -41,7 +41,7 @@ config_section! {
         num_envs: usize = 8, Check::Range(1.0, 65536.0);
         /// Actors: threads (transport = "threads") or processes (transport = "processes").
         actors: usize = 1, Check::Range(1.0, 256.0);
-        /// How actors reach the learner: threads in this process, or processes over shared memory (PPO).
+        /// How actors reach the learner: threads in this process, or processes over shared memory (PPO, DQN).
         transport: String = "threads".into(), Check::OneOf(TRANSPORTS);
         /// Deterministic evaluation episodes at the end of training.
         eval_episodes: usize = 10, Check::Range(0.0, 100000.0);
@@ -149,6 +149,14 @@ config_section! {
         init: String = "torch".into(), Check::OneOf(INITS);
         /// Hidden activation.
         activation: String = "relu".into(), Check::OneOf(ACTIVATIONS);
+        /// transport = "processes": vector steps an actor process collects per batch it sends (a batch holds actor_batch_steps * num_envs transitions).
+        actor_batch_steps: usize = 64, Check::Range(1.0, 1e7);
+        /// transport = "processes": an actor process takes the newest weights every this many of its env steps (at the next batch boundary).
+        actor_refresh_steps: u64 = 64, Check::Range(1.0, 1e12);
+        /// Ape-X exploration: actor i of N acts with eps_i = apex_eps_base^(1 + 7 i / (N - 1)) for the whole run instead of the schedule (pure exploration until learning_starts stays).
+        apex_eps: bool = false, Check::Any;
+        /// Base epsilon of apex_eps (Ape-X: 0.4).
+        apex_eps_base: f64 = 0.4, Check::Range(0.0, 1.0);
     }
 }
 

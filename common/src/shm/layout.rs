@@ -40,7 +40,8 @@ pub enum ColumnKind {
     FinalObsIndex = 9,
     /// Observation after the last step of the rollout, one row per env (GAE bootstrap).
     BootstrapObs = 10,
-    /// DQN transitions: the observation after the step.
+    /// DQN transitions: the observation after the step — the true final observation when the episode
+    /// ended in it (terminated or truncated), not the reset observation that follows.
     NextObs = 11,
 }
 
@@ -323,9 +324,13 @@ impl RolloutLayout {
             .push(ColumnKind::FinalObs, obs.dtype, rows, obs.len, 0)
     }
 
-    /// `n` DQN transitions `(obs, action, reward, terminated, truncated, next_obs)`.
-    pub fn transitions(n: usize, obs: ObsFormat, act_len: usize) -> Self {
-        Self::empty(n, 1)
+    /// DQN transitions `(obs, action, reward, terminated, truncated, next_obs)` of `n_steps` steps of
+    /// `n_envs` envs, time-major like a PPO rollout (so the learner can follow each env's episodes).
+    /// A batch may use fewer steps than it has room for: every column's `rows` (and the header's
+    /// `n_steps`) then say how many are used.
+    pub fn transitions(n_steps: usize, n_envs: usize, obs: ObsFormat, act_len: usize) -> Self {
+        let n = n_steps * n_envs;
+        Self::empty(n_steps, n_envs)
             .push(ColumnKind::Obs, obs.dtype, n, obs.len, n)
             .push(ColumnKind::Actions, DType::F32, n, act_len, n)
             .push(ColumnKind::Rewards, DType::F32, n, 1, n)
@@ -661,6 +666,49 @@ impl<'a> RolloutWriter<'a> {
         }
     }
 
+    /// Every column of a [`RolloutLayout::transitions`] layout with `f32` observations at once.
+    pub fn transitions_mut(&mut self) -> TransitionColumnsMut<'_> {
+        let f = [
+            ColumnKind::Obs,
+            ColumnKind::Actions,
+            ColumnKind::Rewards,
+            ColumnKind::NextObs,
+        ]
+        .map(|k| self.range(k, DType::F32));
+        let b = [ColumnKind::Terminated, ColumnKind::Truncated].map(|k| self.range(k, DType::U8));
+        let base = self.payload.as_mut_ptr();
+        // SAFETY: as `ppo_mut`: six distinct, disjoint, in-bounds columns, so the slices never alias.
+        unsafe {
+            let fs = |r: &std::ops::Range<usize>| {
+                cast_f32_mut(std::slice::from_raw_parts_mut(base.add(r.start), r.len()))
+            };
+            TransitionColumnsMut {
+                obs: fs(&f[0]),
+                actions: fs(&f[1]),
+                rewards: fs(&f[2]),
+                next_obs: fs(&f[3]),
+                terminated: std::slice::from_raw_parts_mut(base.add(b[0].start), b[0].len()),
+                truncated: std::slice::from_raw_parts_mut(base.add(b[1].start), b[1].len()),
+            }
+        }
+    }
+
+    /// Mark the first `steps` steps (of `n_envs` each) of a transitions batch as used.
+    pub fn set_steps(&mut self, steps: usize) {
+        let rows = steps * self.header.n_envs as usize;
+        for kind in [
+            ColumnKind::Obs,
+            ColumnKind::Actions,
+            ColumnKind::Rewards,
+            ColumnKind::Terminated,
+            ColumnKind::Truncated,
+            ColumnKind::NextObs,
+        ] {
+            self.set_rows(kind, rows);
+        }
+        self.header.n_steps = steps as u32;
+    }
+
     /// Set how many rows of a variable-length column (FinalObs, FinalObsIndex) are used.
     pub fn set_rows(&mut self, kind: ColumnKind, rows: usize) {
         let i = find(self.header, kind).unwrap_or_else(|| panic!("layout has no {kind:?} column"));
@@ -685,6 +733,16 @@ pub struct PpoColumnsMut<'a> {
     pub bootstrap_obs: &'a mut [f32],
     pub final_obs: &'a mut [f32],
     pub final_obs_index: &'a mut [u32],
+}
+
+/// All columns of a DQN transitions batch (full capacity), see [`RolloutWriter::transitions_mut`].
+pub struct TransitionColumnsMut<'a> {
+    pub obs: &'a mut [f32],
+    pub actions: &'a mut [f32],
+    pub rewards: &'a mut [f32],
+    pub terminated: &'a mut [u8],
+    pub truncated: &'a mut [u8],
+    pub next_obs: &'a mut [f32],
 }
 
 /// A rollout in ordinary memory with the same layout: the in-process transport and the bench's
@@ -852,7 +910,8 @@ mod tests {
     #[test]
     fn transitions_and_pixels() {
         let l = RolloutLayout::transitions(
-            32,
+            16,
+            2,
             ObsFormat {
                 len: 84 * 84,
                 dtype: DType::U8,
@@ -864,5 +923,38 @@ mod tests {
         let v = r.view().unwrap();
         assert_eq!(v.u8s(ColumnKind::Obs).unwrap().len(), 32 * 84 * 84);
         assert_eq!(v.u8s(ColumnKind::NextObs).unwrap()[0], 255);
+        assert_eq!(v.header().n_envs, 2);
+    }
+
+    #[test]
+    fn transitions_batch_uses_only_the_steps_written() {
+        let l = RolloutLayout::transitions(
+            8,
+            3,
+            ObsFormat {
+                len: 4,
+                dtype: DType::F32,
+            },
+            1,
+        );
+        let mut r = OwnedRollout::new(&l);
+        {
+            let mut w = r.writer(&l);
+            let c = w.transitions_mut();
+            assert_eq!((c.obs.len(), c.next_obs.len(), c.terminated.len()), (96, 96, 24));
+            c.actions[5] = 1.0;
+            c.next_obs[5 * 4] = 2.5;
+            c.truncated[5] = 1;
+            w.set_steps(2);
+        }
+        let v = r.view().unwrap();
+        assert_eq!(v.header().n_steps, 2);
+        assert_eq!(
+            v.f32s(ColumnKind::Actions).unwrap(),
+            &[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+        );
+        assert_eq!(v.f32s(ColumnKind::NextObs).unwrap().len(), 6 * 4);
+        assert_eq!(v.f32s(ColumnKind::NextObs).unwrap()[20], 2.5);
+        assert_eq!(v.u8s(ColumnKind::Truncated).unwrap()[5], 1);
     }
 }

@@ -17,7 +17,7 @@ pub mod resources;
 
 pub use layout::{
     Column, ColumnKind, DType, LayoutError, ObsFormat, OwnedRollout, PpoColumnsMut, RolloutHeader,
-    RolloutLayout, RolloutView, RolloutWriter,
+    RolloutLayout, RolloutView, RolloutWriter, TransitionColumnsMut,
 };
 pub use messages::{Ack, ControlKind, ControlMsg, WeightsHeader};
 pub use names::{RunId, ServiceNames};

@@ -1,0 +1,199 @@
+//! Where DQN's transitions come from: an actor thread in this process, or actor processes over shared
+//! memory. Both hand the learner the same thing — batches of transitions in the transitions layout
+//! ([`RolloutView`]), each stamped with the weights version it was collected with — so the update loop
+//! in `dqn.rs` is one piece of code.
+//!
+//! The difference is who sets the pace. The actor thread collects exactly the steps the learner asks
+//! for, with the newest weights (the in-process run is SB3's loop: collect `train_freq`, train). Actor
+//! processes never wait for training: they send whatever they collected while they have credits, and
+//! pick up new weights every `dqn.actor_refresh_steps`, so their batches lag behind by some versions.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam::channel;
+
+use hive_actor::dqn_actor::DqnActor;
+use hive_common::config::Config;
+use hive_common::shm::{OwnedRollout, RolloutView};
+
+use crate::LearnError;
+use crate::transport::RolloutSource;
+
+/// A source of DQN transitions.
+pub trait TransitionFeed {
+    /// Make `params` the newest weights; returns their version (1 for the first, then +1 each).
+    fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError>;
+    /// Hand the next batch to `ingest`. The run is at `env_steps`, and the learner needs `want` more
+    /// env steps before its next training round: an actor thread collects that many (rounded up to
+    /// whole vector steps); actor processes send what they have.
+    fn next(
+        &mut self,
+        env_steps: u64,
+        want: u64,
+        ingest: &mut dyn FnMut(&RolloutView<'_>) -> Result<(), LearnError>,
+    ) -> Result<(), LearnError>;
+    /// Batches lost on the way (sent, never received) and dropped as stale, so far.
+    fn lost_and_stale(&self) -> (u64, u64);
+}
+
+/// What the learner sends the actor thread.
+struct Job {
+    params: Arc<Vec<f32>>,
+    version: u64,
+    steps: usize,
+    env_steps: u64,
+    buffer: Box<OwnedRollout>,
+}
+
+/// One actor thread with `num_envs` envs (seeded `seed + i`) writing into ordinary memory in the
+/// shared-memory layout; the buffer goes to the thread and comes back.
+pub struct ThreadTransitions {
+    jobs: channel::Sender<Job>,
+    done: channel::Receiver<Result<Box<OwnedRollout>, String>>,
+    buffer: Option<Box<OwnedRollout>>,
+    params: Arc<Vec<f32>>,
+    version: u64,
+    num_envs: usize,
+    max_steps: usize,
+}
+
+impl ThreadTransitions {
+    /// Start the actor thread in `scope` with room for `max_steps` vector steps per batch; it ends when
+    /// the feed is dropped.
+    pub fn spawn<'env>(
+        scope: &crossbeam::thread::Scope<'env>,
+        cfg: &'env Config,
+        max_steps: usize,
+    ) -> Result<ThreadTransitions, LearnError> {
+        let (spec, n_actions) = crate::dqn::network(cfg)?;
+        let k = cfg.run.num_envs;
+        let mut actor = DqnActor::new(&cfg.run.env, k, cfg.run.seed, spec, n_actions)?;
+        let layout = actor.layout(max_steps);
+        let buffer = Some(Box::new(OwnedRollout::new(&layout)));
+        let epsilon = crate::dqn::exploration(cfg, 0, 1);
+        let (jobs, job_rx) = channel::bounded::<Job>(1);
+        let (done_tx, done) = channel::bounded(1);
+        scope.spawn(move |_| {
+            let mut seq = 0;
+            while let Ok(mut job) = job_rx.recv() {
+                let mut w = job.buffer.writer(&layout);
+                let h = w.header_mut();
+                (h.actor_id, h.seq, h.policy_version) = (0, seq, job.version);
+                seq += 1;
+                let eps = |i: usize| epsilon(job.env_steps + (i * k) as u64);
+                let result = actor
+                    .collect(&job.params, job.steps, eps, &mut w)
+                    .map(|_| job.buffer)
+                    .map_err(|e| e.to_string());
+                let failed = result.is_err();
+                if done_tx.send(result).is_err() || failed {
+                    break;
+                }
+            }
+        });
+        Ok(ThreadTransitions {
+            jobs,
+            done,
+            buffer,
+            params: Arc::new(Vec::new()),
+            version: 0,
+            num_envs: k,
+            max_steps,
+        })
+    }
+}
+
+impl TransitionFeed for ThreadTransitions {
+    fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError> {
+        self.params = Arc::new(params.to_vec());
+        self.version += 1;
+        Ok(self.version)
+    }
+
+    fn next(
+        &mut self,
+        env_steps: u64,
+        want: u64,
+        ingest: &mut dyn FnMut(&RolloutView<'_>) -> Result<(), LearnError>,
+    ) -> Result<(), LearnError> {
+        let steps = (want as usize).div_ceil(self.num_envs).clamp(1, self.max_steps);
+        let buffer = self.buffer.take().ok_or(LearnError::ActorGone(0))?;
+        let job = Job {
+            params: self.params.clone(),
+            version: self.version,
+            steps,
+            env_steps,
+            buffer,
+        };
+        self.jobs.send(job).map_err(|_| LearnError::ActorGone(0))?;
+        let buffer = self
+            .done
+            .recv()
+            .map_err(|_| LearnError::ActorPanicked)?
+            .map_err(|e| LearnError::Actor(0, e))?;
+        let result = buffer
+            .view()
+            .map_err(|e| LearnError::Rollout(0, e.to_string()))
+            .and_then(|v| ingest(&v));
+        self.buffer = Some(buffer);
+        result
+    }
+
+    fn lost_and_stale(&self) -> (u64, u64) {
+        (0, 0) // a channel loses nothing, and every batch is of the newest version
+    }
+}
+
+/// Actor processes over iceoryx2: weights go out on the weights service (history 1), batches come in
+/// one at a time in arrival order; each shared-memory sample is released (and its actor's credit
+/// returned) as soon as it is ingested.
+pub struct ShmTransitions<'a> {
+    pub source: RolloutSource,
+    pub spec_hash: u64,
+    /// Give up when no batch arrives for this long.
+    pub timeout: Duration,
+    pub stop: &'a dyn Fn() -> bool,
+}
+
+impl TransitionFeed for ShmTransitions<'_> {
+    fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError> {
+        self.source
+            .publish_weights(params, self.spec_hash)
+            .map_err(|e| LearnError::Transport(e.to_string()))
+    }
+
+    fn next(
+        &mut self,
+        _env_steps: u64,
+        _want: u64,
+        ingest: &mut dyn FnMut(&RolloutView<'_>) -> Result<(), LearnError>,
+    ) -> Result<(), LearnError> {
+        let started = Instant::now();
+        loop {
+            if (self.stop)() {
+                return Err(LearnError::Stopped);
+            }
+            if started.elapsed() > self.timeout {
+                return Err(LearnError::Transport(format!(
+                    "no batch of transitions from any actor within {:.0} s",
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            let b = self
+                .source
+                .recv(Duration::from_millis(100), self.stop)
+                .map_err(|e| LearnError::Transport(e.to_string()))?;
+            if let Some(b) = b {
+                let a = b.actor_id() as usize;
+                let view = b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?;
+                return ingest(&view); // dropping `b` releases the sample and returns the credit
+            }
+        }
+    }
+
+    fn lost_and_stale(&self) -> (u64, u64) {
+        let s = self.source.stats(false);
+        (s.lost(), s.actors.iter().map(|a| a.stale).sum())
+    }
+}
