@@ -3,6 +3,8 @@
 //! - [`ppo_actor`]: sample from the policy, record log-probs and values, bootstrap truncations.
 //! - [`ppo_process`]: `hive train-actor`, a PPO actor process over the shared-memory sink.
 //! - [`dqn_actor`]: epsilon-greedy on the Q-network, record transitions.
+//! - [`dqn_process`]: `hive train-actor` for DQN: transitions over the shared-memory sink, weights
+//!   refreshed every M steps, never waiting for training.
 //! - [`eval`]: deterministic evaluation episodes.
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSink`]): credits, heartbeats, weights,
 //!   goodbye.
@@ -11,6 +13,7 @@
 
 pub mod bench;
 pub mod dqn_actor;
+pub mod dqn_process;
 pub mod eval;
 pub mod ppo_actor;
 pub mod ppo_process;

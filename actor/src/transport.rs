@@ -293,10 +293,15 @@ impl RolloutSink {
                 Err(_) => self.weights_refused += 1,
             }
         }
-        Ok(self
-            .newest_weights
+        Ok(self.current_weights())
+    }
+
+    /// The weights last picked up by [`RolloutSink::weights`], without receiving newer ones (a DQN
+    /// actor refreshes only every so many steps and acts on these in between).
+    pub fn current_weights(&self) -> Option<(u64, &[f32])> {
+        self.newest_weights
             .as_ref()
-            .map(|s| (s.user_header().version, s.payload())))
+            .map(|s| (s.user_header().version, s.payload()))
     }
 
     /// Wait until weights newer than `after` arrive (sync PPO: one rollout per weights version) and

@@ -1,6 +1,7 @@
 //! The `hive` command's library: every sub-command is a function here; `main.rs` only parses arguments.
 //!
 //! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
+//! - [`train_dqn`]: the learner and actor roles of a multi-process DQN run.
 //! - [`config_cmd`]: `hive config show|keys`.
 //! - [`env_cmd`]: `hive env list|trace`.
 //! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
@@ -30,3 +31,4 @@ pub mod signals;
 pub mod supervisor;
 pub mod sweep;
 pub mod train;
+pub mod train_dqn;

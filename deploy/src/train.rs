@@ -126,11 +126,12 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
 }
 
 /// A training function: the in-process one, or PPO over the shared-memory feed.
-type Trainer<'a> = dyn FnMut(&Config, &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> + 'a;
+pub(crate) type Trainer<'a> =
+    dyn FnMut(&Config, &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> + 'a;
 
 /// The learner's side of a run, whatever the transport: metrics, progress, training, evaluation, and
 /// the summary (also written to `summary.json`).
-fn train_in(
+pub(crate) fn train_in(
     cfg: &Config,
     dir: &Path,
     quiet: bool,
@@ -202,17 +203,34 @@ fn qos(cfg: &Config) -> Qos {
     }
 }
 
+/// The shared memory a multi-process PPO run plans to map and what it is.
+fn planned_ppo_shm(cfg: &Config) -> Result<(u64, String), String> {
+    let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
+    let actor =
+        PpoActor::new(&cfg.run.env, cfg.run.num_envs, 0, net.clone(), false).map_err(|e| e.to_string())?;
+    let payload = actor.layout(cfg.ppo.n_steps).payload_bytes();
+    let what = format!(
+        "{} actors x {:.1} MiB rollouts",
+        cfg.run.actors,
+        payload as f64 / 1048576.0
+    );
+    Ok((qos(cfg).planned_bytes(payload, net.num_params()), what))
+}
+
 /// `hive train` with `transport = "processes"`: spawn one learner and `actors` actor processes (the
 /// same binary, in the roles `train-learner` / `train-actor`), supervise them, and return the
 /// learner's summary line.
 fn launch(cfg: &Config, dir: &Path, quiet: bool) -> Result<serde_json::Value, String> {
-    if cfg.run.algo != "ppo" {
+    if cfg.run.algo != "ppo" && cfg.run.algo != "dqn" {
         return Err(format!(
-            "transport = \"processes\" runs PPO only so far; algo `{}` runs with transport = \"threads\"",
+            "transport = \"processes\" runs PPO and DQN only so far; algo `{}` runs with transport = \"threads\"",
             cfg.run.algo
         ));
     }
-    if cfg.ppo.norm_obs {
+    if cfg.run.algo == "dqn" && hive_learner::drone::is_drone_env(&cfg.run.env) {
+        return Err("the drone DQN runs in-process only: use transport = \"threads\"".into());
+    }
+    if cfg.run.algo == "ppo" && cfg.ppo.norm_obs {
         return Err(
             "ppo.norm_obs with transport = \"processes\" is not supported yet: the observation \
                     statistics live in the actor processes"
@@ -220,17 +238,11 @@ fn launch(cfg: &Config, dir: &Path, quiet: bool) -> Result<serde_json::Value, St
         );
     }
     // Size check before anything is created: a full /dev/shm kills with SIGBUS instead of an error.
-    let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
-    let actor =
-        PpoActor::new(&cfg.run.env, cfg.run.num_envs, 0, net.clone(), false).map_err(|e| e.to_string())?;
-    let payload = actor.layout(cfg.ppo.n_steps).payload_bytes();
-    drop(actor);
-    let planned = qos(cfg).planned_bytes(payload, net.num_params());
-    let what = format!(
-        "{} actors x {:.1} MiB rollouts",
-        cfg.run.actors,
-        payload as f64 / 1048576.0
-    );
+    let (planned, what) = if cfg.run.algo == "dqn" {
+        crate::train_dqn::planned_shm(cfg)?
+    } else {
+        planned_ppo_shm(cfg)?
+    };
     check_shm_space(planned, &what).map_err(|e| e.to_string())?;
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
 
@@ -329,6 +341,9 @@ fn run_config(dir: &Path) -> Result<Config, String> {
 
 /// Run the learner role; returns the exit status.
 pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
+    if crate::train_dqn::is_dqn(&a.run_dir) {
+        return crate::train_dqn::learner_role(a);
+    }
     let res = (|| -> Result<(), String> {
         crate::roles::prologue()?;
         let cfg = run_config(&a.run_dir)?;
@@ -374,6 +389,9 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
 
 /// Run an actor role; returns the exit status.
 pub fn actor_role(a: &ActorRoleArgs) -> i32 {
+    if crate::train_dqn::is_dqn(&a.run_dir) {
+        return crate::train_dqn::actor_role(a);
+    }
     let res = (|| -> Result<(), String> {
         crate::roles::prologue()?;
         let cfg = run_config(&a.run_dir)?;

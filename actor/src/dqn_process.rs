@@ -1,0 +1,58 @@
+//! `hive train-actor` for DQN: an actor process that never waits for the learner's training. It steps
+//! its K envs epsilon-greedily on the newest weights it has, writes `actor_batch_steps` steps of
+//! transitions straight into a loaned shared-memory sample and sends it, as long as it has a credit
+//! (flow control: at most `credits` batches in flight). Every `actor_refresh_steps` of its env steps
+//! it picks up the newest weights (pub/sub with history 1, read in place).
+
+use std::time::Duration;
+
+use hive_common::config::Config;
+
+use crate::dqn_actor::{DqnActor, network};
+use crate::transport::{RolloutSink, SinkConfig};
+
+/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. `epsilon(step)` is the exploration
+/// rate at the run's env step `step`; the actor estimates that step as its own env steps times the
+/// number of actors (credits keep actors at about the same pace).
+pub fn run(
+    cfg: &Config,
+    sink: SinkConfig,
+    epsilon: &dyn Fn(u64) -> f64,
+    stop: &dyn Fn() -> bool,
+) -> Result<(), String> {
+    let (spec, n_actions) = network(cfg)?;
+    // Env i of actor a is seeded seed + 1000 a + i, as PPO's; a restarted actor starts new episodes
+    // from other seeds.
+    let seed = cfg.run.seed + 1000 * sink.actor_id as u64 + 7919 * sink.incarnation;
+    let k = cfg.run.num_envs;
+    let mut actor = DqnActor::new(&cfg.run.env, k, seed, spec, n_actions).map_err(|e| e.to_string())?;
+    let steps = cfg.dqn.actor_batch_steps;
+    let layout = actor.layout(steps);
+    let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;
+    let actors = cfg.run.actors.max(1) as u64;
+    let (mut own_steps, mut since_refresh) = (0u64, 0u64);
+    // The learner publishes its first weights before it answers hello, so this returns at once.
+    if sink.wait_weights(0, stop).map_err(|e| e.to_string())?.is_some() {
+        while let Some(mut r) = sink.loan(stop).map_err(|e| e.to_string())? {
+            if since_refresh >= cfg.dqn.actor_refresh_steps {
+                sink.weights().map_err(|e| e.to_string())?;
+                since_refresh = 0;
+            }
+            let Some((version, params)) = sink.current_weights() else {
+                break;
+            };
+            let at = own_steps;
+            let eps = |i: usize| epsilon((at + (i * k) as u64) * actors);
+            actor
+                .collect(params, steps, eps, &mut r.writer())
+                .map_err(|e| e.to_string())?;
+            sink.send(r, version).map_err(|e| e.to_string())?;
+            own_steps += (steps * k) as u64;
+            since_refresh += (steps * k) as u64;
+        }
+    }
+    // The learner may already be gone (it ends the run): do not wait long for its answer.
+    sink.goodbye(Duration::from_millis(300))
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}

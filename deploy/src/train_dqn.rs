@@ -1,0 +1,124 @@
+//! `hive train` of a DQN config with `transport = "processes"`: the learner and actor roles.
+//!
+//! The launcher and supervisor are PPO's (`train::launch`); only the roles differ. The learner owns the
+//! replay and trains at `train_freq` / `gradient_steps` measured in env steps *received*, publishing
+//! weights after every round; actor processes never wait for training (only for credits) and pick up
+//! the newest weights every `dqn.actor_refresh_steps` of their env steps.
+
+use std::path::Path;
+use std::time::Duration;
+
+use hive_actor::dqn_actor::DqnActor;
+use hive_actor::transport::SinkConfig;
+use hive_common::config::{self, Config};
+use hive_common::shm::{Qos, RunId};
+use hive_learner::dqn_feed::ShmTransitions;
+use hive_learner::transport::{RolloutSource, SourceConfig};
+
+use crate::train::{ActorRoleArgs, LearnerRoleArgs};
+
+/// Whether the run in `dir` is a DQN run (its resolved config says so).
+pub fn is_dqn(dir: &Path) -> bool {
+    config::load(&dir.join("config.toml"), &[]).is_ok_and(|c| c.run.algo == "dqn")
+}
+
+/// Shared-memory sizes of a multi-process DQN run: two batches in flight per actor; the learner holds
+/// one batch at a time (it ingests a batch into the replay and releases it before the next).
+pub fn qos(cfg: &Config) -> Qos {
+    Qos {
+        actors: cfg.run.actors,
+        credits: 2,
+        max_held: 1,
+    }
+}
+
+/// The shared memory a run plans to map and what it is, for the `/dev/shm` check before anything is
+/// created.
+pub fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
+    let (spec, n_actions) = hive_actor::dqn_actor::network(cfg)?;
+    let n_params = spec.num_params();
+    let actor =
+        DqnActor::new(&cfg.run.env, cfg.run.num_envs, 0, spec, n_actions).map_err(|e| e.to_string())?;
+    let payload = actor.layout(cfg.dqn.actor_batch_steps).payload_bytes();
+    let what = format!(
+        "{} actors x {:.2} MiB transition batches",
+        cfg.run.actors,
+        payload as f64 / 1048576.0
+    );
+    Ok((qos(cfg).planned_bytes(payload, n_params), what))
+}
+
+fn run_config(dir: &Path) -> Result<Config, String> {
+    config::load(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())
+}
+
+/// The learner process: replay, training, weights, evaluation, summary line (with `lost_batches` and
+/// `stale_batches`) and final checkpoint, as the in-process run writes them.
+pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
+    let res = (|| -> Result<(), String> {
+        crate::roles::prologue()?;
+        let cfg = run_config(&a.run_dir)?;
+        let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
+        let (spec, _) = hive_actor::dqn_actor::network(&cfg)?;
+        let source = RolloutSource::create(SourceConfig {
+            run,
+            qos: qos(&cfg),
+            weights_params: spec.num_params(),
+            max_policy_lag: None,
+        })
+        .map_err(|e| e.to_string())?;
+        let mut feed = ShmTransitions {
+            source,
+            spec_hash: spec.num_params() as u64,
+            timeout: Duration::from_secs(60),
+            stop: &crate::signals::stop_requested,
+        };
+        let mut summary = crate::train::train_in(&cfg, &a.run_dir, a.quiet, &mut |cfg, on_update| {
+            hive_learner::dqn::train_on(cfg, &mut feed, on_update)
+        })?;
+        let stats = feed.source.stats(false);
+        summary["lost_batches"] = stats.lost().into();
+        summary["stale_batches"] = stats.actors.iter().map(|s| s.stale).sum::<u64>().into();
+        println!("{summary}");
+        Ok(())
+    })();
+    match res {
+        Ok(()) => 0,
+        Err(e) if crate::signals::stop_requested() => {
+            eprintln!("hive train-learner: stopped ({e})");
+            crate::signals::exit_code()
+        }
+        Err(e) => {
+            eprintln!("hive train-learner: error: {e}");
+            1
+        }
+    }
+}
+
+/// One actor process: epsilon-greedy (the run's schedule, or Ape-X's rate for this actor) on the
+/// newest weights it picked up, transitions straight into loaned samples.
+pub fn actor_role(a: &ActorRoleArgs) -> i32 {
+    let res = (|| -> Result<(), String> {
+        crate::roles::prologue()?;
+        let cfg = run_config(&a.run_dir)?;
+        let (spec, _) = hive_actor::dqn_actor::network(&cfg)?;
+        let sink = SinkConfig {
+            run: RunId::new(&a.run).map_err(|e| e.to_string())?,
+            actor_id: a.id,
+            incarnation: a.incarnation,
+            credits: qos(&cfg).credits,
+            connect_timeout: Duration::from_secs(10),
+            heartbeat_every: Duration::from_millis(100),
+            spec_hash: spec.num_params() as u64,
+        };
+        let epsilon = hive_learner::dqn::exploration(&cfg, a.id as usize, cfg.run.actors);
+        hive_actor::dqn_process::run(&cfg, sink, &epsilon, &crate::signals::stop_requested)
+    })();
+    match res {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("hive train-actor {}: error: {e}", a.id);
+            1
+        }
+    }
+}
