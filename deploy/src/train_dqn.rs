@@ -22,13 +22,13 @@ pub fn is_dqn(dir: &Path) -> bool {
     config::load(&dir.join("config.toml"), &[]).is_ok_and(|c| c.run.algo == "dqn")
 }
 
-/// Shared-memory sizes of a multi-process DQN run: two batches in flight per actor; the learner holds
-/// one batch at a time (it ingests a batch into the replay and releases it before the next).
+/// Shared-memory sizes of a multi-process DQN run: two batches in flight per actor, and the learner
+/// may hold all of them at once (it takes every queued batch before releasing any, for fairness).
 pub fn qos(cfg: &Config) -> Qos {
     Qos {
         actors: cfg.run.actors,
         credits: 2,
-        max_held: 1,
+        max_held: 2,
     }
 }
 
@@ -67,16 +67,12 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
             max_policy_lag: None,
         })
         .map_err(|e| e.to_string())?;
-        let mut feed = ShmTransitions {
-            source,
-            spec_hash: spec.num_params() as u64,
-            timeout: Duration::from_secs(60),
-            stop: &crate::signals::stop_requested,
-        };
+        let stop = &crate::signals::stop_requested;
+        let mut feed = ShmTransitions::new(source, spec.num_params() as u64, Duration::from_secs(60), stop);
         let mut summary = crate::train::train_in(&cfg, &a.run_dir, a.quiet, &mut |cfg, on_update| {
             hive_learner::dqn::train_on(cfg, &mut feed, on_update)
         })?;
-        let stats = feed.source.stats(false);
+        let stats = feed.source().stats(false);
         summary["lost_batches"] = stats.lost().into();
         summary["stale_batches"] = stats.actors.iter().map(|s| s.stale).sum::<u64>().into();
         println!("{summary}");

@@ -114,15 +114,16 @@ pub fn train_on(
     let (mut rollout_s, mut learn_s) = (0.0f64, 0.0f64);
 
     while env_steps < total {
-        // 1. A batch of transitions into the replay, with its policy lag and finished episodes.
+        // 1. Batches of transitions into the replay, with their policy lag and finished episodes.
         let want = (train_every - since_train).min(total - env_steps);
         let t_batch = Instant::now();
         let mut ingest_s = 0.0;
         let mut rows = 0;
+        streams.finished.clear();
         feed.next(env_steps, want, &mut |view| {
             let t = Instant::now();
             lag.add(version.saturating_sub(view.header().policy_version));
-            rows = streams.ingest(view, &mut replay, n_actions, obs_dim)?;
+            rows += streams.ingest(view, &mut replay, n_actions, obs_dim)?;
             ingest_s += t.elapsed().as_secs_f64();
             Ok(())
         })?;
@@ -174,7 +175,7 @@ pub fn train_on(
             let wall_s = start.elapsed().as_secs_f64();
             let eps_now = explore.iter().map(|e| e(env_steps)).sum::<f64>() / actors as f64;
             let (lost, stale) = feed.lost_and_stale();
-            let (lag_min, lag_mean, lag_max) = lag.take();
+            let (lag_min, lag_mean, lag_max) = lag.report();
             let mut scalars = vec![
                 ("losses/td_loss", td_loss / n),
                 ("losses/q_values", q_mean / n),
@@ -223,34 +224,39 @@ pub fn train_on(
     })
 }
 
-/// Policy lag (learner version minus the batch's version) of the batches since the last report.
+/// Policy lag (learner version minus the batch's version) of the batches ingested before a round.
+/// When one ingest brings enough steps for several rounds, they all report its batches.
 #[derive(Debug, Default)]
 struct Lag {
     min: u64,
     max: u64,
     sum: u64,
     n: u64,
+    /// The window was reported: the next batch starts a new one.
+    reported: bool,
 }
 
 impl Lag {
     fn add(&mut self, lag: u64) {
-        (self.min, self.max) = if self.n == 0 {
-            (lag, lag)
-        } else {
-            (self.min.min(lag), self.max.max(lag))
-        };
+        if self.reported || self.n == 0 {
+            *self = Lag {
+                min: lag,
+                max: lag,
+                ..Lag::default()
+            };
+        }
+        (self.min, self.max) = (self.min.min(lag), self.max.max(lag));
         (self.sum, self.n) = (self.sum + lag, self.n + 1);
     }
 
-    /// (min, mean, max), NaN when no batch came since the last report; starts a new window.
-    fn take(&mut self) -> (f64, f64, f64) {
-        let out = if self.n == 0 {
-            (f64::NAN, f64::NAN, f64::NAN)
-        } else {
-            (self.min as f64, self.sum as f64 / self.n as f64, self.max as f64)
-        };
-        *self = Lag::default();
-        out
+    /// (min, mean, max) of the window; NaN before the first batch.
+    fn report(&mut self) -> (f64, f64, f64) {
+        self.reported = true;
+        if self.n == 0 {
+            return (f64::NAN, f64::NAN, f64::NAN);
+        }
+        let mean = self.sum as f64 / self.n as f64;
+        (self.min as f64, mean, self.max as f64)
     }
 }
 
@@ -261,7 +267,7 @@ struct EpisodeStreams {
     incarnation: Vec<u64>,
     ret: Vec<Vec<f64>>,
     len: Vec<Vec<usize>>,
-    /// The episodes that finished in the last ingested batch.
+    /// The episodes that finished in the batches ingested since the caller cleared it.
     finished: Vec<EpisodeStats>,
 }
 
@@ -325,7 +331,6 @@ impl EpisodeStreams {
             self.ret[a].fill(0.0);
             self.len[a].fill(0);
         }
-        self.finished.clear();
         for i in 0..n {
             replay.push(Transition {
                 obs: &obs[i * d..(i + 1) * d],
@@ -465,6 +470,7 @@ impl TdLoss {
 mod tests {
     use super::*;
     use hive_common::nn::Activation;
+    use hive_common::shm::{DType, ObsFormat, OwnedRollout, RolloutLayout};
 
     fn check(double: bool, huber: bool) {
         let spec = Spec::mlp(3, &[6], 2, Activation::Relu).unwrap();
@@ -506,6 +512,56 @@ mod tests {
             );
         }
         assert!(grads.iter().any(|g| g.abs() > 1e-3));
+    }
+
+    #[test]
+    fn lag_window_restarts_after_a_report() {
+        let mut lag = Lag::default();
+        assert!(lag.report().0.is_nan(), "no batch yet");
+        lag.add(2);
+        lag.add(0);
+        lag.add(4);
+        assert_eq!(lag.report(), (0.0, 2.0, 4.0));
+        assert_eq!(lag.report(), (0.0, 2.0, 4.0), "a second round on the same batches");
+        lag.add(1);
+        assert_eq!(lag.report(), (1.0, 1.0, 1.0));
+    }
+
+    fn batch(actions: &[f32], truncated_at: usize) -> OwnedRollout {
+        let obs = ObsFormat {
+            len: 2,
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::transitions(actions.len() / 2, 2, obs, 1);
+        let mut r = OwnedRollout::new(&layout);
+        let mut w = r.writer(&layout);
+        w.header_mut().incarnation = 3;
+        let c = w.transitions_mut();
+        c.actions.copy_from_slice(actions);
+        c.rewards.fill(1.0);
+        c.truncated[truncated_at] = 1;
+        drop(w);
+        r
+    }
+
+    #[test]
+    fn ingest_follows_each_envs_episodes_and_refuses_foreign_actions() {
+        let mut streams = EpisodeStreams::new(1, 2);
+        let mut replay = Memory::uniform(100, 2);
+        // 3 steps x 2 envs, env 1's episode truncated at step 2 (row 5).
+        let r = batch(&[0.0, 1.0, 1.0, 0.0, 0.0, 1.0], 5);
+        let rows = streams.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap();
+        assert_eq!((rows, replay.len()), (6, 6));
+        assert_eq!(streams.finished, vec![EpisodeStats { ret: 3.0, len: 3 }]);
+        assert_eq!((streams.ret[0][0], streams.len[0][0]), (3.0, 3), "env 0 still running");
+
+        let r = batch(&[0.0, 2.0], 0);
+        let e = streams.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap_err();
+        assert!(e.to_string().contains("expected an integer in 0..2"), "{e}");
+        let r = batch(&[0.0, 1.0], 0);
+        let e = streams.ingest(&r.view().unwrap(), &mut replay, 2, 3).unwrap_err();
+        assert!(e.to_string().contains("does not fit this run"), "{e}");
+        assert_eq!(replay.len(), 6, "refused batches add nothing");
     }
 
     #[test]

@@ -18,15 +18,16 @@ use hive_common::config::Config;
 use hive_common::shm::{OwnedRollout, RolloutView};
 
 use crate::LearnError;
-use crate::transport::RolloutSource;
+use crate::transport::{Batch, RolloutSource};
 
 /// A source of DQN transitions.
 pub trait TransitionFeed {
     /// Make `params` the newest weights; returns their version (1 for the first, then +1 each).
     fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError>;
-    /// Hand the next batch to `ingest`. The run is at `env_steps`, and the learner needs `want` more
-    /// env steps before its next training round: an actor thread collects that many (rounded up to
-    /// whole vector steps); actor processes send what they have.
+    /// Hand the next batches to `ingest`, one call each (at least one batch). The run is at
+    /// `env_steps`, and the learner needs `want` more env steps before its next training round: an
+    /// actor thread collects that many (rounded up to whole vector steps) in one batch; from actor
+    /// processes it is every batch that has arrived.
     fn next(
         &mut self,
         env_steps: u64,
@@ -145,15 +146,44 @@ impl TransitionFeed for ThreadTransitions {
     }
 }
 
-/// Actor processes over iceoryx2: weights go out on the weights service (history 1), batches come in
-/// one at a time in arrival order; each shared-memory sample is released (and its actor's credit
-/// returned) as soon as it is ingested.
+/// Actor processes over iceoryx2: weights go out on the weights service (history 1); [`Self::next`]
+/// waits for a batch, then also takes every other batch queued at that moment, and only then ingests
+/// and releases them (returning the actors' credits).
+///
+/// Taking what is queued, not just the first batch, matters because the subscriber serves its
+/// publishers in a fixed order: an actor that refilled its queue while the learner trained was served
+/// first every time, and another actor's batches grew 20-45 versions old (measured). Holding them
+/// until all are taken bounds one call to `actors x credits` batches, as no credit comes back before.
 pub struct ShmTransitions<'a> {
-    pub source: RolloutSource,
-    pub spec_hash: u64,
-    /// Give up when no batch arrives for this long.
-    pub timeout: Duration,
-    pub stop: &'a dyn Fn() -> bool,
+    source: RolloutSource,
+    spec_hash: u64,
+    timeout: Duration,
+    stop: &'a dyn Fn() -> bool,
+    held: Vec<Batch>,
+}
+
+impl<'a> ShmTransitions<'a> {
+    /// A feed over `source` (sized with `max_held` >= credits, so every queued batch can be held);
+    /// `next` gives up when no batch arrives for `timeout`, or returns [`LearnError::Stopped`] once
+    /// `stop()` is true.
+    pub fn new(
+        source: RolloutSource,
+        spec_hash: u64,
+        timeout: Duration,
+        stop: &'a dyn Fn() -> bool,
+    ) -> ShmTransitions<'a> {
+        ShmTransitions {
+            source,
+            spec_hash,
+            timeout,
+            stop,
+            held: Vec::new(),
+        }
+    }
+
+    pub fn source(&self) -> &RolloutSource {
+        &self.source
+    }
 }
 
 impl TransitionFeed for ShmTransitions<'_> {
@@ -169,8 +199,9 @@ impl TransitionFeed for ShmTransitions<'_> {
         _want: u64,
         ingest: &mut dyn FnMut(&RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError> {
+        let shm = |e: hive_common::shm::ports::TransportError| LearnError::Transport(e.to_string());
         let started = Instant::now();
-        loop {
+        while self.held.is_empty() {
             if (self.stop)() {
                 return Err(LearnError::Stopped);
             }
@@ -180,16 +211,23 @@ impl TransitionFeed for ShmTransitions<'_> {
                     self.timeout.as_secs_f64()
                 )));
             }
-            let b = self
+            if let Some(b) = self
                 .source
                 .recv(Duration::from_millis(100), self.stop)
-                .map_err(|e| LearnError::Transport(e.to_string()))?;
-            if let Some(b) = b {
-                let a = b.actor_id() as usize;
-                let view = b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?;
-                return ingest(&view); // dropping `b` releases the sample and returns the credit
+                .map_err(shm)?
+            {
+                self.held.push(b);
             }
         }
+        while let Some(b) = self.source.recv(Duration::ZERO, self.stop).map_err(shm)? {
+            self.held.push(b);
+        }
+        // Dropping a batch releases its sample and returns its actor's credit.
+        for b in self.held.drain(..) {
+            let a = b.actor_id() as usize;
+            ingest(&b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?)?;
+        }
+        Ok(())
     }
 
     fn lost_and_stale(&self) -> (u64, u64) {
