@@ -522,7 +522,11 @@ mod tests {
         lag.add(0);
         lag.add(4);
         assert_eq!(lag.report(), (0.0, 2.0, 4.0));
-        assert_eq!(lag.report(), (0.0, 2.0, 4.0), "a second round on the same batches");
+        assert_eq!(
+            lag.report(),
+            (0.0, 2.0, 4.0),
+            "a second round on the same batches"
+        );
         lag.add(1);
         assert_eq!(lag.report(), (1.0, 1.0, 1.0));
     }
@@ -553,7 +557,11 @@ mod tests {
         let rows = streams.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap();
         assert_eq!((rows, replay.len()), (6, 6));
         assert_eq!(streams.finished, vec![EpisodeStats { ret: 3.0, len: 3 }]);
-        assert_eq!((streams.ret[0][0], streams.len[0][0]), (3.0, 3), "env 0 still running");
+        assert_eq!(
+            (streams.ret[0][0], streams.len[0][0]),
+            (3.0, 3),
+            "env 0 still running"
+        );
 
         let r = batch(&[0.0, 2.0], 0);
         let e = streams.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap_err();

@@ -184,3 +184,66 @@ fn killed_actor_is_restarted_and_training_finishes() {
     assert_eq!(s["env_steps"], 100096, "{s}");
     assert!(s["eval_return_mean"].as_f64().unwrap() >= 475.0, "{s}");
 }
+
+/// One column of a run's metrics.csv, empty cells (NaN) left out.
+fn column(dir: &str, name: &str) -> Vec<f64> {
+    let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let i = header
+        .iter()
+        .position(|h| *h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header:?}"));
+    lines
+        .filter_map(|l| l.split(',').nth(i).and_then(|c| c.parse().ok()))
+        .collect()
+}
+
+/// DQN with two actor processes that never wait for training: every batch arrives, the budget is
+/// met, the actors' batches lag about one version behind, and it learns. It asserts the best mean of
+/// the last 100 training episodes, not the final evaluation: this config's greedy policy at exactly
+/// 50k steps swings between ~15 and 500 from seed to seed in-process too (BENCHMARKS.md), while the
+/// training return peaked at 175-235 in every run measured (random play: ~22).
+#[test]
+fn dqn_with_two_actor_processes_loses_nothing_and_learns() {
+    let _serial = serial();
+    let dir = tmp("dqn");
+    let out = train(&[
+        &config("cartpole-dqn.toml"),
+        "--actors",
+        "2",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert_eq!(
+        (s["algo"].as_str(), s["transport"].as_str()),
+        (Some("dqn"), Some("processes")),
+        "{s}"
+    );
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    assert!(s["env_steps"].as_u64().unwrap() >= 50_000, "{s}");
+    assert!(s["eval_return_mean"].is_f64(), "{s}");
+    assert!(
+        std::path::Path::new(s["checkpoint"].as_str().unwrap()).is_file(),
+        "{s}"
+    );
+    let peak = column(&dir, "charts/episodic_return")
+        .into_iter()
+        .fold(f64::MIN, f64::max);
+    assert!(
+        peak >= 100.0,
+        "best mean-100 training return {peak}: it did not learn"
+    );
+    let lag = column(&dir, "charts/policy_lag");
+    let mean_lag = lag.iter().sum::<f64>() / lag.len() as f64;
+    assert!(
+        (0.5..=3.0).contains(&mean_lag),
+        "mean policy lag {mean_lag}: expected about one version (actors act while the learner trains)"
+    );
+    assert!(column(&dir, "charts/lost_batches").iter().all(|&x| x == 0.0));
+}
