@@ -75,6 +75,9 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         let stats = feed.source().stats(false);
         summary["lost_batches"] = stats.lost().into();
         summary["stale_batches"] = stats.actors.iter().map(|s| s.stale).sum::<u64>().into();
+        let path = a.run_dir.join("summary.json");
+        std::fs::write(&path, format!("{summary}\n"))
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
         println!("{summary}");
         Ok(())
     })();
