@@ -11,13 +11,23 @@ use hive_common::config::Config;
 use crate::dqn_actor::{DqnActor, network};
 use crate::transport::{RolloutSink, SinkConfig};
 
-/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. `epsilon(step)` is the exploration
-/// rate at the run's env step `step`; the actor estimates that step as its own env steps times the
-/// number of actors (credits keep actors at about the same pace).
+/// How an actor explores: the learner's schedule, handed in by the caller (the actor does not know the
+/// learner's rounds).
+pub struct Exploration<'a> {
+    /// The exploration rate at the run's env step.
+    pub epsilon: &'a dyn Fn(u64) -> f64,
+    /// The run's env step, at the earliest, when weights of this version were published.
+    pub steps_at_version: &'a dyn Fn(u64) -> u64,
+}
+
+/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. The actor places itself on the
+/// epsilon schedule at the run's env step, estimated as its own env steps times the number of actors
+/// (credits keep actors at about the same pace), or what the weights version it acts with says if
+/// that is later (a restarted actor's own count starts again at 0).
 pub fn run(
     cfg: &Config,
     sink: SinkConfig,
-    epsilon: &dyn Fn(u64) -> f64,
+    explore: &Exploration<'_>,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
     let (spec, n_actions) = network(cfg)?;
@@ -41,8 +51,8 @@ pub fn run(
             let Some((version, params)) = sink.current_weights() else {
                 break;
             };
-            let at = own_steps;
-            let eps = |i: usize| epsilon((at + (i * k) as u64) * actors);
+            let at = (own_steps * actors).max((explore.steps_at_version)(version));
+            let eps = |i: usize| (explore.epsilon)(at + (i * k) as u64 * actors);
             actor
                 .collect(params, steps, eps, &mut r.writer())
                 .map_err(|e| e.to_string())?;

@@ -9,6 +9,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use hive_actor::dqn_actor::DqnActor;
+use hive_actor::dqn_process::Exploration;
 use hive_actor::transport::SinkConfig;
 use hive_common::config::{self, Config};
 use hive_common::shm::{Qos, RunId};
@@ -111,7 +112,11 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             spec_hash: spec.num_params() as u64,
         };
         let epsilon = hive_learner::dqn::exploration(&cfg, a.id as usize, cfg.run.actors);
-        hive_actor::dqn_process::run(&cfg, sink, &epsilon, &crate::signals::stop_requested)
+        let explore = Exploration {
+            epsilon: &epsilon,
+            steps_at_version: &|v| hive_learner::dqn::steps_at_version(&cfg, v),
+        };
+        hive_actor::dqn_process::run(&cfg, sink, &explore, &crate::signals::stop_requested)
     })();
     match res {
         Ok(()) => 0,

@@ -51,6 +51,19 @@ pub fn exploration(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) ->
     }
 }
 
+/// The run's env step, at the earliest, at which the learner publishes weights `version`: version 1
+/// before any step, then one more after each round, and rounds of `train_freq` steps (rounded up to
+/// whole vector steps, as [`train_on`] counts them) train from `learning_starts` on. An actor process
+/// places itself on the epsilon schedule with it, so a restarted actor does not explore as at the start.
+pub fn steps_at_version(cfg: &Config, version: u64) -> u64 {
+    let k = cfg.run.num_envs.max(1) as u64;
+    let train_every = cfg.dqn.train_freq.div_ceil(k).max(1) * k;
+    match version {
+        0 | 1 => 0,
+        v => cfg.dqn.learning_starts.next_multiple_of(train_every) + (v - 2) * train_every,
+    }
+}
+
 /// Train DQN as `cfg` says with one actor thread; `on_update` sees the metrics after every round of
 /// gradient steps.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
@@ -512,6 +525,21 @@ mod tests {
             );
         }
         assert!(grads.iter().any(|g| g.abs() > 1e-3));
+    }
+
+    #[test]
+    fn steps_at_version_follows_the_rounds() {
+        let mut cfg = Config::defaults();
+        (cfg.run.num_envs, cfg.dqn.train_freq, cfg.dqn.learning_starts) = (1, 256, 1000);
+        assert_eq!(steps_at_version(&cfg, 1), 0, "the initial weights");
+        assert_eq!(
+            steps_at_version(&cfg, 2),
+            1024,
+            "after the first round that trains"
+        );
+        assert_eq!(steps_at_version(&cfg, 5), 1024 + 3 * 256);
+        cfg.run.num_envs = 3; // rounds of ceil(256 / 3) * 3 = 258 steps
+        assert_eq!(steps_at_version(&cfg, 3), 1032 + 258);
     }
 
     #[test]

@@ -247,3 +247,39 @@ fn dqn_with_two_actor_processes_loses_nothing_and_learns() {
     );
     assert!(column(&dir, "charts/lost_batches").iter().all(|&x| x == 0.0));
 }
+
+/// `kill -9` one DQN actor mid-run: the supervisor restarts it, the learner carries on with the other
+/// actor meanwhile, and only the killed actor's batches in flight (at most its 2 credits) can be lost.
+#[test]
+fn killed_dqn_actor_is_restarted_and_training_finishes() {
+    let _serial = serial();
+    let dir = tmp("dqn-kill9");
+    let child = train(&[
+        &config("cartpole-dqn.toml"),
+        "--actors",
+        "2",
+        "--steps",
+        "20000",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .spawn()
+    .unwrap();
+    let parent = child.id();
+    let actors = wait_children(parent, "train-actor", 2);
+    assert_eq!(actors.len(), 2);
+    std::thread::sleep(Duration::from_millis(3000));
+    let victim = *actors
+        .iter()
+        .find(|&&p| cmdline(p).contains("--id 0 "))
+        .expect("actor 0");
+    send_signal(victim, libc::SIGKILL);
+    let out = wait_output(child, Duration::from_secs(120)).expect("training finished");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("restarting actor 0"), "{err}");
+    let s = last_json(&out.stdout).expect("summary");
+    assert!(s["env_steps"].as_u64().unwrap() >= 20_000, "{s}");
+    assert!(s["lost_batches"].as_u64().unwrap() <= 2, "{s}");
+}
