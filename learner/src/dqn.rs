@@ -566,13 +566,14 @@ mod tests {
         };
         let layout = RolloutLayout::transitions(actions.len() / 2, 2, obs, 1);
         let mut r = OwnedRollout::new(&layout);
-        let mut w = r.writer(&layout);
-        w.header_mut().incarnation = 3;
-        let c = w.transitions_mut();
-        c.actions.copy_from_slice(actions);
-        c.rewards.fill(1.0);
-        c.truncated[truncated_at] = 1;
-        drop(w);
+        {
+            let mut w = r.writer(&layout);
+            w.header_mut().incarnation = 3;
+            let c = w.transitions_mut();
+            c.actions.copy_from_slice(actions);
+            c.rewards.fill(1.0);
+            c.truncated[truncated_at] = 1;
+        }
         r
     }
 
