@@ -89,7 +89,7 @@ pub fn train_on(
     let k = cfg.run.num_envs;
     let obs_dim = spec.input_size();
     let total = cfg.run.total_steps;
-    let actors = cfg.run.actors.max(1);
+    let actors = feed.actors().max(1);
 
     // Online and target networks are two flat vectors over one spec.
     let mut params = match q.init.as_str() {

@@ -22,6 +22,8 @@ use crate::transport::{Batch, RolloutSource};
 
 /// A source of DQN transitions.
 pub trait TransitionFeed {
+    /// Number of actors (each explores with its own epsilon under Ape-X).
+    fn actors(&self) -> usize;
     /// Make `params` the newest weights; returns their version (1 for the first, then +1 each).
     fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError>;
     /// Hand the next batches to `ingest`, one call each (at least one batch). The run is at
@@ -106,6 +108,10 @@ impl ThreadTransitions {
 }
 
 impl TransitionFeed for ThreadTransitions {
+    fn actors(&self) -> usize {
+        1
+    }
+
     fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError> {
         self.params = Arc::new(params.to_vec());
         self.version += 1;
@@ -187,6 +193,10 @@ impl<'a> ShmTransitions<'a> {
 }
 
 impl TransitionFeed for ShmTransitions<'_> {
+    fn actors(&self) -> usize {
+        self.source.stats(false).actors.len()
+    }
+
     fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError> {
         self.source
             .publish_weights(params, self.spec_hash)
