@@ -1,27 +1,35 @@
 //! `hive train-actor`: a PPO actor process. It waits for each new weights version, loans a rollout in
 //! shared memory, fills it in place with the policy running directly on the weights sample, and sends
 //! it: exactly one rollout per version (sync mode), so the learner sees what the in-process run sees.
+//! In async mode it never waits for new weights: each rollout uses the newest it has, and only the
+//! credits (rollouts in flight) hold it back.
 
 use std::time::Duration;
 
 use hive_common::config::Config;
 
-use crate::ppo_actor::{PpoActor, network};
+use crate::ppo_actor::{PpoActor, actor_seed, network};
 use crate::transport::{RolloutSink, SinkConfig};
 
 /// Run until `stop()` (the supervisor's SIGTERM), then say goodbye.
-pub fn run(cfg: &Config, sink: SinkConfig, stop: &dyn Fn() -> bool) -> Result<(), String> {
+/// `resumed_updates`: the updates a resumed run's checkpoint had done (0 for a new run).
+pub fn run(
+    cfg: &Config,
+    sink: SinkConfig,
+    resumed_updates: u64,
+    stop: &dyn Fn() -> bool,
+) -> Result<(), String> {
     let net = network(cfg).map_err(|e| e.to_string())?;
-    // Env i of actor a is seeded seed + 1000 a + i, as in-process; a restarted actor starts new
-    // episodes from other seeds.
-    let seed = cfg.run.seed + 1000 * sink.actor_id as u64 + 7919 * sink.incarnation;
+    let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resumed_updates);
     let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net, cfg.ppo.norm_obs)
         .map_err(|e| e.to_string())?;
     let layout = actor.layout(cfg.ppo.n_steps);
     let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;
+    let asynchronous = cfg.ppo.mode == "async";
     let mut version = 0;
+    // Sync: wait for a version newer than the last rollout's. Async: only for the first weights.
     while sink
-        .wait_weights(version, stop)
+        .wait_weights(if asynchronous { 0 } else { version }, stop)
         .map_err(|e| e.to_string())?
         .is_some()
     {

@@ -70,12 +70,13 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         .map_err(|e| e.to_string())?;
         let stop = &crate::signals::stop_requested;
         let mut feed = ShmTransitions::new(source, spec.num_params() as u64, Duration::from_secs(60), stop);
-        let mut summary = crate::train::train_in(&cfg, &a.run_dir, a.quiet, &mut |cfg, on_update| {
-            hive_learner::dqn::train_on(cfg, &mut feed, on_update)
-        })?;
+        let mut summary =
+            crate::train::train_in(&cfg, &a.run_dir, a.quiet, None, &mut |cfg, _, _, on_update| {
+                hive_learner::dqn::train_on(cfg, &mut feed, on_update)
+            })?;
         let stats = feed.source().stats(false);
         summary["lost_batches"] = stats.lost().into();
-        summary["stale_batches"] = stats.actors.iter().map(|s| s.stale).sum::<u64>().into();
+        summary["stale_batches"] = stats.stale().into();
         let path = a.run_dir.join("summary.json");
         std::fs::write(&path, format!("{summary}\n"))
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;

@@ -199,6 +199,7 @@ pub fn train_on(
                 ("charts/policy_lag_max", lag_max),
                 ("charts/lost_batches", lost as f64),
                 ("charts/stale_batches", stale as f64),
+                ("charts/actors_alive", feed.actors_alive() as f64),
                 ("charts/SPS", env_steps as f64 / wall_s),
                 ("time/rollout_s", rollout_s),
                 ("time/learn_s", learn_s),

@@ -38,6 +38,10 @@ pub trait TransitionFeed {
     ) -> Result<(), LearnError>;
     /// Batches lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
+    /// Actors alive now, as far as the learner can tell (a thread: alive while the run goes on).
+    fn actors_alive(&self) -> usize {
+        self.actors()
+    }
 }
 
 /// What the learner sends the actor thread.
@@ -242,6 +246,11 @@ impl TransitionFeed for ShmTransitions<'_> {
 
     fn lost_and_stale(&self) -> (u64, u64) {
         let s = self.source.stats(false);
-        (s.lost(), s.actors.iter().map(|a| a.stale).sum())
+        (s.lost(), s.stale())
+    }
+
+    fn actors_alive(&self) -> usize {
+        // connected publishers: a crashed actor counts until the supervisor cleaned up its node
+        self.source.publishers()
     }
 }

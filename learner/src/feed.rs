@@ -1,13 +1,15 @@
 //! Where PPO's rollouts come from: actor threads in this process, or actor processes over shared
-//! memory. Both hand the learner the same thing — one [`RolloutView`] per actor, all collected with the
-//! weights version it asked for — so the training loop in `ppo.rs` is one piece of code.
+//! memory. Both hand the learner the same thing — one [`RolloutView`] per actor slot of the batch — so
+//! the training loop in `ppo.rs` is one piece of code. In sync mode every rollout is from the weights
+//! version the learner asked for, one per actor; in async mode (processes only) the slots fill with the
+//! first rollouts to arrive that are at most `max_policy_lag` versions old.
 
 use std::sync::Arc;
 use std::time::Duration;
 
 use crossbeam::channel;
 
-use hive_actor::ppo_actor::PpoActor;
+use hive_actor::ppo_actor::{PpoActor, actor_seed};
 use hive_common::config::Config;
 use hive_common::nn::ActorCritic;
 use hive_common::normalize::RunningMeanStd;
@@ -16,12 +18,12 @@ use hive_common::shm::{OwnedRollout, RolloutView};
 use crate::LearnError;
 use crate::transport::{Batch, RolloutSource};
 
-/// A source of one rollout per actor per weights version (sync PPO).
+/// A source of one batch of rollouts (one per actor slot) per weights version.
 pub trait RolloutFeed {
-    /// Number of actors, each contributing one rollout per version.
+    /// Number of actors, and of rollouts in one update's batch.
     fn actors(&self) -> usize;
-    /// Make `params` the weights of `version`, collect one rollout from every actor with them, and call
-    /// `ingest(actor, view)` for each, in actor order.
+    /// Make `params` the weights of `version`, collect a batch's rollouts, and call
+    /// `ingest(slot, view)` for each (sync: slot = actor, in actor order, all of weights `version`).
     fn collect(
         &mut self,
         params: &[f32],
@@ -32,6 +34,10 @@ pub trait RolloutFeed {
     fn obs_stats(&self) -> Option<RunningMeanStd>;
     /// Rollouts lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
+    /// Actors alive now, as far as the learner can tell (threads: all of them while the run goes on).
+    fn actors_alive(&self) -> usize {
+        self.actors()
+    }
 }
 
 /// What the learner sends an actor thread.
@@ -48,26 +54,33 @@ type Done = (usize, Result<Box<OwnedRollout>, String>, Option<RunningMeanStd>);
 
 /// Actor threads, each owning K envs (seeded `seed + 1000 a + i`) and writing into ordinary memory in
 /// the shared-memory layout. Buffers go to the actor and come back: that is the credit.
-pub struct ThreadFeed {
+pub struct ThreadFeed<'a> {
     jobs: Vec<channel::Sender<Job>>,
     done: channel::Receiver<Done>,
     buffers: Vec<Option<Box<OwnedRollout>>>,
     obs_stats: Option<RunningMeanStd>,
+    /// Checked before each update's rollouts: a signal ends the run between updates.
+    stop: &'a dyn Fn() -> bool,
 }
 
-impl ThreadFeed {
-    /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped.
+impl<'a> ThreadFeed<'a> {
+    /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped. A run resumed
+    /// after `resumed_updates` seeds its envs anew (see [`actor_seed`]) and normalises observations
+    /// from the checkpoint's statistics.
     pub fn spawn<'env>(
         scope: &crossbeam::thread::Scope<'env>,
         cfg: &'env Config,
         net: &ActorCritic,
-    ) -> Result<ThreadFeed, LearnError> {
+        resumed_updates: u64,
+        obs_norm: Option<&RunningMeanStd>,
+        stop: &'a dyn Fn() -> bool,
+    ) -> Result<ThreadFeed<'a>, LearnError> {
         let (done_tx, done) = channel::unbounded::<Done>();
         let (mut jobs, mut buffers) = (Vec::new(), Vec::new());
         for a in 0..cfg.run.actors {
             let (tx, rx) = channel::bounded::<Job>(1);
             jobs.push(tx);
-            let seed = cfg.run.seed + 1000 * a as u64;
+            let seed = actor_seed(cfg.run.seed, a as u32, 0, resumed_updates);
             let mut actor = PpoActor::new(
                 &cfg.run.env,
                 cfg.run.num_envs,
@@ -75,6 +88,9 @@ impl ThreadFeed {
                 net.clone(),
                 cfg.ppo.norm_obs,
             )?;
+            if let (Some(stats), Some(s)) = (&mut actor.obs_stats, obs_norm) {
+                stats.clone_from(s);
+            }
             let layout = actor.layout(cfg.ppo.n_steps);
             buffers.push(Some(Box::new(OwnedRollout::new(&layout))));
             let done_tx = done_tx.clone();
@@ -108,11 +124,12 @@ impl ThreadFeed {
             done,
             buffers,
             obs_stats: None,
+            stop,
         })
     }
 }
 
-impl RolloutFeed for ThreadFeed {
+impl RolloutFeed for ThreadFeed<'_> {
     fn actors(&self) -> usize {
         self.jobs.len()
     }
@@ -123,6 +140,9 @@ impl RolloutFeed for ThreadFeed {
         version: u64,
         ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError> {
+        if (self.stop)() {
+            return Err(LearnError::Stopped);
+        }
         let shared = Arc::new(params.to_vec());
         for (a, tx) in self.jobs.iter().enumerate() {
             let buffer = self.buffers[a].take().ok_or(LearnError::ActorGone(a))?;
@@ -166,7 +186,11 @@ pub struct ShmFeed<'a> {
     /// Give up when an update waits longer than this for its rollouts.
     pub timeout: Duration,
     pub stop: &'a dyn Fn() -> bool,
+    /// Sync mode: rollouts of another version than the one asked for, released unused.
     pub stale: u64,
+    /// Async mode: take the first rollouts to arrive (the source drops those older than its
+    /// `max_policy_lag`), any actor, ingesting each at once so its credit goes back early.
+    pub asynchronous: bool,
 }
 
 impl RolloutFeed for ShmFeed<'_> {
@@ -177,11 +201,16 @@ impl RolloutFeed for ShmFeed<'_> {
     fn collect(
         &mut self,
         params: &[f32],
-        _version: u64,
+        version: u64,
         ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError> {
         let shm = |e: hive_common::shm::ports::TransportError| LearnError::Transport(e.to_string());
-        let version = self.source.publish_weights(params, self.spec_hash).map_err(shm)?;
+        self.source
+            .publish_weights_as(params, self.spec_hash, version)
+            .map_err(shm)?;
+        if self.asynchronous {
+            return self.collect_async(version, ingest);
+        }
         let mut got: Vec<Option<Batch>> = (0..self.actors).map(|_| None).collect();
         let started = std::time::Instant::now();
         while got.iter().any(Option::is_none) {
@@ -221,6 +250,54 @@ impl RolloutFeed for ShmFeed<'_> {
     }
 
     fn lost_and_stale(&self) -> (u64, u64) {
-        (self.source.stats(false).lost(), self.stale)
+        let stats = self.source.stats(false);
+        (stats.lost(), self.stale + stats.stale())
+    }
+
+    fn actors_alive(&self) -> usize {
+        // connected publishers: a crashed actor counts until the supervisor cleaned up its node
+        self.source.publishers()
+    }
+}
+
+impl ShmFeed<'_> {
+    fn collect_async(
+        &mut self,
+        version: u64,
+        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
+    ) -> Result<(), LearnError> {
+        let shm = |e: hive_common::shm::ports::TransportError| LearnError::Transport(e.to_string());
+        let started = std::time::Instant::now();
+        let mut slot = 0;
+        while slot < self.actors {
+            if (self.stop)() {
+                return Err(LearnError::Stopped);
+            }
+            if started.elapsed() > self.timeout {
+                return Err(LearnError::Transport(format!(
+                    "only {slot} of {} rollouts for weights version {version} within {:.0} s",
+                    self.actors,
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            let Some(b) = self
+                .source
+                .recv(Duration::from_millis(100), self.stop)
+                .map_err(shm)?
+            else {
+                continue;
+            };
+            let a = b.actor_id() as usize;
+            if a >= self.actors {
+                self.stale += 1;
+                continue;
+            }
+            ingest(
+                slot,
+                &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?,
+            )?;
+            slot += 1;
+        }
+        Ok(())
     }
 }

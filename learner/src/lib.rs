@@ -5,7 +5,8 @@
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
 //! - [`dqn_feed`]: where DQN's transitions come from: an actor thread, or actor processes over shared
 //!   memory that never wait for training.
-//! - [`gae`]: advantages with bootstrap on truncation, none on termination.
+//! - [`gae`]: advantages with bootstrap on truncation, none on termination; [`vtrace`]: IMPALA's
+//!   off-policy correction of lagged rollouts (async PPO).
 //! - [`replay`]: DQN's replay buffer; [`memory`]: the thesis's replay variants over it (prioritized with
 //!   a [`sum_tree`], reward-bucketed, both).
 //! - [`drone`]: the drone-swarm DQN of the thesis (episodes, pre-training, CNN), its evaluation and the
@@ -37,6 +38,7 @@ pub mod report;
 pub mod schedule;
 pub mod sum_tree;
 pub mod transport;
+pub mod vtrace;
 
 use hive_common::config::Config;
 use hive_common::env::UnknownEnv;
@@ -60,6 +62,8 @@ pub enum LearnError {
     Transport(String),
     /// A signal asked the run to stop.
     Stopped,
+    /// A checkpoint could not be written, or one to resume from does not fit.
+    Checkpoint(String),
     ActorPanicked,
 }
 
@@ -74,6 +78,7 @@ impl std::fmt::Display for LearnError {
             LearnError::Rollout(a, m) => write!(f, "rollout from actor {a} refused: {m}"),
             LearnError::Transport(m) => write!(f, "shared-memory transport: {m}"),
             LearnError::Stopped => write!(f, "stopped by a signal"),
+            LearnError::Checkpoint(m) => write!(f, "checkpoint: {m}"),
             LearnError::ActorPanicked => write!(f, "an actor thread panicked"),
         }
     }

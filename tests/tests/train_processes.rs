@@ -147,6 +147,51 @@ fn sigterm_mid_training_stops_every_process() {
         "files of the run left in /dev/shm: {:?}",
         shm_files(&run)
     );
+
+    // The learner checkpointed the last finished update, and says how to continue.
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains(&format!("hive train --resume {dir}")), "{stderr}");
+    assert!(std::path::Path::new(&format!("{dir}/checkpoints/latest.ckpt")).exists());
+    let rows = metrics(&dir);
+    let saved: u64 = rows.last().unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(saved > 0, "at least one update before the signal");
+
+    // --resume, with another actor count: continues from the saved step and finishes.
+    let total = saved + 2560;
+    let out = train(&[
+        "--resume",
+        &dir,
+        "--actors",
+        "1",
+        "--envs-per-actor",
+        "8",
+        "--steps",
+        &total.to_string(),
+        "-q",
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("a summary line");
+    assert_eq!(s["resumed_from_step"], saved);
+    assert!(s["env_steps"].as_u64().unwrap() >= total, "{s}");
+    assert_eq!(s["lost_batches"], 0);
+    assert_eq!(s["actors"], 1);
+    let rows = metrics(&dir);
+    let steps: Vec<u64> = rows
+        .iter()
+        .map(|r| r.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    let first_new = steps.iter().position(|&n| n > saved).unwrap();
+    assert_eq!(
+        steps[first_new],
+        saved + 256,
+        "one update of 1 actor x 8 envs x 32 steps after the checkpoint"
+    );
+    assert!(
+        steps.windows(2).all(|w| w[0] < w[1]),
+        "metrics.csv continues, steps increasing"
+    );
 }
 
 /// Issue 4, test 2: `kill -9` one actor mid-run: the supervisor restarts it and training finishes.
@@ -185,6 +230,55 @@ fn killed_actor_is_restarted_and_training_finishes() {
     assert!(s["eval_return_mean"].as_f64().unwrap() >= 475.0, "{s}");
 }
 
+/// A learner that dies (here SIGKILL) ends the run with a non-zero status and a message naming the
+/// checkpoint to resume from; nothing of the run stays in /dev/shm.
+#[test]
+fn a_learner_crash_names_the_checkpoint_to_resume_from() {
+    let _serial = serial();
+    let dir = tmp("learner-crash");
+    let child = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--steps",
+        "100000000",
+        "--set",
+        "checkpoint_every_s=0.3",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .spawn()
+    .unwrap();
+    let learner = wait_children(child.id(), "train-learner", 1)[0];
+    let run = cmdline(learner)
+        .split_whitespace()
+        .skip_while(|w| *w != "--run")
+        .nth(1)
+        .unwrap()
+        .to_string();
+    let ckpt = format!("{dir}/checkpoints/latest.ckpt");
+    let t0 = Instant::now();
+    while !std::path::Path::new(&ckpt).exists() && t0.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(
+        std::path::Path::new(&ckpt).exists(),
+        "a periodic checkpoint within 30 s"
+    );
+    send_signal(learner, libc::SIGKILL);
+    let out = wait_output(child, Duration::from_secs(10)).expect("hive train ends after its learner died");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains(&ckpt), "names the checkpoint: {stderr}");
+    assert!(stderr.contains(&format!("hive train --resume {dir}")), "{stderr}");
+    assert!(
+        shm_files(&run).is_empty(),
+        "left in /dev/shm: {:?}",
+        shm_files(&run)
+    );
+}
+
 /// One column of a run's metrics.csv, empty cells (NaN) left out.
 fn column(dir: &str, name: &str) -> Vec<f64> {
     let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
@@ -197,6 +291,76 @@ fn column(dir: &str, name: &str) -> Vec<f64> {
     lines
         .filter_map(|l| l.split(',').nth(i).and_then(|c| c.parse().ok()))
         .collect()
+}
+
+/// Async PPO: actors never wait for new weights, so rollouts arrive one version behind while the
+/// learner trains; V-trace corrects them and the run still solves CartPole. With max_policy_lag = 0
+/// the lagged rollouts are dropped (counted stale), never trained on.
+#[test]
+fn async_ppo_with_vtrace_learns_and_max_policy_lag_drops_older_rollouts() {
+    let _serial = serial();
+    let dir = tmp("async");
+    let out = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "4",
+        "--set",
+        "ppo.mode=\"async\"",
+        "--set",
+        "ppo.vtrace=true",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert!(s["eval_return_mean"].as_f64().unwrap() >= 475.0, "{s}");
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    let lag_max = column(&dir, "charts/policy_lag_max");
+    assert!(
+        lag_max.iter().all(|&l| l <= 4.0),
+        "max_policy_lag = 4 holds: {lag_max:?}"
+    );
+    assert!(
+        lag_max.iter().filter(|&&l| l >= 1.0).count() > lag_max.len() / 2,
+        "actors ran ahead of the learner (async): {lag_max:?}"
+    );
+
+    let dir = tmp("async-lag0");
+    let out = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "4",
+        "--steps",
+        "20000",
+        "--set",
+        "ppo.mode=\"async\"",
+        "--set",
+        "ppo.max_policy_lag=0",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    assert!(
+        s["stale_batches"].as_u64().unwrap() > 0,
+        "lagged rollouts were dropped: {s}"
+    );
+    let lag_max = column(&dir, "charts/policy_lag_max");
+    assert!(
+        lag_max.iter().all(|&l| l == 0.0),
+        "only current rollouts trained on: {lag_max:?}"
+    );
 }
 
 /// DQN with two actor processes that never wait for training: every batch arrives, the budget is
