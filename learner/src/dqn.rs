@@ -56,21 +56,24 @@ pub fn exploration(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) ->
 /// whole vector steps, as [`train_on`] counts them) train from `learning_starts` on. An actor process
 /// places itself on the epsilon schedule with it, so a restarted actor does not explore as at the start.
 pub fn steps_at_version(cfg: &Config, version: u64) -> u64 {
-    let k = cfg.run.num_envs.max(1) as u64;
-    let train_every = cfg.dqn.train_freq.div_ceil(k).max(1) * k;
+    let train_every = (round_steps(cfg) * cfg.run.num_envs) as u64;
     match version {
         0 | 1 => 0,
         v => cfg.dqn.learning_starts.next_multiple_of(train_every) + (v - 2) * train_every,
     }
 }
 
+/// Vector steps of one actor per round of gradient steps: `train_freq` counts env steps (all envs
+/// together, as SB3 does), rounded up to whole vector steps.
+fn round_steps(cfg: &Config) -> usize {
+    (cfg.dqn.train_freq as usize).div_ceil(cfg.run.num_envs).max(1)
+}
+
 /// Train DQN as `cfg` says with one actor thread; `on_update` sees the metrics after every round of
 /// gradient steps.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    let k = cfg.run.num_envs;
-    let steps_per_round = (cfg.dqn.train_freq as usize).div_ceil(k).max(1);
     crossbeam::scope(|scope| {
-        let mut feed = ThreadTransitions::spawn(scope, cfg, steps_per_round)?;
+        let mut feed = ThreadTransitions::spawn(scope, cfg, round_steps(cfg))?;
         train_on(cfg, &mut feed, on_update)
         // dropping the feed closes the job channel: the actor thread ends
     })
@@ -119,9 +122,8 @@ pub fn train_on(
     let mut env_steps = 0u64;
     let mut last_target_update = 0u64;
     let mut update = 0u64;
-    // A round of gradient steps per `train_freq` env steps received (all envs together, as SB3 counts),
-    // rounded up to whole vector steps of one actor.
-    let train_every = (q.train_freq as usize).div_ceil(k).max(1) as u64 * k as u64;
+    // A round of gradient steps per `train_freq` env steps received.
+    let train_every = (round_steps(cfg) * k) as u64;
     let mut since_train = 0u64;
     let mut version = feed.publish(&params)?;
     let (mut rollout_s, mut learn_s) = (0.0f64, 0.0f64);
