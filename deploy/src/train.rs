@@ -223,7 +223,7 @@ fn resume_hint(dir: &Path) -> String {
 
 /// A training function: the in-process one, or PPO over the shared-memory feed. It gets the
 /// checkpoint to continue from, if any, and the saver for checkpoints during the run.
-type Trainer<'a> = dyn FnMut(
+pub(crate) type Trainer<'a> = dyn FnMut(
         &Config,
         Option<&Checkpoint>,
         &mut Saver,
@@ -233,7 +233,7 @@ type Trainer<'a> = dyn FnMut(
 
 /// The learner's side of a run, whatever the transport: metrics, progress, training, evaluation, and
 /// the summary (also written to `summary.json`). A resumed run appends to the run's metrics.
-fn train_in(
+pub(crate) fn train_in(
     cfg: &Config,
     dir: &Path,
     quiet: bool,
@@ -320,6 +320,20 @@ fn qos(cfg: &Config) -> Qos {
     }
 }
 
+/// The shared memory a multi-process PPO run plans to map and what it is.
+fn planned_ppo_shm(cfg: &Config) -> Result<(u64, String), String> {
+    let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
+    let actor =
+        PpoActor::new(&cfg.run.env, cfg.run.num_envs, 0, net.clone(), false).map_err(|e| e.to_string())?;
+    let payload = actor.layout(cfg.ppo.n_steps).payload_bytes();
+    let what = format!(
+        "{} actors x {:.1} MiB rollouts",
+        cfg.run.actors,
+        payload as f64 / 1048576.0
+    );
+    Ok((qos(cfg).planned_bytes(payload, net.num_params()), what))
+}
+
 /// `hive train` with `transport = "processes"`: spawn one learner and `actors` actor processes (the
 /// same binary, in the roles `train-learner` / `train-actor`), supervise them, and return the
 /// learner's summary line. `resume`: the checkpoint the learner continues from, and its update count
@@ -330,13 +344,16 @@ fn launch(
     quiet: bool,
     resume: Option<(&Path, u64)>,
 ) -> Result<serde_json::Value, String> {
-    if cfg.run.algo != "ppo" {
+    if cfg.run.algo != "ppo" && cfg.run.algo != "dqn" {
         return Err(format!(
-            "transport = \"processes\" runs PPO only so far; algo `{}` runs with transport = \"threads\"",
+            "transport = \"processes\" runs PPO and DQN only so far; algo `{}` runs with transport = \"threads\"",
             cfg.run.algo
         ));
     }
-    if cfg.ppo.norm_obs {
+    if cfg.run.algo == "dqn" && hive_learner::drone::is_drone_env(&cfg.run.env) {
+        return Err("the drone DQN runs in-process only: use transport = \"threads\"".into());
+    }
+    if cfg.run.algo == "ppo" && cfg.ppo.norm_obs {
         return Err(
             "ppo.norm_obs with transport = \"processes\" is not supported yet: the observation \
                     statistics live in the actor processes"
@@ -344,17 +361,11 @@ fn launch(
         );
     }
     // Size check before anything is created: a full /dev/shm kills with SIGBUS instead of an error.
-    let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
-    let actor =
-        PpoActor::new(&cfg.run.env, cfg.run.num_envs, 0, net.clone(), false).map_err(|e| e.to_string())?;
-    let payload = actor.layout(cfg.ppo.n_steps).payload_bytes();
-    drop(actor);
-    let planned = qos(cfg).planned_bytes(payload, net.num_params());
-    let what = format!(
-        "{} actors x {:.1} MiB rollouts",
-        cfg.run.actors,
-        payload as f64 / 1048576.0
-    );
+    let (planned, what) = if cfg.run.algo == "dqn" {
+        crate::train_dqn::planned_shm(cfg)?
+    } else {
+        planned_ppo_shm(cfg)?
+    };
     check_shm_space(planned, &what).map_err(|e| e.to_string())?;
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
 
@@ -464,6 +475,9 @@ fn run_config(dir: &Path) -> Result<Config, String> {
 
 /// Run the learner role; returns the exit status.
 pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
+    if crate::train_dqn::is_dqn(&a.run_dir) {
+        return crate::train_dqn::learner_role(a);
+    }
     let res = (|| -> Result<(), String> {
         crate::roles::prologue()?;
         let cfg = run_config(&a.run_dir)?;
@@ -521,6 +535,9 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
 
 /// Run an actor role; returns the exit status.
 pub fn actor_role(a: &ActorRoleArgs) -> i32 {
+    if crate::train_dqn::is_dqn(&a.run_dir) {
+        return crate::train_dqn::actor_role(a);
+    }
     let res = (|| -> Result<(), String> {
         crate::roles::prologue()?;
         let cfg = run_config(&a.run_dir)?;

@@ -296,8 +296,8 @@ fn a_learner_crash_names_the_checkpoint_to_resume_from() {
     );
 }
 
-/// One column of a run's metrics.csv (NaN for an empty cell or a row still being written; empty
-/// while the file has no header yet).
+/// One column of a run's metrics.csv, empty cells (NaN) and a row still being written left out;
+/// empty while the file has no header yet.
 fn column(dir: &str, name: &str) -> Vec<f64> {
     let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
     let mut lines = csv.lines();
@@ -308,12 +308,7 @@ fn column(dir: &str, name: &str) -> Vec<f64> {
         return Vec::new();
     };
     lines
-        .map(|l| {
-            l.split(',')
-                .nth(i)
-                .and_then(|c| c.parse().ok())
-                .unwrap_or(f64::NAN)
-        })
+        .filter_map(|l| l.split(',').nth(i).and_then(|c| c.parse().ok()))
         .collect()
 }
 
@@ -385,4 +380,89 @@ fn async_ppo_with_vtrace_learns_and_max_policy_lag_drops_older_rollouts() {
         lag_max.iter().all(|&l| l == 0.0),
         "only current rollouts trained on: {lag_max:?}"
     );
+}
+
+/// DQN with two actor processes that never wait for training: every batch arrives, the budget is
+/// met, the actors' batches lag about one version behind, and it learns. It asserts the best mean of
+/// the last 100 training episodes, not the final evaluation: this config's greedy policy at exactly
+/// 50k steps swings between ~15 and 500 from seed to seed in-process too (BENCHMARKS.md), while the
+/// training return peaked at 175-235 in every run measured (random play: ~22).
+#[test]
+fn dqn_with_two_actor_processes_loses_nothing_and_learns() {
+    let _serial = serial();
+    let dir = tmp("dqn");
+    let out = train(&[
+        &config("cartpole-dqn.toml"),
+        "--actors",
+        "2",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert_eq!(
+        (s["algo"].as_str(), s["transport"].as_str()),
+        (Some("dqn"), Some("processes")),
+        "{s}"
+    );
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    assert!(s["env_steps"].as_u64().unwrap() >= 50_000, "{s}");
+    assert!(s["eval_return_mean"].is_f64(), "{s}");
+    assert!(
+        std::path::Path::new(s["checkpoint"].as_str().unwrap()).is_file(),
+        "{s}"
+    );
+    let peak = column(&dir, "charts/episodic_return")
+        .into_iter()
+        .fold(f64::MIN, f64::max);
+    assert!(
+        peak >= 100.0,
+        "best mean-100 training return {peak}: it did not learn"
+    );
+    let lag = column(&dir, "charts/policy_lag");
+    let mean_lag = lag.iter().sum::<f64>() / lag.len() as f64;
+    assert!(
+        (0.5..=3.0).contains(&mean_lag),
+        "mean policy lag {mean_lag}: expected about one version (actors act while the learner trains)"
+    );
+    assert!(column(&dir, "charts/lost_batches").iter().all(|&x| x == 0.0));
+}
+
+/// `kill -9` one DQN actor mid-run: the supervisor restarts it, the learner carries on with the other
+/// actor meanwhile, and only the killed actor's batches in flight (at most its 2 credits) can be lost.
+#[test]
+fn killed_dqn_actor_is_restarted_and_training_finishes() {
+    let _serial = serial();
+    let dir = tmp("dqn-kill9");
+    let child = train(&[
+        &config("cartpole-dqn.toml"),
+        "--actors",
+        "2",
+        "--steps",
+        "20000",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .spawn()
+    .unwrap();
+    let parent = child.id();
+    let actors = wait_children(parent, "train-actor", 2);
+    assert_eq!(actors.len(), 2);
+    std::thread::sleep(Duration::from_millis(3000));
+    let victim = *actors
+        .iter()
+        .find(|&&p| cmdline(p).contains("--id 0 "))
+        .expect("actor 0");
+    send_signal(victim, libc::SIGKILL);
+    let out = wait_output(child, Duration::from_secs(120)).expect("training finished");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("restarting actor 0"), "{err}");
+    let s = last_json(&out.stdout).expect("summary");
+    assert!(s["env_steps"].as_u64().unwrap() >= 20_000, "{s}");
+    assert!(s["lost_batches"].as_u64().unwrap() <= 2, "{s}");
 }
