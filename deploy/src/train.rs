@@ -316,7 +316,8 @@ fn qos(cfg: &Config) -> Qos {
     Qos {
         actors: cfg.run.actors,
         credits: 2,
-        max_held: cfg.run.actors,
+        // Sync holds one rollout per actor; async may hold every credit's rollout of one actor.
+        max_held: cfg.run.actors.max(2),
     }
 }
 
@@ -498,7 +499,8 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
             timeout: Duration::from_secs(60),
             stop: &crate::signals::stop_requested,
             stale: 0,
-            asynchronous,
+            async_max_lag: asynchronous.then_some(cfg.ppo.max_policy_lag),
+            pending: Vec::new(),
         };
         let resume = match &a.resume {
             Some(p) => Some(checkpoint::read(p).map_err(|e| e.to_string())?),

@@ -188,9 +188,12 @@ pub struct ShmFeed<'a> {
     pub stop: &'a dyn Fn() -> bool,
     /// Sync mode: rollouts of another version than the one asked for, released unused.
     pub stale: u64,
-    /// Async mode: take the first rollouts to arrive (the source drops those older than its
-    /// `max_policy_lag`), any actor, ingesting each at once so its credit goes back early.
-    pub asynchronous: bool,
+    /// Async mode with this `max_policy_lag` (`None`: sync). An update takes, from every rollout
+    /// received so far, the oldest ones (any actors), and keeps the rest for the next update; those
+    /// that grow older than the limit while they wait are dropped as stale.
+    pub async_max_lag: Option<u64>,
+    /// Async mode: rollouts received and not yet trained on.
+    pub pending: Vec<Batch>,
 }
 
 impl RolloutFeed for ShmFeed<'_> {
@@ -208,8 +211,8 @@ impl RolloutFeed for ShmFeed<'_> {
         self.source
             .publish_weights_as(params, self.spec_hash, version)
             .map_err(shm)?;
-        if self.asynchronous {
-            return self.collect_async(version, ingest);
+        if let Some(max_lag) = self.async_max_lag {
+            return self.collect_async(version, max_lag, ingest);
         }
         let mut got: Vec<Option<Batch>> = (0..self.actors).map(|_| None).collect();
         let started = std::time::Instant::now();
@@ -261,15 +264,43 @@ impl RolloutFeed for ShmFeed<'_> {
 }
 
 impl ShmFeed<'_> {
+    /// Why everything queued is taken before any is trained on: iceoryx2 serves a subscriber's
+    /// publishers in a fixed order, so taking the first rollout to arrive would always favour the same
+    /// actors and let the others' rollouts grow stale in their queues. Oldest first instead (which also
+    /// keeps each actor's rollouts in their order).
     fn collect_async(
         &mut self,
         version: u64,
+        max_lag: u64,
         ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError> {
         let shm = |e: hive_common::shm::ports::TransportError| LearnError::Transport(e.to_string());
         let started = std::time::Instant::now();
         let mut slot = 0;
         while slot < self.actors {
+            while let Some(b) = self.source.recv(Duration::ZERO, self.stop).map_err(shm)? {
+                if (b.actor_id() as usize) < self.actors {
+                    self.pending.push(b);
+                } else {
+                    self.stale += 1;
+                }
+            }
+            let before = self.pending.len();
+            self.pending
+                .retain(|b| version.saturating_sub(b.policy_version()) <= max_lag);
+            self.stale += (before - self.pending.len()) as u64;
+            if let Some(i) = (0..self.pending.len())
+                .min_by_key(|&i| (self.pending[i].policy_version(), self.pending[i].seq()))
+            {
+                let b = self.pending.swap_remove(i);
+                let a = b.actor_id() as usize;
+                ingest(
+                    slot,
+                    &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?,
+                )?;
+                slot += 1;
+                continue;
+            }
             if (self.stop)() {
                 return Err(LearnError::Stopped);
             }
@@ -280,23 +311,18 @@ impl ShmFeed<'_> {
                     self.timeout.as_secs_f64()
                 )));
             }
-            let Some(b) = self
+            // Nothing usable queued: block until the next rollout arrives (taken at the loop's top).
+            if let Some(b) = self
                 .source
                 .recv(Duration::from_millis(100), self.stop)
                 .map_err(shm)?
-            else {
-                continue;
-            };
-            let a = b.actor_id() as usize;
-            if a >= self.actors {
-                self.stale += 1;
-                continue;
+            {
+                if (b.actor_id() as usize) < self.actors {
+                    self.pending.push(b);
+                } else {
+                    self.stale += 1;
+                }
             }
-            ingest(
-                slot,
-                &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?,
-            )?;
-            slot += 1;
         }
         Ok(())
     }
