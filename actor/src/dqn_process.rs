@@ -9,6 +9,7 @@ use std::time::Duration;
 use hive_common::config::Config;
 
 use crate::dqn_actor::{DqnActor, network};
+use crate::ppo_actor::actor_seed;
 use crate::transport::{RolloutSink, SinkConfig};
 
 /// How an actor explores: the learner's schedule, handed in by the caller (the actor does not know the
@@ -28,12 +29,11 @@ pub fn run(
     cfg: &Config,
     sink: SinkConfig,
     explore: &Exploration<'_>,
+    resumed_updates: u64,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
     let (spec, n_actions) = network(cfg)?;
-    // Env i of actor a is seeded seed + 1000 a + i, as PPO's; a restarted actor starts new episodes
-    // from other seeds.
-    let seed = cfg.run.seed + 1000 * sink.actor_id as u64 + 7919 * sink.incarnation;
+    let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resumed_updates);
     let k = cfg.run.num_envs;
     let mut actor = DqnActor::new(&cfg.run.env, k, seed, spec, n_actions).map_err(|e| e.to_string())?;
     let steps = cfg.dqn.actor_batch_steps;

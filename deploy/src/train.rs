@@ -121,11 +121,11 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
 fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
     let path = checkpoint::latest(dir).map_err(|e| e.to_string())?;
     let ckpt = checkpoint::read(&path).map_err(|e| e.to_string())?;
-    if ckpt.algo != "ppo" {
+    if hive_learner::drone::is_drone_env(&ckpt.env) {
         return Err(format!(
-            "--resume continues PPO runs so far; {} is a {} checkpoint",
-            path.display(),
-            ckpt.algo
+            "--resume continues PPO and DQN runs; {} is a drone-swarm checkpoint (its trainer counts \
+             episodes and has no resume yet)",
+            path.display()
         ));
     }
     let cfg = config::from_str(&ckpt.config_toml, &path.display().to_string(), &overrides(args))
@@ -181,16 +181,21 @@ fn start(
             write(&dir.join("summary.json"), &format!("{summary}\n"))?;
         }
         summary
-    } else if cfg.run.algo == "ppo" {
+    } else {
         // A signal stops the run between updates, after a checkpoint.
         crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
+        let stop = &crate::signals::stop_requested;
         let trained = train_in(
             cfg,
             dir,
             quiet,
             resume.map(|r| r.1),
             &mut |cfg, resume, saver, on_update| {
-                hive_learner::ppo::train_from(cfg, resume, saver, &crate::signals::stop_requested, on_update)
+                if cfg.run.algo == "dqn" {
+                    hive_learner::dqn::train_from(cfg, resume, saver, stop, on_update)
+                } else {
+                    hive_learner::ppo::train_from(cfg, resume, saver, stop, on_update)
+                }
             },
         );
         match trained {
@@ -200,10 +205,6 @@ fn start(
             }
             other => other?,
         }
-    } else {
-        train_in(cfg, dir, quiet, None, &mut |cfg, _, _, on_update| {
-            hive_learner::train(cfg, on_update)
-        })?
     };
     Ok(summary)
 }

@@ -70,10 +70,19 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         .map_err(|e| e.to_string())?;
         let stop = &crate::signals::stop_requested;
         let mut feed = ShmTransitions::new(source, spec.num_params() as u64, Duration::from_secs(60), stop);
-        let mut summary =
-            crate::train::train_in(&cfg, &a.run_dir, a.quiet, None, &mut |cfg, _, _, on_update| {
-                hive_learner::dqn::train_on(cfg, &mut feed, on_update)
-            })?;
+        let resume = match &a.resume {
+            Some(p) => Some(hive_learner::checkpoint::read(p).map_err(|e| e.to_string())?),
+            None => None,
+        };
+        let mut summary = crate::train::train_in(
+            &cfg,
+            &a.run_dir,
+            a.quiet,
+            resume.as_ref(),
+            &mut |cfg, resume, saver, on_update| {
+                hive_learner::dqn::train_on(cfg, &mut feed, resume, saver, on_update)
+            },
+        )?;
         let stats = feed.source().stats(false);
         summary["lost_batches"] = stats.lost().into();
         summary["stale_batches"] = stats.stale().into();
@@ -117,7 +126,13 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             epsilon: &epsilon,
             steps_at_version: &|v| hive_learner::dqn::steps_at_version(&cfg, v),
         };
-        hive_actor::dqn_process::run(&cfg, sink, &explore, &crate::signals::stop_requested)
+        hive_actor::dqn_process::run(
+            &cfg,
+            sink,
+            &explore,
+            a.resumed_updates,
+            &crate::signals::stop_requested,
+        )
     })();
     match res {
         Ok(()) => 0,

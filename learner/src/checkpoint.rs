@@ -157,6 +157,7 @@ impl Checkpoint {
         if let Some(rng) = &outcome.rng {
             c.rngs.push(("learner".into(), rng_bytes(rng)));
         }
+        c.replay = outcome.replay.clone();
         Ok(c)
     }
 

@@ -8,6 +8,7 @@
 //! `target_update_interval` env steps (Polyak with `tau`, a hard copy at tau = 1), and publishes the
 //! new weights after each round.
 
+use crate::checkpoint::{AdamState, Checkpoint, CheckpointError, Saver, rng_bytes, rng_from_bytes};
 use std::time::Instant;
 
 use rand::SeedableRng;
@@ -72,18 +73,36 @@ fn round_steps(cfg: &Config) -> usize {
 /// Train DQN as `cfg` says with one actor thread; `on_update` sees the metrics after every round of
 /// gradient steps.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
+    train_from(cfg, None, &mut Saver::disabled(), &|| false, on_update)
+}
+
+/// [`train`], continuing from `resume` if given, with checkpoints through `saver`; when `stop()` turns
+/// true (a signal) the run saves a checkpoint and ends with [`LearnError::Stopped`].
+pub fn train_from(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    stop: &dyn Fn() -> bool,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
     crossbeam::scope(|scope| {
-        let mut feed = ThreadTransitions::spawn(scope, cfg, round_steps(cfg))?;
-        train_on(cfg, &mut feed, on_update)
+        let resumed_updates = resume.map_or(0, |c| c.updates);
+        let mut feed = ThreadTransitions::spawn(scope, cfg, round_steps(cfg), resumed_updates, stop)?;
+        train_on(cfg, &mut feed, resume, saver, on_update)
         // dropping the feed closes the job channel: the actor thread ends
     })
     .map_err(|_| LearnError::ActorPanicked)?
 }
 
 /// The DQN loop over any transition feed (an actor thread or actor processes).
+/// With `resume`, the online and target weights, Adam, the sampling generator, the counters and (if
+/// the checkpoint holds it) the replay continue from the checkpoint; a replay not saved with it
+/// (`dqn.checkpoint_replay = false`) refills to `learning_starts` transitions before training goes on.
 pub fn train_on(
     cfg: &Config,
     feed: &mut dyn TransitionFeed,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     let q = &cfg.dqn;
@@ -125,7 +144,21 @@ pub fn train_on(
     // A round of gradient steps per `train_freq` env steps received.
     let train_every = (round_steps(cfg) * k) as u64;
     let mut since_train = 0u64;
-    let mut version = feed.publish(&params)?;
+    // Weights version 1 at the start, one more per publish; a resumed run goes on from about where
+    // the checkpoint's rounds left it (actor processes place themselves on the epsilon schedule by it).
+    let mut version = 1;
+    if let Some(c) = resume {
+        restore(c, cfg, &mut params, &mut target, &mut adam, &mut rng, &mut replay)?;
+        (env_steps, update, version) = (c.env_steps, c.updates, c.updates + 1);
+        last_target_update = env_steps - env_steps % q.target_update_interval.max(1);
+    }
+    // Steps of this run before training may (re)start: learning_starts, or a refill of the replay.
+    let refill_until = match resume {
+        Some(_) if replay.is_empty() => env_steps + q.learning_starts,
+        _ => q.learning_starts,
+    };
+    let steps_at_start = env_steps;
+    feed.publish(&params, version)?;
     let (mut rollout_s, mut learn_s) = (0.0f64, 0.0f64);
 
     while env_steps < total {
@@ -135,13 +168,21 @@ pub fn train_on(
         let mut ingest_s = 0.0;
         let mut rows = 0;
         streams.finished.clear();
-        feed.next(env_steps, want, &mut |view| {
+        let got = feed.next(env_steps, want, &mut |view| {
             let t = Instant::now();
             lag.add(version.saturating_sub(view.header().policy_version));
             rows += streams.ingest(view, &mut replay, n_actions, obs_dim)?;
             ingest_s += t.elapsed().as_secs_f64();
             Ok(())
-        })?;
+        });
+        if let Err(LearnError::Stopped) = got {
+            // A signal: keep what the finished rounds learned.
+            saver
+                .save(|| checkpoint(cfg, &params, &target, &adam, &rng, &replay, env_steps, update))
+                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+            return Err(LearnError::Stopped);
+        }
+        got?;
         rollout_s += t_batch.elapsed().as_secs_f64() - ingest_s;
         let t_learn = Instant::now();
         env_steps += rows as u64;
@@ -160,7 +201,7 @@ pub fn train_on(
             (rounds, since_train) = (rounds + 1, 0);
         }
         learn_s += ingest_s + t_learn.elapsed().as_secs_f64();
-        if env_steps < q.learning_starts {
+        if env_steps < refill_until {
             continue; // rounds before learning starts are skipped, not made up later (SB3)
         }
 
@@ -202,7 +243,7 @@ pub fn train_on(
                 ("charts/lost_batches", lost as f64),
                 ("charts/stale_batches", stale as f64),
                 ("charts/actors_alive", feed.actors_alive() as f64),
-                ("charts/SPS", env_steps as f64 / wall_s),
+                ("charts/SPS", (env_steps - steps_at_start) as f64 / wall_s),
                 ("time/rollout_s", rollout_s),
                 ("time/learn_s", learn_s),
             ];
@@ -218,16 +259,23 @@ pub fn train_on(
             });
         }
         if rounds > 0 && env_steps < total {
-            version = feed.publish(&params)?;
+            version += 1;
+            feed.publish(&params, version)?;
+        }
+        if rounds > 0 && saver.due() {
+            saver
+                .save(|| checkpoint(cfg, &params, &target, &adam, &rng, &replay, env_steps, update))
+                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         }
     }
 
     let wall_s = start.elapsed().as_secs_f64();
     let eval = evaluate_dqn(cfg, &spec, &params, cfg.run.eval_episodes)?;
+    let replay_bytes = cfg.dqn.checkpoint_replay.then(|| replay.to_bytes());
     Ok(Outcome {
         env_steps,
         wall_s,
-        steps_per_s: env_steps as f64 / wall_s,
+        steps_per_s: (env_steps - steps_at_start) as f64 / wall_s,
         first_step_mean100_at: tracker.first_step_mean100_at,
         eval_returns: eval.returns,
         eval_lengths: eval.lengths,
@@ -237,7 +285,84 @@ pub fn train_on(
         adam: Some(adam),
         target_params: Some(target),
         rng: Some(rng),
+        replay: replay_bytes.transpose().map_err(LearnError::Checkpoint)?,
     })
+}
+
+/// The learner's state after `updates` rounds, as a checkpoint: online and target weights, Adam, the
+/// sampling generator, and the replay when `dqn.checkpoint_replay` says so.
+#[allow(clippy::too_many_arguments)]
+fn checkpoint(
+    cfg: &Config,
+    params: &[f32],
+    target: &[f32],
+    adam: &Adam,
+    rng: &ChaCha8Rng,
+    replay: &Memory,
+    env_steps: u64,
+    updates: u64,
+) -> Result<Checkpoint, CheckpointError> {
+    let mut c = Checkpoint::new(cfg, params.to_vec(), env_steps, updates)?;
+    c.target = Some(target.to_vec());
+    c.adam = Some(AdamState::from(adam));
+    c.rngs.push(("learner".into(), rng_bytes(rng)));
+    if cfg.dqn.checkpoint_replay {
+        c.replay = Some(replay.to_bytes().map_err(|reason| CheckpointError::Malformed {
+            path: Default::default(),
+            reason,
+        })?);
+    }
+    Ok(c)
+}
+
+/// Put a checkpoint's learner state back (see [`checkpoint`]); its replay if it holds one.
+fn restore(
+    c: &Checkpoint,
+    cfg: &Config,
+    params: &mut [f32],
+    target: &mut [f32],
+    adam: &mut Adam,
+    rng: &mut ChaCha8Rng,
+    replay: &mut Memory,
+) -> Result<(), LearnError> {
+    let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
+    if c.algo != "dqn" {
+        return Err(bad(format!("it is a {} checkpoint, this run is DQN", c.algo)));
+    }
+    if c.weights.len() != params.len() {
+        return Err(bad(format!(
+            "it holds {} weights, the network has {}",
+            c.weights.len(),
+            params.len()
+        )));
+    }
+    params.copy_from_slice(&c.weights);
+    let t = c
+        .target
+        .as_ref()
+        .ok_or_else(|| bad("it has no target network".into()))?;
+    if t.len() != target.len() {
+        return Err(bad(format!(
+            "its target network has {} weights, expected {}",
+            t.len(),
+            target.len()
+        )));
+    }
+    target.copy_from_slice(t);
+    let a = c
+        .adam
+        .as_ref()
+        .ok_or_else(|| bad("it has no Adam state".into()))?;
+    adam.restore(&a.m, &a.v, a.steps)?;
+    let r = c
+        .rng("learner")
+        .ok_or_else(|| bad("it has no learner generator".into()))?;
+    *rng = rng_from_bytes(r).map_err(|e| bad(e.to_string()))?;
+    if let Some(bytes) = &c.replay {
+        let fresh = Memory::new(&cfg.replay, cfg.dqn.buffer_size, replay.obs_dim());
+        *replay = Memory::from_bytes(bytes, &fresh).map_err(bad)?;
+    }
+    Ok(())
 }
 
 /// Policy lag (learner version minus the batch's version) of the batches ingested before a round.

@@ -24,8 +24,8 @@ use crate::transport::{Batch, RolloutSource};
 pub trait TransitionFeed {
     /// Number of actors (each explores with its own epsilon under Ape-X).
     fn actors(&self) -> usize;
-    /// Make `params` the newest weights; returns their version (1 for the first, then +1 each).
-    fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError>;
+    /// Make `params` the newest weights, as `version` (above every earlier one).
+    fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError>;
     /// Hand the next batches to `ingest`, one call each (at least one batch). The run is at
     /// `env_steps`, and the learner needs `want` more env steps before its next training round: an
     /// actor thread collects that many (rounded up to whole vector steps) in one batch; from actor
@@ -55,7 +55,7 @@ struct Job {
 
 /// One actor thread with `num_envs` envs (seeded `seed + i`) writing into ordinary memory in the
 /// shared-memory layout; the buffer goes to the thread and comes back.
-pub struct ThreadTransitions {
+pub struct ThreadTransitions<'a> {
     jobs: channel::Sender<Job>,
     done: channel::Receiver<Result<Box<OwnedRollout>, String>>,
     buffer: Option<Box<OwnedRollout>>,
@@ -63,19 +63,24 @@ pub struct ThreadTransitions {
     version: u64,
     num_envs: usize,
     max_steps: usize,
+    /// Checked before each batch: a signal ends the run between rounds.
+    stop: &'a dyn Fn() -> bool,
 }
 
-impl ThreadTransitions {
+impl<'a> ThreadTransitions<'a> {
     /// Start the actor thread in `scope` with room for `max_steps` vector steps per batch; it ends when
     /// the feed is dropped.
     pub fn spawn<'env>(
         scope: &crossbeam::thread::Scope<'env>,
         cfg: &'env Config,
         max_steps: usize,
-    ) -> Result<ThreadTransitions, LearnError> {
+        resumed_updates: u64,
+        stop: &'a dyn Fn() -> bool,
+    ) -> Result<ThreadTransitions<'a>, LearnError> {
         let (spec, n_actions) = crate::dqn::network(cfg)?;
         let k = cfg.run.num_envs;
-        let mut actor = DqnActor::new(&cfg.run.env, k, cfg.run.seed, spec, n_actions)?;
+        let seed = hive_actor::ppo_actor::actor_seed(cfg.run.seed, 0, 0, resumed_updates);
+        let mut actor = DqnActor::new(&cfg.run.env, k, seed, spec, n_actions)?;
         let layout = actor.layout(max_steps);
         let buffer = Some(Box::new(OwnedRollout::new(&layout)));
         let epsilon = crate::dqn::exploration(cfg, 0, 1);
@@ -107,19 +112,20 @@ impl ThreadTransitions {
             version: 0,
             num_envs: k,
             max_steps,
+            stop,
         })
     }
 }
 
-impl TransitionFeed for ThreadTransitions {
+impl TransitionFeed for ThreadTransitions<'_> {
     fn actors(&self) -> usize {
         1
     }
 
-    fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError> {
+    fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError> {
         self.params = Arc::new(params.to_vec());
-        self.version += 1;
-        Ok(self.version)
+        self.version = version;
+        Ok(())
     }
 
     fn next(
@@ -128,6 +134,9 @@ impl TransitionFeed for ThreadTransitions {
         want: u64,
         ingest: &mut dyn FnMut(&RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError> {
+        if (self.stop)() {
+            return Err(LearnError::Stopped);
+        }
         let steps = (want as usize).div_ceil(self.num_envs).clamp(1, self.max_steps);
         let buffer = self.buffer.take().ok_or(LearnError::ActorGone(0))?;
         let job = Job {
@@ -201,9 +210,10 @@ impl TransitionFeed for ShmTransitions<'_> {
         self.source.stats(false).actors.len()
     }
 
-    fn publish(&mut self, params: &[f32]) -> Result<u64, LearnError> {
+    fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError> {
         self.source
-            .publish_weights(params, self.spec_hash)
+            .publish_weights_as(params, self.spec_hash, version)
+            .map(|_| ())
             .map_err(|e| LearnError::Transport(e.to_string()))
     }
 

@@ -22,7 +22,7 @@ use crate::replay::{Batch, Replay, Transition};
 use crate::sum_tree::SumTree;
 
 /// One buffer, optionally prioritized.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 struct Buffer {
     rows: Replay,
     tree: Option<SumTree>,
@@ -99,7 +99,7 @@ impl Buffer {
 }
 
 /// A replay of any of the four kinds; see the module doc.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 pub struct Memory {
     buffers: Vec<Buffer>,
     /// Bucket shares (positive, zero, negative); empty for a single buffer.
@@ -139,6 +139,54 @@ impl Memory {
     /// Uniform replay (what DQN used before the variants).
     pub fn uniform(capacity: usize, obs_dim: usize) -> Memory {
         Memory::new(&ReplayConfig::default(), capacity, obs_dim)
+    }
+
+    /// The replay as bytes, for a checkpoint (`dqn.checkpoint_replay`).
+    pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
+        bincode::encode_to_vec(self, bincode::config::standard())
+            .map_err(|e| format!("encoding the replay: {e}"))
+    }
+
+    /// A replay written by [`Memory::to_bytes`], refused unless it has the kind and shape of `like`
+    /// (the replay the resuming run's config builds).
+    pub fn from_bytes(bytes: &[u8], like: &Memory) -> Result<Memory, String> {
+        let (m, used): (Memory, usize) = bincode::decode_from_slice(bytes, bincode::config::standard())
+            .map_err(|e| format!("its replay section does not decode: {e}"))?;
+        if used != bytes.len() {
+            return Err(format!(
+                "its replay section has {} bytes after the replay's {used}",
+                bytes.len() - used
+            ));
+        }
+        if m.shape() != like.shape() {
+            return Err(format!(
+                "its replay is {}, the config builds {}",
+                m.shape(),
+                like.shape()
+            ));
+        }
+        Ok(m)
+    }
+
+    /// Floats per observation.
+    pub fn obs_dim(&self) -> usize {
+        self.buffers[0].rows.obs_dim()
+    }
+
+    /// Kind and size, for the check above.
+    fn shape(&self) -> String {
+        let b = &self.buffers[0];
+        format!(
+            "{} buffer(s) of {} transitions of {} floats, {}",
+            self.buffers.len(),
+            b.rows.capacity(),
+            b.rows.obs_dim(),
+            if b.tree.is_some() {
+                "prioritized"
+            } else {
+                "uniform"
+            }
+        )
     }
 
     pub fn is_prioritized(&self) -> bool {

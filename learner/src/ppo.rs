@@ -300,6 +300,7 @@ pub fn train_on(
         adam: Some(adam),
         target_params: None,
         rng: Some(rng),
+        replay: None,
     })
 }
 

@@ -28,7 +28,7 @@ pub struct Batch {
 }
 
 /// Uniform replay with a fixed capacity; the oldest transitions are overwritten.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 pub struct Replay {
     obs_dim: usize,
     capacity: usize,
@@ -79,6 +79,11 @@ impl Replay {
     /// The slot the next [`Replay::push`] writes (variants keep per-slot data such as priorities).
     pub fn next_slot(&self) -> usize {
         self.next
+    }
+
+    /// Floats per observation.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
     }
 
     pub fn capacity(&self) -> usize {

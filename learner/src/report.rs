@@ -38,6 +38,8 @@ pub struct Outcome {
     pub adam: Option<Adam>,
     pub target_params: Option<Vec<f32>>,
     pub rng: Option<ChaCha8Rng>,
+    /// DQN's replay, encoded, when the run checkpoints it (`dqn.checkpoint_replay`).
+    pub replay: Option<Vec<u8>>,
 }
 
 /// The last 100 training episodes and the first step at which their mean reached the threshold.

@@ -3,7 +3,7 @@
 
 /// A complete binary tree over `capacity` leaves stored in one array (node 1 is the root, node k's
 /// children are 2k and 2k+1, the leaves start at `size`, the capacity rounded up to a power of two).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 pub struct SumTree {
     size: usize,
     capacity: usize,

@@ -96,3 +96,81 @@ fn a_checkpoint_of_another_algorithm_or_network_is_refused() {
         .to_string();
     assert!(err.contains("dqn"), "{err}");
 }
+
+fn dqn_config(sets: &[&str]) -> Config {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/cartpole-dqn.toml");
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    config::load(&path, &sets).expect("the shipped config is valid")
+}
+
+/// DQN: a stop checkpoints exactly the state after the finished rounds — weights, target, Adam and the
+/// replay itself — and resume goes on from it. A constant epsilon makes the first part of a longer run
+/// the same as a shorter run (the schedule otherwise scales with total_steps).
+#[test]
+fn dqn_stop_checkpoints_weights_target_and_replay_and_resume_goes_on() {
+    let sets = [
+        "dqn.exploration_initial_eps=0.2",
+        "dqn.exploration_final_eps=0.2",
+        "dqn.learning_starts=512",
+        "dqn.gradient_steps=8",
+        "dqn.checkpoint_replay=true",
+        "eval_episodes=2",
+    ];
+    let dir = tmp("dqn-stop");
+    // One batch of 256 env steps per call of stop(); the 7th call stops the run at 1536 steps.
+    let calls = Cell::new(0);
+    let stop = || {
+        calls.set(calls.get() + 1);
+        calls.get() > 6
+    };
+    let cfg = dqn_config(&[&sets[..], &["total_steps=4096"]].concat());
+    let stopped = hive_learner::dqn::train_from(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
+    assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
+    let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
+    assert_eq!(ckpt.env_steps, 1536);
+
+    let short = hive_learner::dqn::train(
+        &dqn_config(&[&sets[..], &["total_steps=1536"]].concat()),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(ckpt.updates, short.updates);
+    assert_eq!(ckpt.weights, short.final_params, "online weights");
+    assert_eq!(ckpt.target, short.target_params, "target network");
+    assert_eq!(
+        ckpt.adam.as_ref().unwrap().v,
+        short.adam.as_ref().unwrap().moments().1
+    );
+    assert_eq!(ckpt.replay, short.replay, "the replay, transition for transition");
+    assert!(
+        ckpt.replay.as_ref().is_some_and(|r| r.len() > 1536 * 4 * 4),
+        "it holds the transitions"
+    );
+
+    let mut steps = Vec::new();
+    let resumed =
+        hive_learner::dqn::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
+            steps.push((r.update, r.env_steps))
+        })
+        .unwrap();
+    assert_eq!(
+        steps.first(),
+        Some(&(ckpt.updates + 1, 1792)),
+        "the next round after the checkpoint's"
+    );
+    assert_eq!(resumed.env_steps, 4096);
+    // A PPO checkpoint does not resume DQN.
+    let ppo = ppo::train(&config(&["total_steps=512"]), &mut |_| {}).unwrap();
+    let ppo_ckpt = checkpoint::Checkpoint::from_outcome(&config(&["total_steps=512"]), &ppo).unwrap();
+    let err = hive_learner::dqn::train_from(
+        &cfg,
+        Some(&ppo_ckpt),
+        &mut Saver::disabled(),
+        &|| false,
+        &mut |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("ppo"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

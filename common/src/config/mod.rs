@@ -170,6 +170,8 @@ config_section! {
         apex_eps: bool = false, Check::Any;
         /// Base epsilon of apex_eps (Ape-X: 0.4).
         apex_eps_base: f64 = 0.4, Check::Range(0.0, 1.0);
+        /// Put the replay buffer into every checkpoint, so a resumed run continues with it (off: it refills its replay before training again).
+        checkpoint_replay: bool = false, Check::Any;
     }
 }
 

@@ -230,6 +230,7 @@ pub fn train_with_eval(
             adam: Some(adam),
             target_params: Some(target),
             rng: Some(rng),
+            replay: None,
         },
         spec,
         eval,
