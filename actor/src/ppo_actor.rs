@@ -98,6 +98,15 @@ impl PpoActor {
         Ok(actor)
     }
 
+    /// Normalise from `stats` on (a resumed run's checkpoint) instead of fresh statistics, starting
+    /// with the current observations; does nothing when the run does not normalise.
+    pub fn resume_obs_stats(&mut self, stats: &RunningMeanStd) {
+        if self.obs_stats.is_some() {
+            self.obs_stats = Some(stats.clone());
+            self.observe_current();
+        }
+    }
+
     /// The rollout layout of `n_steps` steps of this actor's envs.
     pub fn layout(&self, n_steps: usize) -> RolloutLayout {
         let act_len = self.net.head().action_len();
@@ -105,7 +114,12 @@ impl PpoActor {
             len: self.net.obs_size(),
             dtype: DType::F32,
         };
-        RolloutLayout::ppo(n_steps, self.envs.num_envs(), obs, act_len)
+        let layout = RolloutLayout::ppo(n_steps, self.envs.num_envs(), obs, act_len);
+        // With norm_obs the rollout carries the actor's statistics: the learner evaluates with them.
+        match self.obs_stats {
+            Some(_) => layout.with_obs_stats(self.net.obs_size()),
+            None => layout,
+        }
     }
 
     /// Copy the envs' observations into `self.obs`, updating and applying normalisation.
@@ -188,6 +202,9 @@ impl PpoActor {
         c.bootstrap_obs[..k * d].copy_from_slice(&self.obs);
         w.set_rows(ColumnKind::FinalObs, n_final);
         w.set_rows(ColumnKind::FinalObsIndex, n_final);
+        if let Some(stats) = &self.obs_stats {
+            w.set_obs_stats(stats);
+        }
         Ok(())
     }
 }

@@ -7,22 +7,29 @@
 use std::time::Duration;
 
 use hive_common::config::Config;
+use hive_common::normalize::RunningMeanStd;
 
 use crate::ppo_actor::{PpoActor, actor_seed, network};
 use crate::transport::{RolloutSink, SinkConfig};
 
-/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye.
-/// `resumed_updates`: the updates a resumed run's checkpoint had done (0 for a new run).
+/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. A resumed run passes the updates
+/// its checkpoint had done (0 for a new run: they seed the envs) and the checkpoint's observation
+/// statistics (norm_obs), which this actor goes on from; otherwise they start afresh (a restarted
+/// actor too, as a new VecNormalize would).
 pub fn run(
     cfg: &Config,
     sink: SinkConfig,
     resumed_updates: u64,
+    obs_norm: Option<RunningMeanStd>,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
     let net = network(cfg).map_err(|e| e.to_string())?;
     let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resumed_updates);
     let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net, cfg.ppo.norm_obs)
         .map_err(|e| e.to_string())?;
+    if let Some(s) = &obs_norm {
+        actor.resume_obs_stats(s);
+    }
     let layout = actor.layout(cfg.ppo.n_steps);
     let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;
     let asynchronous = cfg.ppo.mode == "async";

@@ -355,13 +355,6 @@ fn launch(
     if cfg.run.algo == "dqn" && hive_learner::drone::is_drone_env(&cfg.run.env) {
         return Err("the drone DQN runs in-process only: use transport = \"threads\"".into());
     }
-    if cfg.run.algo == "ppo" && cfg.ppo.norm_obs {
-        return Err(
-            "ppo.norm_obs with transport = \"processes\" is not supported yet: the observation \
-                    statistics live in the actor processes"
-                .into(),
-        );
-    }
     // Size check before anything is created: a full /dev/shm kills with SIGBUS instead of an error.
     let (planned, what) = if cfg.run.algo == "dqn" {
         crate::train_dqn::planned_shm(cfg)?
@@ -387,6 +380,7 @@ fn launch(
         learner_args.extend(["--resume".into(), path.display().to_string()]);
     }
     let resumed_updates = resume.map_or(0, |r| r.1).to_string();
+    let resumed_from = resume.map(|r| r.0.display().to_string());
     let run2 = run.clone();
     let actor_args = Box::new(move |id: u32, incarnation: u64| {
         let v = [
@@ -401,6 +395,9 @@ fn launch(
         let mut v: Vec<String> = v.iter().map(|s| s.to_string()).collect();
         v.extend(["--incarnation".into(), incarnation.to_string()]);
         v.extend(["--resumed-updates".into(), resumed_updates.clone()]);
+        if let Some(p) = &resumed_from {
+            v.extend(["--resume".into(), p.clone()]);
+        }
         v
     });
     let plan = Plan {
@@ -469,6 +466,9 @@ pub struct ActorRoleArgs {
     /// Updates the resumed run's checkpoint had done (0: a new run); seeds the envs anew.
     #[arg(long, default_value_t = 0)]
     pub resumed_updates: u64,
+    /// The checkpoint a resumed run continues from (PPO actors take its observation statistics).
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
 }
 
 fn run_config(dir: &Path) -> Result<Config, String> {
@@ -554,7 +554,17 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             heartbeat_every: Duration::from_millis(100),
             spec_hash: net.num_params() as u64,
         };
-        hive_actor::ppo_process::run(&cfg, sink, a.resumed_updates, &crate::signals::stop_requested)
+        let obs_norm = match &a.resume {
+            Some(p) => checkpoint::read(p).map_err(|e| e.to_string())?.obs_norm,
+            None => None,
+        };
+        hive_actor::ppo_process::run(
+            &cfg,
+            sink,
+            a.resumed_updates,
+            obs_norm,
+            &crate::signals::stop_requested,
+        )
     })();
     match res {
         Ok(()) => 0,

@@ -30,8 +30,6 @@ pub trait RolloutFeed {
         version: u64,
         ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError>;
-    /// The observation statistics actor 0 normalises with, if it does and they are visible here.
-    fn obs_stats(&self) -> Option<RunningMeanStd>;
     /// Rollouts lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
     /// Actors alive now, as far as the learner can tell (threads: all of them while the run goes on).
@@ -50,7 +48,7 @@ enum Job {
     },
 }
 
-type Done = (usize, Result<Box<OwnedRollout>, String>, Option<RunningMeanStd>);
+type Done = (usize, Result<Box<OwnedRollout>, String>);
 
 /// Actor threads, each owning K envs (seeded `seed + 1000 a + i`) and writing into ordinary memory in
 /// the shared-memory layout. Buffers go to the actor and come back: that is the credit.
@@ -58,7 +56,6 @@ pub struct ThreadFeed<'a> {
     jobs: Vec<channel::Sender<Job>>,
     done: channel::Receiver<Done>,
     buffers: Vec<Option<Box<OwnedRollout>>>,
-    obs_stats: Option<RunningMeanStd>,
     /// Checked before each update's rollouts: a signal ends the run between updates.
     stop: &'a dyn Fn() -> bool,
 }
@@ -88,8 +85,8 @@ impl<'a> ThreadFeed<'a> {
                 net.clone(),
                 cfg.ppo.norm_obs,
             )?;
-            if let (Some(stats), Some(s)) = (&mut actor.obs_stats, obs_norm) {
-                stats.clone_from(s);
+            if let Some(s) = obs_norm {
+                actor.resume_obs_stats(s);
             }
             let layout = actor.layout(cfg.ppo.n_steps);
             buffers.push(Some(Box::new(OwnedRollout::new(&layout))));
@@ -112,8 +109,7 @@ impl<'a> ThreadFeed<'a> {
                         .map(|_| buffer)
                         .map_err(|e| e.to_string());
                     let failed = result.is_err();
-                    let stats = if a == 0 { actor.obs_stats.clone() } else { None };
-                    if done_tx.send((a, result, stats)).is_err() || failed {
+                    if done_tx.send((a, result)).is_err() || failed {
                         break;
                     }
                 }
@@ -123,7 +119,6 @@ impl<'a> ThreadFeed<'a> {
             jobs,
             done,
             buffers,
-            obs_stats: None,
             stop,
         })
     }
@@ -154,10 +149,7 @@ impl RolloutFeed for ThreadFeed<'_> {
             .map_err(|_| LearnError::ActorGone(a))?;
         }
         for _ in 0..self.jobs.len() {
-            let (a, r, stats) = self.done.recv().map_err(|_| LearnError::ActorPanicked)?;
-            if stats.is_some() {
-                self.obs_stats = stats;
-            }
+            let (a, r) = self.done.recv().map_err(|_| LearnError::ActorPanicked)?;
             self.buffers[a] = Some(r.map_err(|e| LearnError::Actor(a, e))?);
         }
         for (a, r) in self.buffers.iter().enumerate() {
@@ -165,10 +157,6 @@ impl RolloutFeed for ThreadFeed<'_> {
             ingest(a, &r.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?)?;
         }
         Ok(())
-    }
-
-    fn obs_stats(&self) -> Option<RunningMeanStd> {
-        self.obs_stats.clone()
     }
 
     fn lost_and_stale(&self) -> (u64, u64) {
@@ -246,10 +234,6 @@ impl RolloutFeed for ShmFeed<'_> {
             ingest(a, &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?)?;
         }
         Ok(())
-    }
-
-    fn obs_stats(&self) -> Option<RunningMeanStd> {
-        None
     }
 
     fn lost_and_stale(&self) -> (u64, u64) {

@@ -129,6 +129,7 @@ pub fn train_on(
     let mut tracker = EpisodeTracker::new(threshold);
     let start = Instant::now();
     let steps_at_start = env_steps;
+    let mut obs_norm = resume.and_then(|c| c.obs_norm.clone());
 
     for update in done_updates + 1..=num_updates {
         // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
@@ -154,6 +155,15 @@ pub fn train_on(
             (lag_min, lag_max, lag_sum) = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
             // Episodes run on across an actor's rollouts: its stream, whichever slot the rollout fills.
             let a = view.header().actor_id as usize;
+            // Evaluation and checkpoints use actor 0's observation statistics (norm_obs), as of its
+            // newest rollout.
+            if a == 0
+                && let Some(s) = view
+                    .obs_stats()
+                    .map_err(|e| LearnError::Rollout(a, e.to_string()))?
+            {
+                obs_norm = Some(s);
+            }
             let stream = streams
                 .get_mut(a)
                 .ok_or_else(|| LearnError::Rollout(a, format!("actor id beyond the run's {n_actors}")))?;
@@ -164,7 +174,7 @@ pub fn train_on(
         });
         if let Err(LearnError::Stopped) = collected {
             // A signal: keep what the finished updates learned (this one's rollouts are incomplete).
-            let obs = feed.obs_stats();
+            let obs = obs_norm.clone();
             saver
                 .save(|| checkpoint(cfg, &params, &adam, &rng, &streams, obs, env_steps, update - 1))
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
@@ -278,14 +288,14 @@ pub fn train_on(
             scalars,
         });
         if saver.due() {
-            let obs = feed.obs_stats();
+            let obs = obs_norm.clone();
             saver
                 .save(|| checkpoint(cfg, &params, &adam, &rng, &streams, obs, env_steps, update))
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         }
     }
     let wall_s = start.elapsed().as_secs_f64();
-    let obs_stats = feed.obs_stats();
+    let obs_stats = obs_norm;
     let eval = evaluate_ppo(cfg, net, &params, obs_stats.as_ref(), cfg.run.eval_episodes)?;
     Ok(Outcome {
         env_steps,

@@ -466,3 +466,55 @@ fn killed_dqn_actor_is_restarted_and_training_finishes() {
     assert!(s["env_steps"].as_u64().unwrap() >= 20_000, "{s}");
     assert!(s["lost_batches"].as_u64().unwrap() <= 2, "{s}");
 }
+
+/// Observation and reward normalisation across processes: each actor process normalises with its
+/// own running statistics and sends them with every rollout, so the learner evaluates and checkpoints
+/// with actor 0's — the very run two actor threads make (Acrobot's config has norm_obs and
+/// norm_reward on).
+#[test]
+fn normalised_observations_train_the_same_over_processes_as_threads() {
+    let _serial = serial();
+    let (dp, dt) = (tmp("norm-processes"), tmp("norm-threads"));
+    let cfg = config("acrobot-ppo.toml");
+    let run = |args: &[&str]| {
+        let out = train(args).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        last_json(&out.stdout).expect("summary line")
+    };
+    let p = run(&[
+        &cfg,
+        "--steps",
+        "16384",
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "8",
+        "-q",
+        "--run-dir",
+        &dp,
+    ]);
+    let t = run(&[
+        &cfg,
+        "--steps",
+        "16384",
+        "--set",
+        "actors=2",
+        "--set",
+        "num_envs=8",
+        "-q",
+        "--run-dir",
+        &dt,
+    ]);
+    assert_eq!(
+        (p["transport"].as_str(), t["transport"].as_str()),
+        (Some("processes"), Some("threads"))
+    );
+    assert_eq!(
+        metrics(&dp),
+        metrics(&dt),
+        "processes and threads trained differently"
+    );
+    assert_eq!(p["eval_return_mean"], t["eval_return_mean"], "{p}\n{t}");
+    assert_eq!(p["eval_return_std"], t["eval_return_std"], "{p}\n{t}");
+    assert_eq!(p["lost_batches"], 0);
+}

@@ -7,6 +7,7 @@
 //! table: [`RolloutView::new`] checks magic, layout version, lengths and bounds before any column is
 //! read, so a foreign or corrupt sample is an error value naming what was expected.
 
+use crate::normalize::RunningMeanStd;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// `b"HVRL"` read as a little-endian `u32`: first word of every rollout header.
@@ -43,10 +44,14 @@ pub enum ColumnKind {
     /// DQN transitions: the observation after the step — the true final observation when the episode
     /// ended in it (terminated or truncated), not the reset observation that follows.
     NextObs = 11,
+    /// `f64`, one row of `1 + 2 obs_len`: count, mean and variance of the actor's running observation
+    /// statistics after the rollout (PPO with `norm_obs`; the learner evaluates and checkpoints with
+    /// actor 0's, as the in-process run does).
+    ObsStats = 12,
 }
 
 impl ColumnKind {
-    pub const ALL: [ColumnKind; 11] = [
+    pub const ALL: [ColumnKind; 12] = [
         ColumnKind::Obs,
         ColumnKind::Actions,
         ColumnKind::Rewards,
@@ -58,6 +63,7 @@ impl ColumnKind {
         ColumnKind::FinalObsIndex,
         ColumnKind::BootstrapObs,
         ColumnKind::NextObs,
+        ColumnKind::ObsStats,
     ];
 
     pub fn from_u32(v: u32) -> Option<Self> {
@@ -72,6 +78,8 @@ pub enum DType {
     F32 = 1,
     U8 = 2,
     U32 = 3,
+    /// Read and written as little-endian bytes (no alignment needed beyond the column's).
+    F64 = 4,
 }
 
 impl DType {
@@ -79,11 +87,12 @@ impl DType {
         match self {
             DType::F32 | DType::U32 => 4,
             DType::U8 => 1,
+            DType::F64 => 8,
         }
     }
 
     pub fn from_u32(v: u32) -> Option<Self> {
-        [DType::F32, DType::U8, DType::U32]
+        [DType::F32, DType::U8, DType::U32, DType::F64]
             .into_iter()
             .find(|d| *d as u32 == v)
     }
@@ -324,6 +333,11 @@ impl RolloutLayout {
             .push(ColumnKind::FinalObs, obs.dtype, rows, obs.len, 0)
     }
 
+    /// The same layout with an [`ColumnKind::ObsStats`] row for observations of `obs_len` floats.
+    pub fn with_obs_stats(self, obs_len: usize) -> Self {
+        self.push(ColumnKind::ObsStats, DType::F64, 1, 1 + 2 * obs_len, 1)
+    }
+
     /// DQN transitions `(obs, action, reward, terminated, truncated, next_obs)` of `n_steps` steps of
     /// `n_envs` envs, time-major like a PPO rollout (so the learner can follow each env's episodes).
     /// A batch may use fewer steps than it has room for: every column's `rows` (and the header's
@@ -448,6 +462,31 @@ impl<'a> RolloutView<'a> {
     /// Bytes of used rows, over all columns.
     pub fn used_bytes(&self) -> u64 {
         RolloutLayout::used_bytes(&self.header.columns[..self.header.n_columns as usize])
+    }
+
+    /// The observation statistics the actor sent ([`ColumnKind::ObsStats`]), if it sent any.
+    pub fn obs_stats(&self) -> Result<Option<RunningMeanStd>, LayoutError> {
+        if self.column(ColumnKind::ObsStats).is_none() {
+            return Ok(None);
+        }
+        let (b, c) = self.bytes(ColumnKind::ObsStats, DType::F64)?;
+        let dim = (c.row_len as usize).saturating_sub(1) / 2;
+        if c.rows != 1 || c.row_len as usize != 1 + 2 * dim {
+            return Err(LayoutError::BadLength {
+                what: "observation statistics (rows x row length)",
+                expected: 1 + 2 * dim as u64,
+                found: c.rows as u64 * c.row_len as u64,
+            });
+        }
+        let values: Vec<f64> = b
+            .chunks_exact(8)
+            .map(|x| f64::from_le_bytes(x.try_into().unwrap_or([0; 8])))
+            .collect();
+        Ok(Some(RunningMeanStd {
+            count: values[0],
+            mean: values[1..1 + dim].to_vec(),
+            var: values[1 + dim..].to_vec(),
+        }))
     }
 }
 
@@ -592,6 +631,23 @@ impl<'a> RolloutWriter<'a> {
     pub fn f32_mut(&mut self, kind: ColumnKind) -> &mut [f32] {
         let r = self.range(kind, DType::F32);
         cast_f32_mut(&mut self.payload[r])
+    }
+
+    /// Writes `stats` into the [`ColumnKind::ObsStats`] row (the layout must have one of its size).
+    pub fn set_obs_stats(&mut self, stats: &RunningMeanStd) {
+        let r = self.range(ColumnKind::ObsStats, DType::F64);
+        let values = std::iter::once(stats.count)
+            .chain(stats.mean.iter().copied())
+            .chain(stats.var.iter().copied());
+        let out = &mut self.payload[r];
+        assert_eq!(
+            out.len(),
+            8 * (1 + 2 * stats.mean.len()),
+            "ObsStats column of another size"
+        );
+        for (o, v) in out.chunks_exact_mut(8).zip(values) {
+            o.copy_from_slice(&v.to_le_bytes());
+        }
     }
 
     pub fn u8_mut(&mut self, kind: ColumnKind) -> &mut [u8] {
