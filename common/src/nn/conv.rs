@@ -14,7 +14,7 @@
 //! patch matrix: one GEMM per kernel tap reads the phase images through strides.
 
 use super::linalg::{Mat, gemm};
-use super::{LayerInfo, simd};
+use super::{Activation, LayerInfo, activation, gather_gemm, simd};
 
 /// Sizes of one conv layer, derived from its [`LayerInfo`].
 #[derive(Clone, Copy)]
@@ -173,6 +173,41 @@ fn to_phases(g: &Geom, x: &[f32], xp: &mut [f32]) {
     });
 }
 
+/// [`to_phases`] with AVX-512 gathers for the strided rows (the compiler's code for them took a sixth of
+/// the Nature CNN's conv1 and conv2 forward time).
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn to_phases_avx512(g: &Geom, x: &[f32], xp: &mut [f32]) {
+    use std::arch::x86_64::*;
+    if g.s == 1 {
+        return to_phases(g, x, xp);
+    }
+    xp.fill(0.0);
+    let (s, pp) = (g.s, g.ph * g.pw);
+    let idx = _mm512_mullo_epi32(
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        _mm512_set1_epi32(s as i32),
+    );
+    g.for_each_phase_row(|plane, a, row, b_lo, b_hi, ix0| {
+        let dst = &mut xp[plane * pp + a * g.pw..][b_lo..b_hi];
+        let src = &x[row * g.w + ix0..][..(dst.len() - 1) * s + 1];
+        for i in (0..dst.len()).step_by(16) {
+            let lanes = (dst.len() - i).min(16);
+            let m = ((1u32 << lanes) - 1) as u16;
+            // SAFETY: lane l < lanes reads src[(i + l)·s] with i + l < dst.len(), so at most
+            // src[(dst.len() - 1)·s], the slice's last value; it writes dst[i + l]. Masked-off lanes
+            // touch no memory.
+            unsafe {
+                let v = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), m, idx, src.as_ptr().add(i * s));
+                _mm512_mask_storeu_ps(dst.as_mut_ptr().add(i), m, v);
+            }
+        }
+    });
+}
+
 /// `dst[i] = src[i·S]` (`src` holds exactly `(dst.len() - 1)·S + 1` values); a constant stride lets the
 /// compiler turn it into vector shuffles.
 #[inline(always)]
@@ -259,9 +294,68 @@ fn patches(g: &Geom, x: &[f32], s0: usize, m: usize, col: &mut [f32], xp: &mut [
     );
 }
 
-/// `y = conv(x)` for `batch` samples; `col`, `t` and `xp` are scratch of the sizes [`Geom::scratch`] gives.
+/// `y = conv(x)` for `batch` samples, then `max(0, y)` if `relu`; `col`, `t` and `xp` are scratch of the
+/// sizes [`Geom::scratch`] gives, `taps` holds [`Geom::kk`] values. With AVX-512 this is
+/// [`forward_gather`], otherwise [`forward_portable`].
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward(
+    g: &Geom,
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    col: &mut [f32],
+    t: &mut [f32],
+    xp: &mut [f32],
+    taps: &mut [usize],
+    relu: bool,
+    batch: usize,
+) {
+    if gather_gemm::available() {
+        forward_gather(g, x, w, b, y, xp, taps, relu, batch);
+        return;
+    }
+    forward_portable(g, x, w, b, y, col, t, xp, batch);
+    if relu {
+        activation::forward(Activation::Relu, y);
+    }
+}
+
+/// [`forward`] as an implicit GEMM (see [`gather_gemm`]), one sample at a time: the patch matrix's row for
+/// tap `(c, ki, kj)` is the run of the phase images at that tap's window, so the kernel reads the phase
+/// images (or the input) directly, and stores only the real output positions, with the bias (and the
+/// ReLU) applied, straight into `y`. `taps` gets each row's offset. Needs AVX-512F (panics without).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn forward_gather(
+    g: &Geom,
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    xp: &mut [f32],
+    taps: &mut [usize],
+    relu: bool,
+    batch: usize,
+) {
+    let (kk, insz, outsz, run) = (g.kk(), g.in_size(), g.oc * g.p(), g.run());
+    for_each_tap(g, |r, start| taps[r] = start);
+    let st = gather_gemm::Store {
+        bias: Some(b),
+        relu,
+        wide: Some((g.pw, g.ow)),
+        ..Default::default()
+    };
+    for s in 0..batch {
+        let src = phases_of(g, &x[s * insz..][..insz], xp);
+        let ys = &mut y[s * outsz..][..outsz];
+        let done = gather_gemm::gemm(g.oc, run, w, kk, src, &taps[..kk], ys, g.p(), st);
+        assert!(done, "forward_gather needs AVX-512F");
+    }
+}
+
+/// [`forward`] without AVX-512: im2col + `matrixmultiply`, or per-tap GEMMs (see [`Geom::by_taps`]).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn forward_portable(
     g: &Geom,
     x: &[f32],
     w: &[f32],
@@ -336,6 +430,12 @@ fn widen(g: &Geom, dy: &[f32], n: usize, t: &mut [f32], db: &mut [f32]) {
 fn phases_of<'a>(g: &Geom, xs: &'a [f32], xp: &'a mut [f32]) -> &'a [f32] {
     if g.direct() {
         return xs;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F.
+        unsafe { to_phases_avx512(g, xs, xp) };
+        return xp;
     }
     simd::dispatch(
         #[inline(always)]

@@ -147,6 +147,7 @@ mod adam;
 pub mod categorical;
 mod conv;
 mod error;
+mod gather_gemm;
 pub mod gaussian;
 mod init;
 mod linalg;

@@ -5,6 +5,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::init::normal;
 use super::*;
+use super::{activation, conv, gather_gemm};
 
 fn randn(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> Vec<f32> {
     (0..n).map(|_| (normal(rng) * scale) as f32).collect()
@@ -446,4 +447,117 @@ fn chunked_conv_batch_matches_single_samples() {
             .zip(&g1)
             .all(|(a, b)| (a - b).abs() < 1e-3 * (1.0 + a.abs()))
     );
+}
+
+/// A convolution by its definition, in f64: `(output, Σ |w·x| per output)` for NCHW `x`, the second as the
+/// scale of the rounding error a float32 sum may make.
+fn naive_conv(l: &LayerInfo, x: &[f32], w: &[f32], b: &[f32], batch: usize) -> (Vec<f64>, Vec<f64>) {
+    let Layer::Conv2d {
+        kernel: k, stride: s, ..
+    } = l.layer
+    else {
+        panic!("not a conv layer")
+    };
+    let (i, o) = (l.input, l.output);
+    let (mut y, mut scale) = (Vec::new(), Vec::new());
+    for n in 0..batch {
+        for oc in 0..o.c {
+            for oy in 0..o.h {
+                for ox in 0..o.w {
+                    let (mut acc, mut abs) = (b[oc] as f64, b[oc].abs() as f64);
+                    for c in 0..i.c {
+                        for ki in 0..k {
+                            for kj in 0..k {
+                                let iy = (oy * s + ki) as isize - l.pad_top as isize;
+                                let ix = (ox * s + kj) as isize - l.pad_left as isize;
+                                if iy < 0 || ix < 0 || iy as usize >= i.h || ix as usize >= i.w {
+                                    continue;
+                                }
+                                let xv = x[((n * i.c + c) * i.h + iy as usize) * i.w + ix as usize];
+                                let t = w[((oc * i.c + c) * k + ki) * k + kj] as f64 * xv as f64;
+                                acc += t;
+                                abs += t.abs();
+                            }
+                        }
+                    }
+                    y.push(acc);
+                    scale.push(abs);
+                }
+            }
+        }
+    }
+    (y, scale)
+}
+
+/// The implicit-GEMM (AVX-512) convolution forward and the portable one (im2col / per-tap GEMMs) against
+/// [`naive_conv`] on shapes that hit every edge: strides 1 to 4, both paddings, channel counts that are
+/// not multiples of 8 or 16 (partial row tiles), output widths that leave partial column vectors and
+/// padding columns inside a vector, 16+ input channels, batch 1 and 3, with and without the fused ReLU.
+#[test]
+fn conv_forward_paths_match_naive_convolution() {
+    let shapes = [
+        // (in c, h, w, out c, k, stride, padding)
+        (3, 13, 17, 5, 3, 2, Padding::Same),
+        (1, 20, 23, 9, 5, 3, Padding::Valid),
+        (17, 9, 11, 19, 2, 1, Padding::Same),
+        (2, 30, 37, 13, 4, 4, Padding::Valid),
+        (20, 7, 40, 33, 3, 1, Padding::Valid),
+        (1, 100, 160, 32, 8, 4, Padding::Valid),
+        (32, 12, 19, 64, 4, 2, Padding::Valid),
+        (5, 3, 3, 1, 3, 1, Padding::Same),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut checked_gather = false;
+    for (c, h, w, oc, k, s, pad) in shapes {
+        let spec = Spec::new(Shape::image(c, h, w))
+            .conv2d(oc, k, s, pad)
+            .build()
+            .unwrap();
+        let l = &spec.layers()[0];
+        let g = conv::Geom::of(l);
+        let p = randn(&mut rng, spec.num_params(), 0.5);
+        let (wt, b) = (&p[l.weights.clone()], &p[l.bias.clone()]);
+        for batch in [1, 3] {
+            let x = randn(&mut rng, batch * spec.input_size(), 1.0);
+            let (want, scale) = naive_conv(l, &x, wt, b, batch);
+            let (nc, nt, np) = g.scratch(batch);
+            let (mut col, mut t, mut xp) = (vec![0.0; nc], vec![0.0; nt], vec![0.0; np]);
+            let mut taps = vec![0; g.kk()];
+            let n_out = batch * spec.output_size();
+            for relu in [false, true] {
+                let same = |what: &str, y: &[f32]| {
+                    assert_eq!(y.len(), want.len());
+                    for (j, (&got, (&r, &sc))) in y.iter().zip(want.iter().zip(&scale)).enumerate() {
+                        let r = if relu { r.max(0.0) } else { r };
+                        assert!(
+                            (got as f64 - r).abs() <= 1e-5 * sc + 1e-7,
+                            "{what} {c}x{h}x{w} -> {oc} k{k} s{s} {pad:?} b{batch} relu {relu}: \
+                             y[{j}] = {got}, want {r}"
+                        );
+                    }
+                };
+                let mut y = vec![f32::NAN; n_out];
+                conv::forward_portable(&g, &x, wt, b, &mut y, &mut col, &mut t, &mut xp, batch);
+                if relu {
+                    activation::forward(Activation::Relu, &mut y);
+                }
+                same("portable", &y);
+                if gather_gemm::available() {
+                    let mut y = vec![f32::NAN; n_out];
+                    conv::forward_gather(&g, &x, wt, b, &mut y, &mut xp, &mut taps, relu, batch);
+                    same("implicit GEMM", &y);
+                    checked_gather = true;
+                }
+                // What the workspace runs on this CPU, with the ReLU fused when one follows.
+                let mut y = vec![f32::NAN; n_out];
+                conv::forward(
+                    &g, &x, wt, b, &mut y, &mut col, &mut t, &mut xp, &mut taps, relu, batch,
+                );
+                same("dispatched", &y);
+            }
+        }
+    }
+    if !checked_gather {
+        eprintln!("this CPU has no AVX-512F: only the portable convolution was checked");
+    }
 }

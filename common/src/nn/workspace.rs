@@ -3,7 +3,7 @@
 
 use super::conv::{self, Geom};
 use super::linalg::{linear_backward, linear_forward};
-use super::{Layer, NnError, Spec, activation};
+use super::{Activation, Layer, NnError, Spec, activation};
 
 /// The buffers (the "tape") of one network: each layer's output from the last [`forward`](Self::forward),
 /// which [`backward`](Self::backward) reads. Activations and `Flatten` work in place on the buffer before
@@ -20,15 +20,17 @@ pub struct Workspace {
     dcol: Vec<f32>,
     conv_t: Vec<f32>,
     phases: Vec<f32>,
+    /// Where each patch-matrix row starts in the phase images (the implicit-GEMM convolution's offsets).
+    taps: Vec<usize>,
     grad: [Vec<f32>; 2],
     /// Batch of the last forward pass; `None` before the first one.
     batch: Option<usize>,
 }
 
 /// Grows `v` to at least `n` values (never shrinks, so steady state allocates nothing) and returns `v[..n]`.
-fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+fn sized<T: Clone + Default>(v: &mut Vec<T>, n: usize) -> &mut [T] {
     if v.len() < n {
-        v.resize(n, 0.0);
+        v.resize(n, T::default());
     }
     &mut v[..n]
 }
@@ -54,6 +56,7 @@ impl Workspace {
             dcol: Vec::new(),
             conv_t: Vec::new(),
             phases: Vec::new(),
+            taps: Vec::new(),
             grad: [Vec::new(), Vec::new()],
             batch: None,
         }
@@ -90,7 +93,13 @@ impl Workspace {
         NnError::check_len("input", batch * spec.input_size(), input.len())?;
         self.batch = None;
         sized(&mut self.bufs[0], input.len()).copy_from_slice(input);
+        // A conv layer applies the ReLU that follows it as it stores its output (one pass over the
+        // output less); that ReLU layer is then skipped. Backward reads the same buffer either way.
+        let mut fused = false;
         for (i, l) in spec.layers().iter().enumerate() {
+            if std::mem::take(&mut fused) {
+                continue;
+            }
             let (src, dst) = (self.input_buf(i), self.buf_of[i]);
             let out_len = batch * l.output.size();
             match l.layer {
@@ -112,8 +121,10 @@ impl Workspace {
                     let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
                     let (nc, nt, np) = g.scratch(batch);
                     let (col, t) = (sized(&mut self.col, nc), sized(&mut self.conv_t, nt));
-                    let xp = sized(&mut self.phases, np);
-                    conv::forward(&g, x, w, b, sized(y, out_len), col, t, xp, batch);
+                    let (xp, taps) = (sized(&mut self.phases, np), sized(&mut self.taps, g.kk()));
+                    let next = spec.layers().get(i + 1).map(|n| n.layer);
+                    fused = next == Some(Layer::Act(Activation::Relu));
+                    conv::forward(&g, x, w, b, sized(y, out_len), col, t, xp, taps, fused, batch);
                 }
                 Layer::Act(a) => activation::forward(a, &mut self.bufs[dst][..out_len]),
                 Layer::Flatten => {}

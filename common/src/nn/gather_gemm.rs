@@ -1,0 +1,311 @@
+//! An AVX-512 GEMM whose right operand is never packed: row `k` of `B` is read straight from
+//! `src[off[k]..]`. A convolution's patch matrix is exactly such a matrix over the (phase) images — row
+//! `(c, ki, kj)` is the image window of that tap, a contiguous run — so the convolution runs as an
+//! *implicit GEMM*: no patch matrix is written and no GEMM packing happens (im2col and `matrixmultiply`'s
+//! packing were 35% of the Nature CNN's forward). The left operand (the weights, row-major) is broadcast
+//! from its rows in place.
+//!
+//! The micro-kernel keeps an `8 × 48` tile of `C` in 24 registers: per `k` it loads three vectors of `B`
+//! and broadcasts eight weights, 24 FMAs against 11 loads, so it is bound by the FMA units. Edges use
+//! smaller instantiations (rows) and masked loads and stores (columns), so nothing is read or written
+//! outside the `n` columns asked for.
+//!
+//! Only for CPUs with AVX-512F; [`available`] says whether this one has it, and callers keep their
+//! portable path for the others.
+
+/// Whether this CPU can run [`gemm`].
+pub(crate) fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Rows of `C` per micro-tile.
+const MR: usize = 8;
+/// Vectors of 16 columns per micro-tile.
+const NV: usize = 3;
+
+/// What happens to a tile of `C` on its way out of the registers.
+#[derive(Clone, Copy, Default)]
+pub(crate) struct Store<'a> {
+    /// Add `c`'s current values (instead of overwriting them). Not with `wide`.
+    pub accumulate: bool,
+    /// Add `bias[i]` to row `i`.
+    pub bias: Option<&'a [f32]>,
+    /// Then `max(0, ·)`.
+    pub relu: bool,
+    /// `Some((pw, ow))`: the columns are output rows `pw` wide of which the first `ow` are real (a
+    /// convolution's positions over its phase images); only those are stored, packed, so row `i` of `c`
+    /// gets `(j / pw)·ow + j % pw` for each real column `j`.
+    pub wide: Option<(usize, usize)>,
+}
+
+impl Store<'_> {
+    /// Where column `j` lands in a row of `c`: the number of real columns before it.
+    fn packed(&self, j: usize) -> usize {
+        match self.wide {
+            Some((pw, ow)) => (j / pw) * ow + (j % pw).min(ow),
+            None => j,
+        }
+    }
+}
+
+/// `c[i·ldc + j] = st(Σ_k a[i·lda + k] · src[off[k] + j])` for `i < m`, `j < n`, `k < off.len()`, where
+/// `st` is what [`Store`] says (with `wide`, `j` is the packed column). Returns `false` (and touches
+/// nothing) when the CPU lacks AVX-512F.
+///
+/// Panics if an operand is too short for these sizes.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn gemm(
+    m: usize,
+    n: usize,
+    a: &[f32],
+    lda: usize,
+    src: &[f32],
+    off: &[usize],
+    c: &mut [f32],
+    ldc: usize,
+    st: Store,
+) -> bool {
+    if !available() {
+        return false;
+    }
+    let kk = off.len();
+    if m == 0 || n == 0 {
+        return true;
+    }
+    assert!(
+        kk == 0 || (m - 1) * lda + kk <= a.len(),
+        "gather_gemm: a too short"
+    );
+    assert!(
+        off.iter().all(|&o| o + n <= src.len()),
+        "gather_gemm: a row of b runs past src"
+    );
+    assert!(
+        (m - 1) * ldc + st.packed(n) <= c.len(),
+        "gather_gemm: c too short"
+    );
+    assert!(
+        st.bias.is_none_or(|b| b.len() >= m),
+        "gather_gemm: bias too short"
+    );
+    assert!(
+        !(st.accumulate && st.wide.is_some()),
+        "gather_gemm: accumulate with wide"
+    );
+    assert!(
+        st.wide.is_none_or(|(pw, ow)| ow <= pw && ow > 0),
+        "gather_gemm: bad wide"
+    );
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: the CPU has AVX-512F (`available`), and every index the kernel touches was checked above:
+    // a[i·lda + k] for i < m, k < kk; src[off[k] + j] and c[i·ldc + j] for j < n (the tiles mask off
+    // columns past n).
+    unsafe {
+        x86::gemm(
+            m,
+            n,
+            kk,
+            a.as_ptr(),
+            lda,
+            src.as_ptr(),
+            off.as_ptr(),
+            c.as_mut_ptr(),
+            ldc,
+            &st,
+        );
+    }
+    true
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{MR, NV, Store};
+    use std::arch::x86_64::*;
+
+    /// Operands of one call, shared by its tiles.
+    struct Ops {
+        kk: usize,
+        a: *const f32,
+        lda: usize,
+        src: *const f32,
+        off: *const usize,
+        c: *mut f32,
+        ldc: usize,
+        accumulate: bool,
+        bias: *const f32,
+        relu: bool,
+    }
+
+    /// One column tile: which lanes of each vector are computed (`load`) and stored (`keep`), and where
+    /// in a row of C each vector's first kept lane goes.
+    struct Cols {
+        j0: usize,
+        load: [u16; NV],
+        keep: [u16; NV],
+        dst: [usize; NV],
+    }
+
+    /// # Safety
+    /// AVX-512F; the bounds of [`super::gemm`] hold.
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn gemm(
+        m: usize,
+        n: usize,
+        kk: usize,
+        a: *const f32,
+        lda: usize,
+        src: *const f32,
+        off: *const usize,
+        c: *mut f32,
+        ldc: usize,
+        st: &Store,
+    ) {
+        let ops = Ops {
+            kk,
+            a,
+            lda,
+            src,
+            off,
+            c,
+            ldc,
+            accumulate: st.accumulate,
+            bias: st.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
+            relu: st.relu,
+        };
+        // Column tiles outside, row tiles inside: the tile's rows of B (the image windows) stay in L1
+        // while every group of 8 weight rows passes over them.
+        let mut j0 = 0;
+        while j0 < n {
+            let cols = (n - j0).min(16 * NV);
+            let mut t = Cols {
+                j0,
+                load: [0; NV],
+                keep: [0; NV],
+                dst: [0; NV],
+            };
+            for v in 0..NV {
+                let lanes = cols.saturating_sub(16 * v).min(16);
+                t.load[v] = ((1u32 << lanes) - 1) as u16;
+                let first = j0 + 16 * v;
+                t.keep[v] = t.load[v];
+                if let Some((pw, ow)) = st.wide {
+                    for l in 0..lanes {
+                        if (first + l) % pw >= ow {
+                            t.keep[v] &= !(1 << l);
+                        }
+                    }
+                }
+                t.dst[v] = st.packed(first);
+            }
+            let nv = cols.div_ceil(16);
+            let mut i0 = 0;
+            while i0 < m {
+                let rows = (m - i0).min(MR);
+                // SAFETY: forwarded; the tile covers rows i0..i0+rows < m and columns j0..j0+cols <= n.
+                unsafe { tile_dispatch(rows, nv, &ops, i0, &t) };
+                i0 += rows;
+            }
+            j0 += cols;
+        }
+    }
+
+    /// Picks the instantiation for a `rows × nv` tile.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn tile_dispatch(rows: usize, nv: usize, ops: &Ops, i0: usize, t: &Cols) {
+        macro_rules! by_rows {
+            ($v:literal) => {
+                // SAFETY (every arm): forwarded from the caller.
+                unsafe {
+                    match rows {
+                        8 => tile::<8, $v>(ops, i0, t),
+                        7 => tile::<7, $v>(ops, i0, t),
+                        6 => tile::<6, $v>(ops, i0, t),
+                        5 => tile::<5, $v>(ops, i0, t),
+                        4 => tile::<4, $v>(ops, i0, t),
+                        3 => tile::<3, $v>(ops, i0, t),
+                        2 => tile::<2, $v>(ops, i0, t),
+                        1 => tile::<1, $v>(ops, i0, t),
+                        _ => unreachable!("tiles have 1 to {MR} rows"),
+                    }
+                }
+            };
+        }
+        match nv {
+            3 => by_rows!(3),
+            2 => by_rows!(2),
+            1 => by_rows!(1),
+            _ => unreachable!("tiles have 1 to {NV} vectors"),
+        }
+    }
+
+    /// One `R × 16·V` tile of C at rows `i0..` and the columns of `t`; lanes outside its masks are neither
+    /// read nor written.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn tile<const R: usize, const V: usize>(ops: &Ops, i0: usize, t: &Cols) {
+        // SAFETY: the caller guarantees the bounds of `super::gemm` for rows i0..i0+R and the masked
+        // columns; masked-off lanes of loads and stores touch no memory.
+        unsafe {
+            let mut acc = [[_mm512_setzero_ps(); V]; R];
+            if ops.accumulate {
+                // Not `wide`, so `dst[v]` is the vector's own column.
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let cp = ops.c.add((i0 + r) * ops.ldc);
+                    for (v, x) in row.iter_mut().enumerate() {
+                        *x = _mm512_maskz_loadu_ps(t.load[v], cp.add(t.dst[v]));
+                    }
+                }
+            }
+            let (j0, masks) = (t.j0, &t.load);
+            let mut ap = [std::ptr::null::<f32>(); R];
+            for (r, p) in ap.iter_mut().enumerate() {
+                *p = ops.a.add((i0 + r) * ops.lda);
+            }
+            let bp = ops.src.add(j0);
+            for k in 0..ops.kk {
+                let b = bp.add(*ops.off.add(k));
+                let mut bv = [_mm512_setzero_ps(); V];
+                for (v, x) in bv.iter_mut().enumerate() {
+                    *x = _mm512_maskz_loadu_ps(masks[v], b.add(16 * v));
+                }
+                for r in 0..R {
+                    let w = _mm512_set1_ps(*ap[r].add(k));
+                    for v in 0..V {
+                        acc[r][v] = _mm512_fmadd_ps(w, bv[v], acc[r][v]);
+                    }
+                }
+            }
+            for (r, row) in acc.iter().enumerate() {
+                let cp = ops.c.add((i0 + r) * ops.ldc);
+                let bias = if ops.bias.is_null() {
+                    _mm512_setzero_ps()
+                } else {
+                    _mm512_set1_ps(*ops.bias.add(i0 + r))
+                };
+                for (v, &x) in row.iter().enumerate() {
+                    let mut x = _mm512_add_ps(x, bias);
+                    if ops.relu {
+                        x = _mm512_max_ps(x, _mm512_setzero_ps());
+                    }
+                    let keep = t.keep[v];
+                    if keep == t.load[v] {
+                        _mm512_mask_storeu_ps(cp.add(t.dst[v]), keep, x);
+                    } else {
+                        // Drop the padding columns: pack the kept lanes to the front, store that many.
+                        let packed = _mm512_maskz_compress_ps(keep, x);
+                        let lanes = keep.count_ones();
+                        _mm512_mask_storeu_ps(cp.add(t.dst[v]), ((1u32 << lanes) - 1) as u16, packed);
+                    }
+                }
+            }
+        }
+    }
+}
