@@ -173,8 +173,9 @@ fn to_phases(g: &Geom, x: &[f32], xp: &mut [f32]) {
     });
 }
 
-/// [`to_phases`] with AVX-512 gathers for the strided rows (the compiler's code for them took a sixth of
-/// the Nature CNN's conv1 and conv2 forward time).
+/// [`to_phases`] with AVX-512 for the strided rows: two- and four-way de-interleaving by permutes (the
+/// compiler's code for these copies, and the gather instruction after it, each took a sixth of the Nature
+/// CNN's conv2 forward), gathers for other strides.
 ///
 /// # Safety
 /// The CPU must have AVX-512F.
@@ -187,22 +188,37 @@ unsafe fn to_phases_avx512(g: &Geom, x: &[f32], xp: &mut [f32]) {
     }
     xp.fill(0.0);
     let (s, pp) = (g.s, g.ph * g.pw);
-    let idx = _mm512_mullo_epi32(
-        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-        _mm512_set1_epi32(s as i32),
-    );
+    let lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let by_s = _mm512_mullo_epi32(lane, _mm512_set1_epi32(s as i32));
+    // Stride 2: lanes 0, 2, …, 30 of a 32-value pair; stride 4: lanes 0, 4, …, 28 into the low half.
+    let (even, quad) = (by_s, by_s);
     g.for_each_phase_row(|plane, a, row, b_lo, b_hi, ix0| {
         let dst = &mut xp[plane * pp + a * g.pw..][b_lo..b_hi];
         let src = &x[row * g.w + ix0..][..(dst.len() - 1) * s + 1];
+        let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
+        // Source values still available from `i·s` on, as a load mask for the vector at `i·s + 16·v`.
+        let avail = |i: usize, v: usize| {
+            let left = src.len().saturating_sub(i * s + 16 * v).min(16);
+            ((1u32 << left) - 1) as u16
+        };
         for i in (0..dst.len()).step_by(16) {
             let lanes = (dst.len() - i).min(16);
             let m = ((1u32 << lanes) - 1) as u16;
-            // SAFETY: lane l < lanes reads src[(i + l)·s] with i + l < dst.len(), so at most
-            // src[(dst.len() - 1)·s], the slice's last value; it writes dst[i + l]. Masked-off lanes
-            // touch no memory.
+            // SAFETY: every load is masked to the values of `src` from i·s on (`avail`), every store to
+            // dst[i..i + lanes]; masked-off lanes touch no memory.
             unsafe {
-                let v = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), m, idx, src.as_ptr().add(i * s));
-                _mm512_mask_storeu_ps(dst.as_mut_ptr().add(i), m, v);
+                let p = sp.add(i * s);
+                let ld = |v: usize| _mm512_maskz_loadu_ps(avail(i, v), p.add(16 * v));
+                let out = match s {
+                    2 => _mm512_permutex2var_ps(ld(0), even, ld(1)),
+                    4 => {
+                        let lo = _mm512_permutex2var_ps(ld(0), quad, ld(1));
+                        let hi = _mm512_permutex2var_ps(ld(2), quad, ld(3));
+                        _mm512_shuffle_f32x4::<0b01_00_01_00>(lo, hi)
+                    }
+                    _ => _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), m, by_s, p),
+                };
+                _mm512_mask_storeu_ps(dp.add(i), m, out);
             }
         }
     });

@@ -147,6 +147,8 @@ mod x86 {
     /// in a row of C each vector's first kept lane goes.
     struct Cols {
         j0: usize,
+        /// Vectors that hold any of the tile's columns.
+        nv: usize,
         load: [u16; NV],
         keep: [u16; NV],
         dst: [usize; NV],
@@ -180,13 +182,43 @@ mod x86 {
             bias: st.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
             relu: st.relu,
         };
-        // Column tiles outside, row tiles inside: the tile's rows of B (the image windows) stay in L1
-        // while every group of 8 weight rows passes over them.
-        let mut j0 = 0;
-        while j0 < n {
-            let cols = (n - j0).min(16 * NV);
+        // Normally column tiles outside, row tiles inside: the tile's rows of B (a convolution's image
+        // windows) stay in L1 while every group of 8 weight rows passes over them. With at most two column
+        // tiles (a dense layer's batch), rows outside: each weight row is then read once per call, from
+        // L1 for the second tile, instead of once per column tile from L3.
+        // Column tiles as even as they can be (a 64-wide batch as 32 + 32, not 48 + 16: a one-vector
+        // tile does 8 FMAs per 9 loads and is bound by the loads).
+        let vecs = n.div_ceil(16);
+        let tiles = vecs.div_ceil(NV);
+        let (per, wider) = (vecs / tiles, vecs % tiles);
+        // Tile t starts at column 16·start(t) and is `per` vectors wide, plus one for the first `wider`.
+        let start = |t: usize| 16 * (t * per + t.min(wider));
+        if tiles <= 2 {
+            for i0 in (0..m).step_by(MR) {
+                for tile in 0..tiles {
+                    let t = Cols::new(st, n, start(tile), start(tile + 1));
+                    // SAFETY: forwarded; the tile covers rows i0..min(i0 + MR, m) and its columns < n.
+                    unsafe { tile_dispatch((m - i0).min(MR), t.nv, &ops, i0, &t) };
+                }
+            }
+        } else {
+            for tile in 0..tiles {
+                let t = Cols::new(st, n, start(tile), start(tile + 1));
+                for i0 in (0..m).step_by(MR) {
+                    // SAFETY: as above.
+                    unsafe { tile_dispatch((m - i0).min(MR), t.nv, &ops, i0, &t) };
+                }
+            }
+        }
+    }
+
+    impl Cols {
+        /// Columns `j0..min(j1, n)` (at most `16·NV`) of a product `n` columns wide.
+        fn new(st: &Store, n: usize, j0: usize, j1: usize) -> Cols {
+            let cols = (n.min(j1) - j0).min(16 * NV);
             let mut t = Cols {
                 j0,
+                nv: cols.div_ceil(16),
                 load: [0; NV],
                 keep: [0; NV],
                 dst: [0; NV],
@@ -205,15 +237,7 @@ mod x86 {
                 }
                 t.dst[v] = st.packed(first);
             }
-            let nv = cols.div_ceil(16);
-            let mut i0 = 0;
-            while i0 < m {
-                let rows = (m - i0).min(MR);
-                // SAFETY: forwarded; the tile covers rows i0..i0+rows < m and columns j0..j0+cols <= n.
-                unsafe { tile_dispatch(rows, nv, &ops, i0, &t) };
-                i0 += rows;
-            }
-            j0 += cols;
+            t
         }
     }
 
@@ -246,6 +270,38 @@ mod x86 {
         }
     }
 
+    /// The k loop of [`tile`]: `acc += a[.., k] ⊗ b[k, ..]` for every k; `FULL` when every lane is loaded.
+    #[inline(always)]
+    unsafe fn inner<const R: usize, const V: usize, const FULL: bool>(
+        acc: &mut [[__m512; V]; R],
+        kk: usize,
+        bp: *const f32,
+        off: *const usize,
+        ap: &[*const f32; R],
+        masks: &[u16; NV],
+    ) {
+        // SAFETY: as in `tile`, whose body this is.
+        unsafe {
+            for k in 0..kk {
+                let b = bp.add(*off.add(k));
+                let mut bv = [_mm512_setzero_ps(); V];
+                for (v, x) in bv.iter_mut().enumerate() {
+                    *x = if FULL {
+                        _mm512_loadu_ps(b.add(16 * v))
+                    } else {
+                        _mm512_maskz_loadu_ps(masks[v], b.add(16 * v))
+                    };
+                }
+                for r in 0..R {
+                    let w = _mm512_set1_ps(*ap[r].add(k));
+                    for v in 0..V {
+                        acc[r][v] = _mm512_fmadd_ps(w, bv[v], acc[r][v]);
+                    }
+                }
+            }
+        }
+    }
+
     /// One `R × 16·V` tile of C at rows `i0..` and the columns of `t`; lanes outside its masks are neither
     /// read nor written.
     #[inline]
@@ -270,18 +326,11 @@ mod x86 {
                 *p = ops.a.add((i0 + r) * ops.lda);
             }
             let bp = ops.src.add(j0);
-            for k in 0..ops.kk {
-                let b = bp.add(*ops.off.add(k));
-                let mut bv = [_mm512_setzero_ps(); V];
-                for (v, x) in bv.iter_mut().enumerate() {
-                    *x = _mm512_maskz_loadu_ps(masks[v], b.add(16 * v));
-                }
-                for r in 0..R {
-                    let w = _mm512_set1_ps(*ap[r].add(k));
-                    for v in 0..V {
-                        acc[r][v] = _mm512_fmadd_ps(w, bv[v], acc[r][v]);
-                    }
-                }
+            // Masked loads take an ALU port that the FMAs need: only the last tile of a row uses them.
+            if masks[V - 1] == u16::MAX {
+                inner::<R, V, true>(&mut acc, ops.kk, bp, ops.off, &ap, masks);
+            } else {
+                inner::<R, V, false>(&mut acc, ops.kk, bp, ops.off, &ap, masks);
             }
             for (r, row) in acc.iter().enumerate() {
                 let cp = ops.c.add((i0 + r) * ops.ldc);

@@ -2,7 +2,7 @@
 //! Large products go to `matrixmultiply::sgemm` (what nalgebra's dynamic `gemm` calls); tiny batches use a
 //! plain matrix-vector loop, because `sgemm` repacks the whole weight matrix on every call.
 
-use super::simd;
+use super::{gather_gemm, simd};
 
 /// A read-only strided matrix view: element `(i, j)` is `data[i * rs + j * cs]`.
 #[derive(Clone, Copy)]
@@ -121,8 +121,135 @@ const GEMV_BATCH_AVX512: usize = 8;
 /// a GEMM panel would be mostly padding.
 pub(crate) const SMALL_OUT: usize = 4;
 
-/// `y (batch × out) = x (batch × inp) · Wᵀ + b` with `W` row-major `out × inp`.
-pub(crate) fn linear_forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usize, inp: usize) {
+/// Layers with at least this many weights take [`linear_gather`] with AVX-512 at batches above the
+/// matrix-vector path: `sgemm` repacks all the weights on every call (the Nature CNN's 9216x512 layer:
+/// 19 MB per call), and at these sizes packing the batch instead is the smaller copy. Smaller layers (the
+/// MLPs) stay on `sgemm`, where they were measured.
+const GATHER_MIN_WEIGHTS: usize = 1 << 16;
+/// Inputs per block of [`linear_gather`]: long enough runs of each weight row for the prefetchers (256:
+/// 6.4 ms, 1024: 5.4 ms, 4096: 6.5 ms CPU time for the Nature CNN's 9216x512 layer at batch 64), short
+/// enough that the block of `xᵀ` (1024 × 64) stays in L2.
+const GATHER_KC: usize = 1024;
+
+fn uses_gather(batch: usize, inp: usize, out: usize) -> bool {
+    batch > GEMV_BATCH_AVX512
+        && out > SMALL_OUT
+        && inp * out >= GATHER_MIN_WEIGHTS
+        && gather_gemm::available()
+}
+
+/// Scratch floats [`linear_forward`] needs for `xᵀ` and `yᵀ`, and row offsets: zero unless it takes
+/// [`linear_gather`].
+pub(crate) fn linear_scratch(batch: usize, inp: usize, out: usize) -> (usize, usize, usize) {
+    if uses_gather(batch, inp, out) {
+        (inp * batch + ALIGN_SLACK, out * batch + ALIGN_SLACK, inp)
+    } else {
+        (0, 0, 0)
+    }
+}
+
+/// Extra floats a scratch buffer needs for [`aligned`].
+pub(crate) const ALIGN_SLACK: usize = 15;
+
+/// `n` values of `buf` starting on a 64-byte boundary (a cache line): vector loads from rows of a
+/// multiple of 16 floats then never straddle two lines (which made the AVX-512 kernel ~25% slower).
+/// `buf` must hold `n + ALIGN_SLACK` values.
+pub(crate) fn aligned(buf: &mut [f32], n: usize) -> &mut [f32] {
+    let skip = buf.as_ptr().align_offset(64).min(ALIGN_SLACK);
+    &mut buf[skip..][..n]
+}
+
+/// `dst (cols × rows) = srcᵀ` for row-major `src` (`rows × cols`), in 16 × 16 blocks so that both sides
+/// stay in cache.
+fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    let (src, dst) = (&src[..rows * cols], &mut dst[..rows * cols]);
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            for i0 in (0..rows).step_by(16) {
+                for j0 in (0..cols).step_by(16) {
+                    for i in i0..(i0 + 16).min(rows) {
+                        let s = &src[i * cols..][j0..(j0 + 16).min(cols)];
+                        for (dj, &v) in s.iter().enumerate() {
+                            dst[(j0 + dj) * rows + i] = v;
+                        }
+                    }
+                }
+            }
+        },
+    );
+}
+
+/// [`linear_forward`] as `yᵀ = W · xᵀ` on the AVX-512 kernel of [`gather_gemm`], whose right operand
+/// (`xᵀ`, batch along the vector lanes) is the only copy made; the weights are read in place, each once,
+/// in blocks of [`GATHER_KC`] inputs.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn linear_gather(
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    batch: usize,
+    inp: usize,
+    xt: &mut [f32],
+    yt: &mut [f32],
+    off: &mut [usize],
+) {
+    let out = b.len();
+    let (xt, yt) = (aligned(xt, inp * batch), aligned(yt, out * batch));
+    transpose(x, batch, inp, xt);
+    for (i, o) in off[..inp].iter_mut().enumerate() {
+        *o = i * batch;
+    }
+    for k0 in (0..inp).step_by(GATHER_KC) {
+        let kc = GATHER_KC.min(inp - k0);
+        let st = gather_gemm::Store {
+            accumulate: k0 > 0,
+            bias: (k0 == 0).then_some(b),
+            ..Default::default()
+        };
+        let done = gather_gemm::gemm(out, batch, &w[k0..], inp, xt, &off[k0..k0 + kc], yt, batch, st);
+        assert!(done, "linear_gather needs AVX-512F");
+    }
+    transpose(yt, out, batch, y);
+}
+
+/// `y (batch × out) = x (batch × inp) · Wᵀ + b` with `W` row-major `out × inp`; `xt`, `yt` and `off` are
+/// scratch of the sizes [`linear_scratch`] gives.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn linear_forward(
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    batch: usize,
+    inp: usize,
+    xt: &mut [f32],
+    yt: &mut [f32],
+    off: &mut [usize],
+) {
+    let out = b.len();
+    assert!(x.len() >= batch * inp && w.len() >= out * inp && y.len() >= batch * out);
+    if batch == 0 {
+        return;
+    }
+    if uses_gather(batch, inp, out) {
+        linear_gather(x, w, b, y, batch, inp, xt, yt, off);
+        return;
+    }
+    linear_forward_portable(x, w, b, y, batch, inp);
+}
+
+/// [`linear_forward`] without the AVX-512 implicit GEMM: matrix-vector loops for small batches and heads,
+/// `sgemm` otherwise.
+pub(crate) fn linear_forward_portable(
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    batch: usize,
+    inp: usize,
+) {
     let out = b.len();
     assert!(x.len() >= batch * inp && w.len() >= out * inp && y.len() >= batch * out);
     if batch == 0 {

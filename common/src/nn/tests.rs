@@ -5,7 +5,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::init::normal;
 use super::*;
-use super::{activation, conv, gather_gemm};
+use super::{activation, conv, gather_gemm, linalg};
 
 fn randn(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> Vec<f32> {
     (0..n).map(|_| (normal(rng) * scale) as f32).collect()
@@ -557,7 +557,58 @@ fn conv_forward_paths_match_naive_convolution() {
             }
         }
     }
-    if !checked_gather {
-        eprintln!("this CPU has no AVX-512F: only the portable convolution was checked");
+    // Without AVX-512F (CI machines may lack it) only the portable path exists and was checked.
+    assert_eq!(checked_gather, gather_gemm::available());
+}
+
+/// The dense layer's AVX-512 path (`yᵀ = W·xᵀ` on the implicit-GEMM kernel, blocked over the inputs) and
+/// its portable path against an f64 product, on layers large enough for the AVX-512 path: input counts
+/// with a remainder block and a tail that is not a multiple of 16, output counts that leave partial row
+/// tiles, and batches that give one, two and three column tiles with masked lanes.
+#[test]
+fn linear_forward_paths_match_f64_product() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut checked_gather = false;
+    for (inp, out) in [(1500, 67), (2100, 40), (9216, 13)] {
+        let w = randn(&mut rng, inp * out, 0.05);
+        let b = randn(&mut rng, out, 0.5);
+        for batch in [9, 13, 64, 100] {
+            let x = randn(&mut rng, batch * inp, 1.0);
+            let same = |what: &str, y: &[f32]| {
+                for r in 0..batch {
+                    for o in 0..out {
+                        let (xr, wo) = (&x[r * inp..][..inp], &w[o * inp..][..inp]);
+                        let want =
+                            b[o] as f64 + xr.iter().zip(wo).map(|(&a, &c)| a as f64 * c as f64).sum::<f64>();
+                        let scale = b[o].abs() as f64
+                            + xr.iter()
+                                .zip(wo)
+                                .map(|(&a, &c)| (a * c).abs() as f64)
+                                .sum::<f64>();
+                        let got = y[r * out + o] as f64;
+                        assert!(
+                            (got - want).abs() <= 1e-5 * scale + 1e-7,
+                            "{what} {inp}->{out} b{batch}: y[{r}][{o}] = {got}, want {want}"
+                        );
+                    }
+                }
+            };
+            let mut y = vec![f32::NAN; batch * out];
+            linalg::linear_forward_portable(&x, &w, &b, &mut y, batch, inp);
+            same("portable", &y);
+            let (nx, ny, no) = linalg::linear_scratch(batch, inp, out);
+            if nx > 0 {
+                let (mut xt, mut yt, mut off) = (vec![0.0; nx], vec![0.0; ny], vec![0; no]);
+                let mut y = vec![f32::NAN; batch * out];
+                linalg::linear_gather(&x, &w, &b, &mut y, batch, inp, &mut xt, &mut yt, &mut off);
+                same("implicit GEMM", &y);
+                checked_gather = true;
+            }
+        }
     }
+    assert_eq!(
+        checked_gather,
+        gather_gemm::available(),
+        "these layers take the AVX-512 path exactly when the CPU has it"
+    );
 }

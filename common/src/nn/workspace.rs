@@ -2,7 +2,7 @@
 //! calls: after the first call at the largest batch, a pass allocates nothing.
 
 use super::conv::{self, Geom};
-use super::linalg::{linear_backward, linear_forward};
+use super::linalg::{linear_backward, linear_forward, linear_scratch};
 use super::{Activation, Layer, NnError, Spec, activation};
 
 /// The buffers (the "tape") of one network: each layer's output from the last [`forward`](Self::forward),
@@ -20,7 +20,8 @@ pub struct Workspace {
     dcol: Vec<f32>,
     conv_t: Vec<f32>,
     phases: Vec<f32>,
-    /// Where each patch-matrix row starts in the phase images (the implicit-GEMM convolution's offsets).
+    /// Where each row of an implicit GEMM's right operand starts (see `gather_gemm`); `col` and `conv_t`
+    /// also hold a dense layer's transposed input and output on that path.
     taps: Vec<usize>,
     grad: [Vec<f32>; 2],
     /// Batch of the last forward pass; `None` before the first one.
@@ -106,6 +107,9 @@ impl Workspace {
                 Layer::Linear { .. } => {
                     let (x, y) = two(&mut self.bufs, src, dst);
                     let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+                    let (nx, ny, no) = linear_scratch(batch, l.input.c, l.output.c);
+                    let (xt, yt) = (sized(&mut self.col, nx), sized(&mut self.conv_t, ny));
+                    let off = sized(&mut self.taps, no);
                     linear_forward(
                         &x[..batch * l.input.size()],
                         w,
@@ -113,6 +117,9 @@ impl Workspace {
                         sized(y, out_len),
                         batch,
                         l.input.c,
+                        xt,
+                        yt,
+                        off,
                     );
                 }
                 Layer::Conv2d { .. } => {
