@@ -77,7 +77,7 @@ impl Geom {
     pub fn kk(&self) -> usize {
         self.c * self.k * self.k
     }
-    fn in_size(&self) -> usize {
+    pub fn in_size(&self) -> usize {
         self.c * self.h * self.w
     }
     /// Whether the input itself serves as the (single) phase image.
@@ -85,7 +85,7 @@ impl Geom {
         self.s == 1 && self.pt == 0 && self.pl == 0 && self.ph == self.h && self.pw == self.w
     }
     /// Floats of one sample's phase images (0 when the input is used directly).
-    fn phase_size(&self) -> usize {
+    pub fn phase_size(&self) -> usize {
         if self.direct() {
             0
         } else {
@@ -353,20 +353,40 @@ pub(crate) fn forward_gather(
     relu: bool,
     batch: usize,
 ) {
-    let (kk, insz, outsz, run) = (g.kk(), g.in_size(), g.oc * g.p(), g.run());
+    let (kk, insz, outsz) = (g.kk(), g.in_size(), g.oc * g.p());
+    tap_offsets(g, &mut taps[..kk]);
+    for s in 0..batch {
+        let (xs, ys) = (&x[s * insz..][..insz], &mut y[s * outsz..][..outsz]);
+        forward_gather_sample(g, xs, w, b, ys, xp, &taps[..kk], relu);
+    }
+}
+
+/// The offsets [`forward_gather_sample`] takes: where each patch-matrix row starts in the phase images.
+pub(crate) fn tap_offsets(g: &Geom, taps: &mut [usize]) {
     for_each_tap(g, |r, start| taps[r] = start);
+}
+
+/// [`forward_gather`] of one sample `xs` into `ys`, with `taps` from [`tap_offsets`].
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn forward_gather_sample(
+    g: &Geom,
+    xs: &[f32],
+    w: &[f32],
+    b: &[f32],
+    ys: &mut [f32],
+    xp: &mut [f32],
+    taps: &[usize],
+    relu: bool,
+) {
     let st = gather_gemm::Store {
         bias: Some(b),
         relu,
         wide: Some((g.pw, g.ow)),
         ..Default::default()
     };
-    for s in 0..batch {
-        let src = phases_of(g, &x[s * insz..][..insz], xp);
-        let ys = &mut y[s * outsz..][..outsz];
-        let done = gather_gemm::gemm(g.oc, run, w, kk, src, &taps[..kk], ys, g.p(), st);
-        assert!(done, "forward_gather needs AVX-512F");
-    }
+    let src = phases_of(g, xs, xp);
+    let done = gather_gemm::gemm(g.oc, g.run(), w, g.kk(), src, taps, ys, g.p(), st);
+    assert!(done, "forward_gather needs AVX-512F");
 }
 
 /// [`forward`] without AVX-512: im2col + `matrixmultiply`, or per-tap GEMMs (see [`Geom::by_taps`]).

@@ -612,3 +612,57 @@ fn linear_forward_paths_match_f64_product() {
         "these layers take the AVX-512 path exactly when the CPU has it"
     );
 }
+
+/// The workspace's forward pass (with AVX-512: conv layers sample by sample through the whole conv run,
+/// ReLU fused into the conv store, a tanh applied per sample) against the layers run one by one over the
+/// batch on the portable paths.
+#[test]
+fn workspace_forward_matches_portable_layers() {
+    let spec = Spec::new(Shape::image(3, 23, 21))
+        .conv2d(17, 4, 2, Padding::Valid)
+        .relu()
+        .conv2d(9, 3, 1, Padding::Same)
+        .tanh()
+        .conv2d(18, 2, 1, Padding::Valid)
+        .flatten()
+        .linear(7)
+        .relu()
+        .build()
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let params = randn(&mut rng, spec.num_params(), 0.3);
+    let mut ws = Workspace::new(&spec);
+    for batch in [1, 3] {
+        let x = randn(&mut rng, batch * spec.input_size(), 1.0);
+        let got = ws.forward(&spec, &params, &x, batch).unwrap().to_vec();
+        let mut cur = x.clone();
+        for l in spec.layers() {
+            let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+            let mut next = vec![0.0; batch * l.output.size()];
+            match l.layer {
+                Layer::Conv2d { .. } => {
+                    let g = conv::Geom::of(l);
+                    let (nc, nt, np) = g.scratch(batch);
+                    let (mut col, mut t, mut xp) = (vec![0.0; nc], vec![0.0; nt], vec![0.0; np]);
+                    conv::forward_portable(&g, &cur, w, b, &mut next, &mut col, &mut t, &mut xp, batch);
+                }
+                Layer::Linear { .. } => {
+                    linalg::linear_forward_portable(&cur, w, b, &mut next, batch, l.input.c)
+                }
+                Layer::Act(a) => {
+                    next.copy_from_slice(&cur);
+                    activation::forward(a, &mut next);
+                }
+                Layer::Flatten => next.copy_from_slice(&cur),
+            }
+            cur = next;
+        }
+        assert_eq!(got.len(), cur.len());
+        for (j, (a, b)) in got.iter().zip(&cur).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                "b{batch} y[{j}] = {a}, want {b}"
+            );
+        }
+    }
+}

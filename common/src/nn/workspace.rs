@@ -3,7 +3,9 @@
 
 use super::conv::{self, Geom};
 use super::linalg::{linear_backward, linear_forward, linear_scratch};
-use super::{Activation, Layer, NnError, Spec, activation};
+use std::ops::Range;
+
+use super::{Activation, Layer, NnError, Spec, activation, gather_gemm};
 
 /// The buffers (the "tape") of one network: each layer's output from the last [`forward`](Self::forward),
 /// which [`backward`](Self::backward) reads. Activations and `Flatten` work in place on the buffer before
@@ -93,12 +95,40 @@ impl Workspace {
         NnError::check_len("params", spec.num_params(), params.len())?;
         NnError::check_len("input", batch * spec.input_size(), input.len())?;
         self.batch = None;
-        sized(&mut self.bufs[0], input.len()).copy_from_slice(input);
+        let layers = spec.layers();
+        // With the AVX-512 convolution, each run of conv layers goes through all its layers one sample
+        // at a time (`conv_run`), and copies its input sample by sample too.
+        let depth_first = gather_gemm::available();
+        let run_end = |i: usize| {
+            let mut j = i;
+            while depth_first
+                && layers
+                    .get(j)
+                    .is_some_and(|l| matches!(l.layer, Layer::Conv2d { .. }))
+            {
+                j += 1;
+                if layers.get(j).is_some_and(|l| matches!(l.layer, Layer::Act(_))) {
+                    j += 1;
+                }
+            }
+            j
+        };
+        let buf0 = sized(&mut self.bufs[0], input.len());
+        if run_end(0) == 0 {
+            buf0.copy_from_slice(input);
+        }
         // A conv layer applies the ReLU that follows it as it stores its output (one pass over the
         // output less); that ReLU layer is then skipped. Backward reads the same buffer either way.
         let mut fused = false;
-        for (i, l) in spec.layers().iter().enumerate() {
-            if std::mem::take(&mut fused) {
+        let mut skip_to = 0;
+        for (i, l) in layers.iter().enumerate() {
+            if std::mem::take(&mut fused) || i < skip_to {
+                continue;
+            }
+            let end = run_end(i);
+            if end > i {
+                self.conv_run(spec, params, input, i..end, batch);
+                skip_to = end;
                 continue;
             }
             let (src, dst) = (self.input_buf(i), self.buf_of[i]);
@@ -139,6 +169,65 @@ impl Workspace {
         }
         self.batch = Some(batch);
         Ok(self.output())
+    }
+
+    /// Layers `run` (conv layers, each optionally followed by an activation; AVX-512 only) of a forward
+    /// pass, sample by sample through all of them: each layer then reads the previous one's output for
+    /// that sample from L2, not a batch-sized buffer from memory (the Nature CNN's conv1 output is 7.7 MB
+    /// at batch 64). A run that starts at the input also copies the input sample by sample.
+    fn conv_run(&mut self, spec: &Spec, params: &[f32], input: &[f32], run: Range<usize>, batch: usize) {
+        let layers = &spec.layers()[run.clone()];
+        let (mut n_taps, mut n_phases) = (0, 0);
+        for l in layers.iter().filter(|l| matches!(l.layer, Layer::Conv2d { .. })) {
+            let g = Geom::of(l);
+            n_taps += g.kk();
+            n_phases = n_phases.max(g.phase_size());
+        }
+        let taps = sized(&mut self.taps, n_taps);
+        let mut t0 = 0;
+        for l in layers.iter().filter(|l| matches!(l.layer, Layer::Conv2d { .. })) {
+            let g = Geom::of(l);
+            conv::tap_offsets(&g, &mut taps[t0..t0 + g.kk()]);
+            t0 += g.kk();
+        }
+        let xp = sized(&mut self.phases, n_phases);
+        for (i, l) in layers.iter().enumerate() {
+            sized(
+                &mut self.bufs[self.buf_of[run.start + i]],
+                batch * l.output.size(),
+            );
+        }
+        let in_size = spec.input_size();
+        for s in 0..batch {
+            if run.start == 0 {
+                self.bufs[0][s * in_size..][..in_size].copy_from_slice(&input[s * in_size..][..in_size]);
+            }
+            let mut t0 = 0;
+            let mut fused = false;
+            for (k, l) in layers.iter().enumerate() {
+                let i = run.start + k;
+                // `input_buf(i)`, spelled out: `taps` and `xp` borrow other fields of `self`.
+                let src = if i == 0 { 0 } else { self.buf_of[i - 1] };
+                let dst = self.buf_of[i];
+                let out = l.output.size();
+                match l.layer {
+                    Layer::Conv2d { .. } => {
+                        let g = Geom::of(l);
+                        let (x, y) = two(&mut self.bufs, src, dst);
+                        let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+                        let next = layers.get(k + 1).map(|n| n.layer);
+                        fused = next == Some(Layer::Act(Activation::Relu));
+                        let (xs, ys) = (&x[s * g.in_size()..][..g.in_size()], &mut y[s * out..][..out]);
+                        conv::forward_gather_sample(&g, xs, w, b, ys, xp, &taps[t0..t0 + g.kk()], fused);
+                        t0 += g.kk();
+                    }
+                    Layer::Act(a) if !std::mem::take(&mut fused) => {
+                        activation::forward(a, &mut self.bufs[dst][s * out..][..out])
+                    }
+                    _ => {}
+                }
+            }
+        }
     }
 
     /// The output of the last forward pass (empty before the first).
