@@ -96,10 +96,11 @@ impl Geom {
     pub fn chunk(&self, batch: usize) -> usize {
         (CHUNK_FLOATS / (self.kk() * self.pwide()).max(1)).clamp(1, batch.max(1))
     }
-    /// Scratch floats [`forward`]/[`backward`] need: (patch matrix, products, phase images).
+    /// Scratch floats [`forward`]/[`backward`] need: (patch matrix or packed weights, products, phase
+    /// images).
     pub fn scratch(&self, batch: usize) -> (usize, usize, usize) {
         let n = self.chunk(batch) * self.pwide();
-        (self.kk() * n, self.oc * n, self.phase_size())
+        (self.kk() * n.max(self.oc), self.oc * n, self.phase_size())
     }
     /// With many input channels, the forward pass is a sum over kernel taps of `(out_c × in_c) · (in_c ×
     /// positions)` GEMMs whose right operand is a strided view of the phase images: no patch matrix is
@@ -328,7 +329,7 @@ pub(crate) fn forward(
     batch: usize,
 ) {
     if gather_gemm::available() {
-        forward_gather(g, x, w, b, y, xp, taps, relu, batch);
+        forward_gather(g, x, w, b, y, xp, taps, col, relu, batch);
         return;
     }
     forward_portable(g, x, w, b, y, col, t, xp, batch);
@@ -340,7 +341,8 @@ pub(crate) fn forward(
 /// [`forward`] as an implicit GEMM (see [`gather_gemm`]), one sample at a time: the patch matrix's row for
 /// tap `(c, ki, kj)` is the run of the phase images at that tap's window, so the kernel reads the phase
 /// images (or the input) directly, and stores only the real output positions, with the bias (and the
-/// ReLU) applied, straight into `y`. `taps` gets each row's offset. Needs AVX-512F (panics without).
+/// ReLU) applied, straight into `y`. `taps` gets each row's offset, `wp` (`out_c · K` values) the packed
+/// weights. Needs AVX-512F (panics without).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward_gather(
     g: &Geom,
@@ -350,14 +352,16 @@ pub(crate) fn forward_gather(
     y: &mut [f32],
     xp: &mut [f32],
     taps: &mut [usize],
+    wp: &mut [f32],
     relu: bool,
     batch: usize,
 ) {
     let (kk, insz, outsz) = (g.kk(), g.in_size(), g.oc * g.p());
     tap_offsets(g, &mut taps[..kk]);
+    gather_gemm::pack_a(g.oc, kk, w, kk, &mut wp[..g.oc * kk]);
     for s in 0..batch {
         let (xs, ys) = (&x[s * insz..][..insz], &mut y[s * outsz..][..outsz]);
-        forward_gather_sample(g, xs, w, b, ys, xp, &taps[..kk], relu);
+        forward_gather_sample(g, xs, &wp[..g.oc * kk], b, ys, xp, &taps[..kk], relu);
     }
 }
 
@@ -366,7 +370,8 @@ pub(crate) fn tap_offsets(g: &Geom, taps: &mut [usize]) {
     for_each_tap(g, |r, start| taps[r] = start);
 }
 
-/// [`forward_gather`] of one sample `xs` into `ys`, with `taps` from [`tap_offsets`].
+/// [`forward_gather`] of one sample `xs` into `ys`, with `taps` from [`tap_offsets`] and the weights `wp`
+/// laid out by [`gather_gemm::pack_a`].
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward_gather_sample(
     g: &Geom,
@@ -382,6 +387,7 @@ pub(crate) fn forward_gather_sample(
         bias: Some(b),
         relu,
         wide: Some((g.pw, g.ow)),
+        packed_a: true,
         ..Default::default()
     };
     let src = phases_of(g, xs, xp);

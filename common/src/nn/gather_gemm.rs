@@ -43,6 +43,24 @@ pub(crate) struct Store<'a> {
     /// convolution's positions over its phase images); only those are stored, packed, so row `i` of `c`
     /// gets `(j / pw)·ow + j % pw` for each real column `j`.
     pub wide: Option<(usize, usize)>,
+    /// `a` is laid out by [`pack_a`] (and `lda` is ignored): the eight weights a tile broadcasts per `k`
+    /// are then adjacent, one cache line and one pointer instead of eight rows.
+    pub packed_a: bool,
+}
+
+/// Lays out `a` (`m × kk`, row stride `lda`) for [`Store::packed_a`] into `out` (`m·kk` values): per
+/// group of 8 rows (fewer in the last), `k`-major with the group's rows adjacent.
+pub(crate) fn pack_a(m: usize, kk: usize, a: &[f32], lda: usize, out: &mut [f32]) {
+    for i0 in (0..m).step_by(MR) {
+        let rows = (m - i0).min(MR);
+        let panel = &mut out[i0 * kk..][..rows * kk];
+        for r in 0..rows {
+            let src = &a[(i0 + r) * lda..][..kk];
+            for (k, &v) in src.iter().enumerate() {
+                panel[k * rows + r] = v;
+            }
+        }
+    }
 }
 
 impl Store<'_> {
@@ -141,6 +159,7 @@ mod x86 {
         accumulate: bool,
         bias: *const f32,
         relu: bool,
+        packed_a: bool,
     }
 
     /// One column tile: which lanes of each vector are computed (`load`) and stored (`keep`), and where
@@ -181,6 +200,7 @@ mod x86 {
             accumulate: st.accumulate,
             bias: st.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
             relu: st.relu,
+            packed_a: st.packed_a,
         };
         // Normally column tiles outside, row tiles inside: the tile's rows of B (a convolution's image
         // windows) stay in L1 while every group of 8 weight rows passes over them. With at most two column
@@ -273,13 +293,13 @@ mod x86 {
     /// The k loop of [`tile`]: `acc += a[.., k] ⊗ b[k, ..]` for every k; `FULL` when every lane is loaded.
     #[inline(always)]
     unsafe fn inner<const R: usize, const V: usize, const FULL: bool>(
-        acc: &mut [[__m512; V]; R],
+        mut acc: [[__m512; V]; R],
         kk: usize,
         bp: *const f32,
         off: *const usize,
         ap: &[*const f32; R],
         masks: &[u16; NV],
-    ) {
+    ) -> [[__m512; V]; R] {
         // SAFETY: as in `tile`, whose body this is.
         unsafe {
             for k in 0..kk {
@@ -300,6 +320,41 @@ mod x86 {
                 }
             }
         }
+        acc
+    }
+
+    /// [`inner`] with `a` packed: the `R` weights of step `k` at `pa[k·R..]`.
+    #[inline(always)]
+    unsafe fn inner_packed<const R: usize, const V: usize, const FULL: bool>(
+        mut acc: [[__m512; V]; R],
+        kk: usize,
+        bp: *const f32,
+        off: *const usize,
+        pa: *const f32,
+        masks: &[u16; NV],
+    ) -> [[__m512; V]; R] {
+        // SAFETY: as in `tile`, whose body this is; the panel holds kk·R values.
+        unsafe {
+            for k in 0..kk {
+                let b = bp.add(*off.add(k));
+                let mut bv = [_mm512_setzero_ps(); V];
+                for (v, x) in bv.iter_mut().enumerate() {
+                    *x = if FULL {
+                        _mm512_loadu_ps(b.add(16 * v))
+                    } else {
+                        _mm512_maskz_loadu_ps(masks[v], b.add(16 * v))
+                    };
+                }
+                let wk = pa.add(k * R);
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let w = _mm512_set1_ps(*wk.add(r));
+                    for (x, &b) in row.iter_mut().zip(&bv) {
+                        *x = _mm512_fmadd_ps(w, b, *x);
+                    }
+                }
+            }
+        }
+        acc
     }
 
     /// One `R × 16·V` tile of C at rows `i0..` and the columns of `t`; lanes outside its masks are neither
@@ -327,10 +382,18 @@ mod x86 {
             }
             let bp = ops.src.add(j0);
             // Masked loads take an ALU port that the FMAs need: only the last tile of a row uses them.
-            if masks[V - 1] == u16::MAX {
-                inner::<R, V, true>(&mut acc, ops.kk, bp, ops.off, &ap, masks);
+            let full = masks[V - 1] == u16::MAX;
+            if ops.packed_a {
+                let pa = ops.a.add(i0 * ops.kk);
+                acc = if full {
+                    inner_packed::<R, V, true>(acc, ops.kk, bp, ops.off, pa, masks)
+                } else {
+                    inner_packed::<R, V, false>(acc, ops.kk, bp, ops.off, pa, masks)
+                };
+            } else if full {
+                acc = inner::<R, V, true>(acc, ops.kk, bp, ops.off, &ap, masks);
             } else {
-                inner::<R, V, false>(&mut acc, ops.kk, bp, ops.off, &ap, masks);
+                acc = inner::<R, V, false>(acc, ops.kk, bp, ops.off, &ap, masks);
             }
             for (r, row) in acc.iter().enumerate() {
                 let cp = ops.c.add((i0 + r) * ops.ldc);

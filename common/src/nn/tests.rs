@@ -544,7 +544,7 @@ fn conv_forward_paths_match_naive_convolution() {
                 same("portable", &y);
                 if gather_gemm::available() {
                     let mut y = vec![f32::NAN; n_out];
-                    conv::forward_gather(&g, &x, wt, b, &mut y, &mut xp, &mut taps, relu, batch);
+                    conv::forward_gather(&g, &x, wt, b, &mut y, &mut xp, &mut taps, &mut col, relu, batch);
                     same("implicit GEMM", &y);
                     checked_gather = true;
                 }

@@ -177,18 +177,28 @@ impl Workspace {
     /// at batch 64). A run that starts at the input also copies the input sample by sample.
     fn conv_run(&mut self, spec: &Spec, params: &[f32], input: &[f32], run: Range<usize>, batch: usize) {
         let layers = &spec.layers()[run.clone()];
-        let (mut n_taps, mut n_phases) = (0, 0);
+        let (mut n_taps, mut n_phases, mut n_weights) = (0, 0, 0);
         for l in layers.iter().filter(|l| matches!(l.layer, Layer::Conv2d { .. })) {
             let g = Geom::of(l);
             n_taps += g.kk();
             n_phases = n_phases.max(g.phase_size());
+            n_weights += l.weights.len();
         }
-        let taps = sized(&mut self.taps, n_taps);
-        let mut t0 = 0;
+        // Each layer's tap offsets and packed weights, made once for the whole batch.
+        let (taps, wp) = (sized(&mut self.taps, n_taps), sized(&mut self.col, n_weights));
+        let (mut t0, mut w0) = (0, 0);
         for l in layers.iter().filter(|l| matches!(l.layer, Layer::Conv2d { .. })) {
             let g = Geom::of(l);
             conv::tap_offsets(&g, &mut taps[t0..t0 + g.kk()]);
-            t0 += g.kk();
+            let n = l.weights.len();
+            gather_gemm::pack_a(
+                g.oc,
+                g.kk(),
+                &params[l.weights.clone()],
+                g.kk(),
+                &mut wp[w0..w0 + n],
+            );
+            (t0, w0) = (t0 + g.kk(), w0 + n);
         }
         let xp = sized(&mut self.phases, n_phases);
         for (i, l) in layers.iter().enumerate() {
@@ -202,7 +212,7 @@ impl Workspace {
             if run.start == 0 {
                 self.bufs[0][s * in_size..][..in_size].copy_from_slice(&input[s * in_size..][..in_size]);
             }
-            let mut t0 = 0;
+            let (mut t0, mut w0) = (0, 0);
             let mut fused = false;
             for (k, l) in layers.iter().enumerate() {
                 let i = run.start + k;
@@ -214,12 +224,12 @@ impl Workspace {
                     Layer::Conv2d { .. } => {
                         let g = Geom::of(l);
                         let (x, y) = two(&mut self.bufs, src, dst);
-                        let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+                        let (w, b) = (&wp[w0..w0 + l.weights.len()], &params[l.bias.clone()]);
                         let next = layers.get(k + 1).map(|n| n.layer);
                         fused = next == Some(Layer::Act(Activation::Relu));
                         let (xs, ys) = (&x[s * g.in_size()..][..g.in_size()], &mut y[s * out..][..out]);
                         conv::forward_gather_sample(&g, xs, w, b, ys, xp, &taps[t0..t0 + g.kk()], fused);
-                        t0 += g.kk();
+                        (t0, w0) = (t0 + g.kk(), w0 + l.weights.len());
                     }
                     Layer::Act(a) if !std::mem::take(&mut fused) => {
                         activation::forward(a, &mut self.bufs[dst][s * out..][..out])
