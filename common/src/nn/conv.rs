@@ -10,8 +10,12 @@
 //! phase_width` columns: output rows as wide as a phase image, so that each kernel tap's row is one
 //! contiguous run; the extra columns are computed and dropped). It is built and multiplied one chunk of
 //! samples at a time, sized to stay in L2 between im2col and the GEMM's packing; the backward pass rebuilds
-//! it instead of keeping a batch-sized copy. With 16 or more input channels the forward pass skips the
-//! patch matrix: one GEMM per kernel tap reads the phase images through strides.
+//! it instead of keeping a batch-sized copy. With 16 or more input channels the portable forward pass
+//! skips the patch matrix: one GEMM per kernel tap reads the phase images through strides.
+//!
+//! With AVX-512 the forward pass writes no patch matrix at all ([`forward_gather`]): each of its rows is a
+//! contiguous run of the phase images, which the implicit-GEMM kernel of `gather_gemm` reads in place,
+//! storing only the real output positions (bias and a following ReLU applied) straight into the output.
 
 use super::linalg::{Mat, gemm};
 use super::{Activation, LayerInfo, activation, gather_gemm, simd};
