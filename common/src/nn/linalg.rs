@@ -160,14 +160,33 @@ pub(crate) fn aligned(buf: &mut [f32], n: usize) -> &mut [f32] {
 }
 
 /// `dst (cols × rows) = srcᵀ` for row-major `src` (`rows × cols`), in 16 × 16 blocks so that both sides
-/// stay in cache.
-fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+/// stay in cache; with AVX-512, full blocks are transposed in registers (the scalar loop was 7% of the
+/// Nature CNN's 9216x512 layer at batch 64).
+pub(crate) fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     let (src, dst) = (&src[..rows * cols], &mut dst[..rows * cols]);
+    #[cfg(target_arch = "x86_64")]
+    let fast = std::arch::is_x86_feature_detected!("avx512f");
+    #[cfg(not(target_arch = "x86_64"))]
+    let fast = false;
     simd::dispatch(
         #[inline(always)]
         || {
             for i0 in (0..rows).step_by(16) {
                 for j0 in (0..cols).step_by(16) {
+                    if fast && i0 + 16 <= rows && j0 + 16 <= cols {
+                        #[cfg(target_arch = "x86_64")]
+                        // SAFETY: the CPU has AVX-512F; the block's 16 rows of 16 values lie inside
+                        // `src` and its 16 columns inside `dst` (checked just above).
+                        unsafe {
+                            transpose16(
+                                src.as_ptr().add(i0 * cols + j0),
+                                cols,
+                                dst.as_mut_ptr().add(j0 * rows + i0),
+                                rows,
+                            )
+                        };
+                        continue;
+                    }
                     for i in i0..(i0 + 16).min(rows) {
                         let s = &src[i * cols..][j0..(j0 + 16).min(cols)];
                         for (dj, &v) in s.iter().enumerate() {
@@ -178,6 +197,49 @@ fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
             }
         },
     );
+}
+
+/// Transposes the 16 × 16 block at `src` (row stride `ls`) into `dst` (row stride `ld`): unpack pairs of
+/// rows, then shuffle 64-bit, 128-bit and 256-bit pieces (64 shuffles for 256 values).
+///
+/// # Safety
+/// AVX-512F; `src + i·ls + j` and `dst + i·ld + j` valid for `i, j < 16`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn transpose16(src: *const f32, ls: usize, dst: *mut f32, ld: usize) {
+    use std::arch::x86_64::*;
+    // SAFETY: forwarded from the caller.
+    unsafe {
+        let r: [__m512; 16] = std::array::from_fn(|i| _mm512_loadu_ps(src.add(i * ls)));
+        let mut t = [_mm512_setzero_ps(); 16];
+        for i in 0..8 {
+            t[2 * i] = _mm512_unpacklo_ps(r[2 * i], r[2 * i + 1]);
+            t[2 * i + 1] = _mm512_unpackhi_ps(r[2 * i], r[2 * i + 1]);
+        }
+        // u[4g + c], 128-bit lane L: column 4L + c of rows 4g..4g + 4.
+        let mut u = [_mm512_setzero_ps(); 16];
+        for b in (0..16).step_by(4) {
+            u[b] = _mm512_shuffle_ps::<0x44>(t[b], t[b + 2]);
+            u[b + 1] = _mm512_shuffle_ps::<0xEE>(t[b], t[b + 2]);
+            u[b + 2] = _mm512_shuffle_ps::<0x44>(t[b + 1], t[b + 3]);
+            u[b + 3] = _mm512_shuffle_ps::<0xEE>(t[b + 1], t[b + 3]);
+        }
+        let mut v = [_mm512_setzero_ps(); 16];
+        for b in [0, 8] {
+            for j in 0..4 {
+                v[b + j] = _mm512_shuffle_f32x4::<0x88>(u[b + j], u[b + 4 + j]);
+                v[b + 4 + j] = _mm512_shuffle_f32x4::<0xDD>(u[b + j], u[b + 4 + j]);
+            }
+        }
+        // Column j of the block, for j < 8 and 8 + j.
+        for j in 0..8 {
+            _mm512_storeu_ps(dst.add(j * ld), _mm512_shuffle_f32x4::<0x88>(v[j], v[8 + j]));
+            _mm512_storeu_ps(
+                dst.add((8 + j) * ld),
+                _mm512_shuffle_f32x4::<0xDD>(v[j], v[8 + j]),
+            );
+        }
+    }
 }
 
 /// [`linear_forward`] as `yᵀ = W · xᵀ` on the AVX-512 kernel of [`gather_gemm`], whose right operand

@@ -666,3 +666,24 @@ fn workspace_forward_matches_portable_layers() {
         }
     }
 }
+
+/// The blocked transpose (16 x 16 blocks in registers with AVX-512, scalar edges) on shapes with and
+/// without partial blocks.
+#[test]
+fn transpose_matches_definition() {
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    for (rows, cols) in [(16, 16), (64, 48), (17, 33), (1, 5), (5, 1), (32, 100)] {
+        let src = randn(&mut rng, rows * cols, 1.0);
+        let mut dst = vec![f32::NAN; rows * cols];
+        linalg::transpose(&src, rows, cols, &mut dst);
+        for i in 0..rows {
+            for j in 0..cols {
+                assert_eq!(
+                    dst[j * rows + i],
+                    src[i * cols + j],
+                    "{rows}x{cols} at ({i}, {j})"
+                );
+            }
+        }
+    }
+}
