@@ -121,8 +121,8 @@ const GEMV_BATCH_AVX512: usize = 8;
 /// a GEMM panel would be mostly padding.
 pub(crate) const SMALL_OUT: usize = 4;
 
-/// Layers with at least this many weights take [`linear_gather`] with AVX-512 at batches above the
-/// matrix-vector path: `sgemm` repacks all the weights on every call (the Nature CNN's 9216x512 layer:
+/// Layers with at least this many weights take [`linear_gather`] with AVX-512 from batch
+/// [`GATHER_MIN_BATCH`] on: `sgemm` repacks all the weights on every call (the Nature CNN's 9216x512 layer:
 /// 19 MB per call), and at these sizes packing the batch instead is the smaller copy. Smaller layers (the
 /// MLPs) stay on `sgemm`, where they were measured.
 const GATHER_MIN_WEIGHTS: usize = 1 << 16;
@@ -131,8 +131,12 @@ const GATHER_MIN_WEIGHTS: usize = 1 << 16;
 /// enough that the block of `xᵀ` (1024 × 64) stays in L2.
 const GATHER_KC: usize = 1024;
 
+/// From this batch on, [`linear_gather`] beats the AVX-512 matrix-vector path on the Nature CNN's
+/// 9216x512 layer (batch 8: 1.51 against 1.69 ms CPU time; batch 5: 1.58 against 1.38 ms).
+const GATHER_MIN_BATCH: usize = 8;
+
 fn uses_gather(batch: usize, inp: usize, out: usize) -> bool {
-    batch > GEMV_BATCH_AVX512
+    batch >= GATHER_MIN_BATCH
         && out > SMALL_OUT
         && inp * out >= GATHER_MIN_WEIGHTS
         && gather_gemm::available()

@@ -572,7 +572,7 @@ fn linear_forward_paths_match_f64_product() {
     for (inp, out) in [(1500, 67), (2100, 40), (9216, 13)] {
         let w = randn(&mut rng, inp * out, 0.05);
         let b = randn(&mut rng, out, 0.5);
-        for batch in [9, 13, 64, 100] {
+        for batch in [8, 13, 64, 100] {
             let x = randn(&mut rng, batch * inp, 1.0);
             let same = |what: &str, y: &[f32]| {
                 for r in 0..batch {
