@@ -249,10 +249,14 @@ mod x86 {
                 let first = j0 + 16 * v;
                 t.keep[v] = t.load[v];
                 if let Some((pw, ow)) = st.wide {
+                    // One division per vector, not per lane (this ran once per column tile, for every
+                    // tile of conv1's 64-step products).
+                    let mut x = first % pw;
                     for l in 0..lanes {
-                        if (first + l) % pw >= ow {
+                        if x >= ow {
                             t.keep[v] &= !(1 << l);
                         }
+                        x = if x + 1 == pw { 0 } else { x + 1 };
                     }
                 }
                 t.dst[v] = st.packed(first);
