@@ -114,6 +114,12 @@ impl Geom {
     fn by_taps(&self) -> bool {
         self.c >= 16
     }
+    /// Whether every pixel of the phase images is an input pixel (no padding, no phase row or column past
+    /// the input's edge), so that splitting overwrites all of them and they need no zeroing first (true
+    /// for the Nature CNN's strided layers).
+    fn phases_cover_input_only(&self) -> bool {
+        self.pt == 0 && self.pl == 0 && self.ph * self.s <= self.h && self.pw * self.s <= self.w
+    }
     /// Distance between two channels in the phase images (or the input).
     fn channel_stride(&self) -> usize {
         self.s * self.s * self.ph * self.pw
@@ -191,7 +197,9 @@ unsafe fn to_phases_avx512(g: &Geom, x: &[f32], xp: &mut [f32]) {
     if g.s == 1 {
         return to_phases(g, x, xp);
     }
-    xp.fill(0.0);
+    if !g.phases_cover_input_only() {
+        xp.fill(0.0);
+    }
     let (s, pp) = (g.s, g.ph * g.pw);
     let lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
     let by_s = _mm512_mullo_epi32(lane, _mm512_set1_epi32(s as i32));

@@ -521,7 +521,8 @@ fn conv_forward_paths_match_naive_convolution() {
             let x = randn(&mut rng, batch * spec.input_size(), 1.0);
             let (want, scale) = naive_conv(l, &x, wt, b, batch);
             let (nc, nt, np) = g.scratch(batch);
-            let (mut col, mut t, mut xp) = (vec![0.0; nc], vec![0.0; nt], vec![0.0; np]);
+            // NaN scratch: a value that should have been written (or zeroed) but was not shows up.
+            let (mut col, mut t, mut xp) = (vec![f32::NAN; nc], vec![f32::NAN; nt], vec![f32::NAN; np]);
             let mut taps = vec![0; g.kk()];
             let n_out = batch * spec.output_size();
             for relu in [false, true] {
@@ -537,6 +538,7 @@ fn conv_forward_paths_match_naive_convolution() {
                     }
                 };
                 let mut y = vec![f32::NAN; n_out];
+                xp.fill(f32::NAN);
                 conv::forward_portable(&g, &x, wt, b, &mut y, &mut col, &mut t, &mut xp, batch);
                 if relu {
                     activation::forward(Activation::Relu, &mut y);
@@ -544,12 +546,14 @@ fn conv_forward_paths_match_naive_convolution() {
                 same("portable", &y);
                 if gather_gemm::available() {
                     let mut y = vec![f32::NAN; n_out];
+                    xp.fill(f32::NAN);
                     conv::forward_gather(&g, &x, wt, b, &mut y, &mut xp, &mut taps, &mut col, relu, batch);
                     same("implicit GEMM", &y);
                     checked_gather = true;
                 }
                 // What the workspace runs on this CPU, with the ReLU fused when one follows.
                 let mut y = vec![f32::NAN; n_out];
+                xp.fill(f32::NAN);
                 conv::forward(
                     &g, &x, wt, b, &mut y, &mut col, &mut t, &mut xp, &mut taps, relu, batch,
                 );
