@@ -2,8 +2,8 @@
 //! `src[off[k]..]`. A convolution's patch matrix is exactly such a matrix over the (phase) images — row
 //! `(c, ki, kj)` is the image window of that tap, a contiguous run — so the convolution runs as an
 //! *implicit GEMM*: no patch matrix is written and no GEMM packing happens (im2col and `matrixmultiply`'s
-//! packing were 35% of the Nature CNN's forward). The left operand (the weights, row-major) is broadcast
-//! from its rows in place.
+//! packing were 35% of the Nature CNN's forward). The left operand (the weights) is broadcast from its
+//! rows in place, or from a copy laid out by [`pack_a`] (a convolution's weights, reused for every sample).
 //!
 //! The micro-kernel keeps an `8 × 48` tile of `C` in 24 registers: per `k` it loads three vectors of `B`
 //! and broadcasts eight weights, 24 FMAs against 11 loads, so it is bound by the FMA units. Edges use
@@ -97,10 +97,8 @@ pub(crate) fn gemm(
     if m == 0 || n == 0 {
         return true;
     }
-    assert!(
-        kk == 0 || (m - 1) * lda + kk <= a.len(),
-        "gather_gemm: a too short"
-    );
+    let a_len = if st.packed_a { m * kk } else { (m - 1) * lda + kk };
+    assert!(kk == 0 || a_len <= a.len(), "gather_gemm: a too short");
     assert!(
         off.iter().all(|&o| o + n <= src.len()),
         "gather_gemm: a row of b runs past src"
@@ -123,8 +121,8 @@ pub(crate) fn gemm(
     );
     #[cfg(target_arch = "x86_64")]
     // SAFETY: the CPU has AVX-512F (`available`), and every index the kernel touches was checked above:
-    // a[i·lda + k] for i < m, k < kk; src[off[k] + j] and c[i·ldc + j] for j < n (the tiles mask off
-    // columns past n).
+    // a[i·lda + k] (or a[i·kk + k] packed) for i < m, k < kk; src[off[k] + j] for j < n, and c[i·ldc + j]
+    // for the packed j < packed(n) (the tiles mask off columns past n).
     unsafe {
         x86::gemm(
             m,
