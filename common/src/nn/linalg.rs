@@ -121,10 +121,11 @@ const GEMV_BATCH_AVX512: usize = 8;
 /// a GEMM panel would be mostly padding.
 pub(crate) const SMALL_OUT: usize = 4;
 
-/// Layers with at least this many weights take [`linear_gather`] with AVX-512 from batch
-/// [`GATHER_MIN_BATCH`] on: `sgemm` repacks all the weights on every call (the Nature CNN's 9216x512 layer:
-/// 19 MB per call), and at these sizes packing the batch instead is the smaller copy. Smaller layers (the
-/// MLPs) stay on `sgemm`, where they were measured.
+/// Layers with at least this many weights take [`linear_gather`] with AVX-512 at batches
+/// [`GATHER_MIN_BATCH`] to [`GATHER_MAX_BATCH`]: `sgemm` repacks all the weights on every call (the
+/// Nature CNN's 9216x512 layer: 19 MB per call), and at these sizes packing the batch instead is the
+/// smaller copy (256x256 at batch 64: equal; 1024x512: 0.46 against 0.64 ms). Smaller layers (the MLP
+/// rows of the benchmark) stay on `sgemm`, where they were measured.
 const GATHER_MIN_WEIGHTS: usize = 1 << 16;
 /// Inputs per block of [`linear_gather`]: long enough runs of each weight row for the prefetchers (256:
 /// 6.4 ms, 1024: 5.4 ms, 4096: 6.5 ms CPU time for the Nature CNN's 9216x512 layer at batch 64), short
@@ -135,8 +136,13 @@ const GATHER_KC: usize = 1024;
 /// 9216x512 layer (batch 8: 1.51 against 1.69 ms CPU time; batch 5: 1.58 against 1.38 ms).
 const GATHER_MIN_BATCH: usize = 8;
 
+/// Up to this batch (two column tiles of the kernel, which then reads each weight row once per block),
+/// [`linear_gather`] beats `sgemm` on the 9216x512 layer (batch 96: 7.0 against 9.1 ms, 128: 10.7 against
+/// 12.0 ms); at batch 256 it loses (37 against 23 ms: the weights are re-read per column tile).
+const GATHER_MAX_BATCH: usize = 96;
+
 fn uses_gather(batch: usize, inp: usize, out: usize) -> bool {
-    batch >= GATHER_MIN_BATCH
+    (GATHER_MIN_BATCH..=GATHER_MAX_BATCH).contains(&batch)
         && out > SMALL_OUT
         && inp * out >= GATHER_MIN_WEIGHTS
         && gather_gemm::available()
