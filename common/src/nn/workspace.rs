@@ -1,10 +1,10 @@
 //! Forward and backward passes over a [`Spec`] and a flat parameter slice, with every buffer kept between
 //! calls: after the first call at the largest batch, a pass allocates nothing.
 
-use super::conv::{self, Geom};
-use super::linalg::{linear_backward, linear_forward, linear_scratch};
 use std::ops::Range;
 
+use super::conv::{self, Geom};
+use super::linalg::{linear_backward, linear_forward, linear_scratch};
 use super::{Activation, Layer, NnError, Spec, activation, gather_gemm};
 
 /// The buffers (the "tape") of one network: each layer's output from the last [`forward`](Self::forward),
