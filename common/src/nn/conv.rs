@@ -486,8 +486,8 @@ fn phases_of<'a>(g: &Geom, xs: &'a [f32], xp: &'a mut [f32]) -> &'a [f32] {
         return xs;
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F.
+    if gather_gemm::available() {
+        // SAFETY: the CPU has AVX-512F (that is what `available` says).
         unsafe { to_phases_avx512(g, xs, xp) };
         return xp;
     }

@@ -13,8 +13,18 @@
 //! Only for CPUs with AVX-512F; [`available`] says whether this one has it, and callers keep their
 //! portable path for the others.
 
-/// Whether this CPU can run [`gemm`].
+#[cfg(test)]
+thread_local! {
+    /// Tests set this to run the portable paths on a CPU that has AVX-512 (this thread only).
+    pub(crate) static FORCE_PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether this CPU can run [`gemm`] (the AVX-512 forward paths are taken exactly when it can).
 pub(crate) fn available() -> bool {
+    #[cfg(test)]
+    if FORCE_PORTABLE.with(|f| f.get()) {
+        return false;
+    }
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx512f")

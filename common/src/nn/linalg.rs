@@ -174,10 +174,8 @@ pub(crate) fn aligned(buf: &mut [f32], n: usize) -> &mut [f32] {
 /// Nature CNN's 9216x512 layer at batch 64).
 pub(crate) fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     let (src, dst) = (&src[..rows * cols], &mut dst[..rows * cols]);
-    #[cfg(target_arch = "x86_64")]
-    let fast = std::arch::is_x86_feature_detected!("avx512f");
-    #[cfg(not(target_arch = "x86_64"))]
-    let fast = false;
+    // AVX-512F exactly when `gather_gemm` runs (checked in the block's SAFETY below).
+    let fast = gather_gemm::available();
     simd::dispatch(
         #[inline(always)]
         || {
@@ -185,7 +183,7 @@ pub(crate) fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) 
                 for j0 in (0..cols).step_by(16) {
                     if fast && i0 + 16 <= rows && j0 + 16 <= cols {
                         #[cfg(target_arch = "x86_64")]
-                        // SAFETY: the CPU has AVX-512F; the block's 16 rows of 16 values lie inside
+                        // SAFETY: the CPU has AVX-512F (`fast`); the block's 16 rows of 16 values lie inside
                         // `src` and its 16 columns inside `dst` (checked just above).
                         unsafe {
                             transpose16(

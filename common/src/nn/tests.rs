@@ -168,6 +168,8 @@ fn grad_check_conv_strides_and_paddings() {
         let spec = b.flatten().linear(3).build().unwrap();
         let kinks = name.contains("relu");
         grad_check_spec(name, &spec, 2, kinks);
+        // The portable forward path too, as on a CPU without AVX-512 (the same path when this one lacks it).
+        portable(|| grad_check_spec(name, &spec, 2, kinks));
     }
 }
 
@@ -617,6 +619,14 @@ fn linear_forward_paths_match_f64_product() {
     );
 }
 
+/// Runs `f` with the AVX-512 paths switched off on this thread, as on a CPU without AVX-512.
+fn portable<R>(f: impl FnOnce() -> R) -> R {
+    gather_gemm::FORCE_PORTABLE.with(|p| p.set(true));
+    let r = f();
+    gather_gemm::FORCE_PORTABLE.with(|p| p.set(false));
+    r
+}
+
 /// The workspace's forward pass (with AVX-512: conv layers sample by sample through the whole conv run,
 /// ReLU fused into the conv store, a tanh applied per sample) against the layers run one by one over the
 /// batch on the portable paths.
@@ -636,9 +646,13 @@ fn workspace_forward_matches_portable_layers() {
     let mut rng = ChaCha8Rng::seed_from_u64(13);
     let params = randn(&mut rng, spec.num_params(), 0.3);
     let mut ws = Workspace::new(&spec);
-    for batch in [1, 3] {
+    for (batch, force_portable) in [(1, false), (3, false), (1, true), (3, true)] {
         let x = randn(&mut rng, batch * spec.input_size(), 1.0);
-        let got = ws.forward(&spec, &params, &x, batch).unwrap().to_vec();
+        let got = if force_portable {
+            portable(|| ws.forward(&spec, &params, &x, batch).unwrap().to_vec())
+        } else {
+            ws.forward(&spec, &params, &x, batch).unwrap().to_vec()
+        };
         let mut cur = x.clone();
         for l in spec.layers() {
             let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
@@ -665,7 +679,7 @@ fn workspace_forward_matches_portable_layers() {
         for (j, (a, b)) in got.iter().zip(&cur).enumerate() {
             assert!(
                 (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
-                "b{batch} y[{j}] = {a}, want {b}"
+                "b{batch} portable {force_portable}: y[{j}] = {a}, want {b}"
             );
         }
     }
