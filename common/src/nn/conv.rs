@@ -10,11 +10,15 @@
 //! phase_width` columns: output rows as wide as a phase image, so that each kernel tap's row is one
 //! contiguous run; the extra columns are computed and dropped). It is built and multiplied one chunk of
 //! samples at a time, sized to stay in L2 between im2col and the GEMM's packing; the backward pass rebuilds
-//! it instead of keeping a batch-sized copy. With 16 or more input channels the forward pass skips the
-//! patch matrix: one GEMM per kernel tap reads the phase images through strides.
+//! it instead of keeping a batch-sized copy. With 16 or more input channels the portable forward pass
+//! skips the patch matrix: one GEMM per kernel tap reads the phase images through strides.
+//!
+//! With AVX-512 the forward pass writes no patch matrix at all ([`forward_gather`]): each of its rows is a
+//! contiguous run of the phase images, which the implicit-GEMM kernel of `gather_gemm` reads in place,
+//! storing only the real output positions (bias and a following ReLU applied) straight into the output.
 
 use super::linalg::{Mat, gemm};
-use super::{LayerInfo, simd};
+use super::{Activation, LayerInfo, activation, gather_gemm, simd};
 
 /// Sizes of one conv layer, derived from its [`LayerInfo`].
 #[derive(Clone, Copy)]
@@ -77,7 +81,7 @@ impl Geom {
     pub fn kk(&self) -> usize {
         self.c * self.k * self.k
     }
-    fn in_size(&self) -> usize {
+    pub fn in_size(&self) -> usize {
         self.c * self.h * self.w
     }
     /// Whether the input itself serves as the (single) phase image.
@@ -85,7 +89,7 @@ impl Geom {
         self.s == 1 && self.pt == 0 && self.pl == 0 && self.ph == self.h && self.pw == self.w
     }
     /// Floats of one sample's phase images (0 when the input is used directly).
-    fn phase_size(&self) -> usize {
+    pub fn phase_size(&self) -> usize {
         if self.direct() {
             0
         } else {
@@ -96,10 +100,11 @@ impl Geom {
     pub fn chunk(&self, batch: usize) -> usize {
         (CHUNK_FLOATS / (self.kk() * self.pwide()).max(1)).clamp(1, batch.max(1))
     }
-    /// Scratch floats [`forward`]/[`backward`] need: (patch matrix, products, phase images).
+    /// Scratch floats [`forward`]/[`backward`] need: (patch matrix or packed weights, products, phase
+    /// images).
     pub fn scratch(&self, batch: usize) -> (usize, usize, usize) {
         let n = self.chunk(batch) * self.pwide();
-        (self.kk() * n, self.oc * n, self.phase_size())
+        (self.kk() * n.max(self.oc), self.oc * n, self.phase_size())
     }
     /// With many input channels, the forward pass is a sum over kernel taps of `(out_c × in_c) · (in_c ×
     /// positions)` GEMMs whose right operand is a strided view of the phase images: no patch matrix is
@@ -108,6 +113,12 @@ impl Geom {
     /// measured slower, always uses im2col.
     fn by_taps(&self) -> bool {
         self.c >= 16
+    }
+    /// Whether every pixel of the phase images is an input pixel (no padding, no phase row or column past
+    /// the input's edge), so that splitting overwrites all of them and they need no zeroing first (true
+    /// for the Nature CNN's strided layers).
+    fn phases_cover_input_only(&self) -> bool {
+        self.pt == 0 && self.pl == 0 && self.ph * self.s <= self.h && self.pw * self.s <= self.w
     }
     /// Distance between two channels in the phase images (or the input).
     fn channel_stride(&self) -> usize {
@@ -169,6 +180,59 @@ fn to_phases(g: &Geom, x: &[f32], xp: &mut [f32]) {
                 .iter_mut()
                 .zip(src.iter().step_by(s))
                 .for_each(|(d, v)| *d = *v),
+        }
+    });
+}
+
+/// [`to_phases`] with AVX-512 for the strided rows: two- and four-way de-interleaving by permutes (the
+/// compiler's code for these copies, and the gather instruction after it, each took a sixth of the Nature
+/// CNN's conv2 forward), gathers for other strides.
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn to_phases_avx512(g: &Geom, x: &[f32], xp: &mut [f32]) {
+    use std::arch::x86_64::*;
+    if g.s == 1 {
+        return to_phases(g, x, xp);
+    }
+    if !g.phases_cover_input_only() {
+        xp.fill(0.0);
+    }
+    let (s, pp) = (g.s, g.ph * g.pw);
+    let lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let by_s = _mm512_mullo_epi32(lane, _mm512_set1_epi32(s as i32));
+    // Stride 2: lanes 0, 2, …, 30 of a 32-value pair; stride 4: lanes 0, 4, …, 28 into the low half.
+    let (even, quad) = (by_s, by_s);
+    g.for_each_phase_row(|plane, a, row, b_lo, b_hi, ix0| {
+        let dst = &mut xp[plane * pp + a * g.pw..][b_lo..b_hi];
+        let src = &x[row * g.w + ix0..][..(dst.len() - 1) * s + 1];
+        let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
+        // Source values still available from `i·s` on, as a load mask for the vector at `i·s + 16·v`.
+        let avail = |i: usize, v: usize| {
+            let left = src.len().saturating_sub(i * s + 16 * v).min(16);
+            ((1u32 << left) - 1) as u16
+        };
+        for i in (0..dst.len()).step_by(16) {
+            let lanes = (dst.len() - i).min(16);
+            let m = ((1u32 << lanes) - 1) as u16;
+            // SAFETY: every load is masked to the values of `src` from i·s on (`avail`), every store to
+            // dst[i..i + lanes]; masked-off lanes touch no memory.
+            unsafe {
+                let p = sp.add(i * s);
+                let ld = |v: usize| _mm512_maskz_loadu_ps(avail(i, v), p.add(16 * v));
+                let out = match s {
+                    2 => _mm512_permutex2var_ps(ld(0), even, ld(1)),
+                    4 => {
+                        let lo = _mm512_permutex2var_ps(ld(0), quad, ld(1));
+                        let hi = _mm512_permutex2var_ps(ld(2), quad, ld(3));
+                        _mm512_shuffle_f32x4::<0b01_00_01_00>(lo, hi)
+                    }
+                    _ => _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), m, by_s, p),
+                };
+                _mm512_mask_storeu_ps(dp.add(i), m, out);
+            }
         }
     });
 }
@@ -259,9 +323,93 @@ fn patches(g: &Geom, x: &[f32], s0: usize, m: usize, col: &mut [f32], xp: &mut [
     );
 }
 
-/// `y = conv(x)` for `batch` samples; `col`, `t` and `xp` are scratch of the sizes [`Geom::scratch`] gives.
+/// `y = conv(x)` for `batch` samples, then `max(0, y)` if `relu`; `col`, `t` and `xp` are scratch of the
+/// sizes [`Geom::scratch`] gives, `taps` holds [`Geom::kk`] values. With AVX-512 this is
+/// [`forward_gather`], otherwise [`forward_portable`].
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward(
+    g: &Geom,
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    col: &mut [f32],
+    t: &mut [f32],
+    xp: &mut [f32],
+    taps: &mut [usize],
+    relu: bool,
+    batch: usize,
+) {
+    if gather_gemm::available() {
+        forward_gather(g, x, w, b, y, xp, taps, col, relu, batch);
+        return;
+    }
+    forward_portable(g, x, w, b, y, col, t, xp, batch);
+    if relu {
+        activation::forward(Activation::Relu, y);
+    }
+}
+
+/// [`forward`] as an implicit GEMM (see [`gather_gemm`]), one sample at a time: the patch matrix's row for
+/// tap `(c, ki, kj)` is the run of the phase images at that tap's window, so the kernel reads the phase
+/// images (or the input) directly, and stores only the real output positions, with the bias (and the
+/// ReLU) applied, straight into `y`. `taps` gets each row's offset, `wp` (`out_c · K` values) the packed
+/// weights. Needs AVX-512F (panics without).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn forward_gather(
+    g: &Geom,
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    xp: &mut [f32],
+    taps: &mut [usize],
+    wp: &mut [f32],
+    relu: bool,
+    batch: usize,
+) {
+    let (kk, insz, outsz) = (g.kk(), g.in_size(), g.oc * g.p());
+    tap_offsets(g, &mut taps[..kk]);
+    gather_gemm::pack_a(g.oc, kk, w, kk, &mut wp[..g.oc * kk]);
+    for s in 0..batch {
+        let (xs, ys) = (&x[s * insz..][..insz], &mut y[s * outsz..][..outsz]);
+        forward_gather_sample(g, xs, &wp[..g.oc * kk], b, ys, xp, &taps[..kk], relu);
+    }
+}
+
+/// The offsets [`forward_gather_sample`] takes: where each patch-matrix row starts in the phase images.
+pub(crate) fn tap_offsets(g: &Geom, taps: &mut [usize]) {
+    for_each_tap(g, |r, start| taps[r] = start);
+}
+
+/// [`forward_gather`] of one sample `xs` into `ys`, with `taps` from [`tap_offsets`] and the weights `wp`
+/// laid out by [`gather_gemm::pack_a`].
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn forward_gather_sample(
+    g: &Geom,
+    xs: &[f32],
+    w: &[f32],
+    b: &[f32],
+    ys: &mut [f32],
+    xp: &mut [f32],
+    taps: &[usize],
+    relu: bool,
+) {
+    let st = gather_gemm::Store {
+        bias: Some(b),
+        relu,
+        wide: Some((g.pw, g.ow)),
+        packed_a: true,
+        ..Default::default()
+    };
+    let src = phases_of(g, xs, xp);
+    let done = gather_gemm::gemm(g.oc, g.run(), w, g.kk(), src, taps, ys, g.p(), st);
+    assert!(done, "forward_gather needs AVX-512F");
+}
+
+/// [`forward`] without AVX-512: im2col + `matrixmultiply`, or per-tap GEMMs (see [`Geom::by_taps`]).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn forward_portable(
     g: &Geom,
     x: &[f32],
     w: &[f32],
@@ -336,6 +484,12 @@ fn widen(g: &Geom, dy: &[f32], n: usize, t: &mut [f32], db: &mut [f32]) {
 fn phases_of<'a>(g: &Geom, xs: &'a [f32], xp: &'a mut [f32]) -> &'a [f32] {
     if g.direct() {
         return xs;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if gather_gemm::available() {
+        // SAFETY: the CPU has AVX-512F (that is what `available` says).
+        unsafe { to_phases_avx512(g, xs, xp) };
+        return xp;
     }
     simd::dispatch(
         #[inline(always)]

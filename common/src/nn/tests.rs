@@ -5,6 +5,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::init::normal;
 use super::*;
+use super::{activation, conv, gather_gemm, linalg};
 
 fn randn(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> Vec<f32> {
     (0..n).map(|_| (normal(rng) * scale) as f32).collect()
@@ -167,6 +168,8 @@ fn grad_check_conv_strides_and_paddings() {
         let spec = b.flatten().linear(3).build().unwrap();
         let kinks = name.contains("relu");
         grad_check_spec(name, &spec, 2, kinks);
+        // The portable forward path too, as on a CPU without AVX-512 (the same path when this one lacks it).
+        portable(|| grad_check_spec(name, &spec, 2, kinks));
     }
 }
 
@@ -446,4 +449,259 @@ fn chunked_conv_batch_matches_single_samples() {
             .zip(&g1)
             .all(|(a, b)| (a - b).abs() < 1e-3 * (1.0 + a.abs()))
     );
+}
+
+/// A convolution by its definition, in f64: `(output, Σ |w·x| per output)` for NCHW `x`, the second as the
+/// scale of the rounding error a float32 sum may make.
+fn naive_conv(l: &LayerInfo, x: &[f32], w: &[f32], b: &[f32], batch: usize) -> (Vec<f64>, Vec<f64>) {
+    let Layer::Conv2d {
+        kernel: k, stride: s, ..
+    } = l.layer
+    else {
+        panic!("not a conv layer")
+    };
+    let (i, o) = (l.input, l.output);
+    let (mut y, mut scale) = (Vec::new(), Vec::new());
+    for n in 0..batch {
+        for oc in 0..o.c {
+            for oy in 0..o.h {
+                for ox in 0..o.w {
+                    let (mut acc, mut abs) = (b[oc] as f64, b[oc].abs() as f64);
+                    for c in 0..i.c {
+                        for ki in 0..k {
+                            for kj in 0..k {
+                                let iy = (oy * s + ki) as isize - l.pad_top as isize;
+                                let ix = (ox * s + kj) as isize - l.pad_left as isize;
+                                if iy < 0 || ix < 0 || iy as usize >= i.h || ix as usize >= i.w {
+                                    continue;
+                                }
+                                let xv = x[((n * i.c + c) * i.h + iy as usize) * i.w + ix as usize];
+                                let t = w[((oc * i.c + c) * k + ki) * k + kj] as f64 * xv as f64;
+                                acc += t;
+                                abs += t.abs();
+                            }
+                        }
+                    }
+                    y.push(acc);
+                    scale.push(abs);
+                }
+            }
+        }
+    }
+    (y, scale)
+}
+
+/// The implicit-GEMM (AVX-512) convolution forward and the portable one (im2col / per-tap GEMMs) against
+/// [`naive_conv`] on shapes that hit every edge: strides 1 to 4, both paddings, channel counts that are
+/// not multiples of 8 or 16 (partial row tiles), output widths that leave partial column vectors and
+/// padding columns inside a vector, 16+ input channels, batch 1 and 3, with and without the fused ReLU.
+#[test]
+fn conv_forward_paths_match_naive_convolution() {
+    let shapes = [
+        // (in c, h, w, out c, k, stride, padding)
+        (3, 13, 17, 5, 3, 2, Padding::Same),
+        (1, 20, 23, 9, 5, 3, Padding::Valid),
+        (17, 9, 11, 19, 2, 1, Padding::Same),
+        (2, 30, 37, 13, 4, 4, Padding::Valid),
+        (20, 7, 40, 33, 3, 1, Padding::Valid),
+        (1, 100, 160, 32, 8, 4, Padding::Valid),
+        (32, 12, 19, 64, 4, 2, Padding::Valid),
+        (5, 3, 3, 1, 3, 1, Padding::Same),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut checked_gather = false;
+    for (c, h, w, oc, k, s, pad) in shapes {
+        let spec = Spec::new(Shape::image(c, h, w))
+            .conv2d(oc, k, s, pad)
+            .build()
+            .unwrap();
+        let l = &spec.layers()[0];
+        let g = conv::Geom::of(l);
+        let p = randn(&mut rng, spec.num_params(), 0.5);
+        let (wt, b) = (&p[l.weights.clone()], &p[l.bias.clone()]);
+        for batch in [1, 3] {
+            let x = randn(&mut rng, batch * spec.input_size(), 1.0);
+            let (want, scale) = naive_conv(l, &x, wt, b, batch);
+            let (nc, nt, np) = g.scratch(batch);
+            // NaN scratch: a value that should have been written (or zeroed) but was not shows up.
+            let (mut col, mut t, mut xp) = (vec![f32::NAN; nc], vec![f32::NAN; nt], vec![f32::NAN; np]);
+            let mut taps = vec![0; g.kk()];
+            let n_out = batch * spec.output_size();
+            for relu in [false, true] {
+                let same = |what: &str, y: &[f32]| {
+                    assert_eq!(y.len(), want.len());
+                    for (j, (&got, (&r, &sc))) in y.iter().zip(want.iter().zip(&scale)).enumerate() {
+                        let r = if relu { r.max(0.0) } else { r };
+                        assert!(
+                            (got as f64 - r).abs() <= 1e-5 * sc + 1e-7,
+                            "{what} {c}x{h}x{w} -> {oc} k{k} s{s} {pad:?} b{batch} relu {relu}: \
+                             y[{j}] = {got}, want {r}"
+                        );
+                    }
+                };
+                let mut y = vec![f32::NAN; n_out];
+                xp.fill(f32::NAN);
+                conv::forward_portable(&g, &x, wt, b, &mut y, &mut col, &mut t, &mut xp, batch);
+                if relu {
+                    activation::forward(Activation::Relu, &mut y);
+                }
+                same("portable", &y);
+                if gather_gemm::available() {
+                    let mut y = vec![f32::NAN; n_out];
+                    xp.fill(f32::NAN);
+                    conv::forward_gather(&g, &x, wt, b, &mut y, &mut xp, &mut taps, &mut col, relu, batch);
+                    same("implicit GEMM", &y);
+                    checked_gather = true;
+                }
+                // What the workspace runs on this CPU, with the ReLU fused when one follows.
+                let mut y = vec![f32::NAN; n_out];
+                xp.fill(f32::NAN);
+                conv::forward(
+                    &g, &x, wt, b, &mut y, &mut col, &mut t, &mut xp, &mut taps, relu, batch,
+                );
+                same("dispatched", &y);
+            }
+        }
+    }
+    // Without AVX-512F (CI machines may lack it) only the portable path exists and was checked.
+    assert_eq!(checked_gather, gather_gemm::available());
+}
+
+/// The dense layer's AVX-512 path (`yᵀ = W·xᵀ` on the implicit-GEMM kernel, blocked over the inputs) and
+/// its portable path against an f64 product, on layers large enough for the AVX-512 path: input counts
+/// with a remainder block and a tail that is not a multiple of 16, output counts that leave partial row
+/// tiles, and batches that give one, two and three column tiles with masked lanes.
+#[test]
+fn linear_forward_paths_match_f64_product() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut checked_gather = false;
+    for (inp, out) in [(1500, 67), (2100, 40), (9216, 13)] {
+        let w = randn(&mut rng, inp * out, 0.05);
+        let b = randn(&mut rng, out, 0.5);
+        for batch in [8, 13, 64, 100] {
+            let x = randn(&mut rng, batch * inp, 1.0);
+            let same = |what: &str, y: &[f32]| {
+                for r in 0..batch {
+                    for o in 0..out {
+                        let (xr, wo) = (&x[r * inp..][..inp], &w[o * inp..][..inp]);
+                        let want =
+                            b[o] as f64 + xr.iter().zip(wo).map(|(&a, &c)| a as f64 * c as f64).sum::<f64>();
+                        let scale = b[o].abs() as f64
+                            + xr.iter()
+                                .zip(wo)
+                                .map(|(&a, &c)| (a * c).abs() as f64)
+                                .sum::<f64>();
+                        let got = y[r * out + o] as f64;
+                        assert!(
+                            (got - want).abs() <= 1e-5 * scale + 1e-7,
+                            "{what} {inp}->{out} b{batch}: y[{r}][{o}] = {got}, want {want}"
+                        );
+                    }
+                }
+            };
+            let mut y = vec![f32::NAN; batch * out];
+            linalg::linear_forward_portable(&x, &w, &b, &mut y, batch, inp);
+            same("portable", &y);
+            let (nx, ny, no) = linalg::linear_scratch(batch, inp, out);
+            if nx > 0 {
+                let (mut xt, mut yt, mut off) = (vec![0.0; nx], vec![0.0; ny], vec![0; no]);
+                let mut y = vec![f32::NAN; batch * out];
+                linalg::linear_gather(&x, &w, &b, &mut y, batch, inp, &mut xt, &mut yt, &mut off);
+                same("implicit GEMM", &y);
+                checked_gather = true;
+            }
+        }
+    }
+    assert_eq!(
+        checked_gather,
+        gather_gemm::available(),
+        "these layers take the AVX-512 path exactly when the CPU has it"
+    );
+}
+
+/// Runs `f` with the AVX-512 paths switched off on this thread, as on a CPU without AVX-512.
+fn portable<R>(f: impl FnOnce() -> R) -> R {
+    gather_gemm::FORCE_PORTABLE.with(|p| p.set(true));
+    let r = f();
+    gather_gemm::FORCE_PORTABLE.with(|p| p.set(false));
+    r
+}
+
+/// The workspace's forward pass (with AVX-512: conv layers sample by sample through the whole conv run,
+/// ReLU fused into the conv store, a tanh applied per sample) against the layers run one by one over the
+/// batch on the portable paths.
+#[test]
+fn workspace_forward_matches_portable_layers() {
+    let spec = Spec::new(Shape::image(3, 23, 21))
+        .conv2d(17, 4, 2, Padding::Valid)
+        .relu()
+        .conv2d(9, 3, 1, Padding::Same)
+        .tanh()
+        .conv2d(18, 2, 1, Padding::Valid)
+        .flatten()
+        .linear(7)
+        .relu()
+        .build()
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let params = randn(&mut rng, spec.num_params(), 0.3);
+    let mut ws = Workspace::new(&spec);
+    for (batch, force_portable) in [(1, false), (3, false), (1, true), (3, true)] {
+        let x = randn(&mut rng, batch * spec.input_size(), 1.0);
+        let got = if force_portable {
+            portable(|| ws.forward(&spec, &params, &x, batch).unwrap().to_vec())
+        } else {
+            ws.forward(&spec, &params, &x, batch).unwrap().to_vec()
+        };
+        let mut cur = x.clone();
+        for l in spec.layers() {
+            let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+            let mut next = vec![0.0; batch * l.output.size()];
+            match l.layer {
+                Layer::Conv2d { .. } => {
+                    let g = conv::Geom::of(l);
+                    let (nc, nt, np) = g.scratch(batch);
+                    let (mut col, mut t, mut xp) = (vec![0.0; nc], vec![0.0; nt], vec![0.0; np]);
+                    conv::forward_portable(&g, &cur, w, b, &mut next, &mut col, &mut t, &mut xp, batch);
+                }
+                Layer::Linear { .. } => {
+                    linalg::linear_forward_portable(&cur, w, b, &mut next, batch, l.input.c)
+                }
+                Layer::Act(a) => {
+                    next.copy_from_slice(&cur);
+                    activation::forward(a, &mut next);
+                }
+                Layer::Flatten => next.copy_from_slice(&cur),
+            }
+            cur = next;
+        }
+        assert_eq!(got.len(), cur.len());
+        for (j, (a, b)) in got.iter().zip(&cur).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                "b{batch} portable {force_portable}: y[{j}] = {a}, want {b}"
+            );
+        }
+    }
+}
+
+/// The blocked transpose (16 x 16 blocks in registers with AVX-512, scalar edges) on shapes with and
+/// without partial blocks.
+#[test]
+fn transpose_matches_definition() {
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    for (rows, cols) in [(16, 16), (64, 48), (17, 33), (1, 5), (5, 1), (32, 100)] {
+        let src = randn(&mut rng, rows * cols, 1.0);
+        let mut dst = vec![f32::NAN; rows * cols];
+        linalg::transpose(&src, rows, cols, &mut dst);
+        for i in 0..rows {
+            for j in 0..cols {
+                assert_eq!(
+                    dst[j * rows + i],
+                    src[i * cols + j],
+                    "{rows}x{cols} at ({i}, {j})"
+                );
+            }
+        }
+    }
 }

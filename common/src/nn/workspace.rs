@@ -1,9 +1,11 @@
 //! Forward and backward passes over a [`Spec`] and a flat parameter slice, with every buffer kept between
 //! calls: after the first call at the largest batch, a pass allocates nothing.
 
+use std::ops::Range;
+
 use super::conv::{self, Geom};
-use super::linalg::{linear_backward, linear_forward};
-use super::{Layer, NnError, Spec, activation};
+use super::linalg::{linear_backward, linear_forward, linear_scratch};
+use super::{Activation, Layer, NnError, Spec, activation, gather_gemm};
 
 /// The buffers (the "tape") of one network: each layer's output from the last [`forward`](Self::forward),
 /// which [`backward`](Self::backward) reads. Activations and `Flatten` work in place on the buffer before
@@ -20,15 +22,18 @@ pub struct Workspace {
     dcol: Vec<f32>,
     conv_t: Vec<f32>,
     phases: Vec<f32>,
+    /// Where each row of an implicit GEMM's right operand starts (see `gather_gemm`); `col` and `conv_t`
+    /// also hold a dense layer's transposed input and output on that path.
+    taps: Vec<usize>,
     grad: [Vec<f32>; 2],
     /// Batch of the last forward pass; `None` before the first one.
     batch: Option<usize>,
 }
 
 /// Grows `v` to at least `n` values (never shrinks, so steady state allocates nothing) and returns `v[..n]`.
-fn sized(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+fn sized<T: Clone + Default>(v: &mut Vec<T>, n: usize) -> &mut [T] {
     if v.len() < n {
-        v.resize(n, 0.0);
+        v.resize(n, T::default());
     }
     &mut v[..n]
 }
@@ -54,6 +59,7 @@ impl Workspace {
             dcol: Vec::new(),
             conv_t: Vec::new(),
             phases: Vec::new(),
+            taps: Vec::new(),
             grad: [Vec::new(), Vec::new()],
             batch: None,
         }
@@ -89,14 +95,51 @@ impl Workspace {
         NnError::check_len("params", spec.num_params(), params.len())?;
         NnError::check_len("input", batch * spec.input_size(), input.len())?;
         self.batch = None;
-        sized(&mut self.bufs[0], input.len()).copy_from_slice(input);
-        for (i, l) in spec.layers().iter().enumerate() {
+        let layers = spec.layers();
+        // With the AVX-512 convolution, each run of conv layers goes through all its layers one sample
+        // at a time (`conv_run`), and copies its input sample by sample too.
+        let depth_first = gather_gemm::available();
+        let run_end = |i: usize| {
+            let mut j = i;
+            while depth_first
+                && layers
+                    .get(j)
+                    .is_some_and(|l| matches!(l.layer, Layer::Conv2d { .. }))
+            {
+                j += 1;
+                if layers.get(j).is_some_and(|l| matches!(l.layer, Layer::Act(_))) {
+                    j += 1;
+                }
+            }
+            j
+        };
+        let buf0 = sized(&mut self.bufs[0], input.len());
+        if run_end(0) == 0 {
+            buf0.copy_from_slice(input);
+        }
+        // A conv layer applies the ReLU that follows it as it stores its output (one pass over the
+        // output less); that ReLU layer is then skipped. Backward reads the same buffer either way.
+        let mut fused = false;
+        let mut skip_to = 0;
+        for (i, l) in layers.iter().enumerate() {
+            if std::mem::take(&mut fused) || i < skip_to {
+                continue;
+            }
+            let end = run_end(i);
+            if end > i {
+                self.conv_run(spec, params, input, i..end, batch);
+                skip_to = end;
+                continue;
+            }
             let (src, dst) = (self.input_buf(i), self.buf_of[i]);
             let out_len = batch * l.output.size();
             match l.layer {
                 Layer::Linear { .. } => {
                     let (x, y) = two(&mut self.bufs, src, dst);
                     let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+                    let (nx, ny, no) = linear_scratch(batch, l.input.c, l.output.c);
+                    let (xt, yt) = (sized(&mut self.col, nx), sized(&mut self.conv_t, ny));
+                    let off = sized(&mut self.taps, no);
                     linear_forward(
                         &x[..batch * l.input.size()],
                         w,
@@ -104,6 +147,9 @@ impl Workspace {
                         sized(y, out_len),
                         batch,
                         l.input.c,
+                        xt,
+                        yt,
+                        off,
                     );
                 }
                 Layer::Conv2d { .. } => {
@@ -112,8 +158,10 @@ impl Workspace {
                     let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
                     let (nc, nt, np) = g.scratch(batch);
                     let (col, t) = (sized(&mut self.col, nc), sized(&mut self.conv_t, nt));
-                    let xp = sized(&mut self.phases, np);
-                    conv::forward(&g, x, w, b, sized(y, out_len), col, t, xp, batch);
+                    let (xp, taps) = (sized(&mut self.phases, np), sized(&mut self.taps, g.kk()));
+                    let next = spec.layers().get(i + 1).map(|n| n.layer);
+                    fused = next == Some(Layer::Act(Activation::Relu));
+                    conv::forward(&g, x, w, b, sized(y, out_len), col, t, xp, taps, fused, batch);
                 }
                 Layer::Act(a) => activation::forward(a, &mut self.bufs[dst][..out_len]),
                 Layer::Flatten => {}
@@ -121,6 +169,75 @@ impl Workspace {
         }
         self.batch = Some(batch);
         Ok(self.output())
+    }
+
+    /// Layers `run` (conv layers, each optionally followed by an activation; AVX-512 only) of a forward
+    /// pass, sample by sample through all of them: each layer then reads the previous one's output for
+    /// that sample from L2, not a batch-sized buffer from memory (the Nature CNN's conv1 output is 7.7 MB
+    /// at batch 64). A run that starts at the input also copies the input sample by sample.
+    fn conv_run(&mut self, spec: &Spec, params: &[f32], input: &[f32], run: Range<usize>, batch: usize) {
+        let layers = &spec.layers()[run.clone()];
+        let (mut n_taps, mut n_phases, mut n_weights) = (0, 0, 0);
+        for l in layers.iter().filter(|l| matches!(l.layer, Layer::Conv2d { .. })) {
+            let g = Geom::of(l);
+            n_taps += g.kk();
+            n_phases = n_phases.max(g.phase_size());
+            n_weights += l.weights.len();
+        }
+        // Each layer's tap offsets and packed weights, made once for the whole batch.
+        let (taps, wp) = (sized(&mut self.taps, n_taps), sized(&mut self.col, n_weights));
+        let (mut t0, mut w0) = (0, 0);
+        for l in layers.iter().filter(|l| matches!(l.layer, Layer::Conv2d { .. })) {
+            let g = Geom::of(l);
+            conv::tap_offsets(&g, &mut taps[t0..t0 + g.kk()]);
+            let n = l.weights.len();
+            gather_gemm::pack_a(
+                g.oc,
+                g.kk(),
+                &params[l.weights.clone()],
+                g.kk(),
+                &mut wp[w0..w0 + n],
+            );
+            (t0, w0) = (t0 + g.kk(), w0 + n);
+        }
+        let xp = sized(&mut self.phases, n_phases);
+        for (i, l) in layers.iter().enumerate() {
+            sized(
+                &mut self.bufs[self.buf_of[run.start + i]],
+                batch * l.output.size(),
+            );
+        }
+        let in_size = spec.input_size();
+        for s in 0..batch {
+            if run.start == 0 {
+                self.bufs[0][s * in_size..][..in_size].copy_from_slice(&input[s * in_size..][..in_size]);
+            }
+            let (mut t0, mut w0) = (0, 0);
+            let mut fused = false;
+            for (k, l) in layers.iter().enumerate() {
+                let i = run.start + k;
+                // `input_buf(i)`, spelled out: `taps` and `xp` borrow other fields of `self`.
+                let src = if i == 0 { 0 } else { self.buf_of[i - 1] };
+                let dst = self.buf_of[i];
+                let out = l.output.size();
+                match l.layer {
+                    Layer::Conv2d { .. } => {
+                        let g = Geom::of(l);
+                        let (x, y) = two(&mut self.bufs, src, dst);
+                        let (w, b) = (&wp[w0..w0 + l.weights.len()], &params[l.bias.clone()]);
+                        let next = layers.get(k + 1).map(|n| n.layer);
+                        fused = next == Some(Layer::Act(Activation::Relu));
+                        let (xs, ys) = (&x[s * g.in_size()..][..g.in_size()], &mut y[s * out..][..out]);
+                        conv::forward_gather_sample(&g, xs, w, b, ys, xp, &taps[t0..t0 + g.kk()], fused);
+                        (t0, w0) = (t0 + g.kk(), w0 + l.weights.len());
+                    }
+                    Layer::Act(a) if !std::mem::take(&mut fused) => {
+                        activation::forward(a, &mut self.bufs[dst][s * out..][..out])
+                    }
+                    _ => {}
+                }
+            }
+        }
     }
 
     /// The output of the last forward pass (empty before the first).
