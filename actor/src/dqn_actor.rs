@@ -1,11 +1,16 @@
 //! A DQN actor: epsilon-greedy on the Q-network, writing transitions straight into a batch in the
 //! transitions layout (a shared-memory sample or an in-process
 //! [`OwnedRollout`](hive_common::shm::OwnedRollout): the same [`RolloutWriter`] either way).
+//!
+//! It steps either K envs of the registry or, for a drone env (`Drone-v0`, `DroneCentralized-v0`), one
+//! drone world built from the config's `[drone]` section, whose every acting drone is a row of the
+//! batch (one shared network, every drone's transition into the learner's replay).
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::Config;
+use hive_common::env::drone::{Row, Runner, View};
 use hive_common::env::{Space, UnknownEnv, VecEnv, make};
 use hive_common::nn::{Spec, Workspace, categorical};
 use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
@@ -14,8 +19,15 @@ use crate::ActorError;
 use crate::ppo_actor::activation;
 
 /// The Q-network for a config (obs -> hidden... -> one value per action) and the number of actions.
-/// Actor and learner build it from the same config.
+/// Actor and learner build it from the same config. A drone env gets the thesis CNN on its view's rows.
 pub fn network(cfg: &Config) -> Result<(Spec, usize), String> {
+    if let Some(view) = View::of_env(&cfg.run.env) {
+        let runner = Runner::new(&cfg.drone_params(), view).map_err(|e| e.to_string())?;
+        let spec = runner
+            .network(cfg.drone_train.conv_channels)
+            .map_err(|e| e.to_string())?;
+        return Ok((spec, runner.num_actions()));
+    }
     let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
     let Space::Discrete(n_actions) = env.action_space() else {
         return Err(format!(
@@ -35,9 +47,19 @@ pub fn network(cfg: &Config) -> Result<(Spec, usize), String> {
     Ok((spec, n_actions))
 }
 
-/// K envs and the Q-network's spec.
+/// What an actor steps.
+enum Envs {
+    /// K envs of the registry.
+    Registry(VecEnv),
+    /// One drone world; its rows per step are the batch's "envs".
+    Drone(Runner),
+}
+
+/// K envs (or one drone world) and the Q-network's spec.
 pub struct DqnActor {
-    pub envs: VecEnv,
+    envs: Envs,
+    /// Rows of one vector step: K envs, or the drone world's acting drones.
+    rows: usize,
     q: Spec,
     ws: Workspace,
     rng: ChaCha8Rng,
@@ -54,15 +76,41 @@ impl DqnActor {
         q: Spec,
         n_actions: usize,
     ) -> Result<DqnActor, UnknownEnv> {
-        Ok(DqnActor {
-            envs: VecEnv::new(env_id, num_envs, seed)?,
+        let envs = VecEnv::new(env_id, num_envs, seed)?;
+        Ok(Self::over(Envs::Registry(envs), num_envs, seed, q, n_actions))
+    }
+
+    /// The actor a config runs, seeded `seed`: [`Self::new`] on `num_envs` envs of the registry, or for a
+    /// drone env its world from `[drone]` with [`network`]'s CNN; there `num_envs` must be the rows of
+    /// one env step (as `hive_learner::drone::as_transitions` sets it).
+    pub fn for_config(cfg: &Config, seed: u64) -> Result<DqnActor, String> {
+        let (q, n_actions) = network(cfg)?;
+        let Some(view) = View::of_env(&cfg.run.env) else {
+            return Self::new(&cfg.run.env, cfg.run.num_envs, seed, q, n_actions).map_err(|e| e.to_string());
+        };
+        let mut runner = Runner::new(&cfg.drone_params(), view).map_err(|e| e.to_string())?;
+        let rows = runner.rows_per_step();
+        if cfg.run.num_envs != rows {
+            return Err(format!(
+                "num_envs = {} for a drone world whose env step makes {rows} transitions: expected {rows}",
+                cfg.run.num_envs
+            ));
+        }
+        runner.reset(Some(seed));
+        Ok(Self::over(Envs::Drone(runner), rows, seed, q, n_actions))
+    }
+
+    fn over(envs: Envs, rows: usize, seed: u64, q: Spec, n_actions: usize) -> DqnActor {
+        DqnActor {
+            envs,
+            rows,
             ws: Workspace::new(&q),
             q,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xd9e_ac70),
-            actions: vec![0; num_envs],
-            greedy: vec![0; num_envs],
+            actions: vec![0; rows],
+            greedy: vec![0; rows],
             n_actions,
-        })
+        }
     }
 
     /// The layout of a batch of `n_steps` vector steps of this actor's envs.
@@ -71,7 +119,7 @@ impl DqnActor {
             len: self.q.input_size(),
             dtype: DType::F32,
         };
-        RolloutLayout::transitions(n_steps, self.envs.num_envs(), obs, 1)
+        RolloutLayout::transitions(n_steps, self.rows, obs, 1)
     }
 
     /// Take `steps` vector steps (`steps * K` transitions, at most the layout's room) and write them
@@ -84,39 +132,90 @@ impl DqnActor {
         epsilon: impl Fn(usize) -> f64,
         w: &mut RolloutWriter<'_>,
     ) -> Result<(), ActorError> {
-        let k = self.envs.num_envs();
+        let k = self.rows;
         let d = self.q.input_size();
         w.set_steps(steps);
         let c = w.transitions_mut();
+        let Self {
+            envs,
+            q,
+            ws,
+            rng,
+            actions,
+            greedy,
+            n_actions,
+            ..
+        } = self;
+        let n_actions = *n_actions;
+        // Epsilon-greedy on a vector step's rows: the network only when some action may be greedy.
+        let mut choose = |eps: f64, rows: &[f32], out: &mut [usize]| -> Result<(), ActorError> {
+            let n = out.len();
+            if eps < 1.0 {
+                let qv = ws.forward(q, params, rows, n)?;
+                categorical::argmax(qv, n_actions, &mut greedy[..n])?;
+            }
+            for (a, g) in out.iter_mut().zip(greedy.iter()) {
+                *a = if rng.random::<f64>() < eps {
+                    rng.random_range(0..n_actions)
+                } else {
+                    *g
+                };
+            }
+            Ok(())
+        };
         for i in 0..steps {
             let eps = epsilon(i);
-            // At eps = 1 (before learning starts) every action is random: skip the network.
-            if eps < 1.0 {
-                let q = self.ws.forward(&self.q, params, self.envs.obs(), k)?;
-                categorical::argmax(q, self.n_actions, &mut self.greedy)?;
-            }
-            for e in 0..k {
-                self.actions[e] = if self.rng.random::<f64>() < eps {
-                    self.rng.random_range(0..self.n_actions)
-                } else {
-                    self.greedy[e]
-                };
-            }
             let rows = i * k..(i + 1) * k;
-            c.obs[rows.start * d..rows.end * d].copy_from_slice(self.envs.obs());
-            self.envs.step_discrete(&self.actions)?;
-            for e in 0..k {
-                let row = i * k + e;
-                c.actions[row] = self.actions[e] as f32;
-                c.rewards[row] = self.envs.rewards()[e];
-                c.terminated[row] = u8::from(self.envs.terminated()[e]);
-                c.truncated[row] = u8::from(self.envs.truncated()[e]);
-                // The true final observation when the episode ended, not the reset one after it.
-                let next = match self.envs.final_obs(e) {
-                    Some(f) => f,
-                    None => &self.envs.obs()[e * d..(e + 1) * d],
-                };
-                c.next_obs[row * d..(row + 1) * d].copy_from_slice(next);
+            match envs {
+                Envs::Registry(envs) => {
+                    choose(eps, envs.obs(), actions)?;
+                    c.obs[rows.start * d..rows.end * d].copy_from_slice(envs.obs());
+                    envs.step_discrete(actions)?;
+                    for (e, &a) in actions.iter().enumerate() {
+                        let row = i * k + e;
+                        c.actions[row] = a as f32;
+                        c.rewards[row] = envs.rewards()[e];
+                        c.terminated[row] = u8::from(envs.terminated()[e]);
+                        c.truncated[row] = u8::from(envs.truncated()[e]);
+                        // The true final observation when the episode ended, not the reset one after it.
+                        let next = match envs.final_obs(e) {
+                            Some(f) => f,
+                            None => &envs.obs()[e * d..(e + 1) * d],
+                        };
+                        c.next_obs[row * d..(row + 1) * d].copy_from_slice(next);
+                    }
+                }
+                Envs::Drone(runner) => {
+                    let mut failed = None;
+                    let mut pick = |_: &_, obs: &[f32], n: usize, out: &mut [usize]| {
+                        if let Err(e) = choose(eps, obs, &mut out[..n]) {
+                            failed.get_or_insert(e);
+                        }
+                    };
+                    let mut row = rows.start;
+                    let mut sink = |r: Row<'_>| {
+                        // The runner hands out exactly `k` rows per step (checked in `for_config`).
+                        if row < rows.end {
+                            c.obs[row * d..(row + 1) * d].copy_from_slice(r.obs);
+                            c.next_obs[row * d..(row + 1) * d].copy_from_slice(r.next_obs);
+                            c.actions[row] = r.action as f32;
+                            c.rewards[row] = r.reward;
+                            row += 1;
+                        }
+                    };
+                    let (_, step) = runner
+                        .step(&mut pick, &mut sink)
+                        .map_err(|e| ActorError::Drone(e.to_string()))?;
+                    if let Some(e) = failed {
+                        return Err(e);
+                    }
+                    // Drone episodes are truncated, never terminated; a new one starts at once.
+                    c.terminated[rows.clone()].fill(0);
+                    c.truncated[rows.clone()].fill(u8::from(step.truncated));
+                    if step.truncated {
+                        runner.reset(None);
+                    }
+                }
             }
         }
         Ok(())

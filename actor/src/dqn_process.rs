@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use hive_common::config::Config;
 
-use crate::dqn_actor::{DqnActor, network};
+use crate::dqn_actor::DqnActor;
 use crate::ppo_actor::actor_seed;
 use crate::transport::{RolloutSink, SinkConfig};
 
@@ -32,10 +32,9 @@ pub fn run(
     resumed_updates: u64,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
-    let (spec, n_actions) = network(cfg)?;
     let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resumed_updates);
     let k = cfg.run.num_envs;
-    let mut actor = DqnActor::new(&cfg.run.env, k, seed, spec, n_actions).map_err(|e| e.to_string())?;
+    let mut actor = DqnActor::for_config(cfg, seed)?;
     let steps = cfg.dqn.actor_batch_steps;
     let layout = actor.layout(steps);
     let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;

@@ -28,6 +28,8 @@ use hive_common::nn::NnError;
 pub enum ActorError {
     Network(NnError),
     Step(VecStepError),
+    /// A drone world refused a step (see `hive_common::env::drone::DroneError`).
+    Drone(String),
 }
 
 impl std::fmt::Display for ActorError {
@@ -35,6 +37,7 @@ impl std::fmt::Display for ActorError {
         match self {
             ActorError::Network(e) => write!(f, "actor network: {e}"),
             ActorError::Step(e) => write!(f, "actor step: {e}"),
+            ActorError::Drone(e) => write!(f, "actor drone step: {e}"),
         }
     }
 }

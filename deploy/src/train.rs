@@ -174,11 +174,7 @@ fn start(
             Ok(t.outcome)
         })?;
         if let Some((e, params)) = eval {
-            crate::drone_cmd::save_model(dir, &params)?;
-            summary["success_rate"] = serde_json::json!(e.success_rate);
-            summary["reached_rate"] = serde_json::json!(e.reached_rate);
-            summary["mean_reward_per_step"] = serde_json::json!(e.mean_reward_per_step);
-            write(&dir.join("summary.json"), &format!("{summary}\n"))?;
+            add_drone_test(&mut summary, dir, &e, &params)?;
         }
         summary
     } else {
@@ -207,6 +203,21 @@ fn start(
         }
     };
     Ok(summary)
+}
+
+/// A drone run's test in its summary (also rewritten to `summary.json`), and its model as `model.f32`
+/// for `hive drone-eval`.
+pub(crate) fn add_drone_test(
+    summary: &mut serde_json::Value,
+    dir: &Path,
+    e: &hive_learner::drone::DroneEval,
+    params: &[f32],
+) -> Result<(), String> {
+    crate::drone_cmd::save_model(dir, params)?;
+    summary["success_rate"] = serde_json::json!(e.success_rate);
+    summary["reached_rate"] = serde_json::json!(e.reached_rate);
+    summary["mean_reward_per_step"] = serde_json::json!(e.mean_reward_per_step);
+    write(&dir.join("summary.json"), &format!("{summary}\n"))
 }
 
 /// What a stopped or failed run tells the user about continuing it.
@@ -351,9 +362,6 @@ fn launch(
             "transport = \"processes\" runs PPO and DQN only so far; algo `{}` runs with transport = \"threads\"",
             cfg.run.algo
         ));
-    }
-    if cfg.run.algo == "dqn" && hive_learner::drone::is_drone_env(&cfg.run.env) {
-        return Err("the drone DQN runs in-process only: use transport = \"threads\"".into());
     }
     // Size check before anything is created: a full /dev/shm kills with SIGBUS instead of an error.
     let (planned, what) = if cfg.run.algo == "dqn" {

@@ -4,6 +4,10 @@
 //! replay and trains at `train_freq` / `gradient_steps` measured in env steps *received*, publishing
 //! weights after every round; actor processes never wait for training (only for credits) and pick up
 //! the newest weights every `dqn.actor_refresh_steps` of their env steps.
+//!
+//! A drone env runs the same loop and actor: both roles read the run's config as
+//! [`hive_learner::drone::as_transitions`] turns it into transitions (its world from `[drone]`, the
+//! thesis CNN, every drone's transition a row), and the learner ends with the drone test (success rate).
 
 use std::path::Path;
 use std::time::Duration;
@@ -36,10 +40,10 @@ pub fn qos(cfg: &Config) -> Qos {
 /// The shared memory a run plans to map and what it is, for the `/dev/shm` check before anything is
 /// created.
 pub fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
-    let (spec, n_actions) = hive_actor::dqn_actor::network(cfg)?;
+    let cfg = &as_run(cfg.clone())?;
+    let (spec, _) = hive_actor::dqn_actor::network(cfg)?;
     let n_params = spec.num_params();
-    let actor =
-        DqnActor::new(&cfg.run.env, cfg.run.num_envs, 0, spec, n_actions).map_err(|e| e.to_string())?;
+    let actor = DqnActor::for_config(cfg, 0)?;
     let payload = actor.layout(cfg.dqn.actor_batch_steps).payload_bytes();
     let what = format!(
         "{} actors x {:.2} MiB transition batches",
@@ -50,7 +54,16 @@ pub fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
 }
 
 fn run_config(dir: &Path) -> Result<Config, String> {
-    config::load(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())
+    as_run(config::load(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?)
+}
+
+/// The config as both roles run it: a drone config's budget in transitions, others as they are.
+fn as_run(cfg: Config) -> Result<Config, String> {
+    if hive_learner::drone::is_drone_env(&cfg.run.env) {
+        hive_learner::drone::as_transitions(&cfg).map_err(|e| e.to_string())
+    } else {
+        Ok(cfg)
+    }
 }
 
 /// The learner process: replay, training, weights, evaluation, summary line (with `lost_batches` and
@@ -74,18 +87,31 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
             Some(p) => Some(hive_learner::checkpoint::read(p).map_err(|e| e.to_string())?),
             None => None,
         };
+        let mut trained = None;
         let mut summary = crate::train::train_in(
             &cfg,
             &a.run_dir,
             a.quiet,
             resume.as_ref(),
             &mut |cfg, resume, saver, on_update| {
-                hive_learner::dqn::train_on(cfg, &mut feed, resume, saver, on_update)
+                let outcome = hive_learner::dqn::train_on(cfg, &mut feed, resume, saver, on_update)?;
+                trained = Some(outcome.final_params.clone());
+                Ok(outcome)
             },
         )?;
         let stats = feed.source().stats(false);
         summary["lost_batches"] = stats.lost().into();
         summary["stale_batches"] = stats.stale().into();
+        if let (true, Some(params)) = (hive_learner::drone::is_drone_env(&cfg.run.env), trained) {
+            // env_steps counts transitions here; the drone world's own steps are that / rows.
+            let rows = cfg.run.num_envs as u64;
+            summary["transitions"] = summary["env_steps"].clone();
+            summary["drone_env_steps"] = (summary["env_steps"].as_u64().unwrap_or(0) / rows).into();
+            let eval =
+                hive_learner::drone::evaluate_params(&cfg, &spec, &params, cfg.drone_train.eval_episodes)
+                    .map_err(|e| e.to_string())?;
+            crate::train::add_drone_test(&mut summary, &a.run_dir, &eval, &params)?;
+        }
         let path = a.run_dir.join("summary.json");
         std::fs::write(&path, format!("{summary}\n"))
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;

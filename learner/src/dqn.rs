@@ -25,7 +25,7 @@ use crate::eval::EvalOptions;
 use crate::memory::Memory;
 use crate::replay::{Batch, Transition};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
-use crate::schedule::{EpsShape, apex_epsilon, epsilon};
+use crate::schedule::{EpsProfile, EpsShape, apex_epsilon, epsilon};
 
 /// The Q-network for a config (see [`hive_actor::dqn_actor::network`]) and the number of actions.
 pub fn network(cfg: &Config) -> Result<(Spec, usize), LearnError> {
@@ -34,7 +34,9 @@ pub fn network(cfg: &Config) -> Result<(Spec, usize), LearnError> {
 
 /// The exploration rate of actor `actor` of `actors` at the run's env step `step`: 1 (uniformly
 /// random, as SB3) until `learning_starts`, then the epsilon schedule over the run — or, with
-/// `dqn.apex_eps`, Ape-X's fixed rate for this actor.
+/// `dqn.apex_eps`, Ape-X's fixed rate for this actor. A drone env (run as
+/// [`crate::drone::as_transitions`] says) follows the thesis's `drone_train.eps_profile` instead, from 1
+/// to `eps_final` over the steps after the pre-training ones.
 pub fn exploration(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) -> f64 + Send + 'static {
     let q = &cfg.dqn;
     let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
@@ -45,10 +47,18 @@ pub fn exploration(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) ->
     );
     let (starts, total) = (q.learning_starts, cfg.run.total_steps);
     let apex = q.apex_eps.then(|| apex_epsilon(q.apex_eps_base, actor, actors));
-    move |step| match apex {
+    let drone = crate::drone::is_drone_env(&cfg.run.env).then(|| {
+        let profile = EpsProfile::parse(&cfg.drone_train.eps_profile).unwrap_or(EpsProfile::Linear);
+        (profile, cfg.drone_train.eps_final)
+    });
+    move |step| match (apex, drone) {
         _ if step < starts => 1.0,
-        Some(e) => e,
-        None => epsilon(shape, eps0, eps1, frac, step as f64 / total as f64),
+        (Some(e), _) => e,
+        (None, Some((profile, last))) => profile.epsilon(
+            last,
+            (step - starts) as f64 / total.saturating_sub(starts).max(1) as f64,
+        ),
+        (None, None) => epsilon(shape, eps0, eps1, frac, step as f64 / total as f64),
     }
 }
 

@@ -77,10 +77,9 @@ impl<'a> ThreadTransitions<'a> {
         resumed_updates: u64,
         stop: &'a dyn Fn() -> bool,
     ) -> Result<ThreadTransitions<'a>, LearnError> {
-        let (spec, n_actions) = crate::dqn::network(cfg)?;
         let k = cfg.run.num_envs;
         let seed = hive_actor::ppo_actor::actor_seed(cfg.run.seed, 0, 0, resumed_updates);
-        let mut actor = DqnActor::new(&cfg.run.env, k, seed, spec, n_actions)?;
+        let mut actor = DqnActor::for_config(cfg, seed).map_err(LearnError::Unsupported)?;
         let layout = actor.layout(max_steps);
         let buffer = Some(Box::new(OwnedRollout::new(&layout)));
         let epsilon = crate::dqn::exploration(cfg, 0, 1);

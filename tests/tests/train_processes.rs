@@ -518,3 +518,59 @@ fn normalised_observations_train_the_same_over_processes_as_threads() {
     assert_eq!(p["eval_return_std"], t["eval_return_std"], "{p}\n{t}");
     assert_eq!(p["lost_batches"], 0);
 }
+
+/// Issue 5's scale run in small: the drone swarm config (4 drones moving at once on 8×8 here) over two
+/// DQN actor processes. Every drone's transition reaches the learner's replay (4 rows per env step),
+/// nothing is lost, the budget is the drone config's episodes, epsilon follows the drone profile to
+/// eps_final, and the run ends with the drone test.
+#[test]
+fn drone_swarm_trains_over_two_actor_processes() {
+    let _serial = serial();
+    let dir = tmp("drone");
+    let sets = [
+        "drone.grid=8",
+        "drone.drones=4",
+        "drone.targets=4",
+        "drone.reveal_radius=1",
+        "drone.episode_steps=50",
+        "drone_train.pretrain_episodes=4",
+        "drone_train.train_episodes=16",
+        "drone_train.eval_episodes=5",
+        "dqn.buffer_size=5000",
+    ];
+    let mut args = vec![config("drone-swarm-16.toml"), "--actors".into(), "2".into()];
+    for s in sets {
+        args.extend(["--set".into(), s.into()]);
+    }
+    args.extend(["-q".into(), "--run-dir".into(), dir.clone()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let t = Instant::now();
+    let out = train(&args).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert_eq!(
+        (s["env"].as_str(), s["transport"].as_str()),
+        (Some("Drone-v0"), Some("processes")),
+        "{s}"
+    );
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    // (4 + 16) episodes x 50 steps, 4 transitions (one per drone) each.
+    let steps = s["drone_env_steps"].as_u64().unwrap();
+    assert!(steps >= 20 * 50, "{s}");
+    assert_eq!(s["transitions"].as_u64(), Some(4 * steps), "{s}");
+    assert!((0.0..=1.0).contains(&s["success_rate"].as_f64().unwrap()), "{s}");
+    assert!(std::path::Path::new(&format!("{dir}/model.f32")).is_file());
+
+    let loss = column(&dir, "losses/td_loss");
+    assert!(!loss.is_empty() && loss.iter().all(|l| l.is_finite()), "{loss:?}");
+    let eps = column(&dir, "charts/epsilon");
+    assert!(eps.windows(2).all(|w| w[1] <= w[0]), "epsilon rises: {eps:?}");
+    let last = *eps.last().unwrap();
+    assert!(
+        (0.05..0.15).contains(&last),
+        "epsilon ends at {last}, expected about eps_final 0.05"
+    );
+    assert!(column(&dir, "charts/episodic_length").iter().all(|&l| l == 50.0));
+    assert!(column(&dir, "charts/lost_batches").iter().all(|&x| x == 0.0));
+    assert!(t.elapsed() < Duration::from_secs(60), "took {:?}", t.elapsed());
+}

@@ -2,7 +2,8 @@
 //! (500 random-policy pre-training episodes, then 1000 epsilon-greedy ones, by default), with the replay
 //! variants of [`crate::memory`] and the epsilon profiles of [`crate::schedule::EpsProfile`].
 //!
-//! - [`runner`]: steps a [`DroneSwarm`] in the distributed or centralized view and hands out transitions.
+//! - [`runner`] (in `hive_common`, as the actor processes step it too): steps a `DroneSwarm` in the
+//!   distributed or centralized view and hands out transitions.
 //! - [`pretrain`]: the random-policy pre-training set, stored to and reloaded from disk.
 //! - [`train()`]: the training loop (`hive train` runs it for `env = "Drone-v0"` / `"DroneCentralized-v0"`
 //!   with `algo = "dqn"`); it reads `[dqn]` for the learning rate, batch, gamma, target interval,
@@ -19,17 +20,18 @@
 pub mod eval;
 pub mod lookahead;
 pub mod pretrain;
-pub mod runner;
+mod processes;
 mod train;
 
 pub use eval::{DroneEval, Policy, evaluate, evaluate_params};
+pub use hive_common::env::drone::runner;
+pub use processes::as_transitions;
 pub use runner::{Runner, View};
 pub use train::{TrainedDrone, train, train_with_eval};
 
 use hive_common::config::Config;
-use hive_common::env::drone::NUM_ACTIONS;
 use hive_common::env::{DroneCentralized, DroneDistributed};
-use hive_common::nn::{Padding, Shape, Spec};
+use hive_common::nn::Spec;
 
 use crate::LearnError;
 
@@ -40,41 +42,27 @@ pub fn is_drone_env(env: &str) -> bool {
 
 /// The view a config's `env` names.
 pub fn view_of(cfg: &Config) -> Result<View, LearnError> {
-    match cfg.run.env.as_str() {
-        DroneDistributed::ID => Ok(View::Distributed),
-        DroneCentralized::ID => Ok(View::Centralized),
-        other => Err(LearnError::Unsupported(format!(
-            "`{other}` is not a drone env; expected {} or {}",
+    View::of_env(&cfg.run.env).ok_or_else(|| {
+        LearnError::Unsupported(format!(
+            "`{}` is not a drone env; expected {} or {}",
+            cfg.run.env,
             DroneDistributed::ID,
             DroneCentralized::ID
-        ))),
-    }
+        ))
+    })
 }
 
 /// The thesis CNN (section 3.2.1): conv `c` k3 same, conv `c` k2 valid, conv `c` k2 valid (ReLU after
 /// each), flatten, dense to `actions`.
 pub fn network(channels: usize, grid: usize, conv: usize, actions: usize) -> Result<Spec, LearnError> {
-    Ok(Spec::new(Shape::image(channels, grid, grid))
-        .conv2d(conv, 3, 1, Padding::Same)
-        .relu()
-        .conv2d(conv, 2, 1, Padding::Valid)
-        .relu()
-        .conv2d(conv, 2, 1, Padding::Valid)
-        .relu()
-        .flatten()
-        .linear(actions)
-        .build()?)
+    Ok(runner::network(channels, grid, conv, actions)?)
 }
 
 /// The network a config trains: 3 input channels and 5 actions (distributed), or 1 + N channels and 5^N
 /// actions (centralized).
 pub fn network_for(cfg: &Config) -> Result<Spec, LearnError> {
-    let params = cfg.drone_params();
-    let runner = Runner::new(&params, view_of(cfg)?)?;
-    let channels = runner.row_len() / (params.grid * params.grid);
-    let actions = runner.num_actions();
-    debug_assert!(actions >= NUM_ACTIONS);
-    network(channels, params.grid, cfg.drone_train.conv_channels, actions)
+    let runner = Runner::new(&cfg.drone_params(), view_of(cfg)?)?;
+    Ok(runner.network(cfg.drone_train.conv_channels)?)
 }
 
 impl From<hive_common::env::drone::DroneError> for LearnError {

@@ -19,12 +19,14 @@
 //! (all zero with one drone). The global state is `(1 + N) × W × W`: the union of what the drones have
 //! seen, then one one-hot channel per drone (the joint action needs to know which drone is which).
 
+pub mod runner;
 mod views;
 mod world;
 
 #[cfg(test)]
 mod tests;
 
+pub use runner::{Row, Runner, View};
 pub use views::{Centralized, Distributed, decode_joint_action, encode_joint_action};
 pub use world::{DroneSwarm, NUM_ACTIONS, SwarmStep};
 

@@ -5,11 +5,16 @@
 //!   observation (the team's Bellman target, see [`hive_common::env::DroneDistributed`]);
 //! - distributed, simultaneous: one row per drone, each with its own next observation;
 //! - centralized: one row, the global state, with a joint action in 0..5^N.
+//!
+//! It lives next to the world because both sides of a run step it: the in-process drone trainer, its
+//! pre-training set and tests (`hive_learner::drone`), and the DQN actor processes
+//! (`hive_actor::dqn_actor`).
 
-use hive_common::env::DroneCentralized;
-use hive_common::env::drone::{
-    DroneError, DroneParams, DroneSwarm, NUM_ACTIONS, SwarmStep, decode_joint_action,
+use super::{
+    Centralized as DroneCentralized, DroneError, DroneParams, DroneSwarm, NUM_ACTIONS, SwarmStep,
+    decode_joint_action,
 };
+use crate::nn::{NnError, Padding, Shape, Spec};
 
 /// Which of the two single-policy views drives the world.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,6 +45,32 @@ pub struct Runner {
     chosen: Vec<usize>,
     actions: Vec<usize>,
     rewards: Vec<f64>,
+}
+
+impl View {
+    /// The view an env id names (`Drone-v0`, `DroneCentralized-v0`), or `None` for any other env.
+    pub fn of_env(id: &str) -> Option<View> {
+        match id {
+            super::Distributed::ID => Some(View::Distributed),
+            DroneCentralized::ID => Some(View::Centralized),
+            _ => None,
+        }
+    }
+}
+
+/// The thesis CNN (section 3.2.1): conv `c` k3 same, conv `c` k2 valid, conv `c` k2 valid (ReLU after
+/// each), flatten, dense to `actions`.
+pub fn network(channels: usize, grid: usize, conv: usize, actions: usize) -> Result<Spec, NnError> {
+    Spec::new(Shape::image(channels, grid, grid))
+        .conv2d(conv, 3, 1, Padding::Same)
+        .relu()
+        .conv2d(conv, 2, 1, Padding::Valid)
+        .relu()
+        .conv2d(conv, 2, 1, Padding::Valid)
+        .relu()
+        .flatten()
+        .linear(actions)
+        .build()
 }
 
 impl Runner {
@@ -80,6 +111,18 @@ impl Runner {
     /// Actions per row: 5, or 5^N for the centralized view.
     pub fn num_actions(&self) -> usize {
         self.num_actions
+    }
+    /// Rows (transitions) of every step: N for the distributed view with simultaneous moves, else 1.
+    pub fn rows_per_step(&self) -> usize {
+        match self.view {
+            View::Distributed if self.world.params().simultaneous => self.world.num_agents(),
+            _ => 1,
+        }
+    }
+    /// The thesis CNN for this view: one Q-value per action of a row, with `conv` filters per layer.
+    pub fn network(&self, conv: usize) -> Result<Spec, NnError> {
+        let grid = self.world.grid();
+        network(self.row_len / (grid * grid), grid, conv, self.num_actions)
     }
 
     pub fn reset(&mut self, seed: Option<u64>) {
