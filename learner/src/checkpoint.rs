@@ -161,6 +161,49 @@ impl Checkpoint {
         Ok(c)
     }
 
+    /// A checkpoint of the state every learner keeps: its weights, Adam and its generator
+    /// (`rng.learner`), after `updates` updates and `env_steps` steps. The caller adds the rest.
+    pub fn of_learner(
+        cfg: &Config,
+        params: &[f32],
+        adam: &Adam,
+        rng: &ChaCha8Rng,
+        env_steps: u64,
+        updates: u64,
+    ) -> Result<Self, CheckpointError> {
+        let mut c = Checkpoint::new(cfg, params.to_vec(), env_steps, updates)?;
+        c.adam = Some(AdamState::from(adam));
+        c.rngs.push(("learner".into(), rng_bytes(rng)));
+        Ok(c)
+    }
+
+    /// Put back what [`Checkpoint::of_learner`] saved, into a run of `algo` with these buffers;
+    /// refused (with why) for another algorithm, another parameter count, or a missing part.
+    pub fn restore_learner(
+        &self,
+        algo: &str,
+        params: &mut [f32],
+        adam: &mut Adam,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(), String> {
+        if self.algo != algo {
+            return Err(format!("it is a {} checkpoint, this run is {algo}", self.algo));
+        }
+        if self.weights.len() != params.len() {
+            return Err(format!(
+                "it holds {} weights, the network has {}",
+                self.weights.len(),
+                params.len()
+            ));
+        }
+        params.copy_from_slice(&self.weights);
+        let a = self.adam.as_ref().ok_or("it has no Adam state")?;
+        adam.restore(&a.m, &a.v, a.steps).map_err(|e| e.to_string())?;
+        let r = self.rng("learner").ok_or("it has no learner generator")?;
+        *rng = rng_from_bytes(r).map_err(|e| e.to_string())?;
+        Ok(())
+    }
+
     /// The config stored in the checkpoint, parsed and checked.
     pub fn config(&self) -> Result<Config, CheckpointError> {
         config::from_str(&self.config_toml, "checkpoint config", &[]).map_err(|e| {

@@ -8,7 +8,7 @@
 //! `target_update_interval` env steps (Polyak with `tau`, a hard copy at tau = 1), and publishes the
 //! new weights after each round.
 
-use crate::checkpoint::{AdamState, Checkpoint, CheckpointError, Saver, rng_bytes, rng_from_bytes};
+use crate::checkpoint::{Checkpoint, CheckpointError, Saver};
 use std::time::Instant;
 
 use rand::SeedableRng;
@@ -312,10 +312,8 @@ fn checkpoint(
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, CheckpointError> {
-    let mut c = Checkpoint::new(cfg, params.to_vec(), env_steps, updates)?;
+    let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
     c.target = Some(target.to_vec());
-    c.adam = Some(AdamState::from(adam));
-    c.rngs.push(("learner".into(), rng_bytes(rng)));
     if cfg.dqn.checkpoint_replay {
         c.replay = Some(replay.to_bytes().map_err(|reason| CheckpointError::Malformed {
             path: Default::default(),
@@ -336,17 +334,7 @@ fn restore(
     replay: &mut Memory,
 ) -> Result<(), LearnError> {
     let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
-    if c.algo != "dqn" {
-        return Err(bad(format!("it is a {} checkpoint, this run is DQN", c.algo)));
-    }
-    if c.weights.len() != params.len() {
-        return Err(bad(format!(
-            "it holds {} weights, the network has {}",
-            c.weights.len(),
-            params.len()
-        )));
-    }
-    params.copy_from_slice(&c.weights);
+    c.restore_learner("dqn", params, adam, rng).map_err(bad)?;
     let t = c
         .target
         .as_ref()
@@ -359,15 +347,6 @@ fn restore(
         )));
     }
     target.copy_from_slice(t);
-    let a = c
-        .adam
-        .as_ref()
-        .ok_or_else(|| bad("it has no Adam state".into()))?;
-    adam.restore(&a.m, &a.v, a.steps)?;
-    let r = c
-        .rng("learner")
-        .ok_or_else(|| bad("it has no learner generator".into()))?;
-    *rng = rng_from_bytes(r).map_err(|e| bad(e.to_string()))?;
     if let Some(bytes) = &c.replay {
         let fresh = Memory::new(&cfg.replay, cfg.dqn.buffer_size, replay.obs_dim());
         *replay = Memory::from_bytes(bytes, &fresh).map_err(bad)?;

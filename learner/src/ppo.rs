@@ -25,7 +25,7 @@ use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
-use crate::checkpoint::{AdamState, Checkpoint, Saver, rng_bytes, rng_from_bytes};
+use crate::checkpoint::{Checkpoint, Saver};
 use crate::eval::EvalOptions;
 use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
@@ -328,9 +328,7 @@ fn checkpoint(
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, crate::checkpoint::CheckpointError> {
-    let mut c = Checkpoint::new(cfg, params.to_vec(), env_steps, updates)?;
-    c.adam = Some(AdamState::from(adam));
-    c.rngs.push(("learner".into(), rng_bytes(rng)));
+    let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
     c.obs_norm = obs_norm;
     c.reward_norm = streams[0].scaler.as_ref().map(|s| s.stats.clone());
     Ok(c)
@@ -344,27 +342,8 @@ fn restore(
     rng: &mut ChaCha8Rng,
     streams: &mut [ActorStream],
 ) -> Result<(), LearnError> {
-    let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
-    if c.algo != "ppo" {
-        return Err(bad(format!("it is a {} checkpoint, this run is PPO", c.algo)));
-    }
-    if c.weights.len() != params.len() {
-        return Err(bad(format!(
-            "it holds {} weights, the network has {}",
-            c.weights.len(),
-            params.len()
-        )));
-    }
-    params.copy_from_slice(&c.weights);
-    let a = c
-        .adam
-        .as_ref()
-        .ok_or_else(|| bad("it has no Adam state".into()))?;
-    adam.restore(&a.m, &a.v, a.steps)?;
-    let r = c
-        .rng("learner")
-        .ok_or_else(|| bad("it has no learner generator".into()))?;
-    *rng = rng_from_bytes(r).map_err(|e| bad(e.to_string()))?;
+    c.restore_learner("ppo", params, adam, rng)
+        .map_err(|e| LearnError::Checkpoint(format!("cannot resume from it: {e}")))?;
     for s in streams.iter_mut() {
         if let (Some(scaler), Some(stats)) = (&mut s.scaler, &c.reward_norm) {
             scaler.stats = stats.clone();
