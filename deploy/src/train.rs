@@ -531,17 +531,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         println!("{summary}");
         Ok(())
     })();
-    match res {
-        Ok(()) => 0,
-        Err(e) if crate::signals::stop_requested() => {
-            eprintln!("hive train-learner: stopped ({e})");
-            crate::signals::exit_code()
-        }
-        Err(e) => {
-            eprintln!("hive train-learner: error: {e}");
-            1
-        }
-    }
+    learner_exit(res)
 }
 
 /// Run an actor role; returns the exit status.
@@ -574,13 +564,34 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             &crate::signals::stop_requested,
         )
     })();
+    actor_exit(a.id, res)
+}
+
+/// A learner role's exit status: the signal's after a stop (130 for SIGINT, 0 for SIGTERM), else 0 or 1
+/// with the error on stderr.
+pub(crate) fn learner_exit(res: Result<(), String>) -> i32 {
     match res {
         Ok(()) => 0,
+        Err(e) if crate::signals::stop_requested() => {
+            eprintln!("hive train-learner: stopped ({e})");
+            crate::signals::exit_code()
+        }
         Err(e) => {
-            eprintln!("hive train-actor {}: error: {e}", a.id);
+            eprintln!("hive train-learner: error: {e}");
             1
         }
     }
+}
+
+/// An actor role's exit status: 0, or 1 with the error on stderr.
+pub(crate) fn actor_exit(id: u32, res: Result<(), String>) -> i32 {
+    res.map_or_else(
+        |e| {
+            eprintln!("hive train-actor {id}: error: {e}");
+            1
+        },
+        |()| 0,
+    )
 }
 
 fn round3(x: f64) -> f64 {

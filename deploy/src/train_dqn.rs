@@ -118,17 +118,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         println!("{summary}");
         Ok(())
     })();
-    match res {
-        Ok(()) => 0,
-        Err(e) if crate::signals::stop_requested() => {
-            eprintln!("hive train-learner: stopped ({e})");
-            crate::signals::exit_code()
-        }
-        Err(e) => {
-            eprintln!("hive train-learner: error: {e}");
-            1
-        }
-    }
+    crate::train::learner_exit(res)
 }
 
 /// One actor process: epsilon-greedy (the run's schedule, or Ape-X's rate for this actor) on the
@@ -160,11 +150,5 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             &crate::signals::stop_requested,
         )
     })();
-    match res {
-        Ok(()) => 0,
-        Err(e) => {
-            eprintln!("hive train-actor {}: error: {e}", a.id);
-            1
-        }
-    }
+    crate::train::actor_exit(a.id, res)
 }
