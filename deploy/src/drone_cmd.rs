@@ -5,6 +5,7 @@
 //! A drone run directory holds `config.toml` (the resolved config) and `model.f32` (the Q-network's flat
 //! parameters, little-endian f32, over the spec the config implies).
 
+use crate::progress::Progress;
 use std::path::{Path, PathBuf};
 
 use hive_common::config;
@@ -105,6 +106,10 @@ pub fn run(args: &DroneEvalArgs) -> Result<String, String> {
     };
     let mut out = String::new();
     let mut table = Vec::new();
+    // One step per evaluation (a world x a policy): a grid with look-ahead can run for minutes.
+    let per_world = usize::from(model.is_some()) + args.lookahead.len();
+    let mut progress = Progress::new((drones.len() * targets.len() * per_world) as u64, "drone-eval");
+    let mut done = 0u64;
     for &n in &drones {
         for &k in &targets {
             let mut sets = args.sets.clone();
@@ -133,6 +138,12 @@ pub fn run(args: &DroneEvalArgs) -> Result<String, String> {
                     .map_err(|e| e.to_string())?;
                 out.push_str(&format!("{}\n", line(&name, n, k, &e)));
                 table.push((n, k, e.success_rate));
+                done += 1;
+                let msg = format!(
+                    "{n} drones, {k} targets, {name}: {:.1}% success",
+                    100.0 * e.success_rate
+                );
+                progress.set(done, &msg);
             }
             for &t in &args.lookahead {
                 let e = drone::evaluate(
@@ -144,9 +155,16 @@ pub fn run(args: &DroneEvalArgs) -> Result<String, String> {
                 )
                 .map_err(|e| e.to_string())?;
                 out.push_str(&format!("{}\n", line(&format!("lookahead-{t}"), n, k, &e)));
+                done += 1;
+                let msg = format!(
+                    "{n} drones, {k} targets, lookahead {t}: {:.1}% success",
+                    100.0 * e.success_rate
+                );
+                progress.set(done, &msg);
             }
         }
     }
+    progress.finish(&format!("{done} evaluations of {} episodes", args.episodes));
     if table.len() > 1 {
         out.push_str("\n| drones \\ targets |");
         for k in &targets {

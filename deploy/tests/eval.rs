@@ -201,3 +201,61 @@ fn drone_runs_evaluate_on_their_world_and_render_as_a_grid() {
     let (w, h) = (reader.info().width, reader.info().height);
     assert_eq!(w, h, "a square grid gives a square frame: {w}x{h}");
 }
+
+/// `hive drone-eval` on a (tiny) trained drone run: one JSON line per world and policy on stdout, the
+/// success table for a grid, and its progress on stderr only.
+#[test]
+fn drone_eval_prints_a_line_per_world_and_progress_on_stderr() {
+    let tmp = TempDir::new("drone-eval");
+    let cfg = format!("{}/../configs/drone-single.toml", env!("CARGO_MANIFEST_DIR"));
+    let run = tmp.0.join("run");
+    let out = hive(
+        &[
+            "train",
+            &cfg,
+            "--set",
+            "drone_train.pretrain_episodes=3",
+            "--set",
+            "drone_train.train_episodes=3",
+            "--set",
+            "drone_train.eval_episodes=2",
+            "-q",
+            "--run-dir",
+            run.to_str().unwrap(),
+        ],
+        &tmp.0,
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = hive(
+        &[
+            "drone-eval",
+            run.to_str().unwrap(),
+            "--drones",
+            "1,2",
+            "--targets",
+            "1",
+            "--episodes",
+            "3",
+            "--lookahead",
+            "1",
+        ],
+        &tmp.0,
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 4, "2 worlds x (dqn, lookahead-1): {stdout}");
+    assert!(
+        lines
+            .iter()
+            .all(|l| (0.0..=1.0).contains(&l["success_rate"].as_f64().unwrap()))
+    );
+    assert!(stdout.contains("| drones \\ targets |"), "{stdout}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("drone-eval done: 4/4 (100%)"), "{stderr}");
+    assert!(!stdout.contains("drone-eval done"), "progress stays off stdout");
+}
