@@ -97,10 +97,10 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
     write(&dir.join("config.toml"), &cfg.to_toml())?;
     if !args.quiet {
         eprintln!(
-            "hive train: {} on {} for {} steps, seed {}, {} actor {} -> {}",
+            "hive train: {} on {} for {}, seed {}, {} actor {} -> {}",
             cfg.run.algo,
             cfg.run.env,
-            cfg.run.total_steps,
+            budget(&cfg),
             cfg.run.seed,
             cfg.run.actors,
             if cfg.run.transport == "processes" {
@@ -114,6 +114,20 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
     let summary = start(&cfg, &dir, args.quiet, None)?;
     println!("{summary}");
     Ok(summary)
+}
+
+/// What a run trains for, as its first line says it: env steps, or for the drone DQN (whose budget is
+/// in episodes; `total_steps` only sizes the progress display) its pre-training and training episodes.
+fn budget(cfg: &Config) -> String {
+    if hive_learner::drone::is_drone_env(&cfg.run.env) && cfg.run.algo == "dqn" {
+        let dt = &cfg.drone_train;
+        format!(
+            "{} pre-training + {} training episodes of {} steps",
+            dt.pretrain_episodes, dt.train_episodes, cfg.drone.episode_steps
+        )
+    } else {
+        format!("{} steps", cfg.run.total_steps)
+    }
 }
 
 /// `hive train --resume RUN_DIR`: the run's newest checkpoint, its config with the command line's
