@@ -103,10 +103,11 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
             budget(&cfg),
             cfg.run.seed,
             cfg.run.actors,
-            if cfg.run.transport == "processes" {
-                "processes"
-            } else {
-                "threads"
+            match (cfg.run.transport == "processes", cfg.run.actors == 1) {
+                (true, true) => "process",
+                (true, false) => "processes",
+                (false, true) => "thread",
+                (false, false) => "threads",
             },
             dir.display()
         );
@@ -127,6 +128,19 @@ fn budget(cfg: &Config) -> String {
         )
     } else {
         format!("{} steps", cfg.run.total_steps)
+    }
+}
+
+/// The env steps the progress display counts to: `total_steps`, but for the in-process drone trainer
+/// its training episodes' steps (what its updates report; pre-training is not counted).
+fn progress_total(cfg: &Config) -> u64 {
+    if hive_learner::drone::is_drone_env(&cfg.run.env)
+        && cfg.run.algo == "dqn"
+        && cfg.run.transport == "threads"
+    {
+        cfg.drone_train.train_episodes as u64 * cfg.drone.episode_steps as u64
+    } else {
+        cfg.run.total_steps
     }
 }
 
@@ -273,7 +287,7 @@ pub(crate) fn train_in(
     }
     .map_err(|e| e.to_string())?;
     let mut metrics_error = None;
-    let mut progress = (!quiet).then(|| Progress::new(cfg.run.total_steps, "train"));
+    let mut progress = (!quiet).then(|| Progress::new(progress_total(cfg), "train"));
     let mut on_update = |r: &UpdateReport| {
         if let Err(e) = metrics.log(r.env_steps, wall_offset + r.wall_s, &r.scalars) {
             metrics_error.get_or_insert(e.to_string());
