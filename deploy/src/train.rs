@@ -191,7 +191,7 @@ fn start(
     resume: Option<(&Path, &Checkpoint)>,
 ) -> Result<serde_json::Value, String> {
     let summary = if cfg.run.transport == "processes" {
-        launch(cfg, dir, quiet, resume.map(|(p, c)| (p, c.updates)))?
+        launch(cfg, dir, quiet, resume.map(|(p, _)| p))?
     } else if hive_learner::drone::is_drone_env(&cfg.run.env) && cfg.run.algo == "dqn" {
         // Drone envs: the drone DQN, whose test reports success rates; the model is also kept as
         // model.f32 for `hive drone-eval`.
@@ -377,14 +377,9 @@ fn planned_ppo_shm(cfg: &Config) -> Result<(u64, String), String> {
 
 /// `hive train` with `transport = "processes"`: spawn one learner and `actors` actor processes (the
 /// same binary, in the roles `train-learner` / `train-actor`), supervise them, and return the
-/// learner's summary line. `resume`: the checkpoint the learner continues from, and its update count
-/// (the actors seed their envs from it).
-fn launch(
-    cfg: &Config,
-    dir: &Path,
-    quiet: bool,
-    resume: Option<(&Path, u64)>,
-) -> Result<serde_json::Value, String> {
+/// learner's summary line. `resume`: the checkpoint the learner continues from (the actors read its
+/// update count, to seed their envs anew, and PPO actors its observation statistics).
+fn launch(cfg: &Config, dir: &Path, quiet: bool, resume: Option<&Path>) -> Result<serde_json::Value, String> {
     if cfg.run.algo != "ppo" && cfg.run.algo != "dqn" {
         return Err(format!(
             "transport = \"processes\" runs PPO and DQN only so far; algo `{}` runs with transport = \"threads\"",
@@ -412,11 +407,10 @@ fn launch(
     if quiet {
         learner_args.push("--quiet".into());
     }
-    if let Some((path, _)) = resume {
+    if let Some(path) = resume {
         learner_args.extend(["--resume".into(), path.display().to_string()]);
     }
-    let resumed_updates = resume.map_or(0, |r| r.1).to_string();
-    let resumed_from = resume.map(|r| r.0.display().to_string());
+    let resumed_from = resume.map(|p| p.display().to_string());
     let run2 = run.clone();
     let actor_args = Box::new(move |id: u32, incarnation: u64| {
         let v = [
@@ -430,7 +424,6 @@ fn launch(
         ];
         let mut v: Vec<String> = v.iter().map(|s| s.to_string()).collect();
         v.extend(["--incarnation".into(), incarnation.to_string()]);
-        v.extend(["--resumed-updates".into(), resumed_updates.clone()]);
         if let Some(p) = &resumed_from {
             v.extend(["--resume".into(), p.clone()]);
         }
@@ -499,12 +492,22 @@ pub struct ActorRoleArgs {
     pub id: u32,
     #[arg(long, default_value_t = 0)]
     pub incarnation: u64,
-    /// Updates the resumed run's checkpoint had done (0: a new run); seeds the envs anew.
-    #[arg(long, default_value_t = 0)]
-    pub resumed_updates: u64,
-    /// The checkpoint a resumed run continues from (PPO actors take its observation statistics).
+    /// The checkpoint a resumed run continues from: its update count seeds the envs anew, and PPO
+    /// actors take its observation statistics.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+}
+
+impl ActorRoleArgs {
+    /// Updates the resumed run's checkpoint had done (0 for a new run), from its header only.
+    pub(crate) fn resumed_updates(&self) -> Result<u64, String> {
+        match &self.resume {
+            Some(p) => checkpoint::read_summary(p)
+                .map(|s| s.updates)
+                .map_err(|e| e.to_string()),
+            None => Ok(0),
+        }
+    }
 }
 
 fn run_config(dir: &Path) -> Result<Config, String> {
@@ -529,16 +532,14 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
             max_policy_lag: asynchronous.then_some(cfg.ppo.max_policy_lag),
         })
         .map_err(|e| e.to_string())?;
-        let mut feed = ShmFeed {
+        let mut feed = ShmFeed::new(
             source,
-            actors: cfg.run.actors,
-            spec_hash: net.num_params() as u64,
-            timeout: Duration::from_secs(60),
-            stop: &crate::signals::stop_requested,
-            stale: 0,
-            async_max_lag: asynchronous.then_some(cfg.ppo.max_policy_lag),
-            pending: Vec::new(),
-        };
+            cfg.run.actors,
+            net.num_params() as u64,
+            Duration::from_secs(60),
+            &crate::signals::stop_requested,
+            asynchronous.then_some(cfg.ppo.max_policy_lag),
+        );
         let resume = match &a.resume {
             Some(p) => Some(checkpoint::read(p).map_err(|e| e.to_string())?),
             None => None,
@@ -587,7 +588,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
         hive_actor::ppo_process::run(
             &cfg,
             sink,
-            a.resumed_updates,
+            a.resumed_updates()?,
             obs_norm,
             &crate::signals::stop_requested,
         )

@@ -146,7 +146,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             &cfg,
             sink,
             &explore,
-            a.resumed_updates,
+            a.resumed_updates()?,
             &crate::signals::stop_requested,
         )
     })();

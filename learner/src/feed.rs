@@ -2,7 +2,7 @@
 //! memory. Both hand the learner the same thing — one [`RolloutView`] per actor slot of the batch — so
 //! the training loop in `ppo.rs` is one piece of code. In sync mode every rollout is from the weights
 //! version the learner asked for, one per actor; in async mode (processes only) the slots fill with the
-//! first rollouts to arrive that are at most `max_policy_lag` versions old.
+//! oldest rollouts received so far that are at most `max_policy_lag` versions old, from any actor.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -174,14 +174,37 @@ pub struct ShmFeed<'a> {
     /// Give up when an update waits longer than this for its rollouts.
     pub timeout: Duration,
     pub stop: &'a dyn Fn() -> bool,
-    /// Sync mode: rollouts of another version than the one asked for, released unused.
-    pub stale: u64,
     /// Async mode with this `max_policy_lag` (`None`: sync). An update takes, from every rollout
     /// received so far, the oldest ones (any actors), and keeps the rest for the next update; those
     /// that grow older than the limit while they wait are dropped as stale.
     pub async_max_lag: Option<u64>,
+    /// Rollouts released unused: of another version than asked for (sync), grown too old while
+    /// waiting (async), or from an actor id beyond the run's. The source counts its own drops.
+    stale: u64,
     /// Async mode: rollouts received and not yet trained on.
-    pub pending: Vec<Batch>,
+    pending: Vec<Batch>,
+}
+
+impl<'a> ShmFeed<'a> {
+    pub fn new(
+        source: RolloutSource,
+        actors: usize,
+        spec_hash: u64,
+        timeout: Duration,
+        stop: &'a dyn Fn() -> bool,
+        async_max_lag: Option<u64>,
+    ) -> ShmFeed<'a> {
+        ShmFeed {
+            source,
+            actors,
+            spec_hash,
+            timeout,
+            stop,
+            async_max_lag,
+            stale: 0,
+            pending: Vec::new(),
+        }
+    }
 }
 
 impl RolloutFeed for ShmFeed<'_> {
@@ -263,11 +286,7 @@ impl ShmFeed<'_> {
         let mut slot = 0;
         while slot < self.actors {
             while let Some(b) = self.source.recv(Duration::ZERO, self.stop).map_err(shm)? {
-                if (b.actor_id() as usize) < self.actors {
-                    self.pending.push(b);
-                } else {
-                    self.stale += 1;
-                }
+                self.hold(b);
             }
             let before = self.pending.len();
             self.pending
@@ -301,13 +320,18 @@ impl ShmFeed<'_> {
                 .recv(Duration::from_millis(100), self.stop)
                 .map_err(shm)?
             {
-                if (b.actor_id() as usize) < self.actors {
-                    self.pending.push(b);
-                } else {
-                    self.stale += 1;
-                }
+                self.hold(b);
             }
         }
         Ok(())
+    }
+
+    /// Keep a received rollout for async training, or release it if no actor of this run sent it.
+    fn hold(&mut self, b: Batch) {
+        if (b.actor_id() as usize) < self.actors {
+            self.pending.push(b);
+        } else {
+            self.stale += 1;
+        }
     }
 }
