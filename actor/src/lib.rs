@@ -30,6 +30,8 @@ pub enum ActorError {
     Step(VecStepError),
     /// A drone world refused a step (see `hive_common::env::drone::DroneError`).
     Drone(String),
+    /// The actor's state did not fit the room its batch layout has for it.
+    State(String),
 }
 
 impl std::fmt::Display for ActorError {
@@ -38,6 +40,7 @@ impl std::fmt::Display for ActorError {
             ActorError::Network(e) => write!(f, "actor network: {e}"),
             ActorError::Step(e) => write!(f, "actor step: {e}"),
             ActorError::Drone(e) => write!(f, "actor drone step: {e}"),
+            ActorError::State(e) => write!(f, "actor state: {e}"),
         }
     }
 }

@@ -15,6 +15,7 @@ use hive_common::env::{Space, UnknownEnv, VecEnv, make};
 use hive_common::nn::{Activation, ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, DType, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::state::{self, StateError};
 
 use crate::ActorError;
 
@@ -48,6 +49,17 @@ pub fn network(cfg: &Config) -> Result<ActorCritic, String> {
     ActorCritic::mlp(obs_dim, &cfg.ppo.hidden, act, head, cfg.ppo.shared_trunk).map_err(|e| e.to_string())
 }
 
+/// What an actor of a resumed run starts from, out of the run's checkpoint.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Resume<'a> {
+    /// Updates the checkpoint had done (they seed the envs of an actor that starts anew).
+    pub updates: u64,
+    /// The learner's observation statistics (for an actor that starts anew).
+    pub obs_norm: Option<&'a RunningMeanStd>,
+    /// The state this actor sent with its last rollout before the checkpoint, if the checkpoint has it.
+    pub state: Option<&'a [u8]>,
+}
+
 /// K envs, a policy, and the running observation statistics of this actor.
 pub struct PpoActor {
     pub envs: VecEnv,
@@ -64,6 +76,8 @@ pub struct PpoActor {
     discrete_actions: Vec<usize>,
     logp: Vec<f32>,
     final_obs: Vec<f32>,
+    /// The state sent with each rollout, encoded into this buffer (reused: no allocation per rollout).
+    state: Vec<u8>,
 }
 
 impl PpoActor {
@@ -93,9 +107,39 @@ impl PpoActor {
             discrete_actions: vec![0; num_envs],
             logp: vec![0.0; num_envs],
             final_obs: Vec::new(),
+            state: Vec::new(),
         };
         actor.observe_current();
         Ok(actor)
+    }
+
+    /// Actor `id` (incarnation `incarnation`) of the run `cfg` configures. In a resumed run the first
+    /// incarnation continues exactly from its saved state when the checkpoint has one that fits;
+    /// otherwise (a restarted actor, an actor id the checkpoint did not have, another env count) its
+    /// envs start new episodes from seeds of their own and it normalises from the checkpoint's
+    /// statistics. The second value says why a saved state was not used.
+    pub fn for_run(
+        cfg: &Config,
+        net: ActorCritic,
+        id: u32,
+        incarnation: u64,
+        resume: Resume<'_>,
+    ) -> Result<(PpoActor, Option<StateError>), UnknownEnv> {
+        let seed = actor_seed(cfg.run.seed, id, incarnation, resume.updates);
+        let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net, cfg.ppo.norm_obs)?;
+        let mut refused = None;
+        if incarnation == 0
+            && let Some(state) = resume.state
+        {
+            match actor.load_state(state) {
+                Ok(()) => return Ok((actor, None)),
+                Err(e) => refused = Some(e),
+            }
+        }
+        if let Some(s) = resume.obs_norm {
+            actor.resume_obs_stats(s);
+        }
+        Ok((actor, refused))
     }
 
     /// Normalise from `stats` on (a resumed run's checkpoint) instead of fresh statistics, starting
@@ -107,6 +151,34 @@ impl PpoActor {
         }
     }
 
+    /// Append this actor's whole state to `out`: its envs (physics, generators, running episodes),
+    /// its action sampler, its observation statistics and current observations. Every rollout carries
+    /// it, so the learner's checkpoint can continue this actor exactly (see [`Self::load_state`]). Its
+    /// length is the same after every rollout.
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        state::append_bytes(|out| self.envs.save_state(out), out);
+        let rng = state::chacha_bytes(&self.rng);
+        state::append(&(rng, &self.obs_stats, &self.obs), out);
+    }
+
+    /// Continue from what [`Self::save_state`] wrote; refused, with nothing changed, for the state of
+    /// an actor with other envs, another env count or another normalisation setting.
+    pub fn load_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
+        let into = format!("a PPO actor of {} {} envs", self.envs.num_envs(), self.envs.id());
+        let (envs, rest) = state::split_bytes(&into, bytes)?;
+        let (rng, obs_stats, obs): ([u8; 56], Option<RunningMeanStd>, Vec<f32>) = state::read(&into, rest)?;
+        let dims = |s: &Option<RunningMeanStd>| s.as_ref().map(|s| s.mean.len());
+        if obs.len() != self.obs.len() || dims(&obs_stats) != dims(&self.obs_stats) {
+            return Err(StateError {
+                into,
+                reason: "its observations or normaliser have other sizes".into(),
+            });
+        }
+        self.envs.load_state(envs)?;
+        (self.rng, self.obs_stats, self.obs) = (state::chacha_from_bytes(&rng), obs_stats, obs);
+        Ok(())
+    }
+
     /// The rollout layout of `n_steps` steps of this actor's envs.
     pub fn layout(&self, n_steps: usize) -> RolloutLayout {
         let act_len = self.net.head().action_len();
@@ -114,12 +186,15 @@ impl PpoActor {
             len: self.net.obs_size(),
             dtype: DType::F32,
         };
+        let mut state = Vec::new();
+        self.save_state(&mut state);
         let layout = RolloutLayout::ppo(n_steps, self.envs.num_envs(), obs, act_len);
         // With norm_obs the rollout carries the actor's statistics: the learner evaluates with them.
-        match self.obs_stats {
+        let layout = match self.obs_stats {
             Some(_) => layout.with_obs_stats(self.net.obs_size()),
             None => layout,
-        }
+        };
+        layout.with_actor_state(state.len())
     }
 
     /// Copy the envs' observations into `self.obs`, updating and applying normalisation.
@@ -205,6 +280,11 @@ impl PpoActor {
         if let Some(stats) = &self.obs_stats {
             w.set_obs_stats(stats);
         }
-        Ok(())
+        let mut state = std::mem::take(&mut self.state);
+        state.clear();
+        self.save_state(&mut state);
+        let sent = w.set_actor_state(&state);
+        self.state = state;
+        sent.map_err(|e| ActorError::State(e.to_string()))
     }
 }

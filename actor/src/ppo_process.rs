@@ -7,28 +7,26 @@
 use std::time::Duration;
 
 use hive_common::config::Config;
-use hive_common::normalize::RunningMeanStd;
 
-use crate::ppo_actor::{PpoActor, actor_seed, network};
+use crate::ppo_actor::{PpoActor, Resume, network};
 use crate::transport::{RolloutSink, SinkConfig};
 
-/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. A resumed run passes the updates
-/// its checkpoint had done (0 for a new run: they seed the envs) and the checkpoint's observation
-/// statistics (norm_obs), which this actor goes on from; otherwise they start afresh (a restarted
-/// actor too, as a new VecNormalize would).
+/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. A resumed run passes what its
+/// checkpoint holds for this actor (see [`PpoActor::for_run`]; a new run passes the default).
 pub fn run(
     cfg: &Config,
     sink: SinkConfig,
-    resumed_updates: u64,
-    obs_norm: Option<RunningMeanStd>,
+    resume: Resume<'_>,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
     let net = network(cfg).map_err(|e| e.to_string())?;
-    let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resumed_updates);
-    let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net, cfg.ppo.norm_obs)
-        .map_err(|e| e.to_string())?;
-    if let Some(s) = &obs_norm {
-        actor.resume_obs_stats(s);
+    let (mut actor, refused) =
+        PpoActor::for_run(cfg, net, sink.actor_id, sink.incarnation, resume).map_err(|e| e.to_string())?;
+    if let Some(e) = refused {
+        eprintln!(
+            "hive train-actor {}: {e}; its envs start new episodes",
+            sink.actor_id
+        );
     }
     let layout = actor.layout(cfg.ppo.n_steps);
     let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;

@@ -5,8 +5,9 @@
 //! - [`nn`]: networks as a spec plus one flat `f32` parameter slice; forward, backward, Adam,
 //!   orthogonal initialisation, action distributions.
 //! - [`metrics`]: what a run records per update: `metrics.csv` and TensorBoard event files.
-//!
-//! Later issues add the shared-memory message layouts, configuration types and metrics records here.
+//! - [`shm`]: the shared-memory message layouts (rollouts, weights, control) and their ports.
+//! - [`config`]: the TOML config with every key's default; [`normalize`]: running statistics.
+//! - [`state`]: the encoding of saved env and actor state that checkpoints carry.
 
 pub mod config;
 pub mod env;
@@ -14,3 +15,4 @@ pub mod metrics;
 pub mod nn;
 pub mod normalize;
 pub mod shm;
+pub mod state;

@@ -1,7 +1,7 @@
 //! Running statistics for observation and reward normalisation, as SB3's `VecNormalize` computes them.
 
 /// Mean and variance over everything seen so far (Chan et al.'s parallel update), per dimension.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, bincode::Encode, bincode::Decode)]
 pub struct RunningMeanStd {
     pub mean: Vec<f64>,
     pub var: Vec<f64>,
@@ -50,7 +50,7 @@ impl RunningMeanStd {
 }
 
 /// Reward scaling by the running std of the discounted return (VecNormalize's `norm_reward`).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, bincode::Encode, bincode::Decode)]
 pub struct RewardScaler {
     pub gamma: f64,
     pub returns: Vec<f64>,

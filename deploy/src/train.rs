@@ -581,17 +581,12 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             heartbeat_every: Duration::from_millis(100),
             spec_hash: net.num_params() as u64,
         };
-        let obs_norm = match &a.resume {
-            Some(p) => checkpoint::read(p).map_err(|e| e.to_string())?.obs_norm,
+        let resume = match &a.resume {
+            Some(p) => Some(checkpoint::read(p).map_err(|e| e.to_string())?),
             None => None,
         };
-        hive_actor::ppo_process::run(
-            &cfg,
-            sink,
-            a.resumed_updates()?,
-            obs_norm,
-            &crate::signals::stop_requested,
-        )
+        let resume = hive_learner::feed::resume_of(resume.as_ref(), a.id as usize);
+        hive_actor::ppo_process::run(&cfg, sink, resume, &crate::signals::stop_requested)
     })();
     actor_exit(a.id, res)
 }

@@ -27,6 +27,12 @@
 //! | `reward_norm`| the same, for the reward scaler's return statistics (optional)    |
 //! | `rng.<name>` | raw bytes the caller supplies, e.g. [`rng_bytes`] (optional)      |
 //! | `replay`     | raw bytes of the replay buffer (optional)                         |
+//! | `actor.<i>.state` | actor i's own state as it sent it with the newest batch the learner took from it (`hive_actor`'s `save_state`: envs, generators, normaliser) (optional) |
+//! | `actor.<i>.stream` | the learner's state of actor i's stream: its envs' running episodes and reward scaler (PPO; optional) |
+//!
+//! The actor sections are what lets a resume continue every actor's episodes exactly instead of
+//! starting new ones; they are consistent with the learner's state because every batch carries its
+//! actor's state after the batch's last step.
 //!
 //! A hand-written layout rather than bincode: the errors can say exactly what is wrong (the header
 //! gives the expected length, so a truncated file is "expected N bytes, got M"), the file is readable
@@ -109,6 +115,24 @@ pub struct Checkpoint {
     pub rngs: Vec<(String, Vec<u8>)>,
     /// The replay buffer, encoded by the caller.
     pub replay: Option<Vec<u8>>,
+    /// Per actor, what continues it exactly (see the module documentation), in actor id order.
+    pub actors: Vec<ActorPart>,
+}
+
+/// One actor's part of a checkpoint, both as opaque bytes: the state the actor sent with the newest
+/// batch the learner took from it, and the learner's state of that actor's stream (empty if none).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ActorPart {
+    pub id: u32,
+    pub state: Vec<u8>,
+    pub stream: Vec<u8>,
+}
+
+impl Checkpoint {
+    /// Actor `id`'s part, if the checkpoint has one.
+    pub fn actor(&self, id: u32) -> Option<&ActorPart> {
+        self.actors.iter().find(|a| a.id == id)
+    }
 }
 
 impl Checkpoint {
@@ -138,12 +162,12 @@ impl Checkpoint {
             reward_norm: None,
             rngs: Vec::new(),
             replay: None,
+            actors: Vec::new(),
         })
     }
 
-    /// The checkpoint of a finished in-process run: weights, Adam, DQN's target, the observation
-    /// normaliser and the learner's generator (`rng.learner`). The actors' env and sampler generators
-    /// are not in an [`Outcome`], so a resume from it continues with fresh actor streams.
+    /// The checkpoint of a finished run: weights, Adam, DQN's target, the observation normaliser, the
+    /// learner's generator (`rng.learner`) and each actor's part.
     pub fn from_outcome(cfg: &Config, outcome: &Outcome) -> Result<Self, CheckpointError> {
         let mut c = Checkpoint::new(
             cfg,
@@ -158,6 +182,7 @@ impl Checkpoint {
             c.rngs.push(("learner".into(), rng_bytes(rng)));
         }
         c.replay = outcome.replay.clone();
+        c.actors = outcome.actors.clone();
         Ok(c)
     }
 
@@ -479,31 +504,19 @@ fn describe_spec(spec: &Spec) -> String {
 
 /// ChaCha8Rng's full state as 56 bytes: seed (32), stream (8), word position (16).
 pub fn rng_bytes(rng: &ChaCha8Rng) -> Vec<u8> {
-    let mut out = Vec::with_capacity(56);
-    out.extend_from_slice(&rng.get_seed());
-    out.extend_from_slice(&rng.get_stream().to_le_bytes());
-    out.extend_from_slice(&rng.get_word_pos().to_le_bytes());
-    out
+    hive_common::state::chacha_bytes(rng).to_vec()
 }
 
 /// The generator [`rng_bytes`] saved, at the same position in the same stream.
 pub fn rng_from_bytes(bytes: &[u8]) -> Result<ChaCha8Rng, CheckpointError> {
-    use rand::SeedableRng;
-    if bytes.len() != 56 {
-        return Err(CheckpointError::Malformed {
-            path: PathBuf::new(),
-            reason: format!(
-                "a ChaCha8 generator state is 56 bytes, this one is {}",
-                bytes.len()
-            ),
-        });
-    }
-    let mut seed = [0u8; 32];
-    seed.copy_from_slice(&bytes[..32]);
-    let mut rng = ChaCha8Rng::from_seed(seed);
-    rng.set_stream(u64::from_le_bytes(bytes[32..40].try_into().unwrap_or_default()));
-    rng.set_word_pos(u128::from_le_bytes(bytes[40..56].try_into().unwrap_or_default()));
-    Ok(rng)
+    let b: &[u8; 56] = bytes.try_into().map_err(|_| CheckpointError::Malformed {
+        path: PathBuf::new(),
+        reason: format!(
+            "a ChaCha8 generator state is 56 bytes, this one is {}",
+            bytes.len()
+        ),
+    })?;
+    Ok(hive_common::state::chacha_from_bytes(b))
 }
 
 /// The file's bytes: prefix, then the sections.
@@ -529,6 +542,14 @@ pub fn encode(ckpt: &Checkpoint) -> Vec<u8> {
     }
     if let Some(r) = &ckpt.replay {
         sections.push(("replay".into(), r.clone()));
+    }
+    for a in &ckpt.actors {
+        if !a.state.is_empty() {
+            sections.push((format!("actor.{}.state", a.id), a.state.clone()));
+        }
+        if !a.stream.is_empty() {
+            sections.push((format!("actor.{}.stream", a.id), a.stream.clone()));
+        }
     }
     let header = Header {
         algo: ckpt.algo.clone(),
@@ -632,7 +653,43 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
         reward_norm,
         rngs,
         replay: find("replay").map(<[u8]>::to_vec),
+        actors: actor_parts(&sections).map_err(malformed)?,
     })
+}
+
+/// The `actor.<i>.state` and `actor.<i>.stream` sections, gathered per actor id in id order.
+fn actor_parts(sections: &[(&str, &[u8])]) -> Result<Vec<ActorPart>, String> {
+    let mut parts: Vec<ActorPart> = Vec::new();
+    for (name, data) in sections {
+        let Some(rest) = name.strip_prefix("actor.") else {
+            continue;
+        };
+        let (id, what) = rest
+            .split_once('.')
+            .and_then(|(id, what)| Some((id.parse::<u32>().ok()?, what)))
+            .ok_or_else(|| format!("section `{name}` is not `actor.<id>.state` or `actor.<id>.stream`"))?;
+        let i = match parts.iter().position(|p| p.id == id) {
+            Some(i) => i,
+            None => {
+                parts.push(ActorPart {
+                    id,
+                    ..ActorPart::default()
+                });
+                parts.len() - 1
+            }
+        };
+        match what {
+            "state" => parts[i].state = data.to_vec(),
+            "stream" => parts[i].stream = data.to_vec(),
+            _ => {
+                return Err(format!(
+                    "section `{name}`: expected `state` or `stream` after the actor id"
+                ));
+            }
+        }
+    }
+    parts.sort_by_key(|p| p.id);
+    Ok(parts)
 }
 
 /// u64 dim, f64 count, dim × f64 mean, dim × f64 var.

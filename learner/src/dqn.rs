@@ -296,6 +296,7 @@ pub fn train_on(
         target_params: Some(target),
         rng: Some(rng),
         replay: replay_bytes.transpose().map_err(LearnError::Checkpoint)?,
+        actors: Vec::new(),
     })
 }
 

@@ -9,13 +9,13 @@ use std::time::Duration;
 
 use crossbeam::channel;
 
-use hive_actor::ppo_actor::{PpoActor, actor_seed};
+use hive_actor::ppo_actor::{PpoActor, Resume};
 use hive_common::config::Config;
 use hive_common::nn::ActorCritic;
-use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{OwnedRollout, RolloutView};
 
 use crate::LearnError;
+use crate::checkpoint::Checkpoint;
 use crate::transport::{Batch, RolloutSource};
 
 /// A source of one batch of rollouts (one per actor slot) per weights version.
@@ -61,15 +61,13 @@ pub struct ThreadFeed<'a> {
 }
 
 impl<'a> ThreadFeed<'a> {
-    /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped. A run resumed
-    /// after `resumed_updates` seeds its envs anew (see [`actor_seed`]) and normalises observations
-    /// from the checkpoint's statistics.
+    /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped. In a run
+    /// resumed from `resume`, each actor continues from its saved state (see [`PpoActor::for_run`]).
     pub fn spawn<'env>(
         scope: &crossbeam::thread::Scope<'env>,
         cfg: &'env Config,
         net: &ActorCritic,
-        resumed_updates: u64,
-        obs_norm: Option<&RunningMeanStd>,
+        resume: Option<&Checkpoint>,
         stop: &'a dyn Fn() -> bool,
     ) -> Result<ThreadFeed<'a>, LearnError> {
         let (done_tx, done) = channel::unbounded::<Done>();
@@ -77,16 +75,10 @@ impl<'a> ThreadFeed<'a> {
         for a in 0..cfg.run.actors {
             let (tx, rx) = channel::bounded::<Job>(1);
             jobs.push(tx);
-            let seed = actor_seed(cfg.run.seed, a as u32, 0, resumed_updates);
-            let mut actor = PpoActor::new(
-                &cfg.run.env,
-                cfg.run.num_envs,
-                seed,
-                net.clone(),
-                cfg.ppo.norm_obs,
-            )?;
-            if let Some(s) = obs_norm {
-                actor.resume_obs_stats(s);
+            let (mut actor, refused) =
+                PpoActor::for_run(cfg, net.clone(), a as u32, 0, resume_of(resume, a))?;
+            if let Some(e) = refused {
+                eprintln!("hive: actor {a}: {e}; its envs start new episodes");
             }
             let layout = actor.layout(cfg.ppo.n_steps);
             buffers.push(Some(Box::new(OwnedRollout::new(&layout))));
@@ -122,6 +114,18 @@ impl<'a> ThreadFeed<'a> {
             stop,
         })
     }
+}
+
+/// What a checkpoint holds for actor `a` of a resumed run.
+pub fn resume_of(c: Option<&Checkpoint>, a: usize) -> Resume<'_> {
+    c.map_or_else(Resume::default, |c| Resume {
+        updates: c.updates,
+        obs_norm: c.obs_norm.as_ref(),
+        state: c
+            .actor(a as u32)
+            .map(|p| p.state.as_slice())
+            .filter(|s| !s.is_empty()),
+    })
 }
 
 impl RolloutFeed for ThreadFeed<'_> {

@@ -25,7 +25,7 @@ use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
-use crate::checkpoint::{Checkpoint, Saver};
+use crate::checkpoint::{ActorPart, Checkpoint, Saver};
 use crate::eval::EvalOptions;
 use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
@@ -55,10 +55,8 @@ pub fn train_from(
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     let net = network(cfg)?;
-    let resumed_updates = resume.map_or(0, |c| c.updates);
-    let obs_norm = resume.and_then(|c| c.obs_norm.as_ref());
     crossbeam::scope(|scope| {
-        let mut feed = ThreadFeed::spawn(scope, cfg, &net, resumed_updates, obs_norm, stop)?;
+        let mut feed = ThreadFeed::spawn(scope, cfg, &net, resume, stop)?;
         train_on(cfg, &net, &mut feed, resume, saver, on_update)
         // dropping the feed closes the job channels: the actor threads end
     })
@@ -66,8 +64,9 @@ pub fn train_from(
 }
 
 /// The PPO loop over any rollout feed (actor threads or actor processes). With `resume`, the weights,
-/// Adam, the learner's generator, the reward scaler and the step and update counters continue from the
-/// checkpoint (the actors' envs start new episodes). `saver` writes a checkpoint every
+/// Adam, the learner's generator, the reward scaler, the step and update counters and every actor's
+/// stream continue from the checkpoint (the actors, built from the same checkpoint, continue their
+/// episodes; see `PpoActor::for_run`). `saver` writes a checkpoint every
 /// `checkpoint_every_s` and when a signal stops the run.
 pub fn train_on(
     cfg: &Config,
@@ -96,8 +95,18 @@ pub fn train_on(
     let (mut done_updates, mut env_steps) = (0u64, 0u64);
     // What the learner keeps per actor: its envs' running episodes and reward normaliser.
     let mut streams: Vec<ActorStream> = (0..n_actors).map(|_| ActorStream::new(k, p)).collect();
+    // The state each actor sent with its newest rollout taken, for the checkpoints (empty: none yet).
+    let mut actor_states: Vec<Vec<u8>> = vec![Vec::new(); n_actors];
     if let Some(c) = resume {
-        restore(c, &mut params, &mut adam, &mut rng, &mut streams)?;
+        restore(
+            cfg,
+            c,
+            &mut params,
+            &mut adam,
+            &mut rng,
+            &mut streams,
+            &mut actor_states,
+        )?;
         (done_updates, env_steps) = (c.updates, c.env_steps);
     }
     // Updates of this run's batch size that the remaining steps take; a resumed run with the same
@@ -167,6 +176,13 @@ pub fn train_on(
             let stream = streams
                 .get_mut(a)
                 .ok_or_else(|| LearnError::Rollout(a, format!("actor id beyond the run's {n_actors}")))?;
+            if let Some(state) = view
+                .actor_state()
+                .map_err(|e| LearnError::Rollout(a, e.to_string()))?
+            {
+                actor_states[a].clear();
+                actor_states[a].extend_from_slice(state);
+            }
             let finished = batch.ingest(slot * k * p.n_steps, view, stream, net, &params, &mut ws, p)?;
             tracker.record(finished, env_steps + batch_size as u64);
             ingest_s += t.elapsed().as_secs_f64();
@@ -176,7 +192,20 @@ pub fn train_on(
             // A signal: keep what the finished updates learned (this one's rollouts are incomplete).
             let obs = obs_norm.clone();
             saver
-                .save(|| checkpoint(cfg, &params, &adam, &rng, &streams, obs, env_steps, update - 1))
+                .save(|| {
+                    let actors = actor_parts(&streams, &actor_states);
+                    checkpoint(
+                        cfg,
+                        &params,
+                        &adam,
+                        &rng,
+                        &streams,
+                        obs,
+                        actors,
+                        env_steps,
+                        update - 1,
+                    )
+                })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
             return Err(LearnError::Stopped);
         }
@@ -195,6 +224,9 @@ pub fn train_on(
 
         // 3. Optimise the policy and value network: epochs of shuffled minibatches.
         let mut stats = LossStats::default();
+        // CleanRL's `b_inds = np.arange(batch_size)` each update, shuffled in place every epoch: each
+        // update's minibatches depend on the generator alone (so a resumed run makes the same ones).
+        indices.iter_mut().enumerate().for_each(|(i, x)| *x = i);
         'epochs: for _epoch in 0..p.epochs {
             indices.shuffle(&mut rng);
             let mut epoch_kl = 0.0;
@@ -290,7 +322,12 @@ pub fn train_on(
         if saver.due() {
             let obs = obs_norm.clone();
             saver
-                .save(|| checkpoint(cfg, &params, &adam, &rng, &streams, obs, env_steps, update))
+                .save(|| {
+                    let actors = actor_parts(&streams, &actor_states);
+                    checkpoint(
+                        cfg, &params, &adam, &rng, &streams, obs, actors, env_steps, update,
+                    )
+                })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         }
     }
@@ -311,7 +348,27 @@ pub fn train_on(
         target_params: None,
         rng: Some(rng),
         replay: None,
+        actors: actor_parts(&streams, &actor_states),
     })
+}
+
+/// Every actor's part of a checkpoint: the state it sent with its newest rollout taken and the
+/// learner's stream of it (see [`ActorStream`]).
+fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
+    streams
+        .iter()
+        .zip(states)
+        .enumerate()
+        .map(|(a, (stream, state))| {
+            let mut bytes = Vec::new();
+            hive_common::state::append(stream, &mut bytes);
+            ActorPart {
+                id: a as u32,
+                state: state.clone(),
+                stream: bytes,
+            }
+        })
+        .collect()
 }
 
 /// The learner's state after `updates` updates, as a checkpoint: weights, Adam, the shuffling
@@ -325,26 +382,39 @@ fn checkpoint(
     rng: &ChaCha8Rng,
     streams: &[ActorStream],
     obs_norm: Option<RunningMeanStd>,
+    actors: Vec<ActorPart>,
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, crate::checkpoint::CheckpointError> {
     let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
     c.obs_norm = obs_norm;
     c.reward_norm = streams[0].scaler.as_ref().map(|s| s.stats.clone());
+    c.actors = actors;
     Ok(c)
 }
 
 /// Put a checkpoint's learner state back (see [`checkpoint`]).
 fn restore(
+    cfg: &Config,
     c: &Checkpoint,
     params: &mut [f32],
     adam: &mut Adam,
     rng: &mut ChaCha8Rng,
     streams: &mut [ActorStream],
+    actor_states: &mut [Vec<u8>],
 ) -> Result<(), LearnError> {
     c.restore_learner("ppo", params, adam, rng)
         .map_err(|e| LearnError::Checkpoint(format!("cannot resume from it: {e}")))?;
-    for s in streams.iter_mut() {
+    for (a, s) in streams.iter_mut().enumerate() {
+        // An actor that continues from its saved state continues its stream too; any other (a new
+        // actor id, or another env count) starts new episodes, with the reward scaler's statistics.
+        if let Some(part) = c.actor(a as u32)
+            && let Some(saved) = s.resumable(part, cfg)
+        {
+            // Until its first rollout arrives, the actor's state is the one it continues from.
+            (*s, actor_states[a]) = (saved, part.state.clone());
+            continue;
+        }
         if let (Some(scaler), Some(stats)) = (&mut s.scaler, &c.reward_norm) {
             scaler.stats = stats.clone();
         }
@@ -371,6 +441,7 @@ pub fn evaluate_ppo(
 /// What the learner keeps for each actor between its rollouts: the running return and length of each
 /// of its envs' episodes (episode statistics come from raw rewards) and, with `norm_reward`, the
 /// discounted-return statistics VecNormalize scales rewards by.
+#[derive(bincode::Encode, bincode::Decode)]
 pub struct ActorStream {
     ret: Vec<f64>,
     len: Vec<usize>,
@@ -389,6 +460,26 @@ impl ActorStream {
             scaler: p.norm_reward.then(|| RewardScaler::new(num_envs, p.gamma)),
             incarnation: 0,
         }
+    }
+
+    /// The stream a checkpoint saved for this actor, if the actor itself will continue from its saved
+    /// state (checked by the actor's own rule, [`hive_actor::ppo_actor::PpoActor::for_run`]). A
+    /// resumed run's actors are incarnation 0.
+    fn resumable(&self, part: &ActorPart, cfg: &Config) -> Option<ActorStream> {
+        let net = network(cfg).ok()?;
+        let resume = hive_actor::ppo_actor::Resume {
+            state: Some(&part.state),
+            ..Default::default()
+        };
+        // The actor's own rule, applied to a throwaway actor: does this state fit?
+        let (_, refused) = hive_actor::ppo_actor::PpoActor::for_run(cfg, net, part.id, 0, resume).ok()?;
+        if part.state.is_empty() || refused.is_some() {
+            return None;
+        }
+        let mut saved: ActorStream = hive_common::state::read("an actor stream", &part.stream).ok()?;
+        let same_shape = saved.ret.len() == self.ret.len() && saved.scaler.is_some() == self.scaler.is_some();
+        saved.incarnation = 0;
+        same_shape.then_some(saved)
     }
 
     /// A rollout from another incarnation of the actor (restarted after a crash): its envs began new

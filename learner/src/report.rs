@@ -40,6 +40,8 @@ pub struct Outcome {
     pub rng: Option<ChaCha8Rng>,
     /// DQN's replay, encoded, when the run checkpoints it (`dqn.checkpoint_replay`).
     pub replay: Option<Vec<u8>>,
+    /// What continues each actor exactly (its state as of its last batch taken, the learner's stream).
+    pub actors: Vec<crate::checkpoint::ActorPart>,
 }
 
 /// The last 100 training episodes and the first step at which their mean reached the threshold.

@@ -174,3 +174,54 @@ fn dqn_stop_checkpoints_weights_target_and_replay_and_resume_goes_on() {
     assert!(err.contains("ppo"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The whole point of the actor parts of a checkpoint: stopped anywhere and resumed, a run ends with
+/// exactly the weights (and evaluation) of the run that was never stopped — every actor's episodes,
+/// sampler and normaliser and the learner's streams go on as if nothing happened. With annealing (the
+/// default), normalised observations and rewards, and two actors.
+#[test]
+fn a_stopped_and_resumed_run_ends_exactly_as_the_uninterrupted_one() {
+    let variants: [&[&str]; 2] = [
+        &["total_steps=5120", "eval_episodes=3"],
+        &[
+            "total_steps=5120",
+            "eval_episodes=3",
+            "actors=2",
+            "ppo.norm_obs=true",
+            "ppo.norm_reward=true",
+        ],
+    ];
+    for sets in variants {
+        let cfg = config(sets);
+        let whole = ppo::train(&cfg, &mut |_| {}).unwrap();
+        let dir = tmp("exact");
+        let calls = Cell::new(0);
+        let stop = || {
+            calls.set(calls.get() + 1);
+            calls.get() > 5
+        };
+        let stopped = ppo::train_from(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
+        assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
+        let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
+        assert!(
+            ckpt.updates > 0 && ckpt.updates < whole.updates,
+            "{sets:?}: stopped mid-run"
+        );
+        assert_eq!(ckpt.actors.len(), cfg.run.actors, "{sets:?}: every actor's part");
+        assert!(
+            ckpt.actors
+                .iter()
+                .all(|a| !a.state.is_empty() && !a.stream.is_empty())
+        );
+        let resumed =
+            ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {}).unwrap();
+        assert_eq!(resumed.updates, whole.updates);
+        assert!(
+            resumed.final_params == whole.final_params,
+            "{sets:?}: the weights went another way"
+        );
+        assert_eq!(resumed.obs_stats, whole.obs_stats, "{sets:?}");
+        assert_eq!(resumed.eval_returns, whole.eval_returns, "{sets:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -26,7 +26,7 @@ const MAX_EPISODE_STEPS: usize = 500;
 
 /// Swing the tip above the bar: torque -1, 0 or +1 on the joint; -1 reward per step until the tip is
 /// more than one link length above the base; truncated at 500 steps.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 pub struct Acrobot {
     state: [f64; 4],
     /// True until the first step: the state then holds `float32` values (Gymnasium's reset casts).
@@ -185,6 +185,15 @@ impl Acrobot {
 }
 
 impl Env for Acrobot {
+    fn save_state(&self, out: &mut Vec<u8>) {
+        crate::state::append(self, out);
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError> {
+        *self = crate::state::read(Self::ID, bytes)?;
+        Ok(())
+    }
+
     fn id(&self) -> &'static str {
         Self::ID
     }

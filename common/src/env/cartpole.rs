@@ -21,7 +21,7 @@ const MAX_EPISODE_STEPS: usize = 500;
 
 /// Push the cart left (0) or right (1); +1 reward per step, terminated when the pole falls past 12°
 /// or the cart leaves ±2.4, truncated at 500 steps.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 pub struct CartPole {
     state: [f64; 4],
     rng: Option<NumpyRng>,
@@ -94,6 +94,15 @@ impl CartPole {
 }
 
 impl Env for CartPole {
+    fn save_state(&self, out: &mut Vec<u8>) {
+        crate::state::append(self, out);
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError> {
+        *self = crate::state::read(Self::ID, bytes)?;
+        Ok(())
+    }
+
     fn id(&self) -> &'static str {
         Self::ID
     }

@@ -80,6 +80,12 @@ pub trait Env: Send {
     fn success(&self) -> Option<bool> {
         None
     }
+    /// Append everything that decides this env's future (physics state, generator, step counter) to
+    /// `out`, in the fixed-length encoding of [`crate::state`], so a checkpoint continues its episode exactly.
+    fn save_state(&self, out: &mut Vec<u8>);
+    /// Put back what [`Env::save_state`] wrote. Refused, leaving the env as it was, for the state of
+    /// another env (or of a drone world with other parameters).
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError>;
 }
 
 /// Every Gymnasium environment id that [`make`] knows, in the order `hive env list` prints them (each

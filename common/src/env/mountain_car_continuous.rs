@@ -21,7 +21,7 @@ const MAX_EPISODE_STEPS: usize = 999;
 
 /// Drive an underpowered car up the right hill with a force in [-1, 1]: +100 on reaching x ≥ 0.45,
 /// minus 0.1·action² every step; truncated at 999 steps.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 pub struct MountainCarContinuous {
     /// position, velocity (float32 values except right after reset).
     state: [f64; 2],
@@ -110,6 +110,15 @@ impl MountainCarContinuous {
 }
 
 impl Env for MountainCarContinuous {
+    fn save_state(&self, out: &mut Vec<u8>) {
+        crate::state::append(self, out);
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError> {
+        *self = crate::state::read(Self::ID, bytes)?;
+        Ok(())
+    }
+
     fn id(&self) -> &'static str {
         Self::ID
     }

@@ -94,7 +94,7 @@ impl SeedSequence {
 }
 
 /// NumPy's `PCG64` bit generator (PCG XSL-RR 128/64, "advance then output").
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, bincode::Encode, bincode::Decode)]
 pub struct Pcg64 {
     state: u128,
     inc: u128,
@@ -146,7 +146,7 @@ impl Pcg64 {
 }
 
 /// `np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))`, the part the envs use.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, bincode::Encode, bincode::Decode)]
 pub struct NumpyRng {
     bits: Pcg64,
 }

@@ -20,7 +20,7 @@ const MAX_EPISODE_STEPS: usize = 200;
 
 /// Swing a pendulum up and keep it upright with a torque in [-2, 2]; the reward is minus a cost on
 /// angle, speed and torque; never terminates, truncated at 200 steps.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 pub struct Pendulum {
     /// theta, theta_dot.
     state: [f64; 2],
@@ -82,6 +82,15 @@ impl Pendulum {
 }
 
 impl Env for Pendulum {
+    fn save_state(&self, out: &mut Vec<u8>) {
+        crate::state::append(self, out);
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError> {
+        *self = crate::state::read(Self::ID, bytes)?;
+        Ok(())
+    }
+
     fn id(&self) -> &'static str {
         Self::ID
     }

@@ -15,6 +15,7 @@
 //! `cargo bench -p hive-common --bench envs` showed the two within noise for all four envs).
 
 use super::{Action, ActionError, Env, Space, UnknownEnv, make};
+use crate::state::{self, StateError};
 
 /// Return and length of one finished episode.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -322,6 +323,57 @@ impl VecEnv {
     /// The episodes that ended in the last step, in env order.
     pub fn finished_episodes(&self) -> &[EpisodeStats] {
         &self.buf.finished
+    }
+
+    /// Append the vector's state to `out`: every env's [`Env::save_state`] and the observations and
+    /// running episode returns and lengths, so a checkpoint continues every episode exactly.
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        let b = &self.buf;
+        state::append(&(self.id, self.envs.len() as u64, b.obs_dim as u64), out);
+        for env in &self.envs {
+            // Each env's bytes behind their length, so loading can hand every env exactly its own.
+            state::append_bytes(|out| env.save_state(out), out);
+        }
+        state::append(&(&b.obs, &b.ep_ret, &b.ep_len), out);
+    }
+
+    /// Put back what [`Self::save_state`] wrote. Refused, with nothing changed, for the state of
+    /// another env id or another number of envs.
+    pub fn load_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
+        let into = format!("a vector of {} {} envs", self.envs.len(), self.id);
+        let err = |reason: &str| StateError {
+            into: into.clone(),
+            reason: reason.to_string(),
+        };
+        let ((id, k, obs_dim), at): ((String, u64, u64), usize) = state::read_prefix(&into, bytes)?;
+        if id != self.id || k != self.envs.len() as u64 || obs_dim != self.buf.obs_dim as u64 {
+            return Err(err(&format!("it is the state of {k} {id} envs")));
+        }
+        let mut env_bytes = Vec::with_capacity(self.envs.len());
+        let mut rest = &bytes[at..];
+        for _ in &self.envs {
+            let (mine, after) = state::split_bytes(&into, rest)?;
+            env_bytes.push(mine);
+            rest = after;
+        }
+        let (obs, ep_ret, ep_len): (Vec<f32>, Vec<f64>, Vec<usize>) = state::read(&into, rest)?;
+        let b = &self.buf;
+        if obs.len() != b.obs.len() || ep_ret.len() != b.ep_ret.len() || ep_len.len() != b.ep_len.len() {
+            return Err(err("its buffers have other lengths"));
+        }
+        // An env refusing its bytes must leave the vector as it was: keep the old states to put back.
+        let mut old = Vec::new();
+        self.save_state(&mut old);
+        for (i, (env, b)) in self.envs.iter_mut().zip(env_bytes).enumerate() {
+            if let Err(e) = env.load_state(b) {
+                self.load_state(&old)
+                    .map_err(|_| err("its own state did not load back"))?;
+                return Err(err(&format!("env {i}: {}", e.reason)));
+            }
+        }
+        let b = &mut self.buf;
+        (b.obs, b.ep_ret, b.ep_len) = (obs, ep_ret, ep_len);
+        Ok(())
     }
 }
 

@@ -48,10 +48,14 @@ pub enum ColumnKind {
     /// statistics after the rollout (PPO with `norm_obs`; the learner evaluates and checkpoints with
     /// actor 0's, as the in-process run does).
     ObsStats = 12,
+    /// `u8`: the actor's own state after the batch (its envs, generators and normaliser), opaque to
+    /// the learner, which keeps the newest one per actor in its checkpoints so a resume continues
+    /// every actor exactly; `rows` = bytes used.
+    ActorState = 13,
 }
 
 impl ColumnKind {
-    pub const ALL: [ColumnKind; 12] = [
+    pub const ALL: [ColumnKind; 13] = [
         ColumnKind::Obs,
         ColumnKind::Actions,
         ColumnKind::Rewards,
@@ -64,6 +68,7 @@ impl ColumnKind {
         ColumnKind::BootstrapObs,
         ColumnKind::NextObs,
         ColumnKind::ObsStats,
+        ColumnKind::ActorState,
     ];
 
     pub fn from_u32(v: u32) -> Option<Self> {
@@ -338,6 +343,11 @@ impl RolloutLayout {
         self.push(ColumnKind::ObsStats, DType::F64, 1, 1 + 2 * obs_len, 1)
     }
 
+    /// The same layout with room for `capacity` bytes of [`ColumnKind::ActorState`].
+    pub fn with_actor_state(self, capacity: usize) -> Self {
+        self.push(ColumnKind::ActorState, DType::U8, capacity, 1, 0)
+    }
+
     /// DQN transitions `(obs, action, reward, terminated, truncated, next_obs)` of `n_steps` steps of
     /// `n_envs` envs, time-major like a PPO rollout (so the learner can follow each env's episodes).
     /// A batch may use fewer steps than it has room for: every column's `rows` (and the header's
@@ -462,6 +472,14 @@ impl<'a> RolloutView<'a> {
     /// Bytes of used rows, over all columns.
     pub fn used_bytes(&self) -> u64 {
         RolloutLayout::used_bytes(&self.header.columns[..self.header.n_columns as usize])
+    }
+
+    /// The actor's state it sent with the batch ([`ColumnKind::ActorState`]), if the layout has one.
+    pub fn actor_state(&self) -> Result<Option<&'a [u8]>, LayoutError> {
+        match self.column(ColumnKind::ActorState) {
+            None => Ok(None),
+            Some(_) => self.u8s(ColumnKind::ActorState).map(Some),
+        }
     }
 
     /// The observation statistics the actor sent ([`ColumnKind::ObsStats`]), if it sent any.
@@ -648,6 +666,22 @@ impl<'a> RolloutWriter<'a> {
         for (o, v) in out.chunks_exact_mut(8).zip(values) {
             o.copy_from_slice(&v.to_le_bytes());
         }
+    }
+
+    /// Writes the actor's state into the [`ColumnKind::ActorState`] column; refused when it is longer
+    /// than the room the layout has for it.
+    pub fn set_actor_state(&mut self, state: &[u8]) -> Result<(), LayoutError> {
+        let room = self.range(ColumnKind::ActorState, DType::U8);
+        if state.len() > room.len() {
+            return Err(LayoutError::BadLength {
+                what: "actor state (bytes, at most)",
+                expected: room.len() as u64,
+                found: state.len() as u64,
+            });
+        }
+        self.payload[room.start..room.start + state.len()].copy_from_slice(state);
+        self.set_rows(ColumnKind::ActorState, state.len());
+        Ok(())
     }
 
     pub fn u8_mut(&mut self, kind: ColumnKind) -> &mut [u8] {

@@ -231,6 +231,7 @@ pub fn train_with_eval(
             target_params: Some(target),
             rng: Some(rng),
             replay: None,
+            actors: Vec::new(),
         },
         spec,
         eval,

@@ -31,7 +31,7 @@ pub use views::{Centralized, Distributed, decode_joint_action, encode_joint_acti
 pub use world::{DroneSwarm, NUM_ACTIONS, SwarmStep};
 
 /// How the centralized view turns the drones' rewards into one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, bincode::Encode, bincode::Decode)]
 pub enum JointReward {
     /// The mean of the per-drone rewards (the thesis's better choice, section 5.2.1).
     Mean,
@@ -41,7 +41,7 @@ pub enum JointReward {
 
 /// Everything that defines a drone world. [`DroneParams::default`] is the thesis's single-drone 6×6 world
 /// with one target of peak 0.8.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, bincode::Encode, bincode::Decode)]
 pub struct DroneParams {
     /// Side of the square grid.
     pub grid: usize,

@@ -129,6 +129,16 @@ impl Runner {
         self.world.reset(seed);
     }
 
+    /// Append the world's state (everything a step depends on: the rows are drawn from it).
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        self.world.save_state(out);
+    }
+
+    /// Put back what [`Self::save_state`] wrote; refused for a world with other parameters.
+    pub fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError> {
+        self.world.load_state("a drone world", bytes)
+    }
+
     /// The rows that act in the next step, written into the runner's buffer and returned (`n_rows ×
     /// row_len`).
     pub fn rows(&mut self) -> (&[f32], usize) {

@@ -45,6 +45,14 @@ impl Distributed {
 }
 
 impl Env for Distributed {
+    fn save_state(&self, out: &mut Vec<u8>) {
+        self.world.save_state(out);
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError> {
+        self.world.load_state(Self::ID, bytes)
+    }
+
     fn id(&self) -> &'static str {
         Self::ID
     }
@@ -149,6 +157,14 @@ impl Centralized {
 }
 
 impl Env for Centralized {
+    fn save_state(&self, out: &mut Vec<u8>) {
+        self.world.save_state(out);
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError> {
+        self.world.load_state(Self::ID, bytes)
+    }
+
     fn id(&self) -> &'static str {
         Self::ID
     }

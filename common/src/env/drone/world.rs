@@ -2,6 +2,7 @@
 
 use super::{DroneError, DroneParams};
 use crate::env::numpy_rng::NumpyRng;
+use crate::state::StateError;
 
 /// Stand, Left, Right, Down, Up.
 pub const NUM_ACTIONS: usize = 5;
@@ -16,7 +17,7 @@ pub struct SwarmStep {
 }
 
 /// N drones over one grid. Every buffer is allocated in [`DroneSwarm::new`]; reset and step do not allocate.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, bincode::Encode, bincode::Decode)]
 pub struct DroneSwarm {
     p: DroneParams,
     rng: Option<NumpyRng>,
@@ -41,6 +42,24 @@ pub struct DroneSwarm {
 }
 
 impl DroneSwarm {
+    /// Append the world's whole state (parameters, generator, maps, positions, clock) to `out`.
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        crate::state::append(self, out);
+    }
+
+    /// Put back what [`Self::save_state`] wrote; refused for a world with other parameters.
+    pub fn load_state(&mut self, into: &str, bytes: &[u8]) -> Result<(), StateError> {
+        let world: DroneSwarm = crate::state::read(into, bytes)?;
+        if world.p != self.p {
+            return Err(StateError {
+                into: into.to_string(),
+                reason: "it is the state of a drone world with other parameters".into(),
+            });
+        }
+        *self = world;
+        Ok(())
+    }
+
     pub fn new(params: DroneParams) -> Result<DroneSwarm, DroneError> {
         params.check()?;
         let (w, n, k) = (params.grid, params.drones, params.targets);
