@@ -14,6 +14,7 @@ use hive_common::env::drone::{Row, Runner, View};
 use hive_common::env::{Space, UnknownEnv, VecEnv, make};
 use hive_common::nn::{Spec, Workspace, categorical};
 use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::state::{self, StateError};
 
 use crate::ActorError;
 use crate::ppo_actor::activation;
@@ -66,6 +67,8 @@ pub struct DqnActor {
     actions: Vec<usize>,
     greedy: Vec<usize>,
     n_actions: usize,
+    /// The state sent with each batch, encoded into this buffer (reused).
+    state: Vec<u8>,
 }
 
 impl DqnActor {
@@ -110,7 +113,48 @@ impl DqnActor {
             actions: vec![0; rows],
             greedy: vec![0; rows],
             n_actions,
+            state: Vec::new(),
         }
+    }
+
+    /// The actor a run's checkpoint continues: [`Self::for_config`] seeded as a new actor would be,
+    /// then, if `saved` is given and fits (the same envs or drone world), exactly where it was. The
+    /// second value says why a saved state was not used.
+    pub fn for_run(
+        cfg: &Config,
+        seed: u64,
+        saved: Option<&[u8]>,
+    ) -> Result<(DqnActor, Option<StateError>), String> {
+        let mut actor = Self::for_config(cfg, seed)?;
+        let refused = saved.and_then(|s| actor.load_state(s).err());
+        Ok((actor, refused))
+    }
+
+    /// Append this actor's whole state to `out`: its envs (or drone world) and its exploration
+    /// generator. Every batch carries it, like a PPO actor's (see `PpoActor::save_state`).
+    pub fn save_state(&self, out: &mut Vec<u8>) {
+        state::append_bytes(
+            |out| match &self.envs {
+                Envs::Registry(v) => v.save_state(out),
+                Envs::Drone(r) => r.save_state(out),
+            },
+            out,
+        );
+        state::append(&state::chacha_bytes(&self.rng), out);
+    }
+
+    /// Continue from what [`Self::save_state`] wrote; refused, with nothing changed, for the state of
+    /// other envs.
+    pub fn load_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
+        let into = "a DQN actor";
+        let (envs, rest) = state::split_bytes(into, bytes)?;
+        let rng: [u8; 56] = state::read(into, rest)?;
+        match &mut self.envs {
+            Envs::Registry(v) => v.load_state(envs)?,
+            Envs::Drone(r) => r.load_state(envs)?,
+        }
+        self.rng = state::chacha_from_bytes(&rng);
+        Ok(())
     }
 
     /// The layout of a batch of `n_steps` vector steps of this actor's envs.
@@ -119,7 +163,9 @@ impl DqnActor {
             len: self.q.input_size(),
             dtype: DType::F32,
         };
-        RolloutLayout::transitions(n_steps, self.rows, obs, 1)
+        let mut state = Vec::new();
+        self.save_state(&mut state);
+        RolloutLayout::transitions(n_steps, self.rows, obs, 1).with_actor_state(state.len())
     }
 
     /// Take `steps` vector steps (`steps * K` transitions, at most the layout's room) and write them
@@ -218,6 +264,11 @@ impl DqnActor {
                 }
             }
         }
-        Ok(())
+        let mut state = std::mem::take(&mut self.state);
+        state.clear();
+        self.save_state(&mut state);
+        let sent = w.set_actor_state(&state);
+        self.state = state;
+        sent.map_err(|e| ActorError::State(e.to_string()))
     }
 }

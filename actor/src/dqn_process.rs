@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use hive_common::config::Config;
 
+use crate::Resume;
 use crate::dqn_actor::DqnActor;
 use crate::ppo_actor::actor_seed;
 use crate::transport::{RolloutSink, SinkConfig};
@@ -21,7 +22,8 @@ pub struct Exploration<'a> {
     pub steps_at_version: &'a dyn Fn(u64) -> u64,
 }
 
-/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. The actor places itself on the
+/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye; a resumed run passes what its
+/// checkpoint holds for this actor (a new run the default). The actor places itself on the
 /// epsilon schedule at the run's env step, estimated as its own env steps times the number of actors
 /// (credits keep actors at about the same pace), or what the weights version it acts with says if
 /// that is later (a restarted actor's own count starts again at 0).
@@ -29,12 +31,20 @@ pub fn run(
     cfg: &Config,
     sink: SinkConfig,
     explore: &Exploration<'_>,
-    resumed_updates: u64,
+    resume: Resume<'_>,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
-    let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resumed_updates);
+    let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resume.updates);
     let k = cfg.run.num_envs;
-    let mut actor = DqnActor::for_config(cfg, seed)?;
+    // The first incarnation of a resumed run's actor continues from its saved state, if it fits.
+    let saved = resume.state.filter(|_| sink.incarnation == 0);
+    let (mut actor, refused) = DqnActor::for_run(cfg, seed, saved)?;
+    if let Some(e) = refused {
+        eprintln!(
+            "hive train-actor {}: {e}; its envs start new episodes",
+            sink.actor_id
+        );
+    }
     let steps = cfg.dqn.actor_batch_steps;
     let layout = actor.layout(steps);
     let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;

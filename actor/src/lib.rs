@@ -34,6 +34,17 @@ pub enum ActorError {
     State(String),
 }
 
+/// What an actor of a resumed run starts from, out of the run's checkpoint.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Resume<'a> {
+    /// Updates the checkpoint had done (they seed the envs of an actor that starts anew).
+    pub updates: u64,
+    /// The learner's observation statistics (for an actor that starts anew).
+    pub obs_norm: Option<&'a hive_common::normalize::RunningMeanStd>,
+    /// The state this actor sent with its last rollout before the checkpoint, if the checkpoint has it.
+    pub state: Option<&'a [u8]>,
+}
+
 impl std::fmt::Display for ActorError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

@@ -17,7 +17,7 @@ use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, DType, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
-use crate::ActorError;
+use crate::{ActorError, Resume};
 
 /// A config's activation name as the network library's enum.
 pub fn activation(name: &str) -> Activation {
@@ -47,17 +47,6 @@ pub fn network(cfg: &Config) -> Result<ActorCritic, String> {
     let obs_dim = env.observation_space().flat_len();
     let act = activation(&cfg.ppo.activation);
     ActorCritic::mlp(obs_dim, &cfg.ppo.hidden, act, head, cfg.ppo.shared_trunk).map_err(|e| e.to_string())
-}
-
-/// What an actor of a resumed run starts from, out of the run's checkpoint.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Resume<'a> {
-    /// Updates the checkpoint had done (they seed the envs of an actor that starts anew).
-    pub updates: u64,
-    /// The learner's observation statistics (for an actor that starts anew).
-    pub obs_norm: Option<&'a RunningMeanStd>,
-    /// The state this actor sent with its last rollout before the checkpoint, if the checkpoint has it.
-    pub state: Option<&'a [u8]>,
 }
 
 /// K envs, a policy, and the running observation statistics of this actor.

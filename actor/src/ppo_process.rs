@@ -8,7 +8,8 @@ use std::time::Duration;
 
 use hive_common::config::Config;
 
-use crate::ppo_actor::{PpoActor, Resume, network};
+use crate::Resume;
+use crate::ppo_actor::{PpoActor, network};
 use crate::transport::{RolloutSink, SinkConfig};
 
 /// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. A resumed run passes what its

@@ -492,21 +492,19 @@ pub struct ActorRoleArgs {
     pub id: u32,
     #[arg(long, default_value_t = 0)]
     pub incarnation: u64,
-    /// The checkpoint a resumed run continues from: its update count seeds the envs anew, and PPO
-    /// actors take its observation statistics.
+    /// The checkpoint a resumed run continues from: the actor continues from its saved state there,
+    /// or (without one) seeds its envs anew by the checkpoint's update count.
     #[arg(long)]
     pub resume: Option<PathBuf>,
 }
 
 impl ActorRoleArgs {
-    /// Updates the resumed run's checkpoint had done (0 for a new run), from its header only.
-    pub(crate) fn resumed_updates(&self) -> Result<u64, String> {
-        match &self.resume {
-            Some(p) => checkpoint::read_summary(p)
-                .map(|s| s.updates)
-                .map_err(|e| e.to_string()),
-            None => Ok(0),
-        }
+    /// The resumed run's checkpoint, if this is one.
+    pub(crate) fn checkpoint(&self) -> Result<Option<checkpoint::Checkpoint>, String> {
+        self.resume
+            .as_ref()
+            .map(|p| checkpoint::read(p).map_err(|e| e.to_string()))
+            .transpose()
     }
 }
 
@@ -581,11 +579,8 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             heartbeat_every: Duration::from_millis(100),
             spec_hash: net.num_params() as u64,
         };
-        let resume = match &a.resume {
-            Some(p) => Some(checkpoint::read(p).map_err(|e| e.to_string())?),
-            None => None,
-        };
-        let resume = hive_learner::feed::resume_of(resume.as_ref(), a.id as usize);
+        let ckpt = a.checkpoint()?;
+        let resume = hive_learner::feed::resume_of(ckpt.as_ref(), a.id as usize);
         hive_actor::ppo_process::run(&cfg, sink, resume, &crate::signals::stop_requested)
     })();
     actor_exit(a.id, res)

@@ -142,13 +142,9 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             epsilon: &epsilon,
             steps_at_version: &|v| hive_learner::dqn::steps_at_version(&cfg, v),
         };
-        hive_actor::dqn_process::run(
-            &cfg,
-            sink,
-            &explore,
-            a.resumed_updates()?,
-            &crate::signals::stop_requested,
-        )
+        let ckpt = a.checkpoint()?;
+        let resume = hive_learner::feed::resume_of(ckpt.as_ref(), a.id as usize);
+        hive_actor::dqn_process::run(&cfg, sink, &explore, resume, &crate::signals::stop_requested)
     })();
     crate::train::actor_exit(a.id, res)
 }

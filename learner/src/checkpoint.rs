@@ -27,6 +27,8 @@
 //! | `reward_norm`| the same, for the reward scaler's return statistics (optional)    |
 //! | `rng.<name>` | raw bytes the caller supplies, e.g. [`rng_bytes`] (optional)      |
 //! | `replay`     | raw bytes of the replay buffer (optional)                         |
+//! | `tracker`    | the last 100 training episodes and the threshold crossing (optional) |
+//! | `lr`         | f64, PPO's learning rate as the KL-adaptive schedule left it (optional) |
 //! | `actor.<i>.state` | actor i's own state as it sent it with the newest batch the learner took from it (`hive_actor`'s `save_state`: envs, generators, normaliser) (optional) |
 //! | `actor.<i>.stream` | the learner's state of actor i's stream: its envs' running episodes and reward scaler (PPO; optional) |
 //!
@@ -117,6 +119,10 @@ pub struct Checkpoint {
     pub replay: Option<Vec<u8>>,
     /// Per actor, what continues it exactly (see the module documentation), in actor id order.
     pub actors: Vec<ActorPart>,
+    /// The episode tracker (`EpisodeTracker::to_bytes`), so the episode columns continue.
+    pub tracker: Option<Vec<u8>>,
+    /// PPO's current learning rate (it carries over between updates with `kl_adaptive_lr`).
+    pub lr: Option<f64>,
 }
 
 /// One actor's part of a checkpoint, both as opaque bytes: the state the actor sent with the newest
@@ -163,6 +169,8 @@ impl Checkpoint {
             rngs: Vec::new(),
             replay: None,
             actors: Vec::new(),
+            tracker: None,
+            lr: None,
         })
     }
 
@@ -543,6 +551,12 @@ pub fn encode(ckpt: &Checkpoint) -> Vec<u8> {
     if let Some(r) = &ckpt.replay {
         sections.push(("replay".into(), r.clone()));
     }
+    if let Some(t) = &ckpt.tracker {
+        sections.push(("tracker".into(), t.clone()));
+    }
+    if let Some(lr) = ckpt.lr {
+        sections.push(("lr".into(), lr.to_le_bytes().to_vec()));
+    }
     for a in &ckpt.actors {
         if !a.state.is_empty() {
             sections.push((format!("actor.{}.state", a.id), a.state.clone()));
@@ -654,6 +668,13 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
         rngs,
         replay: find("replay").map(<[u8]>::to_vec),
         actors: actor_parts(&sections).map_err(malformed)?,
+        tracker: find("tracker").map(<[u8]>::to_vec),
+        lr: match find("lr") {
+            None => None,
+            Some(b) => Some(f64::from_le_bytes(b.try_into().map_err(|_| {
+                malformed(format!("section `lr` has {} bytes, expected 8", b.len()))
+            })?)),
+        },
     })
 }
 

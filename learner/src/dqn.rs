@@ -8,7 +8,7 @@
 //! `target_update_interval` env steps (Polyak with `tau`, a hard copy at tau = 1), and publishes the
 //! new weights after each round.
 
-use crate::checkpoint::{Checkpoint, CheckpointError, Saver};
+use crate::checkpoint::{ActorPart, Checkpoint, CheckpointError, Saver};
 use std::time::Instant;
 
 use rand::SeedableRng;
@@ -96,8 +96,7 @@ pub fn train_from(
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     crossbeam::scope(|scope| {
-        let resumed_updates = resume.map_or(0, |c| c.updates);
-        let mut feed = ThreadTransitions::spawn(scope, cfg, round_steps(cfg), resumed_updates, stop)?;
+        let mut feed = ThreadTransitions::spawn(scope, cfg, round_steps(cfg), resume, stop)?;
         train_on(cfg, &mut feed, resume, saver, on_update)
         // dropping the feed closes the job channel: the actor thread ends
     })
@@ -144,8 +143,13 @@ pub fn train_on(
     let mut td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
     let explore: Vec<_> = (0..actors).map(|a| exploration(cfg, a, actors)).collect();
 
-    let mut tracker = EpisodeTracker::new(threshold);
+    let mut tracker = match resume {
+        Some(c) => crate::ppo::resumed_tracker(c, threshold)?,
+        None => EpisodeTracker::new(threshold),
+    };
     let mut streams = EpisodeStreams::new(actors, k);
+    // The state each actor sent with its newest batch, for the checkpoints (empty: none yet).
+    let mut actor_states: Vec<Vec<u8>> = vec![Vec::new(); actors];
     let mut lag = Lag::default();
     let start = Instant::now();
     let mut env_steps = 0u64;
@@ -159,6 +163,15 @@ pub fn train_on(
     let mut version = 1;
     if let Some(c) = resume {
         restore(c, cfg, &mut params, &mut target, &mut adam, &mut rng, &mut replay)?;
+        for a in 0..actors {
+            // An actor that continues from its saved state continues its episodes here too.
+            if let Some(part) = c.actor(a as u32)
+                && actor_state_fits(cfg, &part.state)
+                && streams.restore(a, &part.stream)
+            {
+                actor_states[a] = part.state.clone();
+            }
+        }
         (env_steps, update, version) = (c.env_steps, c.updates, c.updates + 1);
         last_target_update = env_steps - env_steps % q.target_update_interval.max(1);
     }
@@ -182,13 +195,28 @@ pub fn train_on(
             let t = Instant::now();
             lag.add(version.saturating_sub(view.header().policy_version));
             rows += streams.ingest(view, &mut replay, n_actions, obs_dim)?;
+            let a = view.header().actor_id as usize; // checked by the ingest
+            if let Some(state) = view
+                .actor_state()
+                .map_err(|e| LearnError::Rollout(a, e.to_string()))?
+            {
+                actor_states[a].clear();
+                actor_states[a].extend_from_slice(state);
+            }
             ingest_s += t.elapsed().as_secs_f64();
             Ok(())
         });
         if let Err(LearnError::Stopped) = got {
             // A signal: keep what the finished rounds learned.
             saver
-                .save(|| checkpoint(cfg, &params, &target, &adam, &rng, &replay, env_steps, update))
+                .save(|| {
+                    let actors = streams.parts(&actor_states);
+                    let mut c = checkpoint(
+                        cfg, &params, &target, &adam, &rng, &replay, actors, env_steps, update,
+                    )?;
+                    c.tracker = Some(tracker.to_bytes());
+                    Ok(c)
+                })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
             return Err(LearnError::Stopped);
         }
@@ -274,7 +302,14 @@ pub fn train_on(
         }
         if rounds > 0 && saver.due() {
             saver
-                .save(|| checkpoint(cfg, &params, &target, &adam, &rng, &replay, env_steps, update))
+                .save(|| {
+                    let actors = streams.parts(&actor_states);
+                    let mut c = checkpoint(
+                        cfg, &params, &target, &adam, &rng, &replay, actors, env_steps, update,
+                    )?;
+                    c.tracker = Some(tracker.to_bytes());
+                    Ok(c)
+                })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         }
     }
@@ -296,7 +331,7 @@ pub fn train_on(
         target_params: Some(target),
         rng: Some(rng),
         replay: replay_bytes.transpose().map_err(LearnError::Checkpoint)?,
-        actors: Vec::new(),
+        actors: streams.parts(&actor_states),
     })
 }
 
@@ -310,11 +345,13 @@ fn checkpoint(
     adam: &Adam,
     rng: &ChaCha8Rng,
     replay: &Memory,
+    actors: Vec<ActorPart>,
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, CheckpointError> {
     let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
     c.target = Some(target.to_vec());
+    c.actors = actors;
     if cfg.dqn.checkpoint_replay {
         c.replay = Some(replay.to_bytes().map_err(|reason| CheckpointError::Malformed {
             path: Default::default(),
@@ -402,7 +439,43 @@ struct EpisodeStreams {
     finished: Vec<EpisodeStats>,
 }
 
+/// Whether an actor of this run would continue from `state` (the actor's own rule, on a throwaway one).
+fn actor_state_fits(cfg: &Config, state: &[u8]) -> bool {
+    !state.is_empty()
+        && hive_actor::dqn_actor::DqnActor::for_run(cfg, 0, Some(state))
+            .is_ok_and(|(_, refused)| refused.is_none())
+}
+
 impl EpisodeStreams {
+    /// Every actor's checkpoint part: the state it sent with its newest batch and its envs' running
+    /// episodes here.
+    fn parts(&self, states: &[Vec<u8>]) -> Vec<ActorPart> {
+        (0..self.ret.len())
+            .map(|a| {
+                let mut stream = Vec::new();
+                hive_common::state::append(&(&self.ret[a], &self.len[a]), &mut stream);
+                ActorPart {
+                    id: a as u32,
+                    state: states[a].clone(),
+                    stream,
+                }
+            })
+            .collect()
+    }
+
+    /// Continue actor `a`'s episodes from its saved stream; false (nothing changed) if it does not fit.
+    fn restore(&mut self, a: usize, stream: &[u8]) -> bool {
+        let Ok((ret, len)) = hive_common::state::read::<(Vec<f64>, Vec<usize>)>("a DQN actor stream", stream)
+        else {
+            return false;
+        };
+        if ret.len() != self.ret[a].len() || len.len() != self.len[a].len() {
+            return false;
+        }
+        (self.ret[a], self.len[a], self.incarnation[a]) = (ret, len, 0);
+        true
+    }
+
     fn new(actors: usize, num_envs: usize) -> EpisodeStreams {
         EpisodeStreams {
             incarnation: vec![0; actors],

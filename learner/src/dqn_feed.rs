@@ -18,6 +18,7 @@ use hive_common::config::Config;
 use hive_common::shm::{OwnedRollout, RolloutView};
 
 use crate::LearnError;
+use crate::checkpoint::Checkpoint;
 use crate::transport::{Batch, RolloutSource};
 
 /// A source of DQN transitions.
@@ -74,12 +75,16 @@ impl<'a> ThreadTransitions<'a> {
         scope: &crossbeam::thread::Scope<'env>,
         cfg: &'env Config,
         max_steps: usize,
-        resumed_updates: u64,
+        resume: Option<&Checkpoint>,
         stop: &'a dyn Fn() -> bool,
     ) -> Result<ThreadTransitions<'a>, LearnError> {
         let k = cfg.run.num_envs;
-        let seed = hive_actor::ppo_actor::actor_seed(cfg.run.seed, 0, 0, resumed_updates);
-        let mut actor = DqnActor::for_config(cfg, seed).map_err(LearnError::Unsupported)?;
+        let r = crate::feed::resume_of(resume, 0);
+        let seed = hive_actor::ppo_actor::actor_seed(cfg.run.seed, 0, 0, r.updates);
+        let (mut actor, refused) = DqnActor::for_run(cfg, seed, r.state).map_err(LearnError::Unsupported)?;
+        if let Some(e) = refused {
+            eprintln!("hive: actor 0: {e}; its envs start new episodes");
+        }
         let layout = actor.layout(max_steps);
         let buffer = Some(Box::new(OwnedRollout::new(&layout)));
         let epsilon = crate::dqn::exploration(cfg, 0, 1);

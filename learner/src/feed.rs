@@ -9,7 +9,8 @@ use std::time::Duration;
 
 use crossbeam::channel;
 
-use hive_actor::ppo_actor::{PpoActor, Resume};
+use hive_actor::Resume;
+use hive_actor::ppo_actor::PpoActor;
 use hive_common::config::Config;
 use hive_common::nn::ActorCritic;
 use hive_common::shm::{OwnedRollout, RolloutView};

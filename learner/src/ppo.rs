@@ -136,6 +136,11 @@ pub fn train_on(
     let mut indices: Vec<usize> = (0..batch_size).collect();
 
     let mut tracker = EpisodeTracker::new(threshold);
+    if let Some(c) = resume {
+        tracker = resumed_tracker(c, threshold)?;
+        // With kl_adaptive_lr the rate carries over between updates (annealing sets it anew each one).
+        lr_now = c.lr.unwrap_or(lr_now);
+    }
     let start = Instant::now();
     let steps_at_start = env_steps;
     let mut obs_norm = resume.and_then(|c| c.obs_norm.clone());
@@ -202,6 +207,8 @@ pub fn train_on(
                         &streams,
                         obs,
                         actors,
+                        &tracker,
+                        lr_now,
                         env_steps,
                         update - 1,
                     )
@@ -325,7 +332,7 @@ pub fn train_on(
                 .save(|| {
                     let actors = actor_parts(&streams, &actor_states);
                     checkpoint(
-                        cfg, &params, &adam, &rng, &streams, obs, actors, env_steps, update,
+                        cfg, &params, &adam, &rng, &streams, obs, actors, &tracker, lr_now, env_steps, update,
                     )
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
@@ -350,6 +357,15 @@ pub fn train_on(
         replay: None,
         actors: actor_parts(&streams, &actor_states),
     })
+}
+
+/// The checkpoint's episode tracker (a fresh one if it has none), for a run with `threshold`.
+pub(crate) fn resumed_tracker(c: &Checkpoint, threshold: Option<f64>) -> Result<EpisodeTracker, LearnError> {
+    match &c.tracker {
+        None => Ok(EpisodeTracker::new(threshold)),
+        Some(b) => EpisodeTracker::from_bytes(b, threshold)
+            .map_err(|e| LearnError::Checkpoint(format!("cannot resume from it: {e}"))),
+    }
 }
 
 /// Every actor's part of a checkpoint: the state it sent with its newest rollout taken and the
@@ -383,11 +399,14 @@ fn checkpoint(
     streams: &[ActorStream],
     obs_norm: Option<RunningMeanStd>,
     actors: Vec<ActorPart>,
+    tracker: &EpisodeTracker,
+    lr: f64,
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, crate::checkpoint::CheckpointError> {
     let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
     c.obs_norm = obs_norm;
+    (c.tracker, c.lr) = (Some(tracker.to_bytes()), Some(lr));
     c.reward_norm = streams[0].scaler.as_ref().map(|s| s.stats.clone());
     c.actors = actors;
     Ok(c)
@@ -467,7 +486,7 @@ impl ActorStream {
     /// resumed run's actors are incarnation 0.
     fn resumable(&self, part: &ActorPart, cfg: &Config) -> Option<ActorStream> {
         let net = network(cfg).ok()?;
-        let resume = hive_actor::ppo_actor::Resume {
+        let resume = hive_actor::Resume {
             state: Some(&part.state),
             ..Default::default()
         };

@@ -45,7 +45,7 @@ pub struct Outcome {
 }
 
 /// The last 100 training episodes and the first step at which their mean reached the threshold.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, bincode::Encode, bincode::Decode)]
 pub struct EpisodeTracker {
     recent: VecDeque<EpisodeStats>,
     pub threshold: Option<f64>,
@@ -59,6 +59,21 @@ impl EpisodeTracker {
             threshold,
             ..Default::default()
         }
+    }
+
+    /// The tracker as bytes, for a checkpoint: a resumed run's episode columns and threshold crossing
+    /// go on from it.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        hive_common::state::append(self, &mut out);
+        out
+    }
+
+    /// What [`Self::to_bytes`] wrote, for a run with this reward threshold.
+    pub fn from_bytes(bytes: &[u8], threshold: Option<f64>) -> Result<EpisodeTracker, String> {
+        let t: EpisodeTracker =
+            hive_common::state::read("the episode tracker", bytes).map_err(|e| e.to_string())?;
+        Ok(EpisodeTracker { threshold, ..t })
     }
 
     /// Fold in episodes that finished by `env_steps`; checks the threshold after each one.

@@ -178,7 +178,7 @@ fn dqn_stop_checkpoints_weights_target_and_replay_and_resume_goes_on() {
 /// The whole point of the actor parts of a checkpoint: stopped anywhere and resumed, a run ends with
 /// exactly the weights (and evaluation) of the run that was never stopped — every actor's episodes,
 /// sampler and normaliser and the learner's streams go on as if nothing happened. With annealing (the
-/// default), normalised observations and rewards, and two actors.
+/// default); then two actors with normalised observations and rewards and the KL-adaptive rate.
 #[test]
 fn a_stopped_and_resumed_run_ends_exactly_as_the_uninterrupted_one() {
     let variants: [&[&str]; 2] = [
@@ -189,11 +189,24 @@ fn a_stopped_and_resumed_run_ends_exactly_as_the_uninterrupted_one() {
             "actors=2",
             "ppo.norm_obs=true",
             "ppo.norm_reward=true",
+            "ppo.anneal_lr=false",
+            "ppo.kl_adaptive_lr=true",
         ],
     ];
     for sets in variants {
         let cfg = config(sets);
-        let whole = ppo::train(&cfg, &mut |_| {}).unwrap();
+        // What every update reports about the training episodes (the last 100, how many so far).
+        let episodes = |r: &hive_learner::UpdateReport| {
+            let ep: Vec<String> = r
+                .scalars
+                .iter()
+                .filter(|(k, _)| k.starts_with("charts/episod"))
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect();
+            (r.update, ep)
+        };
+        let mut whole_reports = Vec::new();
+        let whole = ppo::train(&cfg, &mut |r| whole_reports.push(episodes(r))).unwrap();
         let dir = tmp("exact");
         let calls = Cell::new(0);
         let stop = || {
@@ -213,9 +226,18 @@ fn a_stopped_and_resumed_run_ends_exactly_as_the_uninterrupted_one() {
                 .iter()
                 .all(|a| !a.state.is_empty() && !a.stream.is_empty())
         );
-        let resumed =
-            ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {}).unwrap();
+        let mut reports = Vec::new();
+        let resumed = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
+            reports.push(episodes(r))
+        })
+        .unwrap();
         assert_eq!(resumed.updates, whole.updates);
+        assert_eq!(
+            reports[..],
+            whole_reports[ckpt.updates as usize..],
+            "{sets:?}: the episode columns continue"
+        );
+        assert_eq!(resumed.first_step_mean100_at, whole.first_step_mean100_at);
         assert!(
             resumed.final_params == whole.final_params,
             "{sets:?}: the weights went another way"
@@ -224,4 +246,41 @@ fn a_stopped_and_resumed_run_ends_exactly_as_the_uninterrupted_one() {
         assert_eq!(resumed.eval_returns, whole.eval_returns, "{sets:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+/// DQN too: with the replay in the checkpoint, a stopped and resumed run ends with exactly the
+/// uninterrupted run's weights (the actor's envs and exploration generator continue).
+#[test]
+fn a_stopped_and_resumed_dqn_run_ends_exactly_as_the_uninterrupted_one() {
+    let sets = [
+        "dqn.learning_starts=512",
+        "dqn.gradient_steps=8",
+        "dqn.checkpoint_replay=true",
+        "eval_episodes=2",
+        "total_steps=4096",
+    ];
+    let cfg = dqn_config(&sets);
+    let whole = hive_learner::dqn::train(&cfg, &mut |_| {}).unwrap();
+    let dir = tmp("dqn-exact");
+    let calls = Cell::new(0);
+    let stop = || {
+        calls.set(calls.get() + 1);
+        calls.get() > 6
+    };
+    let stopped = hive_learner::dqn::train_from(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
+    assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
+    let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
+    assert_eq!(ckpt.actors.len(), 1);
+    assert!(!ckpt.actors[0].state.is_empty() && !ckpt.actors[0].stream.is_empty());
+    let resumed =
+        hive_learner::dqn::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
+            .unwrap();
+    assert_eq!(resumed.updates, whole.updates);
+    assert!(
+        resumed.final_params == whole.final_params,
+        "the weights went another way"
+    );
+    assert_eq!(resumed.target_params, whole.target_params);
+    assert_eq!(resumed.eval_returns, whole.eval_returns);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -18,7 +18,7 @@ use super::{Action, ActionError, Env, Space, UnknownEnv, make};
 use crate::state::{self, StateError};
 
 /// Return and length of one finished episode.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, bincode::Encode, bincode::Decode)]
 pub struct EpisodeStats {
     pub ret: f64,
     pub len: usize,
