@@ -163,13 +163,13 @@ pub fn train_on(
     let mut version = 1;
     if let Some(c) = resume {
         restore(c, cfg, &mut params, &mut target, &mut adam, &mut rng, &mut replay)?;
-        for a in 0..actors {
+        for (a, state) in actor_states.iter_mut().enumerate() {
             // An actor that continues from its saved state continues its episodes here too.
             if let Some(part) = c.actor(a as u32)
                 && actor_state_fits(cfg, &part.state)
                 && streams.restore(a, &part.stream)
             {
-                actor_states[a] = part.state.clone();
+                *state = part.state.clone();
             }
         }
         (env_steps, update, version) = (c.env_steps, c.updates, c.updates + 1);
