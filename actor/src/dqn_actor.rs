@@ -65,7 +65,12 @@ pub struct DqnActor {
     rng: ChaCha8Rng,
     actions: Vec<usize>,
     greedy: Vec<usize>,
+    /// Q-values of the rows of the current vector step (`rows x n_actions`).
+    q_now: Vec<f32>,
     n_actions: usize,
+    /// Ape-X: the discount of the |TD error| each transition carries as its initial priority (None: the
+    /// batches have no priorities column).
+    priority_gamma: Option<f32>,
 }
 
 impl DqnActor {
@@ -82,22 +87,32 @@ impl DqnActor {
 
     /// The actor a config runs, seeded `seed`: [`Self::new`] on `num_envs` envs of the registry, or for a
     /// drone env its world from `[drone]` with [`network`]'s CNN; there `num_envs` must be the rows of
-    /// one env step (as `hive_learner::drone::as_transitions` sets it).
+    /// one env step (as `hive_learner::drone::as_transitions` sets it). With prioritized replay and
+    /// `replay.initial_priority = "actor"` it sends priorities ([`Self::with_priorities`]).
     pub fn for_config(cfg: &Config, seed: u64) -> Result<DqnActor, String> {
         let (q, n_actions) = network(cfg)?;
-        let Some(view) = View::of_env(&cfg.run.env) else {
-            return Self::new(&cfg.run.env, cfg.run.num_envs, seed, q, n_actions).map_err(|e| e.to_string());
+        let actor = match View::of_env(&cfg.run.env) {
+            None => {
+                Self::new(&cfg.run.env, cfg.run.num_envs, seed, q, n_actions).map_err(|e| e.to_string())?
+            }
+            Some(view) => {
+                let mut runner = Runner::new(&cfg.drone_params(), view).map_err(|e| e.to_string())?;
+                let rows = runner.rows_per_step();
+                if cfg.run.num_envs != rows {
+                    return Err(format!(
+                        "num_envs = {} for a drone world whose env step makes {rows} transitions: expected {rows}",
+                        cfg.run.num_envs
+                    ));
+                }
+                runner.reset(Some(seed));
+                Self::over(Envs::Drone(runner), rows, seed, q, n_actions)
+            }
         };
-        let mut runner = Runner::new(&cfg.drone_params(), view).map_err(|e| e.to_string())?;
-        let rows = runner.rows_per_step();
-        if cfg.run.num_envs != rows {
-            return Err(format!(
-                "num_envs = {} for a drone world whose env step makes {rows} transitions: expected {rows}",
-                cfg.run.num_envs
-            ));
-        }
-        runner.reset(Some(seed));
-        Ok(Self::over(Envs::Drone(runner), rows, seed, q, n_actions))
+        Ok(if cfg.replay.actor_priorities() {
+            actor.with_priorities(cfg.dqn.gamma as f32)
+        } else {
+            actor
+        })
     }
 
     fn over(envs: Envs, rows: usize, seed: u64, q: Spec, n_actions: usize) -> DqnActor {
@@ -109,8 +124,25 @@ impl DqnActor {
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xd9e_ac70),
             actions: vec![0; rows],
             greedy: vec![0; rows],
+            q_now: vec![0.0; rows * n_actions],
             n_actions,
+            priority_gamma: None,
         }
+    }
+
+    /// Ape-X's initial priorities (Horgan et al. 2018): every transition also carries its absolute TD
+    /// error `|r + gamma (1 - terminated) max_a' Q(s', a') - Q(s, a)|` in a
+    /// [`ColumnKind::Priorities`](hive_common::shm::ColumnKind::Priorities) column. As in Ape-X, both
+    /// terms come from the actor's local copy of the online weights (no target network, no double-DQN
+    /// argmax): the learner's own priority updates use its TD loss, these only seed them.
+    pub fn with_priorities(mut self, gamma: f32) -> DqnActor {
+        self.priority_gamma = Some(gamma);
+        self
+    }
+
+    /// Whether the batches carry priorities ([`Self::with_priorities`]).
+    pub fn sends_priorities(&self) -> bool {
+        self.priority_gamma.is_some()
     }
 
     /// The layout of a batch of `n_steps` vector steps of this actor's envs.
@@ -119,12 +151,23 @@ impl DqnActor {
             len: self.q.input_size(),
             dtype: DType::F32,
         };
-        RolloutLayout::transitions(n_steps, self.rows, obs, 1)
+        let layout = RolloutLayout::transitions(n_steps, self.rows, obs, 1);
+        if self.sends_priorities() {
+            layout.with_priorities()
+        } else {
+            layout
+        }
     }
 
     /// Take `steps` vector steps (`steps * K` transitions, at most the layout's room) and write them
     /// into `w`, a layout from [`Self::layout`]. `epsilon(i)` is the exploration rate for the i-th
     /// vector step of this call; 1.0 means uniformly random (SB3 does that before learning starts).
+    ///
+    /// With priorities, Q(s') of a step's row is Q(s) of the next step's, which the action choice
+    /// computes anyway: the only extra forward passes are one per batch (the last step's next
+    /// observations) and one per truncated episode (its true final observation; a terminated one needs
+    /// none). A drone world's next row is another drone's view in turn mode, so there every step's next
+    /// observations get their own forward pass.
     pub fn collect(
         &mut self,
         params: &[f32],
@@ -143,32 +186,59 @@ impl DqnActor {
             rng,
             actions,
             greedy,
+            q_now,
             n_actions,
+            priority_gamma,
             ..
         } = self;
-        let n_actions = *n_actions;
-        // Epsilon-greedy on a vector step's rows: the network only when some action may be greedy.
-        let mut choose = |eps: f64, rows: &[f32], out: &mut [usize]| -> Result<(), ActorError> {
+        let na = *n_actions;
+        let gamma = *priority_gamma;
+        let mut net = Net { spec: q, params, ws };
+        // Epsilon-greedy on a vector step's rows: the network only when some action may be greedy or
+        // the priorities need Q(s, a); its Q-values stay in `q_out`.
+        let mut choose = |net: &mut Net<'_>,
+                          eps: f64,
+                          rows: &[f32],
+                          out: &mut [usize],
+                          q_out: &mut [f32]|
+         -> Result<(), ActorError> {
             let n = out.len();
-            if eps < 1.0 {
-                let qv = ws.forward(q, params, rows, n)?;
-                categorical::argmax(qv, n_actions, &mut greedy[..n])?;
+            if eps < 1.0 || gamma.is_some() {
+                net.q_values(rows, n, &mut q_out[..n * na])?;
+                categorical::argmax(&q_out[..n * na], na, &mut greedy[..n])?;
             }
             for (a, g) in out.iter_mut().zip(greedy.iter()) {
                 *a = if rng.random::<f64>() < eps {
-                    rng.random_range(0..n_actions)
+                    rng.random_range(0..na)
                 } else {
                     *g
                 };
             }
             Ok(())
         };
+        // |r + gamma max_a' Q(s', a') - Q(s, a)|, with Q(s, a) held in the priority slot until now.
+        let td = |q_sa: f32, r: f32, bootstrap: f32| (r + bootstrap - q_sa).abs();
         for i in 0..steps {
             let eps = epsilon(i);
             let rows = i * k..(i + 1) * k;
             match envs {
                 Envs::Registry(envs) => {
-                    choose(eps, envs.obs(), actions)?;
+                    choose(&mut net, eps, envs.obs(), actions, q_now)?;
+                    if let Some(g) = gamma {
+                        // Q(s) of this step is Q(s') of the previous step's rows that went on.
+                        if i > 0 {
+                            for e in 0..k {
+                                let prev = rows.start - k + e;
+                                if c.terminated[prev] == 0 && c.truncated[prev] == 0 {
+                                    let next = g * max(&q_now[e * na..(e + 1) * na]);
+                                    c.priorities[prev] = td(c.priorities[prev], c.rewards[prev], next);
+                                }
+                            }
+                        }
+                        for (e, &a) in actions.iter().enumerate() {
+                            c.priorities[rows.start + e] = q_now[e * na + a];
+                        }
+                    }
                     c.obs[rows.start * d..rows.end * d].copy_from_slice(envs.obs());
                     envs.step_discrete(actions)?;
                     for (e, &a) in actions.iter().enumerate() {
@@ -183,13 +253,30 @@ impl DqnActor {
                             None => &envs.obs()[e * d..(e + 1) * d],
                         };
                         c.next_obs[row * d..(row + 1) * d].copy_from_slice(next);
+                        if let Some(g) = gamma {
+                            // An episode that ended cannot wait for the next step's Q(s).
+                            if envs.terminated()[e] {
+                                c.priorities[row] = td(c.priorities[row], c.rewards[row], 0.0);
+                            } else if envs.truncated()[e] {
+                                net.q_values(next, 1, &mut q_now[..na])?;
+                                let next = g * max(&q_now[..na]);
+                                c.priorities[row] = td(c.priorities[row], c.rewards[row], next);
+                            }
+                        }
                     }
                 }
                 Envs::Drone(runner) => {
                     let mut failed = None;
+                    let priorities = &mut *c.priorities;
+                    let start = rows.start;
                     let mut pick = |_: &_, obs: &[f32], n: usize, out: &mut [usize]| {
-                        if let Err(e) = choose(eps, obs, &mut out[..n]) {
+                        if let Err(e) = choose(&mut net, eps, obs, &mut out[..n], q_now) {
                             failed.get_or_insert(e);
+                        } else if gamma.is_some() {
+                            // Q(s, a) of the acting rows, in the order the sink gets them.
+                            for (j, &a) in out[..n.min(k)].iter().enumerate() {
+                                priorities[start + j] = q_now[j * na + a];
+                            }
                         }
                     };
                     let mut row = rows.start;
@@ -212,12 +299,51 @@ impl DqnActor {
                     // Drone episodes are truncated, never terminated; a new one starts at once.
                     c.terminated[rows.clone()].fill(0);
                     c.truncated[rows.clone()].fill(u8::from(step.truncated));
+                    if let Some(g) = gamma {
+                        // Never terminated: every row bootstraps from its next view.
+                        net.q_values(&c.next_obs[rows.start * d..rows.end * d], k, q_now)?;
+                        for (j, row) in rows.clone().enumerate() {
+                            let next = g * max(&q_now[j * na..(j + 1) * na]);
+                            c.priorities[row] = td(c.priorities[row], c.rewards[row], next);
+                        }
+                    }
                     if step.truncated {
                         runner.reset(None);
                     }
                 }
             }
         }
+        // The last step's rows that went on bootstrap from the observations the next batch starts with.
+        if let (Some(g), Envs::Registry(envs), true) = (gamma, &*envs, steps > 0) {
+            net.q_values(envs.obs(), k, q_now)?;
+            for e in 0..k {
+                let row = (steps - 1) * k + e;
+                if c.terminated[row] == 0 && c.truncated[row] == 0 {
+                    let next = g * max(&q_now[e * na..(e + 1) * na]);
+                    c.priorities[row] = td(c.priorities[row], c.rewards[row], next);
+                }
+            }
+        }
         Ok(())
     }
+}
+
+/// The network an actor acts with: spec, weights and buffers.
+struct Net<'a> {
+    spec: &'a Spec,
+    params: &'a [f32],
+    ws: &'a mut Workspace,
+}
+
+impl Net<'_> {
+    /// Q-values of `n` rows into `out` (`n x actions`).
+    fn q_values(&mut self, rows: &[f32], n: usize, out: &mut [f32]) -> Result<(), ActorError> {
+        let q = self.ws.forward(self.spec, self.params, rows, n)?;
+        out[..q.len()].copy_from_slice(q);
+        Ok(())
+    }
+}
+
+fn max(q: &[f32]) -> f32 {
+    q.iter().copied().fold(f32::NEG_INFINITY, f32::max)
 }

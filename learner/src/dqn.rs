@@ -6,7 +6,9 @@
 //! replay and, once `learning_starts` steps are in, takes `gradient_steps` minibatch steps on the TD
 //! loss per `train_freq` env steps received, copying the online network into the target network every
 //! `target_update_interval` env steps (Polyak with `tau`, a hard copy at tau = 1), and publishes the
-//! new weights after each round.
+//! new weights after each round. With prioritized replay the actors compute each transition's |TD
+//! error| with their local weights and the learner inserts it at that priority (Ape-X;
+//! `replay.initial_priority = "max"`: at the largest priority so far, Schaul et al.).
 
 use crate::checkpoint::{Checkpoint, CheckpointError, Saver};
 use std::time::Instant;
@@ -145,7 +147,7 @@ pub fn train_on(
     let explore: Vec<_> = (0..actors).map(|a| exploration(cfg, a, actors)).collect();
 
     let mut tracker = EpisodeTracker::new(threshold);
-    let mut streams = EpisodeStreams::new(actors, k);
+    let mut streams = EpisodeStreams::new(actors, k, cfg.replay.actor_priorities());
     let mut lag = Lag::default();
     let start = Instant::now();
     let mut env_steps = 0u64;
@@ -257,6 +259,14 @@ pub fn train_on(
                 ("time/rollout_s", rollout_s),
                 ("time/learn_s", learn_s),
             ];
+            if replay.is_prioritized() {
+                scalars.push(("replay/max_priority", replay.max_priority()));
+            }
+            if streams.actor_priorities {
+                // NaN (an empty cell) for a round whose transitions an earlier round reported
+                let p = streams.take_initial_priority().unwrap_or(f64::NAN);
+                scalars.push(("replay/initial_priority", p));
+            }
             (rollout_s, learn_s) = (0.0, 0.0);
             tracker.scalars(&mut scalars);
             on_update(&UpdateReport {
@@ -399,16 +409,32 @@ struct EpisodeStreams {
     len: Vec<Vec<usize>>,
     /// The episodes that finished in the batches ingested since the caller cleared it.
     finished: Vec<EpisodeStats>,
+    /// Batches carry each transition's |TD error| from its actor (Ape-X initial priorities).
+    actor_priorities: bool,
+    /// Sum and count of the initial priorities given since the last [`Self::take_initial_priority`].
+    priority_sum: f64,
+    priority_n: u64,
 }
 
 impl EpisodeStreams {
-    fn new(actors: usize, num_envs: usize) -> EpisodeStreams {
+    fn new(actors: usize, num_envs: usize, actor_priorities: bool) -> EpisodeStreams {
         EpisodeStreams {
             incarnation: vec![0; actors],
             ret: vec![vec![0.0; num_envs]; actors],
             len: vec![vec![0; num_envs]; actors],
             finished: Vec::new(),
+            actor_priorities,
+            priority_sum: 0.0,
+            priority_n: 0,
         }
+    }
+
+    /// The mean initial priority `(|δ| + ε)^α` of the transitions ingested since the last call, if any
+    /// came with actor priorities.
+    fn take_initial_priority(&mut self) -> Option<f64> {
+        let n = std::mem::take(&mut self.priority_n);
+        let sum = std::mem::take(&mut self.priority_sum);
+        (n > 0).then(|| sum / n as f64)
     }
 
     /// Check a batch against the run (another process wrote it), push its transitions into the replay
@@ -436,6 +462,27 @@ impl EpisodeStreams {
         let rewards = view.f32s(ColumnKind::Rewards).map_err(col)?;
         let terminated = view.u8s(ColumnKind::Terminated).map_err(col)?;
         let truncated = view.u8s(ColumnKind::Truncated).map_err(col)?;
+        let priorities = if self.actor_priorities {
+            let p = view.f32s(ColumnKind::Priorities).map_err(|e| {
+                bad(format!(
+                    "{e}: replay.initial_priority = \"actor\" expects each transition's |TD error| from its actor"
+                ))
+            })?;
+            if p.len() != n {
+                return Err(bad(format!(
+                    "{} priorities for {n} transitions, expected one each",
+                    p.len()
+                )));
+            }
+            if let Some(x) = p.iter().find(|x| !(x.is_finite() && **x >= 0.0)) {
+                return Err(bad(format!(
+                    "priority {x}, expected a finite |TD error| >= 0 (did the actor's Q-values diverge?)"
+                )));
+            }
+            Some(p)
+        } else {
+            None
+        };
         if n_envs != k
             || obs.len() != n * d
             || next_obs.len() != n * d
@@ -462,13 +509,21 @@ impl EpisodeStreams {
             self.len[a].fill(0);
         }
         for i in 0..n {
-            replay.push(Transition {
+            let t = Transition {
                 obs: &obs[i * d..(i + 1) * d],
                 action: actions[i] as usize,
                 reward: rewards[i],
                 next_obs: &next_obs[i * d..(i + 1) * d],
                 terminated: terminated[i] != 0,
-            });
+            };
+            match priorities {
+                Some(p) => {
+                    replay.push_with_td(t, p[i]);
+                    self.priority_sum += replay.td_priority(p[i]);
+                }
+                None => replay.push(t),
+            }
+            self.priority_n += u64::from(priorities.is_some());
             let e = i % k;
             self.ret[a][e] += rewards[i] as f64;
             self.len[a][e] += 1;
@@ -599,6 +654,8 @@ impl TdLoss {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hive_actor::dqn_actor::DqnActor;
+    use hive_common::config::ReplayConfig;
     use hive_common::nn::Activation;
     use hive_common::shm::{DType, ObsFormat, OwnedRollout, RolloutLayout};
 
@@ -696,7 +753,7 @@ mod tests {
 
     #[test]
     fn ingest_follows_each_envs_episodes_and_refuses_foreign_actions() {
-        let mut streams = EpisodeStreams::new(1, 2);
+        let mut streams = EpisodeStreams::new(1, 2, false);
         let mut replay = Memory::uniform(100, 2);
         // 3 steps x 2 envs, env 1's episode truncated at step 2 (row 5).
         let r = batch(&[0.0, 1.0, 1.0, 0.0, 0.0, 1.0], 5);
@@ -722,5 +779,167 @@ mod tests {
     fn td_loss_gradient_matches_finite_differences() {
         check(true, true);
         check(false, false);
+    }
+
+    /// The batch's transitions as a minibatch, and the priorities the actor sent with them.
+    fn as_batch(r: &OwnedRollout) -> (Batch, Vec<f32>) {
+        let v = r.view().unwrap();
+        let f = |k| v.f32s(k).unwrap().to_vec();
+        let batch = Batch {
+            obs: f(ColumnKind::Obs),
+            next_obs: f(ColumnKind::NextObs),
+            actions: f(ColumnKind::Actions).iter().map(|&a| a as usize).collect(),
+            rewards: f(ColumnKind::Rewards),
+            terminated: v
+                .u8s(ColumnKind::Terminated)
+                .unwrap()
+                .iter()
+                .map(|&t| t != 0)
+                .collect(),
+            indices: (0..v.f32s(ColumnKind::Rewards).unwrap().len()).collect(),
+        };
+        (batch, f(ColumnKind::Priorities))
+    }
+
+    /// Collect `calls` batches of `steps` vector steps with `actor`; every priority must be the |TD
+    /// error| the learner's TD loss gives the same transition with target = online and no double DQN
+    /// (Ape-X's actor-side priority). Returns how many rows were terminated and truncated.
+    fn check_actor_priorities(
+        mut actor: DqnActor,
+        spec: &Spec,
+        gamma: f32,
+        steps: usize,
+        calls: usize,
+        eps: f64,
+    ) -> (usize, usize) {
+        let params: Vec<f32> = spec.init(11, Gains::VALUE);
+        let layout = actor.layout(steps);
+        let (mut terminated, mut truncated) = (0, 0);
+        for _ in 0..calls {
+            let mut r = OwnedRollout::new(&layout);
+            actor
+                .collect(&params, steps, |_| eps, &mut r.writer(&layout))
+                .unwrap();
+            let (batch, prio) = as_batch(&r);
+            let n = batch.rewards.len();
+            let mut td = TdLoss::new(spec, n, gamma, false, true);
+            let mut grads = vec![0.0; params.len()];
+            td.loss_and_grad(spec, &params, &params, &batch, &mut grads)
+                .unwrap();
+            assert_eq!(prio.len(), n);
+            for (j, (&p, &d)) in prio.iter().zip(td.td_errors()).enumerate() {
+                assert!(
+                    (p - d.abs()).abs() <= 1e-4 * (1.0 + d.abs()),
+                    "row {j}: actor {p}, learner |{d}|"
+                );
+            }
+            let v = r.view().unwrap();
+            terminated += v
+                .u8s(ColumnKind::Terminated)
+                .unwrap()
+                .iter()
+                .filter(|&&t| t != 0)
+                .count();
+            truncated += v
+                .u8s(ColumnKind::Truncated)
+                .unwrap()
+                .iter()
+                .filter(|&&t| t != 0)
+                .count();
+            assert!(prio.iter().any(|&p| p != prio[0]), "priorities all {}", prio[0]);
+        }
+        (terminated, truncated)
+    }
+
+    #[test]
+    fn actor_priorities_are_the_td_errors_of_the_learners_loss() {
+        let gamma = 0.9;
+        // CartPole, 2 envs, half greedy: episodes end terminated, across two batches (the bootstrap
+        // of a batch's last step comes from the observation the next batch starts with).
+        let spec = Spec::mlp(4, &[16], 2, Activation::Relu).unwrap();
+        let actor = DqnActor::new("CartPole-v1", 2, 5, spec.clone(), 2)
+            .unwrap()
+            .with_priorities(gamma);
+        let (term, trunc) = check_actor_priorities(actor, &spec, gamma, 40, 2, 0.5);
+        assert!(term >= 2 && trunc == 0, "{term} terminated, {trunc} truncated");
+        // Acrobot at random: its 500-step time limit truncates the episode (true final observation).
+        let spec = Spec::mlp(6, &[16], 3, Activation::Relu).unwrap();
+        let actor = DqnActor::new("Acrobot-v1", 1, 3, spec.clone(), 3)
+            .unwrap()
+            .with_priorities(gamma);
+        let (_, trunc) = check_actor_priorities(actor, &spec, gamma, 260, 2, 1.0);
+        assert_eq!(trunc, 1, "one time limit in 520 steps");
+        // A drone swarm (two drones moving at once, episodes of 3 steps): the drone path of the actor.
+        let mut cfg = Config::defaults();
+        cfg.run.env = "Drone-v0".into();
+        (cfg.drone.grid, cfg.drone.drones, cfg.drone.targets) = (4, 2, 2);
+        (cfg.drone.simultaneous, cfg.drone.episode_steps) = (true, 3);
+        (cfg.replay.kind, cfg.dqn.gamma) = ("prioritized".into(), gamma as f64);
+        let mut cfg = crate::drone::as_transitions(&cfg).unwrap();
+        let actor = DqnActor::for_config(&cfg, 9).unwrap();
+        assert!(
+            actor.sends_priorities(),
+            "prioritized replay, initial_priority = actor by default"
+        );
+        let (spec, _) = network(&cfg).unwrap();
+        let (_, trunc) = check_actor_priorities(actor, &spec, gamma, 7, 1, 0.3);
+        assert_eq!(trunc, 2 * 2, "two episode ends of two drones");
+        cfg.replay.initial_priority = "max".into();
+        assert!(!DqnActor::for_config(&cfg, 9).unwrap().sends_priorities());
+    }
+
+    #[test]
+    fn the_actor_thread_hands_the_learner_initial_priorities() {
+        let mut cfg = Config::defaults();
+        cfg.run.algo = "dqn".into();
+        (cfg.run.total_steps, cfg.run.num_envs, cfg.run.eval_episodes) = (700, 1, 1);
+        (
+            cfg.dqn.learning_starts,
+            cfg.dqn.train_freq,
+            cfg.dqn.gradient_steps,
+        ) = (200, 100, 2);
+        cfg.dqn.hidden = vec![16];
+        cfg.replay.kind = "prioritized".into();
+        let mut seen = Vec::new();
+        train(&cfg, &mut |u| {
+            let get = |k| u.scalars.iter().find(|(n, _)| *n == k).map(|s| s.1);
+            seen.push((get("replay/initial_priority"), get("replay/max_priority")));
+        })
+        .unwrap();
+        assert!(!seen.is_empty());
+        for (initial, max) in &seen {
+            let (initial, max) = (
+                initial.expect("initial priority reported"),
+                max.expect("max priority reported"),
+            );
+            assert!(
+                initial > 0.0 && initial < max,
+                "mean initial priority {initial}, max {max}"
+            );
+        }
+        cfg.replay.initial_priority = "max".into();
+        let mut reported = false;
+        train(&cfg, &mut |u| {
+            reported |= u.scalars.iter().any(|(n, _)| *n == "replay/initial_priority")
+        })
+        .unwrap();
+        assert!(
+            !reported,
+            "max: the learner gives new transitions the largest priority"
+        );
+    }
+
+    #[test]
+    fn a_batch_without_the_priorities_the_config_expects_is_refused() {
+        let mut streams = EpisodeStreams::new(1, 2, true);
+        let c = ReplayConfig {
+            kind: "prioritized".into(),
+            ..ReplayConfig::default()
+        };
+        let mut replay = Memory::new(&c, 100, 2);
+        let r = batch(&[0.0, 1.0], 0);
+        let e = streams.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap_err();
+        assert!(e.to_string().contains("initial_priority"), "{e}");
+        assert!(replay.is_empty());
     }
 }

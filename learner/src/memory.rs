@@ -2,8 +2,10 @@
 //!
 //! - `uniform`: [`Replay`] as DQN uses it.
 //! - `prioritized`: proportional prioritized replay (Schaul et al. 2016): slot i is drawn with probability
-//!   `p_i^α / Σ p^α` through a [`SumTree`], new transitions get the largest priority so far, and each
-//!   row carries the importance weight `(N · P(i))^-β / max_batch` with β annealed to 1. Priorities come
+//!   `p_i^α / Σ p^α` through a [`SumTree`], new transitions get the largest priority so far — or,
+//!   Ape-X (Horgan et al. 2018, `initial_priority = "actor"`), `(|δ| + ε)^α` from the TD error δ their
+//!   actor computed ([`Memory::push_with_td`]) — and each row carries the importance weight
+//!   `(N · P(i))^-β / max_batch` with β annealed to 1. Priorities come
 //!   from |TD error| + ε (`priority = "td"`), or, the thesis's variant (`"maxq"`), from a sweep every
 //!   `maxq_interval_episodes` episodes that gives priority `1 + boost` to the transitions whose greedy
 //!   action changed since the previous sweep and 1 to the others.
@@ -45,11 +47,15 @@ impl Buffer {
         }
     }
 
-    fn push(&mut self, t: Transition<'_>) {
+    /// Append `t` with priority `p` (`None`: the largest so far).
+    fn push(&mut self, t: Transition<'_>, p: Option<f64>) {
         let slot = self.rows.next_slot();
         if let Some(tree) = &mut self.tree {
-            tree.set(slot, self.max_priority);
+            tree.set(slot, p.unwrap_or(self.max_priority));
             self.greedy[slot] = u32::MAX;
+        }
+        if let Some(p) = p {
+            self.max_priority = self.max_priority.max(p);
         }
         self.rows.push(t);
     }
@@ -211,15 +217,39 @@ impl Memory {
         self.buffers.iter().map(|b| b.rows.len()).collect()
     }
 
+    /// Append a transition; prioritized, it enters at the largest priority so far (Schaul et al.).
     pub fn push(&mut self, t: Transition<'_>) {
-        let b = if self.buffers.len() == 1 || t.reward > 0.0 {
+        let b = self.bucket_of(t.reward);
+        self.buffers[b].push(t, None);
+    }
+
+    /// Append a transition whose actor computed its TD error `td` (Ape-X): prioritized, it enters at
+    /// `(|td| + ε)^α`, the priority [`Memory::update_td`] would give it; otherwise as [`Memory::push`].
+    pub fn push_with_td(&mut self, t: Transition<'_>, td: f32) {
+        let b = self.bucket_of(t.reward);
+        let p = self.is_prioritized().then(|| self.td_priority(td));
+        self.buffers[b].push(t, p);
+    }
+
+    /// The buffer a reward goes to: the only one, or positive / zero / negative.
+    fn bucket_of(&self, reward: f32) -> usize {
+        if self.buffers.len() == 1 || reward > 0.0 {
             0
-        } else if t.reward == 0.0 {
+        } else if reward == 0.0 {
             1
         } else {
             2
-        };
-        self.buffers[b].push(t);
+        }
+    }
+
+    /// The priority of a TD error: `(|td| + ε)^α`.
+    pub fn td_priority(&self, td: f32) -> f64 {
+        (td.abs() as f64 + self.eps).powf(self.alpha)
+    }
+
+    /// The largest priority given so far (over the buckets); 1 before any and without priorities.
+    pub fn max_priority(&self) -> f64 {
+        self.buffers.iter().map(|b| b.max_priority).fold(1.0, f64::max)
     }
 
     /// Fill `batch` with `n` rows and `weights` with their importance weights (all 1 unless prioritized;
@@ -285,7 +315,7 @@ impl Memory {
         }
         for (&idx, &d) in indices.iter().zip(td_errors) {
             let (b, slot) = (idx / self.capacity, idx % self.capacity);
-            let p = (d.abs() as f64 + self.eps).powf(self.alpha);
+            let p = self.td_priority(d);
             self.buffers[b].set_priority(slot, p);
         }
     }
@@ -453,5 +483,66 @@ mod tests {
         // TD updates do not override maxq priorities.
         m.update_td(&[0], &[100.0]);
         assert_eq!(m.buffers[0].tree.as_ref().unwrap().get(0), 1.0);
+    }
+
+    #[test]
+    fn actor_priorities_enter_the_tree_as_the_learners_would() {
+        let mut c = cfg("prioritized");
+        (c.alpha, c.priority_eps) = (0.5, 0.01);
+        let mut m = Memory::new(&c, 8, 1);
+        let tds = [0.99f32, -0.24, 3.99, 0.0];
+        for (i, &td) in tds.iter().enumerate() {
+            let o = [i as f32];
+            let t = Transition {
+                obs: &o,
+                action: 0,
+                reward: 0.0,
+                next_obs: &o,
+                terminated: false,
+            };
+            m.push_with_td(t, td);
+        }
+        // (|td| + 0.01)^0.5 = 1, 0.5, 2, 0.1: the tree holds them, not the max priority.
+        let want = [1.0, 0.5, 2.0, 0.1];
+        let tree = m.buffers[0].tree.as_ref().unwrap();
+        for (i, w) in want.iter().enumerate() {
+            assert!((tree.get(i) - w).abs() < 1e-6, "slot {i}: {}", tree.get(i));
+        }
+        assert!((tree.total() - 3.6).abs() < 1e-6);
+        assert!((m.max_priority() - 2.0).abs() < 1e-6);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut b, mut w) = (Batch::default(), Vec::new());
+        let mut hits = [0usize; 4];
+        for _ in 0..2000 {
+            m.sample(8, 1.0, &mut rng, &mut b, &mut w);
+            b.indices.iter().for_each(|&i| hits[i] += 1);
+        }
+        for (i, want) in want.iter().enumerate() {
+            let share = hits[i] as f64 / 16_000.0;
+            assert!((share - want / 3.6).abs() < 0.015, "slot {i}: drawn {share}");
+        }
+        // A plain push after them enters at the largest priority, as before.
+        push(&mut m, 0.0, 9.0);
+        assert!((m.buffers[0].tree.as_ref().unwrap().get(4) - 2.0).abs() < 1e-6);
+        // Bucketed: each transition's priority goes to its reward's bucket.
+        let mut c = cfg("prioritized_bucketed");
+        (c.alpha, c.priority_eps) = (1.0, 0.0);
+        let mut m = Memory::new(&c, 4, 1);
+        let o = [0.0];
+        let t = |reward| Transition {
+            obs: &o,
+            action: 0,
+            reward,
+            next_obs: &o,
+            terminated: false,
+        };
+        m.push_with_td(t(-1.0), 0.25);
+        m.push_with_td(t(1.0), 3.0);
+        let total = |b: usize| m.buffers[b].tree.as_ref().unwrap().total();
+        assert_eq!((total(0), total(1), total(2)), (3.0, 0.0, 0.25));
+        // Uniform replay takes the transition and ignores the priority.
+        let mut m = Memory::uniform(4, 1);
+        m.push_with_td(t(0.0), 5.0);
+        assert_eq!((m.len(), m.max_priority()), (1, 1.0));
     }
 }

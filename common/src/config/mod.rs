@@ -179,6 +179,7 @@ const JOINT_REWARDS: &[&str] = &["mean", "min"];
 const EPS_PROFILES: &[&str] = &["linear", "fast", "slow"];
 const REPLAY_KINDS: &[&str] = &["uniform", "prioritized", "bucketed", "prioritized_bucketed"];
 const PRIORITY_SOURCES: &[&str] = &["td", "maxq"];
+const INITIAL_PRIORITIES: &[&str] = &["actor", "max"];
 
 config_section! {
     /// The drone world of `env = "Drone-v0"` (distributed view) or `"DroneCentralized-v0"` (centralized).
@@ -266,6 +267,16 @@ config_section! {
         maxq_boost: f64 = 1.0, Check::Range(0.0, 1e6);
         /// Bucketed: share of each minibatch from the positive, zero and negative reward buffers.
         bucket_ratios: Vec<f64> = vec![0.25, 0.5, 0.25], Check::Any;
+        /// Prioritized by td, the DQN loop (actor threads or processes): a new transition's priority is the |TD error| its actor computed with its local weights (actor, Ape-X) or the largest priority so far (max, Schaul et al.).
+        initial_priority: String = "actor".into(), Check::OneOf(INITIAL_PRIORITIES);
+    }
+}
+
+impl ReplayConfig {
+    /// Whether actors send each transition's |TD error| as its initial priority (Ape-X): prioritized
+    /// replay with TD priorities and `initial_priority = "actor"`.
+    pub fn actor_priorities(&self) -> bool {
+        self.kind.starts_with("prioritized") && self.priority == "td" && self.initial_priority == "actor"
     }
 }
 
@@ -576,5 +587,34 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("sync") && e.contains("async"), "{e}");
+    }
+
+    #[test]
+    fn actors_set_initial_priorities_only_for_td_prioritized_replay() {
+        let c = from_str("[replay]\nkind = \"prioritized\"\n", "t", &[]).unwrap();
+        assert_eq!(c.replay.initial_priority, "actor");
+        assert!(c.replay.actor_priorities());
+        let sets = ["replay.initial_priority=max".to_string()];
+        assert!(
+            !from_str("[replay]\nkind = \"prioritized\"\n", "t", &sets)
+                .unwrap()
+                .replay
+                .actor_priorities()
+        );
+        assert!(!Config::defaults().replay.actor_priorities(), "uniform replay");
+        let sets = ["replay.priority=maxq".to_string()];
+        assert!(
+            !from_str("[replay]\nkind = \"prioritized_bucketed\"\n", "t", &sets)
+                .unwrap()
+                .replay
+                .actor_priorities()
+        );
+        let e = from_str("[replay]\ninitial_priority = \"td\"\n", "t", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("replay.initial_priority") && e.contains("actor, max"),
+            "{e}"
+        );
     }
 }

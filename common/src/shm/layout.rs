@@ -48,10 +48,13 @@ pub enum ColumnKind {
     /// statistics after the rollout (PPO with `norm_obs`; the learner evaluates and checkpoints with
     /// actor 0's, as the in-process run does).
     ObsStats = 12,
+    /// DQN transitions, `f32`, one per row: the absolute TD error the actor computed for the transition
+    /// with its local weights (Ape-X initial priorities); see [`RolloutLayout::with_priorities`].
+    Priorities = 14,
 }
 
 impl ColumnKind {
-    pub const ALL: [ColumnKind; 12] = [
+    pub const ALL: [ColumnKind; 13] = [
         ColumnKind::Obs,
         ColumnKind::Actions,
         ColumnKind::Rewards,
@@ -64,6 +67,7 @@ impl ColumnKind {
         ColumnKind::BootstrapObs,
         ColumnKind::NextObs,
         ColumnKind::ObsStats,
+        ColumnKind::Priorities,
     ];
 
     pub fn from_u32(v: u32) -> Option<Self> {
@@ -351,6 +355,12 @@ impl RolloutLayout {
             .push(ColumnKind::Terminated, DType::U8, n, 1, n)
             .push(ColumnKind::Truncated, DType::U8, n, 1, n)
             .push(ColumnKind::NextObs, obs.dtype, n, obs.len, n)
+    }
+
+    /// A [`Self::transitions`] layout with a [`ColumnKind::Priorities`] column (one `f32` per row).
+    pub fn with_priorities(self) -> Self {
+        let n = self.n_steps as usize * self.n_envs as usize;
+        self.push(ColumnKind::Priorities, DType::F32, n, 1, n)
     }
 
     /// Bytes to loan for one message of this layout.
@@ -732,8 +742,11 @@ impl<'a> RolloutWriter<'a> {
         ]
         .map(|k| self.range(k, DType::F32));
         let b = [ColumnKind::Terminated, ColumnKind::Truncated].map(|k| self.range(k, DType::U8));
+        let p =
+            find(self.header, ColumnKind::Priorities).map(|_| self.range(ColumnKind::Priorities, DType::F32));
         let base = self.payload.as_mut_ptr();
-        // SAFETY: as `ppo_mut`: six distinct, disjoint, in-bounds columns, so the slices never alias.
+        // SAFETY: as `ppo_mut`: six (seven with priorities) distinct, disjoint, in-bounds columns, so the
+        // slices never alias.
         unsafe {
             let fs = |r: &std::ops::Range<usize>| {
                 cast_f32_mut(std::slice::from_raw_parts_mut(base.add(r.start), r.len()))
@@ -745,6 +758,7 @@ impl<'a> RolloutWriter<'a> {
                 next_obs: fs(&f[3]),
                 terminated: std::slice::from_raw_parts_mut(base.add(b[0].start), b[0].len()),
                 truncated: std::slice::from_raw_parts_mut(base.add(b[1].start), b[1].len()),
+                priorities: p.map_or(&mut [][..], |r| fs(&r)),
             }
         }
     }
@@ -761,6 +775,9 @@ impl<'a> RolloutWriter<'a> {
             ColumnKind::NextObs,
         ] {
             self.set_rows(kind, rows);
+        }
+        if find(self.header, ColumnKind::Priorities).is_some() {
+            self.set_rows(ColumnKind::Priorities, rows);
         }
         self.header.n_steps = steps as u32;
     }
@@ -799,6 +816,8 @@ pub struct TransitionColumnsMut<'a> {
     pub terminated: &'a mut [u8],
     pub truncated: &'a mut [u8],
     pub next_obs: &'a mut [f32],
+    /// [`ColumnKind::Priorities`]; empty when the layout has none.
+    pub priorities: &'a mut [f32],
 }
 
 /// A rollout in ordinary memory with the same layout: the in-process transport and the bench's
@@ -1012,5 +1031,38 @@ mod tests {
         assert_eq!(v.f32s(ColumnKind::NextObs).unwrap().len(), 6 * 4);
         assert_eq!(v.f32s(ColumnKind::NextObs).unwrap()[20], 2.5);
         assert_eq!(v.u8s(ColumnKind::Truncated).unwrap()[5], 1);
+    }
+
+    #[test]
+    fn transitions_with_priorities_carry_one_per_used_row() {
+        let obs = ObsFormat {
+            len: 4,
+            dtype: DType::F32,
+        };
+        let l = RolloutLayout::transitions(8, 3, obs, 1).with_priorities();
+        let mut r = OwnedRollout::new(&l);
+        {
+            let mut w = r.writer(&l);
+            let c = w.transitions_mut();
+            assert_eq!(c.priorities.len(), 24);
+            c.priorities[4] = 0.75;
+            w.set_steps(2);
+        }
+        let v = r.view().unwrap();
+        let p = v.f32s(ColumnKind::Priorities).unwrap();
+        assert_eq!(p.len(), 6, "only the steps written");
+        assert_eq!(p[4], 0.75);
+        let mut plain = OwnedRollout::new(&RolloutLayout::transitions(8, 3, obs, 1));
+        assert!(
+            plain
+                .writer(&RolloutLayout::transitions(8, 3, obs, 1))
+                .transitions_mut()
+                .priorities
+                .is_empty()
+        );
+        assert!(matches!(
+            plain.view().unwrap().f32s(ColumnKind::Priorities),
+            Err(LayoutError::MissingColumn { .. })
+        ));
     }
 }
