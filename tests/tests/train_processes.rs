@@ -431,6 +431,58 @@ fn dqn_with_two_actor_processes_loses_nothing_and_learns() {
     assert!(column(&dir, "charts/lost_batches").iter().all(|&x| x == 0.0));
 }
 
+/// Ape-X initial priorities over processes: with prioritized replay each actor process computes its
+/// transitions' |TD error| with its local weights and sends it along, and the learner inserts them at
+/// `(|δ| + ε)^α` — on average below the largest priority, where the old scheme put every new one.
+#[test]
+fn prioritized_dqn_over_processes_inserts_the_actors_priorities() {
+    let _serial = serial();
+    let dir = tmp("dqn-apex");
+    let out = train(&[
+        &config("cartpole-dqn.toml"),
+        "--actors",
+        "2",
+        "--steps",
+        "4000",
+        "--set",
+        "replay.kind=prioritized",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert_eq!(s["transport"], "processes", "{s}");
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    // Row by row: the mean initial priority of the transitions a round received, and the max then.
+    let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = |name| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no {name} column"))
+    };
+    let (ip, mp) = (at("replay/initial_priority"), at("replay/max_priority"));
+    let rows: Vec<(f64, f64)> = lines
+        .filter_map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            Some((c[ip].parse().ok()?, c[mp].parse().ok()?))
+        })
+        .collect();
+    assert!(rows.len() >= 3, "{rows:?}");
+    for &(initial, max) in &rows {
+        assert!(
+            initial > 0.0 && initial < max,
+            "mean initial priority {initial}, max {max}: {rows:?}"
+        );
+    }
+    assert!(rows.iter().any(|r| r.0 != rows[0].0), "{rows:?}");
+}
+
 /// `kill -9` one DQN actor mid-run: the supervisor restarts it, the learner carries on with the other
 /// actor meanwhile, and only the killed actor's batches in flight (at most its 2 credits) can be lost.
 #[test]
