@@ -267,7 +267,7 @@ config_section! {
         maxq_boost: f64 = 1.0, Check::Range(0.0, 1e6);
         /// Bucketed: share of each minibatch from the positive, zero and negative reward buffers.
         bucket_ratios: Vec<f64> = vec![0.25, 0.5, 0.25], Check::Any;
-        /// Prioritized by td, the DQN loop (actor threads or processes): a new transition's priority is the |TD error| its actor computed with its local weights (actor, Ape-X) or the largest priority so far (max, Schaul et al.).
+        /// Prioritized by td, in the DQN loop (actor thread or processes): a new transition's priority is the |TD error| its actor computed with its local weights (actor, Ape-X) or the largest priority so far (max, Schaul et al.). The in-process drone trainer always uses max.
         initial_priority: String = "actor".into(), Check::OneOf(INITIAL_PRIORITIES);
     }
 }
