@@ -193,6 +193,11 @@ impl DqnActor {
         } = self;
         let na = *n_actions;
         let gamma = *priority_gamma;
+        // A programming error, not input: the caller laid the batch out with another actor's layout.
+        assert!(
+            gamma.is_none() || c.priorities.len() >= steps * k,
+            "collect: this actor sends priorities; lay its batches out with DqnActor::layout"
+        );
         let mut net = Net { spec: q, params, ws };
         // Epsilon-greedy on a vector step's rows: the network only when some action may be greedy or
         // the priorities need Q(s, a); its Q-values stay in `q_out`.
