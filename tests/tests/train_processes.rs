@@ -194,6 +194,97 @@ fn sigterm_mid_training_stops_every_process() {
     );
 }
 
+/// Checkpoints continue exactly: two actor processes stopped by SIGTERM mid-run and resumed with the
+/// same actors train, update for update, like two actor threads that never stopped (every actor's
+/// envs, sampler and episodes go on from the checkpoint; so do the learner's counters and columns).
+#[test]
+fn a_sigterm_stopped_and_resumed_run_trains_exactly_like_an_uninterrupted_one() {
+    let _serial = serial();
+    let (dp, dt) = (tmp("exact-processes"), tmp("exact-threads"));
+    let cfg = config("cartpole-ppo.toml");
+    let mut child = train(&[
+        &cfg,
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "4",
+        "-q",
+        "--run-dir",
+        &dp,
+    ])
+    .spawn()
+    .unwrap();
+    // Signal once a few updates are in (the budget is 390 updates: seconds more to go).
+    let t0 = Instant::now();
+    let rows = || std::fs::read_to_string(format!("{dp}/metrics.csv")).map_or(0, |m| m.lines().count());
+    while rows() < 6 && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    send_signal(child.id(), libc::SIGTERM);
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0));
+    let stopped_at = metrics(&dp).len();
+    assert!(
+        stopped_at >= 5 && stopped_at < 390,
+        "stopped mid-run, after {stopped_at} updates"
+    );
+
+    let out = train(&["--resume", &dp, "-q"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        !stderr.contains("new episodes"),
+        "every actor continued from its state: {stderr}"
+    );
+    let p = last_json(&out.stdout).expect("summary line");
+
+    let out = train(&[
+        &cfg,
+        "--set",
+        "actors=2",
+        "--set",
+        "num_envs=4",
+        "-q",
+        "--run-dir",
+        &dt,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let t = last_json(&out.stdout).expect("summary line");
+    // Every column but the time ones and actors_alive: the last update before the signal may report
+    // the actors already gone (they exit on the same SIGTERM), which is what that column is for.
+    let training = |dir: &str| -> Vec<String> {
+        let header = std::fs::read_to_string(format!("{dir}/metrics.csv")).unwrap();
+        let header: Vec<&str> = header
+            .lines()
+            .next()
+            .unwrap()
+            .split(',')
+            .filter(|h| !(h.starts_with("time/") || *h == "wall_s" || *h == "charts/SPS"))
+            .collect();
+        let alive = header.iter().position(|h| *h == "charts/actors_alive").unwrap();
+        metrics(dir)
+            .iter()
+            .map(|r| {
+                r.split(',')
+                    .enumerate()
+                    .filter(|(i, _)| *i != alive)
+                    .map(|(_, c)| c)
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+            .collect()
+    };
+    assert_eq!(
+        training(&dp),
+        training(&dt),
+        "the resumed run trained differently"
+    );
+    assert_eq!(p["eval_return_mean"], t["eval_return_mean"]);
+    assert_eq!(p["first_step_mean100_at"], t["first_step_mean100_at"]);
+}
+
 /// Issue 4, test 2: `kill -9` one actor mid-run: the supervisor restarts it and training finishes.
 #[test]
 fn killed_actor_is_restarted_and_training_finishes() {
