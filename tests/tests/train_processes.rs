@@ -225,7 +225,7 @@ fn a_sigterm_stopped_and_resumed_run_trains_exactly_like_an_uninterrupted_one() 
     assert_eq!(status.code(), Some(0));
     let stopped_at = metrics(&dp).len();
     assert!(
-        stopped_at >= 5 && stopped_at < 390,
+        (5..390).contains(&stopped_at),
         "stopped mid-run, after {stopped_at} updates"
     );
 
