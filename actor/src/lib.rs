@@ -45,6 +45,19 @@ pub struct Resume<'a> {
     pub state: Option<&'a [u8]>,
 }
 
+/// Put the actor's state (`save` appends it) into the batch's `ActorState` column, encoded through the
+/// actor's reused buffer `buf`.
+pub(crate) fn write_state(
+    buf: &mut Vec<u8>,
+    save: impl FnOnce(&mut Vec<u8>),
+    w: &mut hive_common::shm::RolloutWriter<'_>,
+) -> Result<(), ActorError> {
+    buf.clear();
+    save(buf);
+    w.set_actor_state(buf)
+        .map_err(|e| ActorError::State(e.to_string()))
+}
+
 impl std::fmt::Display for ActorError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

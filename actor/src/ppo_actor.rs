@@ -270,10 +270,8 @@ impl PpoActor {
             w.set_obs_stats(stats);
         }
         let mut state = std::mem::take(&mut self.state);
-        state.clear();
-        self.save_state(&mut state);
-        let sent = w.set_actor_state(&state);
+        let sent = crate::write_state(&mut state, |out| self.save_state(out), w);
         self.state = state;
-        sent.map_err(|e| ActorError::State(e.to_string()))
+        sent
     }
 }

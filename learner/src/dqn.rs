@@ -212,12 +212,10 @@ pub fn train_on(
             // A signal: keep what the finished rounds learned.
             saver
                 .save(|| {
-                    let actors = streams.parts(&actor_states);
-                    let mut c = checkpoint(
-                        cfg, &params, &target, &adam, &rng, &replay, actors, env_steps, update,
-                    )?;
-                    c.tracker = Some(tracker.to_bytes());
-                    Ok(c)
+                    let run = (&streams, actor_states.as_slice(), &tracker);
+                    checkpoint(
+                        cfg, &params, &target, &adam, &rng, &replay, run, env_steps, update,
+                    )
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
             return Err(LearnError::Stopped);
@@ -313,12 +311,10 @@ pub fn train_on(
         if rounds > 0 && saver.due() {
             saver
                 .save(|| {
-                    let actors = streams.parts(&actor_states);
-                    let mut c = checkpoint(
-                        cfg, &params, &target, &adam, &rng, &replay, actors, env_steps, update,
-                    )?;
-                    c.tracker = Some(tracker.to_bytes());
-                    Ok(c)
+                    let run = (&streams, actor_states.as_slice(), &tracker);
+                    checkpoint(
+                        cfg, &params, &target, &adam, &rng, &replay, run, env_steps, update,
+                    )
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         }
@@ -346,7 +342,8 @@ pub fn train_on(
 }
 
 /// The learner's state after `updates` rounds, as a checkpoint: online and target weights, Adam, the
-/// sampling generator, and the replay when `dqn.checkpoint_replay` says so.
+/// sampling generator, the replay when `dqn.checkpoint_replay` says so, and of the run so far every
+/// actor's part and the episode tracker.
 #[allow(clippy::too_many_arguments)]
 fn checkpoint(
     cfg: &Config,
@@ -355,13 +352,14 @@ fn checkpoint(
     adam: &Adam,
     rng: &ChaCha8Rng,
     replay: &Memory,
-    actors: Vec<ActorPart>,
+    (streams, actor_states, tracker): (&EpisodeStreams, &[Vec<u8>], &EpisodeTracker),
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, CheckpointError> {
     let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
     c.target = Some(target.to_vec());
-    c.actors = actors;
+    c.actors = streams.parts(actor_states);
+    c.tracker = Some(tracker.to_bytes());
     if cfg.dqn.checkpoint_replay {
         c.replay = Some(replay.to_bytes().map_err(|reason| CheckpointError::Malformed {
             path: Default::default(),

@@ -198,20 +198,8 @@ pub fn train_on(
             let obs = obs_norm.clone();
             saver
                 .save(|| {
-                    let actors = actor_parts(&streams, &actor_states);
-                    checkpoint(
-                        cfg,
-                        &params,
-                        &adam,
-                        &rng,
-                        &streams,
-                        obs,
-                        actors,
-                        &tracker,
-                        lr_now,
-                        env_steps,
-                        update - 1,
-                    )
+                    let run = (&streams[..], &actor_states[..], &tracker, lr_now);
+                    checkpoint(cfg, &params, &adam, &rng, obs, run, env_steps, update - 1)
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
             return Err(LearnError::Stopped);
@@ -330,10 +318,8 @@ pub fn train_on(
             let obs = obs_norm.clone();
             saver
                 .save(|| {
-                    let actors = actor_parts(&streams, &actor_states);
-                    checkpoint(
-                        cfg, &params, &adam, &rng, &streams, obs, actors, &tracker, lr_now, env_steps, update,
-                    )
+                    let run = (&streams[..], &actor_states[..], &tracker, lr_now);
+                    checkpoint(cfg, &params, &adam, &rng, obs, run, env_steps, update)
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         }
@@ -396,19 +382,16 @@ fn checkpoint(
     params: &[f32],
     adam: &Adam,
     rng: &ChaCha8Rng,
-    streams: &[ActorStream],
     obs_norm: Option<RunningMeanStd>,
-    actors: Vec<ActorPart>,
-    tracker: &EpisodeTracker,
-    lr: f64,
+    (streams, actor_states, tracker, lr): (&[ActorStream], &[Vec<u8>], &EpisodeTracker, f64),
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, crate::checkpoint::CheckpointError> {
     let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
     c.obs_norm = obs_norm;
+    c.actors = actor_parts(streams, actor_states);
     (c.tracker, c.lr) = (Some(tracker.to_bytes()), Some(lr));
     c.reward_norm = streams[0].scaler.as_ref().map(|s| s.stats.clone());
-    c.actors = actors;
     Ok(c)
 }
 

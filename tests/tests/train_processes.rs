@@ -46,6 +46,24 @@ fn metrics(dir: &str) -> Vec<String> {
         .collect()
 }
 
+/// The in-process run the two-actor-process runs are checked against: 2 actor threads x 4 envs.
+fn two_threads(cfg: &str, dir: &str) -> serde_json::Value {
+    let out = train(&[
+        cfg,
+        "--set",
+        "actors=2",
+        "--set",
+        "num_envs=4",
+        "-q",
+        "--run-dir",
+        dir,
+    ])
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    last_json(&out.stdout).expect("summary line")
+}
+
 /// Issue 4, test 1: two actor processes reach eval >= 475, lose nothing — and, in sync mode, train
 /// exactly like two actor threads with the same seed.
 #[test]
@@ -72,20 +90,7 @@ fn two_actor_processes_reach_475_and_match_two_threads() {
     assert_eq!(p["lost_batches"], 0, "{p}");
     assert_eq!(p["stale_batches"], 0, "{p}");
 
-    let out = train(&[
-        &cfg,
-        "--set",
-        "actors=2",
-        "--set",
-        "num_envs=4",
-        "-q",
-        "--run-dir",
-        &dt,
-    ])
-    .output()
-    .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let t = last_json(&out.stdout).expect("summary line");
+    let t = two_threads(&cfg, &dt);
     assert_eq!(t["transport"], "threads");
     assert_eq!(p["eval_return_mean"], t["eval_return_mean"]);
     assert_eq!(p["first_step_mean100_at"], t["first_step_mean100_at"]);
@@ -238,20 +243,7 @@ fn a_sigterm_stopped_and_resumed_run_trains_exactly_like_an_uninterrupted_one() 
     );
     let p = last_json(&out.stdout).expect("summary line");
 
-    let out = train(&[
-        &cfg,
-        "--set",
-        "actors=2",
-        "--set",
-        "num_envs=4",
-        "-q",
-        "--run-dir",
-        &dt,
-    ])
-    .output()
-    .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let t = last_json(&out.stdout).expect("summary line");
+    let t = two_threads(&cfg, &dt);
     // Every column but the time ones and actors_alive: the last update before the signal may report
     // the actors already gone (they exit on the same SIGTERM), which is what that column is for.
     let training = |dir: &str| -> Vec<String> {
