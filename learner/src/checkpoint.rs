@@ -191,6 +191,7 @@ impl Checkpoint {
         }
         c.replay = outcome.replay.clone();
         c.actors = outcome.actors.clone();
+        (c.tracker, c.lr) = (outcome.tracker.clone(), outcome.lr);
         Ok(c)
     }
 

@@ -338,6 +338,8 @@ pub fn train_on(
         rng: Some(rng),
         replay: replay_bytes.transpose().map_err(LearnError::Checkpoint)?,
         actors: streams.parts(&actor_states),
+        tracker: Some(tracker.to_bytes()),
+        lr: None,
     })
 }
 

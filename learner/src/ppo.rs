@@ -342,6 +342,8 @@ pub fn train_on(
         rng: Some(rng),
         replay: None,
         actors: actor_parts(&streams, &actor_states),
+        tracker: Some(tracker.to_bytes()),
+        lr: Some(lr_now),
     })
 }
 

@@ -42,6 +42,10 @@ pub struct Outcome {
     pub replay: Option<Vec<u8>>,
     /// What continues each actor exactly (its state as of its last batch taken, the learner's stream).
     pub actors: Vec<crate::checkpoint::ActorPart>,
+    /// The episode tracker ([`EpisodeTracker::to_bytes`]) and PPO's learning rate at the end, so a
+    /// run extended from its final checkpoint (`--resume` with a larger `--steps`) continues them.
+    pub tracker: Option<Vec<u8>>,
+    pub lr: Option<f64>,
 }
 
 /// The last 100 training episodes and the first step at which their mean reached the threshold.

@@ -69,6 +69,11 @@ fn resuming_a_finished_run_changes_nothing_and_evaluates_the_same() {
     let cfg = config(&["total_steps=2048", "eval_episodes=4"]);
     let done = ppo::train(&cfg, &mut |_| {}).unwrap();
     let ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
+    // The final checkpoint is as complete as the ones a run writes on the way (a longer --steps
+    // extends the run from it).
+    assert!(ckpt.tracker.is_some() && ckpt.lr.is_some());
+    assert_eq!(ckpt.actors.len(), 1);
+    assert!(!ckpt.actors[0].state.is_empty());
     let again = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {
         panic!("no update is left to do")
     })

@@ -232,6 +232,8 @@ pub fn train_with_eval(
             rng: Some(rng),
             replay: None,
             actors: Vec::new(),
+            tracker: None,
+            lr: None,
         },
         spec,
         eval,
