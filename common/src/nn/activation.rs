@@ -8,15 +8,21 @@ use super::{Activation, simd};
 pub(crate) fn forward(act: Activation, x: &mut [f32]) {
     simd::dispatch(
         #[inline(always)]
-        || match act {
-            Activation::Tanh => x.iter_mut().for_each(|v| *v = tanh(*v)),
-            Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
-            Activation::Elu => x.iter_mut().for_each(|v| {
-                let e = expm1(v.min(0.0));
-                *v = if *v > 0.0 { *v } else { e };
-            }),
-        },
+        || apply(act, x),
     )
+}
+
+/// [`forward`]'s loop, for callers already compiled for a vector unit (the AVX-512 GEMM's store).
+#[inline(always)]
+pub(crate) fn apply(act: Activation, x: &mut [f32]) {
+    match act {
+        Activation::Tanh => x.iter_mut().for_each(|v| *v = tanh(*v)),
+        Activation::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
+        Activation::Elu => x.iter_mut().for_each(|v| {
+            let e = expm1(v.min(0.0));
+            *v = if *v > 0.0 { *v } else { e };
+        }),
+    }
 }
 
 /// Turns `dy` (gradient w.r.t. the outputs `y`) into the gradient w.r.t. the inputs. All three

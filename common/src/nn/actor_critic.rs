@@ -222,18 +222,18 @@ impl ActorCriticWorkspace {
         batch: usize,
     ) -> Result<(&[f32], &[f32]), NnError> {
         NnError::check_len("params", ac.num_params(), params.len())?;
-        let feat = if ac.is_shared() {
-            self.trunk
-                .forward(&ac.trunk, &params[ac.trunk_params()], obs, batch)?
+        // The trunk's features may stay feature-major (batch along the vector lanes) for the heads, which
+        // then run on them without a transpose (see `Workspace::forward_with`).
+        let (feat, fm) = if ac.is_shared() {
+            let tp = &params[ac.trunk_params()];
+            self.trunk.forward_with(&ac.trunk, tp, obs, false, batch, true)?
         } else {
-            obs
+            (obs, false)
         };
-        let p = self
-            .policy
-            .forward(&ac.policy, &params[ac.policy_params()], feat, batch)?;
-        let v = self
-            .value
-            .forward(&ac.value, &params[ac.value_params()], feat, batch)?;
+        let pp = &params[ac.policy_params()];
+        let (p, _) = self.policy.forward_with(&ac.policy, pp, feat, fm, batch, false)?;
+        let vp = &params[ac.value_params()];
+        let (v, _) = self.value.forward_with(&ac.value, vp, feat, fm, batch, false)?;
         Ok((p, v))
     }
 

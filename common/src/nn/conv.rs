@@ -397,7 +397,7 @@ pub(crate) fn forward_gather_sample(
 ) {
     let st = gather_gemm::Store {
         bias: Some(b),
-        relu,
+        act: relu.then_some(Activation::Relu),
         wide: Some((g.pw, g.ow)),
         packed_a: true,
         ..Default::default()

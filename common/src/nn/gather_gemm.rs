@@ -35,10 +35,17 @@ pub(crate) fn available() -> bool {
     }
 }
 
+use super::Activation;
+
 /// Rows of `C` per micro-tile.
 const MR: usize = 8;
 /// Vectors of 16 columns per micro-tile.
 const NV: usize = 3;
+/// A product 49 to 64 columns wide with `a` in place (a dense layer at batch 64) runs as one column
+/// tile of four vectors and `MR4` rows: 24 FMAs per 4 loads and 6 broadcasts, against 16 per 2 and 8.
+const MR4: usize = 6;
+/// Vectors per tile at most.
+const NV_MAX: usize = 4;
 
 /// What happens to a tile of `C` on its way out of the registers.
 #[derive(Clone, Copy, Default)]
@@ -47,8 +54,9 @@ pub(crate) struct Store<'a> {
     pub accumulate: bool,
     /// Add `bias[i]` to row `i`.
     pub bias: Option<&'a [f32]>,
-    /// Then `max(0, ·)`.
-    pub relu: bool,
+    /// Then this activation (the same function as the activation layer: ReLU, or the tanh and ELU
+    /// approximations of [`activation`](super::activation)).
+    pub act: Option<Activation>,
     /// `Some((pw, ow))`: the columns are output rows `pw` wide of which the first `ow` are real (a
     /// convolution's positions over its phase images); only those are stored, packed, so row `i` of `c`
     /// gets `(j / pw)·ow + j % pw` for each real column `j`.
@@ -152,7 +160,8 @@ pub(crate) fn gemm(
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{MR, NV, Store};
+    use super::{Activation, MR, MR4, NV, NV_MAX, Store};
+    use crate::nn::activation;
     use std::arch::x86_64::*;
 
     /// Operands of one call, shared by its tiles.
@@ -166,7 +175,7 @@ mod x86 {
         ldc: usize,
         accumulate: bool,
         bias: *const f32,
-        relu: bool,
+        act: Option<Activation>,
         packed_a: bool,
     }
 
@@ -176,9 +185,9 @@ mod x86 {
         j0: usize,
         /// Vectors that hold any of the tile's columns.
         nv: usize,
-        load: [u16; NV],
-        keep: [u16; NV],
-        dst: [usize; NV],
+        load: [u16; NV_MAX],
+        keep: [u16; NV_MAX],
+        dst: [usize; NV_MAX],
     }
 
     /// # Safety
@@ -207,7 +216,7 @@ mod x86 {
             ldc,
             accumulate: st.accumulate,
             bias: st.bias.map_or(std::ptr::null(), |b| b.as_ptr()),
-            relu: st.relu,
+            act: st.act,
             packed_a: st.packed_a,
         };
         // Normally column tiles outside, row tiles inside: the tile's rows of B (a convolution's image
@@ -217,6 +226,14 @@ mod x86 {
         // Column tiles as even as they can be (a 64-wide batch as 32 + 32, not 48 + 16: a one-vector
         // tile does 8 FMAs per 9 loads and is bound by the loads).
         let vecs = n.div_ceil(16);
+        if vecs == NV_MAX && !st.packed_a {
+            let t = Cols::new(st, n, 0, n);
+            for i0 in (0..m).step_by(MR4) {
+                // SAFETY: forwarded; the tile covers rows i0..min(i0 + MR4, m) and its columns < n.
+                unsafe { tile_dispatch((m - i0).min(MR4), t.nv, &ops, i0, &t) };
+            }
+            return;
+        }
         let tiles = vecs.div_ceil(NV);
         let (per, wider) = (vecs / tiles, vecs % tiles);
         // Tile t starts at column 16·start(t) and is `per` vectors wide, plus one for the first `wider`.
@@ -241,17 +258,17 @@ mod x86 {
     }
 
     impl Cols {
-        /// Columns `j0..min(j1, n)` (at most `16·NV`) of a product `n` columns wide.
+        /// Columns `j0..min(j1, n)` (at most `16·NV_MAX`) of a product `n` columns wide.
         fn new(st: &Store, n: usize, j0: usize, j1: usize) -> Cols {
-            let cols = (n.min(j1) - j0).min(16 * NV);
+            let cols = (n.min(j1) - j0).min(16 * NV_MAX);
             let mut t = Cols {
                 j0,
                 nv: cols.div_ceil(16),
-                load: [0; NV],
-                keep: [0; NV],
-                dst: [0; NV],
+                load: [0; NV_MAX],
+                keep: [0; NV_MAX],
+                dst: [0; NV_MAX],
             };
-            for v in 0..NV {
+            for v in 0..NV_MAX {
                 let lanes = cols.saturating_sub(16 * v).min(16);
                 t.load[v] = ((1u32 << lanes) - 1) as u16;
                 let first = j0 + 16 * v;
@@ -295,10 +312,22 @@ mod x86 {
             };
         }
         match nv {
+            // SAFETY: forwarded from the caller.
+            4 => unsafe {
+                match rows {
+                    6 => tile::<6, 4>(ops, i0, t),
+                    5 => tile::<5, 4>(ops, i0, t),
+                    4 => tile::<4, 4>(ops, i0, t),
+                    3 => tile::<3, 4>(ops, i0, t),
+                    2 => tile::<2, 4>(ops, i0, t),
+                    1 => tile::<1, 4>(ops, i0, t),
+                    _ => unreachable!("four-vector tiles have 1 to {MR4} rows"),
+                }
+            },
             3 => by_rows!(3),
             2 => by_rows!(2),
             1 => by_rows!(1),
-            _ => unreachable!("tiles have 1 to {NV} vectors"),
+            _ => unreachable!("tiles have 1 to {NV_MAX} vectors"),
         }
     }
 
@@ -310,7 +339,7 @@ mod x86 {
         bp: *const f32,
         off: *const usize,
         ap: &[*const f32; R],
-        masks: &[u16; NV],
+        masks: &[u16; NV_MAX],
     ) -> [[__m512; V]; R] {
         // SAFETY: as in `tile`, whose body this is.
         unsafe {
@@ -343,7 +372,7 @@ mod x86 {
         bp: *const f32,
         off: *const usize,
         pa: *const f32,
-        masks: &[u16; NV],
+        masks: &[u16; NV_MAX],
     ) -> [[__m512; V]; R] {
         // SAFETY: as in `tile`, whose body this is; the panel holds kk·R values.
         unsafe {
@@ -367,6 +396,26 @@ mod x86 {
             }
         }
         acc
+    }
+
+    /// `act` of every lane of `x`. Tanh and ELU run the activation layer's own loop over the 16 lanes,
+    /// which compiles to vector code here (AVX-512 enabled, trip count known): one definition of each
+    /// approximation, so this path and the activation layer give the same values.
+    #[inline(always)]
+    unsafe fn activate(x: __m512, act: Option<Activation>) -> __m512 {
+        // SAFETY: AVX-512F (the caller's target feature); `v` is 16 floats.
+        unsafe {
+            match act {
+                None => x,
+                Some(Activation::Relu) => _mm512_max_ps(x, _mm512_setzero_ps()),
+                Some(a) => {
+                    let mut v = [0.0f32; 16];
+                    _mm512_storeu_ps(v.as_mut_ptr(), x);
+                    activation::apply(a, &mut v);
+                    _mm512_loadu_ps(v.as_ptr())
+                }
+            }
+        }
     }
 
     /// One `R × 16·V` tile of C at rows `i0..` and the columns of `t`; lanes outside its masks are neither
@@ -415,10 +464,7 @@ mod x86 {
                     _mm512_set1_ps(*ops.bias.add(i0 + r))
                 };
                 for (v, &x) in row.iter().enumerate() {
-                    let mut x = _mm512_add_ps(x, bias);
-                    if ops.relu {
-                        x = _mm512_max_ps(x, _mm512_setzero_ps());
-                    }
+                    let x = activate(_mm512_add_ps(x, bias), ops.act);
                     let keep = t.keep[v];
                     if keep == t.load[v] {
                         _mm512_mask_storeu_ps(cp.add(t.dst[v]), keep, x);

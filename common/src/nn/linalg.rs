@@ -2,7 +2,7 @@
 //! Large products go to `matrixmultiply::sgemm` (what nalgebra's dynamic `gemm` calls); tiny batches use a
 //! plain matrix-vector loop, because `sgemm` repacks the whole weight matrix on every call.
 
-use super::{gather_gemm, simd};
+use super::{Activation, gather_gemm, simd};
 
 /// A read-only strided matrix view: element `(i, j)` is `data[i * rs + j * cs]`.
 #[derive(Clone, Copy)]
@@ -121,41 +121,33 @@ const GEMV_BATCH_AVX512: usize = 8;
 /// a GEMM panel would be mostly padding.
 pub(crate) const SMALL_OUT: usize = 4;
 
-/// Layers with at least this many weights take [`linear_gather`] with AVX-512 at batches
-/// [`GATHER_MIN_BATCH`] to [`GATHER_MAX_BATCH`]: `sgemm` repacks all the weights on every call (the
-/// Nature CNN's 9216x512 layer: 19 MB per call), and at these sizes packing the batch instead is the
-/// smaller copy (256x256 at batch 64: equal; 1024x512: 0.46 against 0.64 ms). Smaller layers (the MLP
-/// rows of the benchmark) stay on `sgemm`, where they were measured.
-const GATHER_MIN_WEIGHTS: usize = 1 << 16;
-/// Inputs per block of [`linear_gather`]: long enough runs of each weight row for the prefetchers (256:
+/// Inputs per block of [`linear_fm`]: long enough runs of each weight row for the prefetchers (256:
 /// 6.4 ms, 1024: 5.4 ms, 4096: 6.5 ms CPU time for the Nature CNN's 9216x512 layer at batch 64), short
 /// enough that the block of `xᵀ` (1024 × 64) stays in L2.
-const GATHER_KC: usize = 1024;
+const FM_KC: usize = 1024;
 
-/// From this batch on, [`linear_gather`] beats the AVX-512 matrix-vector path on the Nature CNN's
+/// From this batch on, [`linear_fm`] beats the AVX-512 matrix-vector path on the Nature CNN's
 /// 9216x512 layer (batch 8: 1.51 against 1.69 ms CPU time; batch 5: 1.58 against 1.38 ms).
-const GATHER_MIN_BATCH: usize = 8;
+const FM_MIN_BATCH: usize = 8;
 
 /// Up to this batch (two column tiles of the kernel, which then reads each weight row once per block),
-/// [`linear_gather`] beats `sgemm` on the 9216x512 layer (batch 96: 7.0 against 9.1 ms, 128: 10.7 against
+/// [`linear_fm`] beats `sgemm` on the 9216x512 layer (batch 96: 7.0 against 9.1 ms, 128: 10.7 against
 /// 12.0 ms); at batch 256 it loses (37 against 23 ms: the weights are re-read per column tile).
-const GATHER_MAX_BATCH: usize = 96;
+const FM_MAX_BATCH: usize = 96;
 
-fn uses_gather(batch: usize, inp: usize, out: usize) -> bool {
-    (GATHER_MIN_BATCH..=GATHER_MAX_BATCH).contains(&batch)
-        && out > SMALL_OUT
-        && inp * out >= GATHER_MIN_WEIGHTS
+/// Below batch 16, layers with fewer weights than this keep the matrix-vector path: a batch of 8 fills
+/// half of each vector, and the kernel's tile is then bound by its loads.
+const FM_SMALL_BATCH_MIN_WEIGHTS: usize = 1 << 16;
+
+/// Whether a dense layer `inp → out` at `batch` runs feature-major on [`linear_fm`] (AVX-512 only),
+/// given whether its input already is (`input_fm`: then always, heads included, since the input need
+/// not be transposed). `sgemm` packs both operands on every call (the Nature CNN's 9216x512 layer:
+/// 19 MB of weights per call; for the benchmark's small MLPs packing and call overhead were most of the
+/// time); heads of at most [`SMALL_OUT`] outputs over a sample-major input keep their dot products.
+pub(crate) fn feature_major(batch: usize, inp: usize, out: usize, input_fm: bool) -> bool {
+    (FM_MIN_BATCH..=FM_MAX_BATCH).contains(&batch)
         && gather_gemm::available()
-}
-
-/// Scratch floats [`linear_forward`] needs for `xᵀ` and `yᵀ`, and row offsets: zero unless it takes
-/// [`linear_gather`].
-pub(crate) fn linear_scratch(batch: usize, inp: usize, out: usize) -> (usize, usize, usize) {
-    if uses_gather(batch, inp, out) {
-        (inp * batch + ALIGN_SLACK, out * batch + ALIGN_SLACK, inp)
-    } else {
-        (0, 0, 0)
-    }
+        && (input_fm || out > SMALL_OUT && (batch >= 16 || inp * out >= FM_SMALL_BATCH_MIN_WEIGHTS))
 }
 
 /// Extra floats a scratch buffer needs for [`aligned`].
@@ -250,76 +242,42 @@ unsafe fn transpose16(src: *const f32, ls: usize, dst: *mut f32, ld: usize) {
     }
 }
 
-/// [`linear_forward`] as `yᵀ = W · xᵀ` on the AVX-512 kernel of [`gather_gemm`], whose right operand
-/// (`xᵀ`, batch along the vector lanes) is the only copy made; the weights are read in place, each once,
-/// in blocks of [`GATHER_KC`] inputs.
+/// A dense layer feature-major: `yt (out × batch) = act(W · xt + b)` for `xt` (`inp × batch`), batch
+/// along the vector lanes, on the AVX-512 kernel of [`gather_gemm`] with the bias and the activation
+/// applied in its store. `W` (`out × inp`, row-major) is read in place, each weight once per block of
+/// [`FM_KC`] inputs; `off` is scratch of at least `inp` values. Panics without AVX-512F.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn linear_gather(
-    x: &[f32],
+pub(crate) fn linear_fm(
+    xt: &[f32],
     w: &[f32],
     b: &[f32],
-    y: &mut [f32],
+    yt: &mut [f32],
     batch: usize,
     inp: usize,
-    xt: &mut [f32],
-    yt: &mut [f32],
     off: &mut [usize],
+    act: Option<Activation>,
 ) {
     let out = b.len();
-    let (xt, yt) = (aligned(xt, inp * batch), aligned(yt, out * batch));
-    transpose(x, batch, inp, xt);
     for (i, o) in off[..inp].iter_mut().enumerate() {
         *o = i * batch;
     }
-    for k0 in (0..inp).step_by(GATHER_KC) {
-        let kc = GATHER_KC.min(inp - k0);
+    for k0 in (0..inp).step_by(FM_KC) {
+        let kc = FM_KC.min(inp - k0);
         let st = gather_gemm::Store {
             accumulate: k0 > 0,
             bias: (k0 == 0).then_some(b),
+            act: if k0 + kc == inp { act } else { None },
             ..Default::default()
         };
         let done = gather_gemm::gemm(out, batch, &w[k0..], inp, xt, &off[k0..k0 + kc], yt, batch, st);
-        assert!(done, "linear_gather needs AVX-512F");
+        assert!(done, "linear_fm needs AVX-512F");
     }
-    transpose(yt, out, batch, y);
 }
 
-/// `y (batch × out) = x (batch × inp) · Wᵀ + b` with `W` row-major `out × inp`; `xt`, `yt` and `off` are
-/// scratch of the sizes [`linear_scratch`] gives.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn linear_forward(
-    x: &[f32],
-    w: &[f32],
-    b: &[f32],
-    y: &mut [f32],
-    batch: usize,
-    inp: usize,
-    xt: &mut [f32],
-    yt: &mut [f32],
-    off: &mut [usize],
-) {
-    let out = b.len();
-    assert!(x.len() >= batch * inp && w.len() >= out * inp && y.len() >= batch * out);
-    if batch == 0 {
-        return;
-    }
-    if uses_gather(batch, inp, out) {
-        linear_gather(x, w, b, y, batch, inp, xt, yt, off);
-        return;
-    }
-    linear_forward_portable(x, w, b, y, batch, inp);
-}
-
-/// [`linear_forward`] without the AVX-512 implicit GEMM: matrix-vector loops for small batches and heads,
-/// `sgemm` otherwise.
-pub(crate) fn linear_forward_portable(
-    x: &[f32],
-    w: &[f32],
-    b: &[f32],
-    y: &mut [f32],
-    batch: usize,
-    inp: usize,
-) {
+/// `y (batch × out) = x (batch × inp) · Wᵀ + b` with `W` row-major `out × inp`: matrix-vector loops for
+/// small batches and heads, `sgemm` otherwise. (With AVX-512 the workspace runs most dense layers on
+/// [`linear_fm`] instead.)
+pub(crate) fn linear_forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], batch: usize, inp: usize) {
     let out = b.len();
     assert!(x.len() >= batch * inp && w.len() >= out * inp && y.len() >= batch * out);
     if batch == 0 {

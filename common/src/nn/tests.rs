@@ -173,13 +173,13 @@ fn grad_check_conv_strides_and_paddings() {
     }
 }
 
+/// At batch 4 and at batch 17, where (with AVX-512) the trunk and heads run feature-major.
 #[test]
 fn grad_check_actor_critic_shared_and_separate() {
-    for shared in [true, false] {
+    for (shared, batch) in [(true, 4), (false, 4), (true, 17), (false, 17)] {
         let head = PolicyHead::Gaussian { dims: 2 };
         let ac = ActorCritic::mlp(3, &[6, 5], Activation::Tanh, head, shared).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let batch = 4;
         let mut params = randn(&mut rng, ac.num_params(), 0.5);
         let obs = randn(&mut rng, batch * 3, 1.0);
         let (rp, rv) = (randn(&mut rng, batch * 2, 1.0), randn(&mut rng, batch, 1.0));
@@ -190,7 +190,7 @@ fn grad_check_actor_critic_shared_and_separate() {
         assert!(grads[ac.log_std_params()].iter().all(|&g| g == 0.0));
         let mut loss_ws = ActorCriticWorkspace::new(&ac);
         check(
-            &format!("actor-critic shared={shared}"),
+            &format!("actor-critic shared={shared} b{batch}"),
             &mut params,
             &grads,
             3e-3,
@@ -600,14 +600,16 @@ fn linear_forward_paths_match_f64_product() {
                 }
             };
             let mut y = vec![f32::NAN; batch * out];
-            linalg::linear_forward_portable(&x, &w, &b, &mut y, batch, inp);
+            linalg::linear_forward(&x, &w, &b, &mut y, batch, inp);
             same("portable", &y);
-            let (nx, ny, no) = linalg::linear_scratch(batch, inp, out);
-            if nx > 0 {
-                let (mut xt, mut yt, mut off) = (vec![0.0; nx], vec![0.0; ny], vec![0; no]);
+            if linalg::feature_major(batch, inp, out, false) {
+                let (mut xt, mut yt, mut off) =
+                    (vec![0.0; inp * batch], vec![0.0; out * batch], vec![0; inp]);
+                linalg::transpose(&x, batch, inp, &mut xt);
+                linalg::linear_fm(&xt, &w, &b, &mut yt, batch, inp, &mut off, None);
                 let mut y = vec![f32::NAN; batch * out];
-                linalg::linear_gather(&x, &w, &b, &mut y, batch, inp, &mut xt, &mut yt, &mut off);
-                same("implicit GEMM", &y);
+                linalg::transpose(&yt, out, batch, &mut y);
+                same("feature-major", &y);
                 checked_gather = true;
             }
         }
@@ -664,9 +666,7 @@ fn workspace_forward_matches_portable_layers() {
                     let (mut col, mut t, mut xp) = (vec![0.0; nc], vec![0.0; nt], vec![0.0; np]);
                     conv::forward_portable(&g, &cur, w, b, &mut next, &mut col, &mut t, &mut xp, batch);
                 }
-                Layer::Linear { .. } => {
-                    linalg::linear_forward_portable(&cur, w, b, &mut next, batch, l.input.c)
-                }
+                Layer::Linear { .. } => linalg::linear_forward(&cur, w, b, &mut next, batch, l.input.c),
                 Layer::Act(a) => {
                     next.copy_from_slice(&cur);
                     activation::forward(a, &mut next);
@@ -681,6 +681,102 @@ fn workspace_forward_matches_portable_layers() {
                 (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
                 "b{batch} portable {force_portable}: y[{j}] = {a}, want {b}"
             );
+        }
+    }
+}
+
+/// Asserts `got` and `want` agree to float rounding: relative to each value, and to the largest one (a
+/// sum over the batch can cancel to far below its terms, which were rounded in a different order).
+fn assert_close(what: &str, got: &[f32], want: &[f32]) {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    let largest = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    for (j, (a, b)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-5 * (1.0 + b.abs()) + 1e-6 * largest,
+            "{what}[{j}] = {a}, want {b} (largest {largest})"
+        );
+    }
+}
+
+/// Dense runs feature-major (with AVX-512: `hᵀ = W·xᵀ` through the whole run, bias and activation in
+/// the kernel's store, the inner buffers transposed back only for the backward pass) against the
+/// portable path: outputs, parameter gradients and input gradients, for feature counts that are not
+/// multiples of 16, heads of 1 to 3 outputs, odd batches (partial vectors) up to the largest
+/// feature-major batch and one past it, and a layer large enough to be blocked over its inputs at
+/// batch 8.
+#[test]
+fn dense_runs_match_portable_forward_and_backward() {
+    let specs = [
+        Spec::mlp(13, &[37, 70], 3, Activation::Tanh).unwrap(),
+        Spec::mlp(5, &[16, 33], 1, Activation::Elu).unwrap(),
+        Spec::new(Shape::flat(20))
+            .linear(64)
+            .relu()
+            .linear(6)
+            .build()
+            .unwrap(),
+        Spec::new(Shape::flat(1100))
+            .linear(60)
+            .relu()
+            .linear(2)
+            .build()
+            .unwrap(),
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(15);
+    let mut took_fm = false;
+    for spec in &specs {
+        let params = randn(&mut rng, spec.num_params(), 0.3);
+        let (mut ws, mut ws_portable) = (Workspace::new(spec), Workspace::new(spec));
+        for batch in [8, 13, 16, 17, 64, 95, 96, 97, 5] {
+            let l0 = &spec.layers()[0];
+            took_fm |= linalg::feature_major(batch, l0.input.c, l0.output.c, false);
+            let what = format!("{}->{} b{batch}", spec.input_size(), spec.output_size());
+            let x = randn(&mut rng, batch * spec.input_size(), 1.0);
+            let dy = randn(&mut rng, batch * spec.output_size(), 1.0);
+            let y = ws.forward(spec, &params, &x, batch).unwrap().to_vec();
+            let want = portable(|| ws_portable.forward(spec, &params, &x, batch).unwrap().to_vec());
+            assert_close(&format!("{what} y"), &y, &want);
+            let (mut g, mut g_portable) = (vec![0.0; params.len()], vec![0.0; params.len()]);
+            let dx = ws.backward_input(spec, &params, &dy, &mut g).unwrap().to_vec();
+            let dx_portable = portable(|| {
+                ws_portable
+                    .backward_input(spec, &params, &dy, &mut g_portable)
+                    .unwrap()
+                    .to_vec()
+            });
+            assert_close(&format!("{what} dx"), &dx, &dx_portable);
+            assert_close(&format!("{what} grads"), &g, &g_portable);
+        }
+    }
+    assert_eq!(took_fm, gather_gemm::available());
+}
+
+/// An actor-critic whose trunk hands its features to the heads feature-major (with AVX-512), against the
+/// portable path, forward and backward, with heads of 1, 3 and 5 outputs (5: a head on the GEMM path).
+#[test]
+fn actor_critic_feature_major_trunk_matches_portable() {
+    let mut rng = ChaCha8Rng::seed_from_u64(16);
+    for (act, actions) in [(Activation::Elu, 1), (Activation::Tanh, 3), (Activation::Relu, 5)] {
+        let head = PolicyHead::Categorical { actions };
+        let ac = ActorCritic::mlp(11, &[40, 24], act, head, true).unwrap();
+        let params = randn(&mut rng, ac.num_params(), 0.3);
+        let (mut ws, mut ws_portable) = (ActorCriticWorkspace::new(&ac), ActorCriticWorkspace::new(&ac));
+        for batch in [64, 8, 29, 96] {
+            let what = format!("{act:?} heads {actions}+1 b{batch}");
+            let obs = randn(&mut rng, batch * 11, 1.0);
+            let (dp, dv) = (randn(&mut rng, batch * actions, 1.0), randn(&mut rng, batch, 1.0));
+            let (p, v) = ws.forward(&ac, &params, &obs, batch).unwrap();
+            let (p, v) = (p.to_vec(), v.to_vec());
+            let (pw, vw) = portable(|| {
+                let (p, v) = ws_portable.forward(&ac, &params, &obs, batch).unwrap();
+                (p.to_vec(), v.to_vec())
+            });
+            assert_close(&format!("{what} policy"), &p, &pw);
+            assert_close(&format!("{what} value"), &v, &vw);
+            let (mut g, mut gw) = (vec![0.0; params.len()], vec![0.0; params.len()]);
+            ws.backward(&ac, &params, &dp, &dv, &mut g).unwrap();
+            portable(|| ws_portable.backward(&ac, &params, &dp, &dv, &mut gw).unwrap());
+            assert_close(&format!("{what} grads"), &g, &gw);
         }
     }
 }

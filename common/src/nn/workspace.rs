@@ -4,7 +4,7 @@
 use std::ops::Range;
 
 use super::conv::{self, Geom};
-use super::linalg::{linear_backward, linear_forward, linear_scratch};
+use super::linalg::{self, ALIGN_SLACK, aligned, linear_backward, linear_forward, transpose};
 use super::{Activation, Layer, NnError, Spec, activation, gather_gemm};
 
 /// The buffers (the "tape") of one network: each layer's output from the last [`forward`](Self::forward),
@@ -23,8 +23,12 @@ pub struct Workspace {
     conv_t: Vec<f32>,
     phases: Vec<f32>,
     /// Where each row of an implicit GEMM's right operand starts (see `gather_gemm`); `col` and `conv_t`
-    /// also hold a dense layer's transposed input and output on that path.
+    /// also hold a feature-major dense run's transposed input and output (see `dense_run`).
     taps: Vec<usize>,
+    /// `Some((skip, features))` for a buffer that the last forward pass left feature-major (`features ×
+    /// batch`, from `skip` on, cache-line aligned): the inner buffers of a dense run. `backward` turns them
+    /// sample-major first.
+    feature_major: Vec<Option<(usize, usize)>>,
     grad: [Vec<f32>; 2],
     /// Batch of the last forward pass; `None` before the first one.
     batch: Option<usize>,
@@ -60,6 +64,7 @@ impl Workspace {
             conv_t: Vec::new(),
             phases: Vec::new(),
             taps: Vec::new(),
+            feature_major: vec![None; n_bufs],
             grad: [Vec::new(), Vec::new()],
             batch: None,
         }
@@ -91,6 +96,24 @@ impl Workspace {
         input: &[f32],
         batch: usize,
     ) -> Result<&[f32], NnError> {
+        self.forward_with(spec, params, input, false, batch, false)?;
+        Ok(self.output())
+    }
+
+    /// [`forward`](Self::forward) for a network feeding or fed by another one (an actor-critic's trunk and
+    /// heads): `input` is feature-major (`input_size × batch`) when `input_fm`, and with `keep_fm` an
+    /// output that a feature-major dense run computed stays so (`output_size × batch`) instead of being
+    /// transposed back. Returns the output and whether it is feature-major; [`output`](Self::output) is
+    /// sample-major only after a call that returned `false`.
+    pub(crate) fn forward_with(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        input: &[f32],
+        input_fm: bool,
+        batch: usize,
+        keep_fm: bool,
+    ) -> Result<(&[f32], bool), NnError> {
         self.check_spec(spec)?;
         NnError::check_len("params", spec.num_params(), params.len())?;
         NnError::check_len("input", batch * spec.input_size(), input.len())?;
@@ -113,9 +136,38 @@ impl Workspace {
             }
             j
         };
-        let buf0 = sized(&mut self.bufs[0], input.len());
-        if run_end(0) == 0 {
-            buf0.copy_from_slice(input);
+        // With AVX-512, a run of dense layers (each optionally followed by an activation) at batches of 8
+        // to 96 goes feature-major through all of them (`dense_run`); `fm` says whether the run's input
+        // is feature-major already.
+        let dense_end = |i: usize, mut fm: bool| {
+            let mut j = i;
+            while layers.get(j).is_some_and(|l| {
+                matches!(l.layer, Layer::Linear { .. })
+                    && linalg::feature_major(batch, l.input.c, l.output.c, fm)
+            }) {
+                (j, fm) = (j + 1, true);
+                if layers.get(j).is_some_and(|l| matches!(l.layer, Layer::Act(_))) {
+                    j += 1;
+                }
+            }
+            j
+        };
+        self.feature_major.fill(None);
+        let in_size = spec.input_size();
+        if input_fm && dense_end(0, true) > 0 {
+            // Kept as it comes (the backward pass reads it sample-major: see `tape_sample_major`).
+            let n = input.len();
+            let buf0 = sized(&mut self.bufs[0], n + ALIGN_SLACK);
+            let skip = buf0.as_ptr().align_offset(64).min(ALIGN_SLACK);
+            buf0[skip..][..n].copy_from_slice(input);
+            self.feature_major[0] = Some((skip, in_size));
+        } else if input_fm {
+            transpose(input, in_size, batch, sized(&mut self.bufs[0], input.len()));
+        } else {
+            let buf0 = sized(&mut self.bufs[0], input.len());
+            if run_end(0) == 0 {
+                buf0.copy_from_slice(input);
+            }
         }
         // A conv layer applies the ReLU that follows it as it stores its output (one pass over the
         // output less); that ReLU layer is then skipped. Backward reads the same buffer either way.
@@ -131,26 +183,21 @@ impl Workspace {
                 skip_to = end;
                 continue;
             }
+            let end = dense_end(i, self.feature_major[self.input_buf(i)].is_some());
+            if end > i {
+                let keep = keep_fm && end == layers.len();
+                self.dense_run(spec, params, i..end, batch, keep);
+                skip_to = end;
+                continue;
+            }
             let (src, dst) = (self.input_buf(i), self.buf_of[i]);
             let out_len = batch * l.output.size();
             match l.layer {
                 Layer::Linear { .. } => {
                     let (x, y) = two(&mut self.bufs, src, dst);
                     let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
-                    let (nx, ny, no) = linear_scratch(batch, l.input.c, l.output.c);
-                    let (xt, yt) = (sized(&mut self.col, nx), sized(&mut self.conv_t, ny));
-                    let off = sized(&mut self.taps, no);
-                    linear_forward(
-                        &x[..batch * l.input.size()],
-                        w,
-                        b,
-                        sized(y, out_len),
-                        batch,
-                        l.input.c,
-                        xt,
-                        yt,
-                        off,
-                    );
+                    let x = &x[..batch * l.input.size()];
+                    linear_forward(x, w, b, sized(y, out_len), batch, l.input.c);
                 }
                 Layer::Conv2d { .. } => {
                     let g = Geom::of(l);
@@ -168,7 +215,12 @@ impl Workspace {
             }
         }
         self.batch = Some(batch);
-        Ok(self.output())
+        let last = self.buf_of.last().copied().unwrap_or(0);
+        let n = batch * spec.output_size();
+        Ok(match self.feature_major[last] {
+            Some((skip, _)) => (&self.bufs[last][skip..][..n], true),
+            None => (&self.bufs[last][..n], false),
+        })
     }
 
     /// Layers `run` (conv layers, each optionally followed by an activation; AVX-512 only) of a forward
@@ -240,6 +292,81 @@ impl Workspace {
         }
     }
 
+    /// Layers `run` (dense layers, each optionally followed by an activation; AVX-512 only) of a forward
+    /// pass, feature-major: `hᵀ = act(W · xᵀ + b)` per layer with the batch along the vector lanes, so
+    /// that the whole run costs at most one transpose in (into `col`, unless its input buffer is
+    /// feature-major already) and one out (from `conv_t`; none with `keep_fm`). The bias and the
+    /// activation are applied as the kernel stores its tile; the weights are read in place. The layers'
+    /// feature-major outputs stay in their buffers, and `feature_major` says where.
+    fn dense_run(&mut self, spec: &Spec, params: &[f32], run: Range<usize>, batch: usize, keep_fm: bool) {
+        let layers = &spec.layers()[run.clone()];
+        let widest = layers.iter().map(|l| l.input.c).max().unwrap_or(0);
+        let src = self.input_buf(run.start);
+        let off = sized(&mut self.taps, widest);
+        // The feature-major input of the next layer: `None` for the transposed run input in `col`.
+        let mut prev = None;
+        if self.feature_major[src].is_some() {
+            prev = Some(src);
+        } else {
+            let inp = layers[0].input.c;
+            let xt = aligned(sized(&mut self.col, inp * batch + ALIGN_SLACK), inp * batch);
+            transpose(&self.bufs[src][..batch * inp], batch, inp, xt);
+        }
+        let last = layers
+            .iter()
+            .rposition(|l| matches!(l.layer, Layer::Linear { .. }))
+            .unwrap_or(0);
+        for (k, l) in layers.iter().enumerate() {
+            if !matches!(l.layer, Layer::Linear { .. }) {
+                continue;
+            }
+            let (inp, out) = (l.input.c, l.output.c);
+            let act = match layers.get(k + 1).map(|n| n.layer) {
+                Some(Layer::Act(a)) => Some(a),
+                _ => None,
+            };
+            let (w, b) = (&params[l.weights.clone()], &params[l.bias.clone()]);
+            let dst = self.buf_of[run.start + k];
+            let n = out * batch;
+            // Split borrows: the input is `col` or an earlier buffer, the output a later buffer or `conv_t`.
+            let (lo, hi) = self.bufs.split_at_mut(dst);
+            let xt: &[f32] = match prev {
+                None => {
+                    let skip = self.col.as_ptr().align_offset(64).min(ALIGN_SLACK);
+                    &self.col[skip..][..inp * batch]
+                }
+                Some(p) => {
+                    let (skip, _) = self.feature_major[p].expect("a dense run's buffers are feature-major");
+                    &lo[p][skip..][..inp * batch]
+                }
+            };
+            if k == last && !keep_fm {
+                let yt = aligned(sized(&mut self.conv_t, n + ALIGN_SLACK), n);
+                linalg::linear_fm(xt, w, b, yt, batch, inp, off, act);
+                transpose(yt, out, batch, sized(&mut hi[0], n));
+            } else {
+                let y = sized(&mut hi[0], n + ALIGN_SLACK);
+                let skip = y.as_ptr().align_offset(64).min(ALIGN_SLACK);
+                linalg::linear_fm(xt, w, b, &mut y[skip..][..n], batch, inp, off, act);
+                self.feature_major[dst] = Some((skip, out));
+                prev = Some(dst);
+            }
+        }
+    }
+
+    /// Turns the buffers the last forward pass left feature-major (see `dense_run`) sample-major, as
+    /// the backward pass reads them.
+    fn tape_sample_major(&mut self, batch: usize) {
+        for (buf, fm) in self.bufs.iter_mut().zip(&mut self.feature_major) {
+            if let Some((skip, features)) = fm.take() {
+                let n = features * batch;
+                let t = sized(&mut self.dcol, n);
+                transpose(&buf[skip..][..n], features, batch, t);
+                buf[..n].copy_from_slice(t);
+            }
+        }
+    }
+
     /// The output of the last forward pass (empty before the first).
     pub fn output(&self) -> &[f32] {
         let n = self.batch.unwrap_or(0) * self.spec.output_size();
@@ -288,6 +415,7 @@ impl Workspace {
         NnError::check_len("params", spec.num_params(), params.len())?;
         NnError::check_len("grads", spec.num_params(), grads.len())?;
         NnError::check_len("grad_out", batch * spec.output_size(), grad_out.len())?;
+        self.tape_sample_major(batch);
         let mut cur = 0;
         sized(&mut self.grad[0], grad_out.len()).copy_from_slice(grad_out);
         // Below the first parameterised layer, gradients are only needed if the caller wants d(input).
