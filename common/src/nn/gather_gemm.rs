@@ -411,7 +411,7 @@ mod x86 {
                 Some(a) => {
                     let mut v = [0.0f32; 16];
                     _mm512_storeu_ps(v.as_mut_ptr(), x);
-                    activation::apply(a, &mut v);
+                    activation::apply::<true>(a, &mut v);
                     _mm512_loadu_ps(v.as_ptr())
                 }
             }
