@@ -260,6 +260,11 @@ impl ActorCriticWorkspace {
             self.policy.backward(&ac.policy, pp, d_policy, gp)?;
             return self.value.backward(&ac.value, vp, d_value, gv);
         }
+        // The heads read the trunk's features in place on the feature-major path; their backward
+        // passes need a copy.
+        let (feat, _) = self.trunk.last_output();
+        self.policy.restore_input(feat);
+        self.value.restore_input(feat);
         let dp = self.policy.backward_input(&ac.policy, pp, d_policy, gp)?;
         self.d_feat.clear();
         self.d_feat.extend_from_slice(dp);

@@ -29,6 +29,9 @@ pub struct Workspace {
     /// batch`, from `skip` on, cache-line aligned): the inner buffers of a dense run. `backward` turns them
     /// sample-major first.
     feature_major: Vec<Option<(usize, usize)>>,
+    /// The last forward pass read its (feature-major) input in place instead of copying it into
+    /// `bufs[0]`: [`restore_input`](Self::restore_input) must put it there before a backward pass.
+    input_missing: bool,
     grad: [Vec<f32>; 2],
     /// Batch of the last forward pass; `None` before the first one.
     batch: Option<usize>,
@@ -65,6 +68,7 @@ impl Workspace {
             phases: Vec::new(),
             taps: Vec::new(),
             feature_major: vec![None; n_bufs],
+            input_missing: false,
             grad: [Vec::new(), Vec::new()],
             batch: None,
         }
@@ -104,7 +108,8 @@ impl Workspace {
     /// heads): `input` is feature-major (`input_size × batch`) when `input_fm`, and with `keep_fm` an
     /// output that a feature-major dense run computed stays so (`output_size × batch`) instead of being
     /// transposed back. Returns the output and whether it is feature-major; [`output`](Self::output) is
-    /// sample-major only after a call that returned `false`.
+    /// sample-major only after a call that returned `false`. A feature-major input that a dense run
+    /// reads is not copied: a backward pass then needs [`restore_input`](Self::restore_input) first.
     pub(crate) fn forward_with(
         &mut self,
         spec: &Spec,
@@ -153,16 +158,12 @@ impl Workspace {
         };
         self.feature_major.fill(None);
         let in_size = spec.input_size();
-        if input_fm && dense_end(0, true) > 0 {
-            // Kept as it comes (the backward pass reads it sample-major: see `tape_sample_major`).
-            let n = input.len();
-            let buf0 = sized(&mut self.bufs[0], n + ALIGN_SLACK);
-            let skip = buf0.as_ptr().align_offset(64).min(ALIGN_SLACK);
-            buf0[skip..][..n].copy_from_slice(input);
-            self.feature_major[0] = Some((skip, in_size));
-        } else if input_fm {
+        // Read in place by the first dense run (an actor-critic's head over the trunk's features).
+        let in_place = input_fm && dense_end(0, true) > 0;
+        self.input_missing = in_place;
+        if input_fm && !in_place {
             transpose(input, in_size, batch, sized(&mut self.bufs[0], input.len()));
-        } else {
+        } else if !in_place {
             let buf0 = sized(&mut self.bufs[0], input.len());
             if run_end(0) == 0 {
                 buf0.copy_from_slice(input);
@@ -182,10 +183,12 @@ impl Workspace {
                 skip_to = end;
                 continue;
             }
-            let end = dense_end(i, self.feature_major[self.input_buf(i)].is_some());
+            let fm_in = (in_place && i == 0) || self.feature_major[self.input_buf(i)].is_some();
+            let end = dense_end(i, fm_in);
             if end > i {
                 let keep = keep_fm && end == layers.len();
-                self.dense_run(spec, params, i..end, batch, keep);
+                let outer = (in_place && i == 0).then_some(input);
+                self.dense_run(spec, params, i..end, batch, outer, keep);
                 skip_to = end;
                 continue;
             }
@@ -214,12 +217,29 @@ impl Workspace {
             }
         }
         self.batch = Some(batch);
+        Ok(self.last_output())
+    }
+
+    /// The output of the last forward pass and whether it is feature-major (empty before the first).
+    pub(crate) fn last_output(&self) -> (&[f32], bool) {
         let last = self.buf_of.last().copied().unwrap_or(0);
-        let n = batch * spec.output_size();
-        Ok(match self.feature_major[last] {
+        let n = self.batch.unwrap_or(0) * self.spec.output_size();
+        match self.feature_major[last] {
             Some((skip, _)) => (&self.bufs[last][skip..][..n], true),
             None => (&self.bufs[last][..n], false),
-        })
+        }
+    }
+
+    /// Gives a workspace whose last forward pass read its feature-major input in place (see
+    /// [`forward_with`](Self::forward_with)) that input again, for the backward pass; otherwise (or if
+    /// `input` is not of that pass's length) does nothing.
+    pub(crate) fn restore_input(&mut self, input: &[f32]) {
+        let n = self.batch.unwrap_or(0) * self.spec.input_size();
+        if self.input_missing && input.len() == n {
+            sized(&mut self.bufs[0], n).copy_from_slice(input);
+            self.feature_major[0] = Some((0, self.spec.input_size()));
+            self.input_missing = false;
+        }
     }
 
     /// Layers `run` (conv layers, each optionally followed by an activation; AVX-512 only) of a forward
@@ -297,16 +317,25 @@ impl Workspace {
     /// feature-major already) and one out (from `conv_t`; none with `keep_fm`). The bias and the
     /// activation are applied as the kernel stores its tile; the weights are read in place. The layers'
     /// feature-major outputs stay in their buffers, and `feature_major` says where.
-    fn dense_run(&mut self, spec: &Spec, params: &[f32], run: Range<usize>, batch: usize, keep_fm: bool) {
+    /// `outer`: the run's feature-major input when it is read in place (not from a buffer).
+    fn dense_run(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        run: Range<usize>,
+        batch: usize,
+        mut outer: Option<&[f32]>,
+        keep_fm: bool,
+    ) {
         let layers = &spec.layers()[run.clone()];
         let widest = layers.iter().map(|l| l.input.c).max().unwrap_or(0);
         let src = self.input_buf(run.start);
         let off = sized(&mut self.taps, widest);
         // The feature-major input of the next layer: `None` for the transposed run input in `col`.
         let mut prev = None;
-        if self.feature_major[src].is_some() {
+        if outer.is_none() && self.feature_major[src].is_some() {
             prev = Some(src);
-        } else {
+        } else if outer.is_none() {
             let inp = layers[0].input.c;
             let xt = aligned(sized(&mut self.col, inp * batch + ALIGN_SLACK), inp * batch);
             transpose(&self.bufs[src][..batch * inp], batch, inp, xt);
@@ -329,12 +358,13 @@ impl Workspace {
             let n = out * batch;
             // Split borrows: the input is `col` or an earlier buffer, the output a later buffer or `conv_t`.
             let (lo, hi) = self.bufs.split_at_mut(dst);
-            let xt: &[f32] = match prev {
-                None => {
+            let xt: &[f32] = match (outer.take(), prev) {
+                (Some(x), _) => x,
+                (None, None) => {
                     let skip = self.col.as_ptr().align_offset(64).min(ALIGN_SLACK);
                     &self.col[skip..][..inp * batch]
                 }
-                Some(p) => {
+                (None, Some(p)) => {
                     let (skip, _) = self.feature_major[p].expect("a dense run's buffers are feature-major");
                     &lo[p][skip..][..inp * batch]
                 }
@@ -414,6 +444,9 @@ impl Workspace {
         NnError::check_len("params", spec.num_params(), params.len())?;
         NnError::check_len("grads", spec.num_params(), grads.len())?;
         NnError::check_len("grad_out", batch * spec.output_size(), grad_out.len())?;
+        if self.input_missing {
+            return Err(NnError::NoForward);
+        }
         self.tape_sample_major(batch);
         let mut cur = 0;
         sized(&mut self.grad[0], grad_out.len()).copy_from_slice(grad_out);
