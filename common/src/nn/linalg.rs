@@ -135,21 +135,23 @@ const FM_MIN_BATCH: usize = 8;
 /// 12.0 ms); at batch 256 it loses (37 against 23 ms: the weights are re-read per column tile).
 const FM_MAX_BATCH: usize = 96;
 
-/// Below batch 16 (a batch of 8 fills half of each vector), layers with fewer outputs than this keep
-/// the matrix-vector path: the grid CNN's 2000x5 head at batch 8 took 63–69 µs per forward pass
-/// feature-major against 57–60 on that path, while the MLP layers of 64 and 128 outputs were as fast
-/// or faster feature-major (the tanh MLP at batch 8: 2.8 against 3.6 µs).
-const FM_SMALL_BATCH_MIN_OUT: usize = 16;
+/// Below batch 16, layers with fewer weights than this keep the matrix-vector path: a batch of 8 fills
+/// half of each vector, and the kernel's tile is then bound by its loads. Per layer forward pass at
+/// batch 8 (µs, thread CPU, best of 3): 128x128 4.97 on that path against 6.55 feature-major, 32x128
+/// 2.15 against 2.53, the grid CNN's 2000x5 head 4.19 against 4.04; the Nature CNN's 9216x512 layer
+/// 1.69 against 1.51 ms. (The tanh MLP's 8x64 and 64x64 layers were faster feature-major, 3.6 against
+/// 2.8 µs per inference, but the ELU MLP's slower, 7.1–7.2 against 8.0.)
+const FM_SMALL_BATCH_MIN_WEIGHTS: usize = 1 << 16;
 
 /// Whether a dense layer `inp → out` at `batch` runs feature-major on [`linear_fm`] (AVX-512 only),
 /// given whether its input already is (`input_fm`: then always, heads included, since the input need
 /// not be transposed). `sgemm` packs both operands on every call (the Nature CNN's 9216x512 layer:
 /// 19 MB of weights per call; for the benchmark's small MLPs packing and call overhead were most of the
 /// time); heads of at most [`SMALL_OUT`] outputs over a sample-major input keep their dot products.
-pub(crate) fn feature_major(batch: usize, out: usize, input_fm: bool) -> bool {
+pub(crate) fn feature_major(batch: usize, inp: usize, out: usize, input_fm: bool) -> bool {
     (FM_MIN_BATCH..=FM_MAX_BATCH).contains(&batch)
         && gather_gemm::available()
-        && (input_fm || out > SMALL_OUT && (batch >= 16 || out >= FM_SMALL_BATCH_MIN_OUT))
+        && (input_fm || out > SMALL_OUT && (batch >= 16 || inp * out >= FM_SMALL_BATCH_MIN_WEIGHTS))
 }
 
 /// Extra floats a scratch buffer needs for [`aligned`].

@@ -602,7 +602,7 @@ fn linear_forward_paths_match_f64_product() {
             let mut y = vec![f32::NAN; batch * out];
             linalg::linear_forward(&x, &w, &b, &mut y, batch, inp);
             same("portable", &y);
-            if linalg::feature_major(batch, out, false) {
+            if linalg::feature_major(batch, inp, out, false) {
                 let (mut xt, mut yt, mut off) =
                     (vec![0.0; inp * batch], vec![0.0; out * batch], vec![0; inp]);
                 linalg::transpose(&x, batch, inp, &mut xt);
@@ -729,7 +729,7 @@ fn dense_runs_match_portable_forward_and_backward() {
         let (mut ws, mut ws_portable) = (Workspace::new(spec), Workspace::new(spec));
         for batch in [8, 13, 16, 17, 64, 95, 96, 97, 5] {
             let l0 = &spec.layers()[0];
-            took_fm |= linalg::feature_major(batch, l0.output.c, false);
+            took_fm |= linalg::feature_major(batch, l0.input.c, l0.output.c, false);
             let what = format!("{}->{} b{batch}", spec.input_size(), spec.output_size());
             let x = randn(&mut rng, batch * spec.input_size(), 1.0);
             let dy = randn(&mut rng, batch * spec.output_size(), 1.0);

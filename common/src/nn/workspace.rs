@@ -147,7 +147,8 @@ impl Workspace {
         let dense_end = |i: usize, mut fm: bool| {
             let mut j = i;
             while layers.get(j).is_some_and(|l| {
-                matches!(l.layer, Layer::Linear { .. }) && linalg::feature_major(batch, l.output.c, fm)
+                matches!(l.layer, Layer::Linear { .. })
+                    && linalg::feature_major(batch, l.input.c, l.output.c, fm)
             }) {
                 (j, fm) = (j + 1, true);
                 if layers.get(j).is_some_and(|l| matches!(l.layer, Layer::Act(_))) {
