@@ -8,7 +8,8 @@
 //! The micro-kernel keeps an `8 × 48` tile of `C` in 24 registers: per `k` it loads three vectors of `B`
 //! and broadcasts eight weights, 24 FMAs against 11 loads, so it is bound by the FMA units. Edges use
 //! smaller instantiations (rows) and masked loads and stores (columns), so nothing is read or written
-//! outside the `n` columns asked for.
+//! outside the `n` columns asked for. A dense layer at batch 49–64 gets a `6 × 64` tile instead. The
+//! store adds the bias and applies the activation that follows (ReLU, tanh, ELU).
 //!
 //! Only for CPUs with AVX-512F; [`available`] says whether this one has it, and callers keep their
 //! portable path for the others.

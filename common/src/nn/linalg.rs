@@ -1,6 +1,8 @@
 //! Matrix products over flat slices with explicit strides, so transposes in the backward pass are free.
 //! Large products go to `matrixmultiply::sgemm` (what nalgebra's dynamic `gemm` calls); tiny batches use a
-//! plain matrix-vector loop, because `sgemm` repacks the whole weight matrix on every call.
+//! plain matrix-vector loop, because `sgemm` repacks the whole weight matrix on every call. With AVX-512,
+//! dense layers at batches 8–96 run feature-major on [`linear_fm`] (the workspace chains them, see
+//! [`feature_major`]).
 
 use super::{Activation, gather_gemm, simd};
 

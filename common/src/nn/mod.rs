@@ -27,10 +27,13 @@
 //! Adam, copies) run compiled for AVX-512/AVX2 chosen at run time (the `simd` module). Convolutions
 //! split each sample into zero-padded stride-phase images so that im2col is contiguous copies, then run
 //! one GEMM per L2-sized chunk of samples. With AVX-512 (detected at run time) the forward pass of
-//! convolutions and of large dense layers runs on `gather_gemm`, an implicit GEMM that reads the phase
-//! images (or the transposed batch) in place instead of packing, and conv layers run sample by sample
-//! through the whole conv stack so that each reads the previous one's output from L2; backward passes
-//! and CPUs without AVX-512 use the GEMM path above.
+//! convolutions and of dense layers at batches 8–96 runs on `gather_gemm`, an implicit GEMM that reads
+//! the phase images (or the transposed batch) in place instead of packing, and conv layers run sample by
+//! sample through the whole conv stack so that each reads the previous one's output from L2. A run of
+//! dense layers goes *feature-major* (`hᵀ = act(W·xᵀ + b)`, batch along the vector lanes, bias and
+//! activation applied in the kernel's store) from one transpose in to one out, and an actor-critic's
+//! heads read the trunk's features that way, in place; the inner buffers are transposed back only when
+//! a backward pass reads them. Backward passes and CPUs without AVX-512 use the GEMM path above.
 //!
 //! Data layout: a batch is sample-major (`batch × features`); images are channel-major (`c × h × w`) per
 //! sample, like PyTorch's NCHW. Linear weights are `out × in` and conv weights `out_c × in_c × k × k`, each
