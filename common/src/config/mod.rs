@@ -244,6 +244,8 @@ config_section! {
         validate_every: usize = 0, Check::Range(0.0, 1e9);
         /// Validation episodes per check.
         validate_episodes: usize = 30, Check::Range(1.0, 1e7);
+        /// n-step returns: the replay gets the discounted sum of the next n rewards and bootstraps with gamma^n (1 = one-step DQN). In-process drone training only.
+        n_step: usize = 1, Check::Range(1.0, 1000.0);
     }
 }
 

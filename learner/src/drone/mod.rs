@@ -12,6 +12,7 @@
 //! - [`eval`]: success rate and mean reward per step of a model (or of the look-ahead heuristic) over test
 //!   episodes, on any world (a distributed model runs with any number of drones and targets).
 //! - [`lookahead`]: the exhaustive look-ahead baseline.
+//! - [`nstep`]: n-step returns into the replay (`drone_train.n_step`).
 //!
 //! It is a loop of its own, not [`crate::dqn::train`], because the thesis's budget is episodes with a
 //! schedule per episode, a pre-training set and (simultaneous mode) several transitions per env step; the
@@ -19,6 +20,7 @@
 
 pub mod eval;
 pub mod lookahead;
+pub mod nstep;
 pub mod pretrain;
 mod processes;
 mod train;

@@ -13,7 +13,8 @@
 //!   env step, where the in-process trainer changes it per episode), see [`crate::dqn::exploration`];
 //! - initialisation as the drone trainer's (orthogonal), double DQN as there.
 //!
-//! Not carried over: the thesis's max-Q priority sweep (refused by the DQN loop) and
+//! Not carried over: the thesis's max-Q priority sweep (refused by the DQN loop), `drone_train.n_step`
+//! (refused here: the actors send one-step transitions) and
 //! `drone_train.validate_every`.
 
 use hive_common::config::Config;
@@ -27,6 +28,13 @@ pub fn as_transitions(cfg: &Config) -> Result<Config, LearnError> {
     let runner = Runner::new(&cfg.drone_params(), view_of(cfg)?)?;
     let rows = runner.rows_per_step() as u64;
     let dt = &cfg.drone_train;
+    if dt.n_step != 1 {
+        return Err(LearnError::Unsupported(format!(
+            "drone_train.n_step = {} needs the in-process drone trainer (`hive train` without --actors): the \
+             actor processes send one-step transitions; set it to 1 to train over processes",
+            dt.n_step
+        )));
+    }
     let steps = cfg.drone.episode_steps as u64;
     let mut c = cfg.clone();
     c.run.num_envs = rows as usize;
@@ -64,6 +72,10 @@ mod tests {
         cfg.drone.simultaneous = false; // turn by turn: the mover's transition only
         let c = as_transitions(&cfg).unwrap();
         assert_eq!((c.run.num_envs, c.run.total_steps), (1, 500));
+        cfg.drone_train.n_step = 3; // the actors send one-step transitions
+        let err = as_transitions(&cfg).unwrap_err().to_string();
+        assert!(err.contains("drone_train.n_step"), "{err}");
+        cfg.drone_train.n_step = 1;
         cfg.run.env = "CartPole-v1".into();
         assert!(as_transitions(&cfg).is_err());
     }

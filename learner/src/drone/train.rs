@@ -10,6 +10,7 @@ use hive_common::config::Config;
 use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
 
 use super::eval::{DroneEval, Policy, evaluate};
+use super::nstep::NStep;
 use super::runner::{Row, Runner};
 use super::{network_for, pretrain, view_of};
 use crate::LearnError;
@@ -54,7 +55,10 @@ pub fn train_with_eval(
     let mut adam = Adam::new(params.len(), q.adam_eps as f32);
     let mut grads = vec![0.0f32; params.len()];
     let mut memory = Memory::new(&cfg.replay, q.buffer_size, d);
-    let mut td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
+    // One n-step stream per row of a step (the team's movers in turn; each drone when simultaneous).
+    let mut nstep =
+        NStep::new(dt.n_step, q.gamma as f32, d, runner.rows_per_step()).map_err(LearnError::Unsupported)?;
+    let mut td = TdLoss::new(&spec, q.batch_size, nstep.discount(), q.double, q.loss == "huber");
     let mut batch = Batch::default();
     let mut weights = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
@@ -71,9 +75,16 @@ pub fn train_with_eval(
         &dt.pretrain_file,
     )
     .map_err(LearnError::Unsupported)?;
+    // The set is whole episodes in order, `rows` transitions per env step.
+    let rows = runner.rows_per_step();
+    let per_episode = params_world.episode_steps * rows;
     for i in 0..set.len() {
-        memory.push(set.get(i));
+        if i % per_episode == 0 {
+            nstep.clear();
+        }
+        nstep.push(i % rows, set.get(i), &mut |t| memory.push(t));
     }
+    nstep.clear();
     drop(set);
 
     let mut env_steps = 0u64;
@@ -115,14 +126,18 @@ pub fn train_with_eval(
                     };
                 }
             };
+            // The runner hands out a step's rows in order: the k-th is stream k.
+            let mut k = 0;
             let mut sink = |r: Row<'_>| {
-                memory.push(Transition {
+                let t = Transition {
                     obs: r.obs,
                     action: r.action,
                     reward: r.reward,
                     next_obs: r.next_obs,
                     terminated: false,
-                })
+                };
+                nstep.push(k, t, &mut |t| memory.push(t));
+                k += 1;
             };
             let (team, step) = runner.step(&mut choose, &mut sink)?;
             ep_return += team;
@@ -154,6 +169,7 @@ pub fn train_with_eval(
             }
         }
         runner.reset(None);
+        nstep.clear();
         if dt.validate_every > 0 && (ep + 1) % dt.validate_every == 0 {
             let v = evaluate(
                 &params_world,
