@@ -63,3 +63,26 @@ fn the_same_seed_trains_the_same_swarm_model() {
     let e = drone::evaluate_params(&three, &c.spec, &c.outcome.final_params, 2).unwrap_err();
     assert!(e.to_string().contains("centralized model runs only"), "{e}");
 }
+
+#[test]
+fn n_step_returns_train_the_swarm_and_a_zero_n_is_refused() {
+    let sets = [
+        "drone_train.pretrain_episodes=3",
+        "drone_train.train_episodes=4",
+        "drone_train.eval_episodes=3",
+        "drone.episode_steps=20",
+        "drone_train.n_step=3",
+    ];
+    let a = drone::train_with_eval(&config("drone-swarm-distributed.toml", &sets), &mut |_| {}).unwrap();
+    let b = drone::train_with_eval(&config("drone-swarm-distributed.toml", &sets), &mut |_| {}).unwrap();
+    assert_eq!(a.outcome.final_params, b.outcome.final_params);
+    // The 3-step targets change what it learns from the same data.
+    let one =
+        drone::train_with_eval(&config("drone-swarm-distributed.toml", &sets[..4]), &mut |_| {}).unwrap();
+    assert_ne!(a.outcome.final_params, one.outcome.final_params);
+
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/drone-swarm-distributed.toml");
+    let e = config::load(&path, &["drone_train.n_step=0".to_string()]).unwrap_err();
+    assert!(e.to_string().contains("drone_train.n_step"), "{e}");
+}
