@@ -226,11 +226,14 @@ pub fn train_on(
         env_steps += rows as u64;
         since_train += rows as u64;
         tracker.record(&streams.finished, env_steps);
-        // The online net does not change while a batch is collected, so the target copies SB3 makes
-        // per env step in it all equal one copy now, if the interval elapsed.
-        if env_steps - last_target_update >= q.target_update_interval {
-            polyak(&mut target, &params, q.tau as f32)?;
-            last_target_update = env_steps - env_steps % q.target_update_interval;
+        // The online net does not change while a batch is collected, so the n target updates SB3 makes
+        // in it (one per `target_update_interval` env steps) are one update now: a hard copy (tau = 1)
+        // once, Polyak's n steps towards the same weights as one of 1 - (1 - tau)^n.
+        let interval = q.target_update_interval.max(1);
+        let updates_due = env_steps / interval - last_target_update / interval;
+        if updates_due > 0 {
+            polyak(&mut target, &params, combined_tau(q.tau, updates_due) as f32)?;
+            last_target_update = env_steps - env_steps % interval;
         }
         // Rounds due: one per `train_every` steps received, and one for the last, shorter stretch.
         let mut rounds = since_train / train_every;
@@ -452,6 +455,11 @@ struct EpisodeStreams {
     /// Sum and count of the initial priorities given since the last [`Self::take_initial_priority`].
     priority_sum: f64,
     priority_n: u64,
+}
+
+/// The one Polyak step that equals `n` steps of `tau` towards the same (unchanging) online weights.
+fn combined_tau(tau: f64, n: u64) -> f64 {
+    1.0 - (1.0 - tau).powi(n.min(i32::MAX as u64) as i32)
 }
 
 /// Whether an actor of this run would continue from `state` (the actor's own rule, on a throwaway one).
@@ -773,6 +781,23 @@ mod tests {
             );
         }
         assert!(grads.iter().any(|g| g.abs() > 1e-3));
+    }
+
+    #[test]
+    fn one_combined_polyak_step_equals_n_steps_towards_fixed_weights() {
+        let online = vec![1.0f32, -2.0, 0.5];
+        for (tau, n) in [(0.005, 16u64), (0.1, 3), (1.0, 5), (0.3, 1)] {
+            let mut stepwise = vec![0.0f32, 1.0, 4.0];
+            let mut once = stepwise.clone();
+            for _ in 0..n {
+                polyak(&mut stepwise, &online, tau as f32).unwrap();
+            }
+            polyak(&mut once, &online, combined_tau(tau, n) as f32).unwrap();
+            for (a, b) in stepwise.iter().zip(&once) {
+                assert!((a - b).abs() < 1e-5, "tau {tau} x {n}: {a} vs {b}");
+            }
+        }
+        assert_eq!(combined_tau(1.0, 7), 1.0, "a hard copy stays a hard copy");
     }
 
     #[test]
