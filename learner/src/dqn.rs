@@ -183,6 +183,10 @@ pub fn train_on(
         _ => q.learning_starts,
     };
     let steps_at_start = env_steps;
+    // Losses summed over the rounds since the last report, and when the next report is due.
+    let (mut td_loss, mut q_mean, mut n_losses) = (0.0f64, 0.0f64, 0u64);
+    let report_every = (total / 1000).max(1);
+    let mut next_report_at = env_steps;
     feed.publish(&params, version)?;
     let (mut rollout_s, mut learn_s) = (0.0f64, 0.0f64);
 
@@ -247,9 +251,8 @@ pub fn train_on(
         }
 
         // 2. Gradient steps on the TD loss.
-        for _ in 0..rounds {
+        for round in 0..rounds {
             let t_learn = Instant::now();
-            let (mut td_loss, mut q_mean) = (0.0f64, 0.0f64);
             let bs = q.batch_size;
             for _ in 0..q.gradient_steps {
                 let beta = cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / total as f64);
@@ -259,16 +262,22 @@ pub fn train_on(
                 let (loss, q_sa) =
                     td.weighted_loss_and_grad(&spec, &params, &target, &batch, w, &mut grads)?;
                 replay.update_td(&batch.indices, td.td_errors());
-                td_loss += loss;
-                q_mean += q_sa;
+                (td_loss, q_mean, n_losses) = (td_loss + loss, q_mean + q_sa, n_losses + 1);
                 clip_grad_norm(&mut grads, q.max_grad_norm as f32);
                 adam.step(&mut params, &grads, q.learning_rate as f32)?;
             }
             update += 1;
             learn_s += t_learn.elapsed().as_secs_f64();
 
-            // 3. Report: losses, exploration, policy lag and losses on the way, speed, episodes.
-            let n = q.gradient_steps as f64;
+            // 3. Report: losses, exploration, policy lag and losses on the way, speed, episodes. At most
+            //    about 1000 reports a run: with a small train_freq (the drone swarm's 2) one per round
+            //    made 125k rows; the rounds in between are averaged into the next report.
+            let last_round_of_batch = round + 1 == rounds;
+            if !(last_round_of_batch && (env_steps >= next_report_at || env_steps >= total)) {
+                continue;
+            }
+            next_report_at = env_steps + report_every;
+            let n = n_losses.max(1) as f64;
             let wall_s = start.elapsed().as_secs_f64();
             let eps_now = explore.iter().map(|e| e(env_steps)).sum::<f64>() / actors as f64;
             let (lost, stale) = feed.lost_and_stale();
@@ -297,6 +306,7 @@ pub fn train_on(
                 scalars.push(("replay/initial_priority", p));
             }
             (rollout_s, learn_s) = (0.0, 0.0);
+            (td_loss, q_mean, n_losses) = (0.0, 0.0, 0);
             tracker.scalars(&mut scalars);
             on_update(&UpdateReport {
                 update,
