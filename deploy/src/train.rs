@@ -149,23 +149,31 @@ fn progress_total(cfg: &Config) -> u64 {
 fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
     let path = checkpoint::latest(dir).map_err(|e| e.to_string())?;
     let ckpt = checkpoint::read(&path).map_err(|e| e.to_string())?;
-    if hive_learner::drone::is_drone_env(&ckpt.env) {
+    let cfg = config::from_str(&ckpt.config_toml, &path.display().to_string(), &overrides(args))
+        .map_err(|e| e.to_string())?;
+    if hive_learner::drone::is_drone_env(&ckpt.env) && cfg.run.transport == "processes" {
         return Err(format!(
-            "--resume continues PPO and DQN runs; {} is a drone-swarm checkpoint (its trainer counts \
-             episodes and has no resume yet)",
+            "--resume continues drone runs in one process only; {} is from a run over actor processes \
+             (resume it with --set transport=threads, or start it again)",
             path.display()
         ));
     }
-    let cfg = config::from_str(&ckpt.config_toml, &path.display().to_string(), &overrides(args))
-        .map_err(|e| e.to_string())?;
     ckpt.check_network(&cfg).map_err(|e| e.at(&path).to_string())?;
-    if ckpt.env_steps >= cfg.run.total_steps {
+    // The drone trainer's budget is its training episodes (`drone_train.train_episodes`).
+    let (total, key) = if hive_learner::drone::is_drone_env(&cfg.run.env) {
+        (
+            progress_total(&cfg),
+            "drone_train.train_episodes x drone.episode_steps",
+        )
+    } else {
+        (cfg.run.total_steps, "total_steps")
+    };
+    if ckpt.env_steps >= total {
         return Err(format!(
-            "{} already holds {} env steps of the run's total_steps = {}: nothing to resume \
-             (give a larger budget with --steps N)",
+            "{} already holds {} env steps of the run's {key} = {total}: nothing to resume \
+             (give a larger budget with --steps N, or --set drone_train.train_episodes=N for a drone run)",
             path.display(),
             ckpt.env_steps,
-            cfg.run.total_steps
         ));
     }
     write(&dir.join("config.toml"), &cfg.to_toml())?;
@@ -175,7 +183,7 @@ fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
             dir.display(),
             path.display(),
             ckpt.env_steps,
-            cfg.run.total_steps,
+            total,
             cfg.run.actors,
             cfg.run.transport
         );
@@ -195,12 +203,27 @@ fn start(
     } else if hive_learner::drone::is_drone_env(&cfg.run.env) && cfg.run.algo == "dqn" {
         // Drone envs: the drone DQN, whose test reports success rates; the model is also kept as
         // model.f32 for `hive drone-eval`.
+        crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
+        let stop = &crate::signals::stop_requested;
         let mut eval = None;
-        let mut summary = train_in(cfg, dir, quiet, None, &mut |cfg, _, _, on_update| {
-            let t = hive_learner::drone::train_with_eval(cfg, on_update)?;
-            eval = Some((t.eval, t.outcome.final_params.clone()));
-            Ok(t.outcome)
-        })?;
+        let trained = train_in(
+            cfg,
+            dir,
+            quiet,
+            resume.map(|r| r.1),
+            &mut |cfg, resume, saver, on_update| {
+                let t = hive_learner::drone::train_from(cfg, resume, saver, stop, on_update)?;
+                eval = Some((t.eval, t.outcome.final_params.clone()));
+                Ok(t.outcome)
+            },
+        );
+        let mut summary = match trained {
+            Err(e) if crate::signals::stop_requested() => {
+                eprintln!("hive train: {e}; {}", resume_hint(dir));
+                std::process::exit(crate::signals::exit_code());
+            }
+            other => other?,
+        };
         if let Some((e, params)) = eval {
             add_drone_test(&mut summary, dir, &e, &params)?;
         }

@@ -86,3 +86,48 @@ fn n_step_returns_train_the_swarm_and_a_zero_n_is_refused() {
     let e = config::load(&path, &["drone_train.n_step=0".to_string()]).unwrap_err();
     assert!(e.to_string().contains("drone_train.n_step"), "{e}");
 }
+
+/// Stopped between episodes and resumed from the checkpoint (with its replay), a drone run ends with
+/// exactly the weights and test of the run that was never stopped: the world, the generator, the
+/// episode record and the replay all continue. A checkpoint without its world is refused.
+#[test]
+fn a_stopped_and_resumed_drone_run_ends_exactly_as_the_uninterrupted_one() {
+    use hive_learner::LearnError;
+    use hive_learner::checkpoint::{self, Saver};
+    let sets = [
+        "drone_train.pretrain_episodes=3",
+        "drone_train.train_episodes=8",
+        "drone_train.eval_episodes=3",
+        "drone.episode_steps=20",
+        "dqn.checkpoint_replay=true",
+    ];
+    let cfg = config("drone-swarm-distributed.toml", &sets);
+    let whole = drone::train_with_eval(&cfg, &mut |_| {}).unwrap();
+    let dir = std::env::temp_dir().join(format!("hive-drone-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let calls = std::cell::Cell::new(0);
+    let stop = || {
+        calls.set(calls.get() + 1);
+        calls.get() > 5 // before the 6th episode
+    };
+    let stopped = drone::train_from(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
+    assert!(matches!(stopped, Err(LearnError::Stopped)), "{:?}", stopped.err());
+    let mut ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
+    assert_eq!(ckpt.env_steps, 5 * 20, "five finished episodes");
+    let resumed =
+        drone::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {}).unwrap();
+    assert!(
+        resumed.outcome.final_params == whole.outcome.final_params,
+        "the weights went another way"
+    );
+    assert_eq!(resumed.eval.returns, whole.eval.returns);
+    assert_eq!(resumed.outcome.env_steps, whole.outcome.env_steps);
+
+    ckpt.actors.clear();
+    let err = drone::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(err.contains("drone world state"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -29,7 +29,7 @@ pub use eval::{DroneEval, Policy, evaluate, evaluate_params};
 pub use hive_common::env::drone::runner;
 pub use processes::as_transitions;
 pub use runner::{Runner, View};
-pub use train::{TrainedDrone, train, train_with_eval};
+pub use train::{TrainedDrone, train, train_from, train_with_eval};
 
 use hive_common::config::Config;
 use hive_common::env::{DroneCentralized, DroneDistributed};

@@ -14,6 +14,7 @@ use super::nstep::NStep;
 use super::runner::{Row, Runner};
 use super::{network_for, pretrain, view_of};
 use crate::LearnError;
+use crate::checkpoint::{ActorPart, Checkpoint, CheckpointError, Saver};
 use crate::dqn::TdLoss;
 use crate::memory::Memory;
 use crate::replay::{Batch, Transition};
@@ -36,6 +37,32 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
 /// Train, then test greedily on `drone_train.eval_episodes` episodes of the same world.
 pub fn train_with_eval(
     cfg: &Config,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<TrainedDrone, LearnError> {
+    train_from(cfg, None, &mut Saver::disabled(), &|| false, on_update)
+}
+
+/// What the loop keeps about its episodes besides the networks: the last 100 returns and successes,
+/// when success first held for 100 episodes, the losses since the last report, the best validation.
+type Record = (
+    Vec<f64>,
+    Vec<bool>,
+    Option<u64>,
+    (f64, f64, u64),
+    Option<(f64, f64, Vec<f32>)>,
+);
+
+/// [`train_with_eval`], continuing from `resume` if given, with checkpoints through `saver` between
+/// episodes; when `stop()` turns true (a signal) the run saves a checkpoint at the end of the last
+/// finished episode and ends with [`LearnError::Stopped`]. A checkpoint holds the networks, Adam, the
+/// generator, the world (as actor 0's state), the episode record and, with `dqn.checkpoint_replay`, the
+/// replay; resumed from one with the replay, a run ends exactly as the uninterrupted one (without it,
+/// the replay starts again from the pre-training set).
+pub fn train_from(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    stop: &dyn Fn() -> bool,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<TrainedDrone, LearnError> {
     let q = &cfg.dqn;
@@ -97,7 +124,90 @@ pub fn train_with_eval(
     // a bad one, but short checks are noisy too (docs/drone-swarm.md has one case each way).
     let mut best: Option<(f64, f64, Vec<f32>)> = None;
     runner.reset(Some(cfg.run.seed));
-    for ep in 0..dt.train_episodes {
+    let mut first_ep = 0;
+    if let Some(c) = resume {
+        let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
+        c.restore_learner("dqn", &mut params, &mut adam, &mut rng)
+            .map_err(bad)?;
+        let t = c
+            .target
+            .as_ref()
+            .ok_or_else(|| bad("it has no target network".into()))?;
+        if t.len() != target.len() {
+            return Err(bad(format!(
+                "its target network has {} weights, expected {}",
+                t.len(),
+                target.len()
+            )));
+        }
+        target.copy_from_slice(t);
+        if let Some(bytes) = &c.replay {
+            memory = Memory::from_bytes(bytes, &memory).map_err(bad)?;
+        }
+        let world = c
+            .actor(0)
+            .filter(|a| !a.state.is_empty())
+            .ok_or_else(|| bad("it has no drone world state".into()))?;
+        runner.load_state(&world.state).map_err(|e| bad(e.to_string()))?;
+        let record: Record = hive_common::state::read(
+            "the drone trainer's record",
+            c.tracker.as_deref().unwrap_or_default(),
+        )
+        .map_err(|e| bad(e.to_string()))?;
+        (recent_returns, recent_success, first_at, best) = (record.0, record.1, record.2, record.4);
+        (loss_sum, q_sum, n_grad) = (record.3.0, record.3.1, record.3.2 as usize);
+        (env_steps, update) = (c.env_steps, c.updates);
+        first_ep = (env_steps / steps_per_episode) as usize;
+    }
+    // The state after the episodes so far, as a checkpoint (see [`train_from`]).
+    let snapshot = |params: &[f32],
+                    target: &[f32],
+                    adam: &Adam,
+                    rng: &ChaCha8Rng,
+                    memory: &Memory,
+                    runner: &Runner,
+                    record: &Record,
+                    env_steps: u64,
+                    update: u64|
+     -> Result<Checkpoint, CheckpointError> {
+        let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, update)?;
+        c.target = Some(target.to_vec());
+        if q.checkpoint_replay {
+            c.replay = Some(memory.to_bytes().map_err(|reason| CheckpointError::Malformed {
+                path: Default::default(),
+                reason,
+            })?);
+        }
+        let mut state = Vec::new();
+        runner.save_state(&mut state);
+        c.actors = vec![ActorPart {
+            id: 0,
+            state,
+            stream: Vec::new(),
+        }];
+        let mut bytes = Vec::new();
+        hive_common::state::append(record, &mut bytes);
+        c.tracker = Some(bytes);
+        Ok(c)
+    };
+    for ep in first_ep..dt.train_episodes {
+        if stop() {
+            let record = (
+                recent_returns,
+                recent_success,
+                first_at,
+                (loss_sum, q_sum, n_grad as u64),
+                best,
+            );
+            saver
+                .save(|| {
+                    snapshot(
+                        &params, &target, &adam, &rng, &memory, &runner, &record, env_steps, update,
+                    )
+                })
+                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+            return Err(LearnError::Stopped);
+        }
         let progress = ep as f64 / (dt.train_episodes.max(2) - 1) as f64;
         let eps = profile.epsilon(dt.eps_final, progress);
         if memory.uses_maxq() && ep % cfg.replay.maxq_interval_episodes == 0 {
@@ -219,6 +329,22 @@ pub fn train_with_eval(
                 ],
             });
             (loss_sum, q_sum, n_grad) = (0.0, 0.0, 0);
+        }
+        if saver.due() {
+            let record = (
+                recent_returns.clone(),
+                recent_success.clone(),
+                first_at,
+                (loss_sum, q_sum, n_grad as u64),
+                best.clone(),
+            );
+            saver
+                .save(|| {
+                    snapshot(
+                        &params, &target, &adam, &rng, &memory, &runner, &record, env_steps, update,
+                    )
+                })
+                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         }
     }
     if let Some((_, _, p)) = best {
