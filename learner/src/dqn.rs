@@ -371,10 +371,27 @@ fn checkpoint(
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, CheckpointError> {
-    let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
-    c.target = Some(target.to_vec());
+    let mut c = learner_checkpoint(cfg, params, target, adam, rng, replay, env_steps, updates)?;
     c.actors = streams.parts(actor_states);
     c.tracker = Some(tracker.to_bytes());
+    Ok(c)
+}
+
+/// What every DQN learner (this loop and the drone trainer's) checkpoints: [`Checkpoint::of_learner`],
+/// the target network and, with `dqn.checkpoint_replay`, the replay. [`restore`] puts it back.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn learner_checkpoint(
+    cfg: &Config,
+    params: &[f32],
+    target: &[f32],
+    adam: &Adam,
+    rng: &ChaCha8Rng,
+    replay: &Memory,
+    env_steps: u64,
+    updates: u64,
+) -> Result<Checkpoint, CheckpointError> {
+    let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
+    c.target = Some(target.to_vec());
     if cfg.dqn.checkpoint_replay {
         c.replay = Some(replay.to_bytes().map_err(|reason| CheckpointError::Malformed {
             path: Default::default(),
@@ -384,8 +401,8 @@ fn checkpoint(
     Ok(c)
 }
 
-/// Put a checkpoint's learner state back (see [`checkpoint`]); its replay if it holds one.
-fn restore(
+/// Put a checkpoint's learner state back (see [`learner_checkpoint`]); its replay if it holds one.
+pub(crate) fn restore(
     c: &Checkpoint,
     cfg: &Config,
     params: &mut [f32],

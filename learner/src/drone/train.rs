@@ -126,24 +126,8 @@ pub fn train_from(
     runner.reset(Some(cfg.run.seed));
     let mut first_ep = 0;
     if let Some(c) = resume {
+        crate::dqn::restore(c, cfg, &mut params, &mut target, &mut adam, &mut rng, &mut memory)?;
         let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
-        c.restore_learner("dqn", &mut params, &mut adam, &mut rng)
-            .map_err(bad)?;
-        let t = c
-            .target
-            .as_ref()
-            .ok_or_else(|| bad("it has no target network".into()))?;
-        if t.len() != target.len() {
-            return Err(bad(format!(
-                "its target network has {} weights, expected {}",
-                t.len(),
-                target.len()
-            )));
-        }
-        target.copy_from_slice(t);
-        if let Some(bytes) = &c.replay {
-            memory = Memory::from_bytes(bytes, &memory).map_err(bad)?;
-        }
         let world = c
             .actor(0)
             .filter(|a| !a.state.is_empty())
@@ -170,14 +154,8 @@ pub fn train_from(
                     env_steps: u64,
                     update: u64|
      -> Result<Checkpoint, CheckpointError> {
-        let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, update)?;
-        c.target = Some(target.to_vec());
-        if q.checkpoint_replay {
-            c.replay = Some(memory.to_bytes().map_err(|reason| CheckpointError::Malformed {
-                path: Default::default(),
-                reason,
-            })?);
-        }
+        let mut c =
+            crate::dqn::learner_checkpoint(cfg, params, target, adam, rng, memory, env_steps, update)?;
         let mut state = Vec::new();
         runner.save_state(&mut state);
         c.actors = vec![ActorPart {
