@@ -198,61 +198,43 @@ fn start(
     quiet: bool,
     resume: Option<(&Path, &Checkpoint)>,
 ) -> Result<serde_json::Value, String> {
-    let summary = if cfg.run.transport == "processes" {
-        launch(cfg, dir, quiet, resume.map(|(p, _)| p))?
-    } else if hive_learner::drone::is_drone_env(&cfg.run.env) && cfg.run.algo == "dqn" {
-        // Drone envs: the drone DQN, whose test reports success rates; the model is also kept as
-        // model.f32 for `hive drone-eval`.
-        crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
-        let stop = &crate::signals::stop_requested;
-        let mut eval = None;
-        let trained = train_in(
-            cfg,
-            dir,
-            quiet,
-            resume.map(|r| r.1),
-            &mut |cfg, resume, saver, on_update| {
+    if cfg.run.transport == "processes" {
+        return launch(cfg, dir, quiet, resume.map(|(p, _)| p));
+    }
+    // In one process a signal stops the run between updates (or drone episodes), after a checkpoint.
+    crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
+    let stop = &crate::signals::stop_requested;
+    let drone = hive_learner::drone::is_drone_env(&cfg.run.env) && cfg.run.algo == "dqn";
+    // Drone envs: the drone DQN, whose test reports success rates; the model is also kept as
+    // model.f32 for `hive drone-eval`.
+    let mut drone_test = None;
+    let trained = train_in(
+        cfg,
+        dir,
+        quiet,
+        resume.map(|r| r.1),
+        &mut |cfg, resume, saver, on_update| {
+            if drone {
                 let t = hive_learner::drone::train_from(cfg, resume, saver, stop, on_update)?;
-                eval = Some((t.eval, t.outcome.final_params.clone()));
+                drone_test = Some((t.eval, t.outcome.final_params.clone()));
                 Ok(t.outcome)
-            },
-        );
-        let mut summary = match trained {
-            Err(e) if crate::signals::stop_requested() => {
-                eprintln!("hive train: {e}; {}", resume_hint(dir));
-                std::process::exit(crate::signals::exit_code());
+            } else if cfg.run.algo == "dqn" {
+                hive_learner::dqn::train_from(cfg, resume, saver, stop, on_update)
+            } else {
+                hive_learner::ppo::train_from(cfg, resume, saver, stop, on_update)
             }
-            other => other?,
-        };
-        if let Some((e, params)) = eval {
-            add_drone_test(&mut summary, dir, &e, &params)?;
+        },
+    );
+    let mut summary = match trained {
+        Err(e) if crate::signals::stop_requested() => {
+            eprintln!("hive train: {e}; {}", resume_hint(dir));
+            std::process::exit(crate::signals::exit_code());
         }
-        summary
-    } else {
-        // A signal stops the run between updates, after a checkpoint.
-        crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
-        let stop = &crate::signals::stop_requested;
-        let trained = train_in(
-            cfg,
-            dir,
-            quiet,
-            resume.map(|r| r.1),
-            &mut |cfg, resume, saver, on_update| {
-                if cfg.run.algo == "dqn" {
-                    hive_learner::dqn::train_from(cfg, resume, saver, stop, on_update)
-                } else {
-                    hive_learner::ppo::train_from(cfg, resume, saver, stop, on_update)
-                }
-            },
-        );
-        match trained {
-            Err(e) if crate::signals::stop_requested() => {
-                eprintln!("hive train: {e}; {}", resume_hint(dir));
-                std::process::exit(crate::signals::exit_code());
-            }
-            other => other?,
-        }
+        other => other?,
     };
+    if let Some((e, params)) = drone_test {
+        add_drone_test(&mut summary, dir, &e, &params)?;
+    }
     Ok(summary)
 }
 
