@@ -146,7 +146,7 @@ pub fn train_on(
     let explore: Vec<_> = (0..actors).map(|a| exploration(cfg, a, actors)).collect();
 
     let mut tracker = match resume {
-        Some(c) => crate::ppo::resumed_tracker(c, threshold)?,
+        Some(c) => EpisodeTracker::resumed(c, threshold)?,
         None => EpisodeTracker::new(threshold),
     };
     let mut streams = EpisodeStreams::new(actors, k, cfg.replay.actor_priorities());

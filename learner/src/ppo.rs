@@ -137,7 +137,7 @@ pub fn train_on(
 
     let mut tracker = EpisodeTracker::new(threshold);
     if let Some(c) = resume {
-        tracker = resumed_tracker(c, threshold)?;
+        tracker = EpisodeTracker::resumed(c, threshold)?;
         // With kl_adaptive_lr the rate carries over between updates (annealing sets it anew each one).
         lr_now = c.lr.unwrap_or(lr_now);
     }
@@ -347,15 +347,6 @@ pub fn train_on(
     })
 }
 
-/// The checkpoint's episode tracker (a fresh one if it has none), for a run with `threshold`.
-pub(crate) fn resumed_tracker(c: &Checkpoint, threshold: Option<f64>) -> Result<EpisodeTracker, LearnError> {
-    match &c.tracker {
-        None => Ok(EpisodeTracker::new(threshold)),
-        Some(b) => EpisodeTracker::from_bytes(b, threshold)
-            .map_err(|e| LearnError::Checkpoint(format!("cannot resume from it: {e}"))),
-    }
-}
-
 /// Every actor's part of a checkpoint: the state it sent with its newest rollout taken and the
 /// learner's stream of it (see [`ActorStream`]).
 fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
@@ -470,6 +461,9 @@ impl ActorStream {
     /// state (checked by the actor's own rule, [`hive_actor::ppo_actor::PpoActor::for_run`]). A
     /// resumed run's actors are incarnation 0.
     fn resumable(&self, part: &ActorPart, cfg: &Config) -> Option<ActorStream> {
+        if part.state.is_empty() {
+            return None;
+        }
         let net = network(cfg).ok()?;
         let resume = hive_actor::Resume {
             state: Some(&part.state),
@@ -477,7 +471,7 @@ impl ActorStream {
         };
         // The actor's own rule, applied to a throwaway actor: does this state fit?
         let (_, refused) = hive_actor::ppo_actor::PpoActor::for_run(cfg, net, part.id, 0, resume).ok()?;
-        if part.state.is_empty() || refused.is_some() {
+        if refused.is_some() {
             return None;
         }
         let mut saved: ActorStream = hive_common::state::read("an actor stream", &part.stream).ok()?;

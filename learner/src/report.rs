@@ -80,6 +80,19 @@ impl EpisodeTracker {
         Ok(EpisodeTracker { threshold, ..t })
     }
 
+    /// The tracker a resumed run goes on with: the checkpoint's (a fresh one if it has none), for a run
+    /// with `threshold`.
+    pub fn resumed(
+        c: &crate::checkpoint::Checkpoint,
+        threshold: Option<f64>,
+    ) -> Result<EpisodeTracker, crate::LearnError> {
+        match &c.tracker {
+            None => Ok(EpisodeTracker::new(threshold)),
+            Some(b) => Self::from_bytes(b, threshold)
+                .map_err(|e| crate::LearnError::Checkpoint(format!("cannot resume from it: {e}"))),
+        }
+    }
+
     /// Fold in episodes that finished by `env_steps`; checks the threshold after each one.
     pub fn record(&mut self, episodes: &[EpisodeStats], env_steps: u64) {
         for ep in episodes {
