@@ -9,44 +9,16 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use hive_common::actor_state::DqnState;
 use hive_common::config::Config;
 use hive_common::env::drone::{Row, Runner, View};
-use hive_common::env::{Space, UnknownEnv, VecEnv, make};
+use hive_common::env::{UnknownEnv, VecEnv};
+use hive_common::network::q_network;
 use hive_common::nn::{Spec, Workspace, categorical};
 use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
 use crate::ActorError;
-use crate::ppo_actor::activation;
-
-/// The Q-network for a config (obs -> hidden... -> one value per action) and the number of actions.
-/// Actor and learner build it from the same config. A drone env gets the thesis CNN on its view's rows.
-pub fn network(cfg: &Config) -> Result<(Spec, usize), String> {
-    if let Some(view) = View::of_env(&cfg.run.env) {
-        let runner = Runner::new(&cfg.drone_params(), view).map_err(|e| e.to_string())?;
-        let spec = runner
-            .network(cfg.drone_train.conv_channels)
-            .map_err(|e| e.to_string())?;
-        return Ok((spec, runner.num_actions()));
-    }
-    let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
-    let Space::Discrete(n_actions) = env.action_space() else {
-        return Err(format!(
-            "DQN needs a Discrete action space; {} has {}",
-            cfg.run.env,
-            env.action_space()
-        ));
-    };
-    let obs_dim = env.observation_space().flat_len();
-    let spec = Spec::mlp(
-        obs_dim,
-        &cfg.dqn.hidden,
-        n_actions,
-        activation(&cfg.dqn.activation),
-    )
-    .map_err(|e| e.to_string())?;
-    Ok((spec, n_actions))
-}
 
 /// What an actor steps.
 enum Envs {
@@ -89,11 +61,11 @@ impl DqnActor {
     }
 
     /// The actor a config runs, seeded `seed`: [`Self::new`] on `num_envs` envs of the registry, or for a
-    /// drone env its world from `[drone]` with [`network`]'s CNN; there `num_envs` must be the rows of
+    /// drone env its world from `[drone]` with [`q_network`]'s CNN; there `num_envs` must be the rows of
     /// one env step (as `hive_learner::drone::as_transitions` sets it). With prioritized replay and
     /// `replay.initial_priority = "actor"` it sends priorities ([`Self::with_priorities`]).
     pub fn for_config(cfg: &Config, seed: u64) -> Result<DqnActor, String> {
-        let (q, n_actions) = network(cfg)?;
+        let (q, n_actions) = q_network(cfg)?;
         let actor = match View::of_env(&cfg.run.env) {
             None => {
                 Self::new(&cfg.run.env, cfg.run.num_envs, seed, q, n_actions).map_err(|e| e.to_string())?
@@ -176,16 +148,14 @@ impl DqnActor {
     }
 
     /// Continue from what [`Self::save_state`] wrote; refused, with nothing changed, for the state of
-    /// other envs.
+    /// other envs (the rule the learner checks with [`hive_common::actor_state::dqn_state_fits`]).
     pub fn load_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
-        let into = "a DQN actor";
-        let (envs, rest) = state::split_bytes(into, bytes)?;
-        let rng: [u8; 56] = state::read(into, rest)?;
+        let saved = DqnState::decode(bytes)?;
         match &mut self.envs {
-            Envs::Registry(v) => v.load_state(envs)?,
-            Envs::Drone(r) => r.load_state(envs)?,
+            Envs::Registry(v) => v.load_state(saved.envs)?,
+            Envs::Drone(r) => r.load_state(saved.envs)?,
         }
-        self.rng = state::chacha_from_bytes(&rng);
+        self.rng = state::chacha_from_bytes(&saved.rng);
         Ok(())
     }
 

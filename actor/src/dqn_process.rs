@@ -7,35 +7,27 @@
 use std::time::Duration;
 
 use hive_common::config::Config;
+use hive_common::seed::actor_seed;
 
 use crate::Resume;
 use crate::dqn_actor::DqnActor;
-use crate::ppo_actor::actor_seed;
+use crate::exploration::{Exploration, steps_at_version};
 use crate::transport::{RolloutSink, SinkConfig};
-
-/// How an actor explores: the learner's schedule, handed in by the caller (the actor does not know the
-/// learner's rounds).
-pub struct Exploration<'a> {
-    /// The exploration rate at the run's env step.
-    pub epsilon: &'a dyn Fn(u64) -> f64,
-    /// The run's env step, at the earliest, when weights of this version were published.
-    pub steps_at_version: &'a dyn Fn(u64) -> u64,
-}
 
 /// Run until `stop()` (the supervisor's SIGTERM), then say goodbye; a resumed run passes what its
 /// checkpoint holds for this actor (a new run the default). The actor places itself on the
-/// epsilon schedule at the run's env step, estimated as its own env steps times the number of actors
+/// epsilon schedule ([`Exploration`]) at the run's env step, estimated as its own env steps times the number of actors
 /// (credits keep actors at about the same pace), or what the weights version it acts with says if
 /// that is later (a restarted actor's own count starts again at 0).
 pub fn run(
     cfg: &Config,
     sink: SinkConfig,
-    explore: &Exploration<'_>,
     resume: Resume<'_>,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
     let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resume.updates);
     let k = cfg.run.num_envs;
+    let explore = Exploration::for_actor(cfg, sink.actor_id as usize, cfg.run.actors);
     // The first incarnation of a resumed run's actor continues from its saved state, if it fits.
     let saved = resume.state.filter(|_| sink.incarnation == 0);
     let (mut actor, refused) = DqnActor::for_run(cfg, seed, saved)?;
@@ -60,8 +52,8 @@ pub fn run(
             let Some((version, params)) = sink.current_weights() else {
                 break;
             };
-            let at = (own_steps * actors).max((explore.steps_at_version)(version));
-            let eps = |i: usize| (explore.epsilon)(at + (i * k) as u64 * actors);
+            let at = (own_steps * actors).max(steps_at_version(cfg, version));
+            let eps = explore.over_batch(at, k as u64 * actors);
             actor
                 .collect(params, steps, eps, &mut r.writer())
                 .map_err(|e| e.to_string())?;

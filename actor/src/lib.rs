@@ -2,19 +2,23 @@
 //!
 //! - [`ppo_actor`]: sample from the policy, record log-probs and values, bootstrap truncations.
 //! - [`ppo_process`]: `hive train-actor`, a PPO actor process over the shared-memory sink.
-//! - [`dqn_actor`]: epsilon-greedy on the Q-network, record transitions.
+//! - [`dqn_actor`]: epsilon-greedy on the Q-network, record transitions; [`exploration`]: the epsilon
+//!   an actor acts with and where on the run's schedule it stands.
 //! - [`dqn_process`]: `hive train-actor` for DQN: transitions over the shared-memory sink, weights
 //!   refreshed every M steps, never waiting for training.
-//! - [`eval`]: deterministic evaluation episodes.
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSink`]): credits, heartbeats, weights,
 //!   goodbye.
 //! - [`bench`]: `hive actor` for the bench (random policy over the sink).
 //! - [`random_policy`]: the bench's actor loop body, a fixed random policy filling PPO-layout rollouts.
+//!
+//! It depends on `hive_common` only: the networks, the seeds, the schedule math, the saved-state
+//! decoding and the evaluation episodes it shares with the learner live there. The in-process
+//! composition of actor threads with the learner is `hive_deploy::in_process`.
 
 pub mod bench;
 pub mod dqn_actor;
 pub mod dqn_process;
-pub mod eval;
+pub mod exploration;
 pub mod ppo_actor;
 pub mod ppo_process;
 pub mod random_policy;

@@ -10,44 +10,16 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use hive_common::actor_state::{PpoState, ppo_into};
 use hive_common::config::Config;
-use hive_common::env::{Space, UnknownEnv, VecEnv, make};
-use hive_common::nn::{Activation, ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
+use hive_common::env::{Space, UnknownEnv, VecEnv};
+use hive_common::nn::{ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
+use hive_common::seed::actor_seed;
 use hive_common::shm::{ColumnKind, DType, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
 use crate::{ActorError, Resume};
-
-/// A config's activation name as the network library's enum.
-pub fn activation(name: &str) -> Activation {
-    match name {
-        "relu" => Activation::Relu,
-        "elu" => Activation::Elu,
-        _ => Activation::Tanh,
-    }
-}
-
-/// The first env seed of actor `actor` (env i gets this + i): `seed + 1000 actor`, as in-process, so
-/// one actor process reproduces one actor thread. A restarted actor (`incarnation` > 0) and a resumed
-/// run (`resumed_updates` > 0) start new episodes from other seeds instead of replaying old ones.
-pub fn actor_seed(seed: u64, actor: u32, incarnation: u64, resumed_updates: u64) -> u64 {
-    seed + 1000 * actor as u64 + 7919 * incarnation + 1_000_003 * resumed_updates
-}
-
-/// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
-/// means (plus a learned log-std) for a Box. Actor and learner build it from the same config.
-pub fn network(cfg: &Config) -> Result<ActorCritic, String> {
-    let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
-    let head = match env.action_space() {
-        Space::Discrete(n) => PolicyHead::Categorical { actions: n },
-        Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
-        other => return Err(format!("PPO does not handle the action space {other} yet")),
-    };
-    let obs_dim = env.observation_space().flat_len();
-    let act = activation(&cfg.ppo.activation);
-    ActorCritic::mlp(obs_dim, &cfg.ppo.hidden, act, head, cfg.ppo.shared_trunk).map_err(|e| e.to_string())
-}
 
 /// K envs, a policy, and the running observation statistics of this actor.
 pub struct PpoActor {
@@ -151,20 +123,15 @@ impl PpoActor {
     }
 
     /// Continue from what [`Self::save_state`] wrote; refused, with nothing changed, for the state of
-    /// an actor with other envs, another env count or another normalisation setting.
+    /// an actor with other envs, another env count or another normalisation setting (the rule the
+    /// learner checks with [`hive_common::actor_state::ppo_state_fits`]).
     pub fn load_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
-        let into = format!("a PPO actor of {} {} envs", self.envs.num_envs(), self.envs.id());
-        let (envs, rest) = state::split_bytes(&into, bytes)?;
-        let (rng, obs_stats, obs): ([u8; 56], Option<RunningMeanStd>, Vec<f32>) = state::read(&into, rest)?;
-        let dims = |s: &Option<RunningMeanStd>| s.as_ref().map(|s| s.mean.len());
-        if obs.len() != self.obs.len() || dims(&obs_stats) != dims(&self.obs_stats) {
-            return Err(StateError {
-                into,
-                reason: "its observations or normaliser have other sizes".into(),
-            });
-        }
-        self.envs.load_state(envs)?;
-        (self.rng, self.obs_stats, self.obs) = (state::chacha_from_bytes(&rng), obs_stats, obs);
+        let into = ppo_into(&self.envs);
+        let stats_dims = self.obs_stats.as_ref().map(|s| s.mean.len());
+        let saved = PpoState::decode(&into, bytes, self.obs.len(), stats_dims)?;
+        self.envs.load_state(saved.envs)?;
+        (self.rng, self.obs_stats, self.obs) =
+            (state::chacha_from_bytes(&saved.rng), saved.obs_stats, saved.obs);
         Ok(())
     }
 

@@ -7,9 +7,10 @@
 use std::time::Duration;
 
 use hive_common::config::Config;
+use hive_common::network::actor_critic;
 
 use crate::Resume;
-use crate::ppo_actor::{PpoActor, network};
+use crate::ppo_actor::PpoActor;
 use crate::transport::{RolloutSink, SinkConfig};
 
 /// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. A resumed run passes what its
@@ -20,7 +21,7 @@ pub fn run(
     resume: Resume<'_>,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
-    let net = network(cfg).map_err(|e| e.to_string())?;
+    let net = actor_critic(cfg)?;
     let (mut actor, refused) =
         PpoActor::for_run(cfg, net, sink.actor_id, sink.incarnation, resume).map_err(|e| e.to_string())?;
     if let Some(e) = refused {

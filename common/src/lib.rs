@@ -7,12 +7,21 @@
 //! - [`metrics`]: what a run records per update: `metrics.csv` and TensorBoard event files.
 //! - [`shm`]: the shared-memory message layouts (rollouts, weights, control) and their ports.
 //! - [`config`]: the TOML config with every key's default; [`normalize`]: running statistics.
-//! - [`state`]: the encoding of saved env and actor state that checkpoints carry.
+//! - [`state`]: the encoding of saved env and actor state that checkpoints carry; [`actor_state`]: an
+//!   actor's saved state decoded, and whether it fits a run (so the learner decides without an actor).
+//! - [`network`]: the networks a config trains (`network_for`), built the same by actor and learner.
+//! - [`exploration`]: the epsilon schedules as functions of the config; [`seed`]: how actors are seeded.
+//! - [`eval`]: deterministic evaluation episodes, for the learner's final evaluation and `hive eval`.
 
+pub mod actor_state;
 pub mod config;
 pub mod env;
+pub mod eval;
+pub mod exploration;
 pub mod metrics;
+pub mod network;
 pub mod nn;
 pub mod normalize;
+pub mod seed;
 pub mod shm;
 pub mod state;

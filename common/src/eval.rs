@@ -1,8 +1,8 @@
 //! Evaluation episodes on a fresh env: the policy's action function (greedy, argmax or Gaussian mean, or
 //! sampled) for a number of episodes, optionally shown step by step to an observer (rendering).
 
-use hive_common::env::{Action, Env, UnknownEnv, make};
-use hive_common::normalize::RunningMeanStd;
+use crate::env::{Action, Env, UnknownEnv, make};
+use crate::normalize::RunningMeanStd;
 
 /// Returns and lengths of the evaluation episodes.
 #[derive(Debug, Clone, PartialEq)]
@@ -89,7 +89,7 @@ pub fn evaluate_observed(
 
 /// [`evaluate_observed`] on an env built by the caller (e.g. a drone world from a run's `[drone]`).
 pub fn evaluate_env(
-    mut env: Box<dyn hive_common::env::Env>,
+    mut env: Box<dyn Env>,
     episodes: usize,
     seed: u64,
     obs_stats: Option<&RunningMeanStd>,

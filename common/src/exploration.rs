@@ -1,0 +1,191 @@
+//! The exploration schedules as pure functions of the config: epsilon over the run (SB3's shapes), the
+//! thesis's profiles over drone episodes, Ape-X's fixed per-actor rates. The actors act by them
+//! (`hive_actor::exploration`); the learner reports the same rate as `charts/epsilon`. The math lives
+//! here rather than in the actor because both need it and the learner must not depend on the actor:
+//! computing the reported rate from the config, as before, keeps `metrics.csv` bit for bit what it was,
+//! with no column added to the batches.
+
+use crate::config::Config;
+use crate::env::drone::View;
+
+/// The shape of an epsilon schedule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EpsShape {
+    /// Straight line from initial to final over the exploration fraction, then flat (SB3).
+    Linear,
+    /// Geometric decay that reaches the final value at the end of the exploration fraction.
+    Exponential,
+    /// Initial value for the first half of the exploration fraction, final after it.
+    Step,
+}
+
+impl EpsShape {
+    pub fn parse(name: &str) -> Option<EpsShape> {
+        match name {
+            "linear" => Some(EpsShape::Linear),
+            "exponential" => Some(EpsShape::Exponential),
+            "step" => Some(EpsShape::Step),
+            _ => None,
+        }
+    }
+}
+
+/// Epsilon at `progress` (fraction of the run done).
+pub fn epsilon(shape: EpsShape, initial: f64, last: f64, fraction: f64, progress: f64) -> f64 {
+    if fraction <= 0.0 || progress >= fraction {
+        return last;
+    }
+    let p = (progress / fraction).clamp(0.0, 1.0);
+    match shape {
+        EpsShape::Linear => initial + p * (last - initial),
+        EpsShape::Exponential => {
+            let floor = last.max(1e-6);
+            initial.max(floor) * (floor / initial.max(floor)).powf(p)
+        }
+        EpsShape::Step => {
+            if p < 0.5 {
+                initial
+            } else {
+                last
+            }
+        }
+    }
+}
+
+/// The three exploration profiles of the thesis (its Figure 3.6), over the training *episodes*: epsilon
+/// goes from 1 at the first training episode to `last` at the end, along a curve that explores less
+/// (`fast`), as much (`linear`) or more (`slow`) than a straight line. The figure's exact curves are not in
+/// the text; these are cubic shapes with the same start and end: at half-way `fast` is at 1/8 of the
+/// way from `last` to 1, `linear` at 1/2, `slow` at 7/8.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EpsProfile {
+    Linear,
+    Fast,
+    Slow,
+}
+
+impl EpsProfile {
+    pub fn parse(name: &str) -> Option<EpsProfile> {
+        match name {
+            "linear" => Some(EpsProfile::Linear),
+            "fast" => Some(EpsProfile::Fast),
+            "slow" => Some(EpsProfile::Slow),
+            _ => None,
+        }
+    }
+
+    /// Epsilon at `progress` = training episode / training episodes, in [0, 1].
+    pub fn epsilon(self, last: f64, progress: f64) -> f64 {
+        let p = progress.clamp(0.0, 1.0);
+        let remaining = match self {
+            EpsProfile::Linear => 1.0 - p,
+            EpsProfile::Fast => (1.0 - p).powi(3),
+            EpsProfile::Slow => 1.0 - p.powi(3),
+        };
+        last + (1.0 - last) * remaining
+    }
+}
+
+/// Ape-X's fixed per-actor exploration (Horgan et al. 2018): actor `i` of `n` acts with
+/// `base^(1 + 7 i / (n - 1))`, so actor 0 explores with `base` and the last with `base^8`; a single
+/// actor gets `base`.
+pub fn apex_epsilon(base: f64, actor: usize, actors: usize) -> f64 {
+    let spread = if actors > 1 {
+        actor as f64 / (actors - 1) as f64
+    } else {
+        0.0
+    };
+    base.powf(1.0 + 7.0 * spread)
+}
+
+/// The exploration rate of actor `actor` of `actors` at the run's env step `step`: 1 (uniformly
+/// random, as SB3) until `learning_starts`, then the epsilon schedule over the run — or, with
+/// `dqn.apex_eps`, Ape-X's fixed rate for this actor. A drone env (run as transitions, see
+/// `hive_learner::drone::as_transitions`) follows the thesis's `drone_train.eps_profile` instead, from 1
+/// to `eps_final` over the steps after the pre-training ones.
+pub fn schedule(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) -> f64 + Send + 'static {
+    let q = &cfg.dqn;
+    let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
+    let (eps0, eps1, frac) = (
+        q.exploration_initial_eps,
+        q.exploration_final_eps,
+        q.exploration_fraction,
+    );
+    let (starts, total) = (q.learning_starts, cfg.run.total_steps);
+    let apex = q.apex_eps.then(|| apex_epsilon(q.apex_eps_base, actor, actors));
+    let drone = View::of_env(&cfg.run.env).is_some().then(|| {
+        let profile = EpsProfile::parse(&cfg.drone_train.eps_profile).unwrap_or(EpsProfile::Linear);
+        (profile, cfg.drone_train.eps_final)
+    });
+    move |step| match (apex, drone) {
+        _ if step < starts => 1.0,
+        (Some(e), _) => e,
+        (None, Some((profile, last))) => profile.epsilon(
+            last,
+            (step - starts) as f64 / total.saturating_sub(starts).max(1) as f64,
+        ),
+        (None, None) => epsilon(shape, eps0, eps1, frac, step as f64 / total as f64),
+    }
+}
+
+/// Vector steps of one actor per DQN round of gradient steps: `train_freq` counts env steps (all envs
+/// together, as SB3 does), rounded up to whole vector steps. The learner trains by it; an actor places
+/// itself on the schedule by it (see `hive_actor::exploration::steps_at_version`).
+pub fn round_steps(cfg: &Config) -> usize {
+    (cfg.dqn.train_freq as usize).div_ceil(cfg.run.num_envs).max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn apex_epsilon_spreads_from_base_to_base_to_the_eighth() {
+        assert_eq!(apex_epsilon(0.4, 0, 1), 0.4, "one actor explores with the base");
+        assert_eq!(apex_epsilon(0.4, 0, 8), 0.4);
+        assert!((apex_epsilon(0.4, 7, 8) - 0.4f64.powi(8)).abs() < 1e-15);
+        // i = 1 of 2 is the last actor: base^8.
+        assert!((apex_epsilon(0.4, 1, 2) - 0.000_655_36).abs() < 1e-12);
+        // Halfway (i = 2 of 5): base^(1 + 3.5).
+        assert!((apex_epsilon(0.4, 2, 5) - 0.4f64.powf(4.5)).abs() < 1e-15);
+        let eps: Vec<f64> = (0..8).map(|i| apex_epsilon(0.4, i, 8)).collect();
+        assert!(
+            eps.windows(2).all(|w| w[1] < w[0]),
+            "{eps:?}: later actors explore less"
+        );
+    }
+
+    #[test]
+    fn eps_profiles_share_their_ends_and_order_in_between() {
+        for p in [EpsProfile::Linear, EpsProfile::Fast, EpsProfile::Slow] {
+            assert_eq!(p.epsilon(0.05, 0.0), 1.0);
+            assert!((p.epsilon(0.05, 1.0) - 0.05).abs() < 1e-12);
+        }
+        let at = |p: EpsProfile| p.epsilon(0.0, 0.5);
+        assert_eq!(
+            (at(EpsProfile::Fast), at(EpsProfile::Linear), at(EpsProfile::Slow)),
+            (0.125, 0.5, 0.875)
+        );
+        assert_eq!(EpsProfile::parse("slow"), Some(EpsProfile::Slow));
+        assert_eq!(EpsProfile::parse("steep"), None);
+    }
+
+    #[test]
+    fn linear_epsilon_matches_sb3() {
+        // SB3: exploration_fraction 0.16 of 50k = 8k steps from 1.0 to 0.04.
+        let e = |step: f64| epsilon(EpsShape::Linear, 1.0, 0.04, 0.16, step / 50_000.0);
+        assert_eq!(e(0.0), 1.0);
+        assert!((e(4000.0) - 0.52).abs() < 1e-12);
+        assert_eq!(e(8000.0), 0.04);
+        assert_eq!(e(40_000.0), 0.04);
+    }
+
+    #[test]
+    fn exponential_and_step_reach_the_final_value() {
+        let x = epsilon(EpsShape::Exponential, 1.0, 0.01, 0.5, 0.25);
+        assert!((x - 0.1).abs() < 1e-12, "{x}");
+        assert_eq!(epsilon(EpsShape::Exponential, 1.0, 0.01, 0.5, 0.5), 0.01);
+        assert_eq!(epsilon(EpsShape::Step, 1.0, 0.1, 0.5, 0.2), 1.0);
+        assert_eq!(epsilon(EpsShape::Step, 1.0, 0.1, 0.5, 0.3), 0.1);
+    }
+}
