@@ -8,9 +8,9 @@
 
 use std::path::{Path, PathBuf};
 
-use hive_actor::eval::{EvalResult, EvalStep};
 use hive_common::env::scene::{self, Scene};
 use hive_common::env::{Action, make};
+use hive_common::eval::{EvalResult, EvalStep};
 use hive_learner::checkpoint;
 use hive_learner::eval::{EvalOptions, evaluate_checkpoint};
 

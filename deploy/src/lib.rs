@@ -2,6 +2,7 @@
 //!
 //! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
 //! - [`train_dqn`]: the learner and actor roles of a multi-process DQN run.
+//! - [`in_process`]: actor threads plugged into the learner's feeds, for `hive train` in one process.
 //! - [`config_cmd`]: `hive config show|keys`.
 //! - [`env_cmd`]: `hive env list|trace`.
 //! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
@@ -23,6 +24,7 @@ pub mod config_cmd;
 pub mod drone_cmd;
 pub mod env_cmd;
 pub mod eval;
+pub mod in_process;
 pub mod plot;
 pub mod progress;
 pub mod render;

@@ -219,9 +219,9 @@ fn start(
                 drone_test = Some((t.eval, t.outcome.final_params.clone()));
                 Ok(t.outcome)
             } else if cfg.run.algo == "dqn" {
-                hive_learner::dqn::train_from(cfg, resume, saver, stop, on_update)
+                crate::in_process::train_dqn(cfg, resume, saver, stop, on_update)
             } else {
-                hive_learner::ppo::train_from(cfg, resume, saver, stop, on_update)
+                crate::in_process::train_ppo(cfg, resume, saver, stop, on_update)
             }
         },
     );
@@ -585,7 +585,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             spec_hash: net.num_params() as u64,
         };
         let ckpt = a.checkpoint()?;
-        let resume = hive_learner::feed::resume_of(ckpt.as_ref(), a.id as usize);
+        let resume = crate::in_process::resume_of(ckpt.as_ref(), a.id as usize);
         hive_actor::ppo_process::run(&cfg, sink, resume, &crate::signals::stop_requested)
     })();
     actor_exit(a.id, res)

@@ -13,7 +13,6 @@ use std::path::Path;
 use std::time::Duration;
 
 use hive_actor::dqn_actor::DqnActor;
-use hive_actor::dqn_process::Exploration;
 use hive_actor::transport::SinkConfig;
 use hive_common::config::{self, Config};
 use hive_common::shm::{Qos, RunId};
@@ -41,7 +40,7 @@ pub fn qos(cfg: &Config) -> Qos {
 /// created.
 pub fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
     let cfg = &as_run(cfg.clone())?;
-    let (spec, _) = hive_actor::dqn_actor::network(cfg)?;
+    let (spec, _) = hive_common::network::q_network(cfg)?;
     let n_params = spec.num_params();
     let actor = DqnActor::for_config(cfg, 0)?;
     let payload = actor.layout(cfg.dqn.actor_batch_steps).payload_bytes();
@@ -73,7 +72,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         crate::roles::prologue()?;
         let cfg = run_config(&a.run_dir)?;
         let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
-        let (spec, _) = hive_actor::dqn_actor::network(&cfg)?;
+        let (spec, _) = hive_common::network::q_network(&cfg)?;
         let source = RolloutSource::create(SourceConfig {
             run,
             qos: qos(&cfg),
@@ -127,7 +126,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
     let res = (|| -> Result<(), String> {
         crate::roles::prologue()?;
         let cfg = run_config(&a.run_dir)?;
-        let (spec, _) = hive_actor::dqn_actor::network(&cfg)?;
+        let (spec, _) = hive_common::network::q_network(&cfg)?;
         let sink = SinkConfig {
             run: RunId::new(&a.run).map_err(|e| e.to_string())?,
             actor_id: a.id,
@@ -137,14 +136,9 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             heartbeat_every: Duration::from_millis(100),
             spec_hash: spec.num_params() as u64,
         };
-        let epsilon = hive_learner::dqn::exploration(&cfg, a.id as usize, cfg.run.actors);
-        let explore = Exploration {
-            epsilon: &epsilon,
-            steps_at_version: &|v| hive_learner::dqn::steps_at_version(&cfg, v),
-        };
         let ckpt = a.checkpoint()?;
-        let resume = hive_learner::feed::resume_of(ckpt.as_ref(), a.id as usize);
-        hive_actor::dqn_process::run(&cfg, sink, &explore, resume, &crate::signals::stop_requested)
+        let resume = crate::in_process::resume_of(ckpt.as_ref(), a.id as usize);
+        hive_actor::dqn_process::run(&cfg, sink, resume, &crate::signals::stop_requested)
     })();
     crate::train::actor_exit(a.id, res)
 }

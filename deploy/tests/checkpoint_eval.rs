@@ -31,7 +31,7 @@ fn checkpoint_eval_reproduces_the_final_eval() {
         ),
     ] {
         let cfg = config(file, &sets);
-        let outcome = hive_learner::train(&cfg, &mut |_| {}).expect("training runs");
+        let outcome = hive_deploy::in_process::train(&cfg, &mut |_| {}).expect("training runs");
         let path = dir.join(format!("{file}.ckpt"));
         checkpoint::write(&path, &Checkpoint::from_outcome(&cfg, &outcome).unwrap()).unwrap();
 

@@ -15,7 +15,7 @@ fn config(file: &str, sets: &[&str]) -> Config {
 /// Every update's scalars except the ones that measure time.
 fn run(cfg: &Config) -> (Vec<Vec<(&'static str, f64)>>, hive_learner::Outcome) {
     let mut updates = Vec::new();
-    let outcome = hive_learner::train(cfg, &mut |r: &UpdateReport| {
+    let outcome = hive_deploy::in_process::train(cfg, &mut |r: &UpdateReport| {
         let scalars = r
             .scalars
             .iter()

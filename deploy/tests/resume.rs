@@ -4,8 +4,9 @@
 use std::cell::Cell;
 
 use hive_common::config::{self, Config};
+use hive_deploy::in_process;
+use hive_learner::LearnError;
 use hive_learner::checkpoint::{self, Saver};
-use hive_learner::{LearnError, ppo};
 
 fn config(sets: &[&str]) -> Config {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/cartpole-ppo.toml");
@@ -35,13 +36,13 @@ fn a_stop_checkpoints_the_state_after_the_last_update_and_resume_goes_on_from_it
     };
     let cfg = config(&[&sets[..], &["total_steps=25600"]].concat());
     let mut saver = Saver::new(&dir, 0.0);
-    let stopped = ppo::train_from(&cfg, None, &mut saver, &stop, &mut |_| {});
+    let stopped = in_process::train_ppo(&cfg, None, &mut saver, &stop, &mut |_| {});
     assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
     let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
     assert_eq!((ckpt.updates, ckpt.env_steps), (3, 3 * BATCH));
 
     // The same three updates, run to completion, end with exactly these weights and optimiser.
-    let three = ppo::train(&config(&[&sets[..], &["total_steps=768"]].concat()), &mut |_| {}).unwrap();
+    let three = in_process::train(&config(&[&sets[..], &["total_steps=768"]].concat()), &mut |_| {}).unwrap();
     assert_eq!(ckpt.weights, three.final_params, "weights after update 3");
     let adam = three.adam.as_ref().unwrap();
     assert_eq!(
@@ -53,7 +54,7 @@ fn a_stop_checkpoints_the_state_after_the_last_update_and_resume_goes_on_from_it
 
     // Resumed, the run does the remaining updates only and counts from the checkpoint.
     let mut updates = Vec::new();
-    let resumed = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
+    let resumed = in_process::train_ppo(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
         updates.push((r.update, r.env_steps))
     })
     .unwrap();
@@ -67,14 +68,14 @@ fn a_stop_checkpoints_the_state_after_the_last_update_and_resume_goes_on_from_it
 #[test]
 fn resuming_a_finished_run_changes_nothing_and_evaluates_the_same() {
     let cfg = config(&["total_steps=2048", "eval_episodes=4"]);
-    let done = ppo::train(&cfg, &mut |_| {}).unwrap();
+    let done = in_process::train(&cfg, &mut |_| {}).unwrap();
     let ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
     // The final checkpoint is as complete as the ones a run writes on the way (a longer --steps
     // extends the run from it).
     assert!(ckpt.tracker.is_some() && ckpt.lr.is_some());
     assert_eq!(ckpt.actors.len(), 1);
     assert!(!ckpt.actors[0].state.is_empty());
-    let again = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {
+    let again = in_process::train_ppo(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {
         panic!("no update is left to do")
     })
     .unwrap();
@@ -85,10 +86,10 @@ fn resuming_a_finished_run_changes_nothing_and_evaluates_the_same() {
 #[test]
 fn a_checkpoint_of_another_algorithm_or_network_is_refused() {
     let cfg = config(&["total_steps=512"]);
-    let done = ppo::train(&cfg, &mut |_| {}).unwrap();
+    let done = in_process::train(&cfg, &mut |_| {}).unwrap();
     let mut ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
     ckpt.weights.pop();
-    let err = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
+    let err = in_process::train_ppo(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
         .unwrap_err()
         .to_string();
     assert!(
@@ -96,7 +97,7 @@ fn a_checkpoint_of_another_algorithm_or_network_is_refused() {
         "{err}"
     );
     ckpt.algo = "dqn".into();
-    let err = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
+    let err = in_process::train_ppo(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
         .unwrap_err()
         .to_string();
     assert!(err.contains("dqn"), "{err}");
@@ -129,12 +130,12 @@ fn dqn_stop_checkpoints_weights_target_and_replay_and_resume_goes_on() {
         calls.get() > 6
     };
     let cfg = dqn_config(&[&sets[..], &["total_steps=4096"]].concat());
-    let stopped = hive_learner::dqn::train_from(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
+    let stopped = in_process::train_dqn(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
     assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
     let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
     assert_eq!(ckpt.env_steps, 1536);
 
-    let short = hive_learner::dqn::train(
+    let short = in_process::train(
         &dqn_config(&[&sets[..], &["total_steps=1536"]].concat()),
         &mut |_| {},
     )
@@ -153,11 +154,10 @@ fn dqn_stop_checkpoints_weights_target_and_replay_and_resume_goes_on() {
     );
 
     let mut steps = Vec::new();
-    let resumed =
-        hive_learner::dqn::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
-            steps.push((r.update, r.env_steps))
-        })
-        .unwrap();
+    let resumed = in_process::train_dqn(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
+        steps.push((r.update, r.env_steps))
+    })
+    .unwrap();
     assert_eq!(
         steps.first(),
         Some(&(ckpt.updates + 1, 1792)),
@@ -165,9 +165,9 @@ fn dqn_stop_checkpoints_weights_target_and_replay_and_resume_goes_on() {
     );
     assert_eq!(resumed.env_steps, 4096);
     // A PPO checkpoint does not resume DQN.
-    let ppo = ppo::train(&config(&["total_steps=512"]), &mut |_| {}).unwrap();
+    let ppo = in_process::train(&config(&["total_steps=512"]), &mut |_| {}).unwrap();
     let ppo_ckpt = checkpoint::Checkpoint::from_outcome(&config(&["total_steps=512"]), &ppo).unwrap();
-    let err = hive_learner::dqn::train_from(
+    let err = in_process::train_dqn(
         &cfg,
         Some(&ppo_ckpt),
         &mut Saver::disabled(),
@@ -211,14 +211,14 @@ fn a_stopped_and_resumed_run_ends_exactly_as_the_uninterrupted_one() {
             (r.update, ep)
         };
         let mut whole_reports = Vec::new();
-        let whole = ppo::train(&cfg, &mut |r| whole_reports.push(episodes(r))).unwrap();
+        let whole = in_process::train(&cfg, &mut |r| whole_reports.push(episodes(r))).unwrap();
         let dir = tmp("exact");
         let calls = Cell::new(0);
         let stop = || {
             calls.set(calls.get() + 1);
             calls.get() > 5
         };
-        let stopped = ppo::train_from(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
+        let stopped = in_process::train_ppo(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
         assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
         let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
         assert!(
@@ -232,7 +232,7 @@ fn a_stopped_and_resumed_run_ends_exactly_as_the_uninterrupted_one() {
                 .all(|a| !a.state.is_empty() && !a.stream.is_empty())
         );
         let mut reports = Vec::new();
-        let resumed = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
+        let resumed = in_process::train_ppo(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |r| {
             reports.push(episodes(r))
         })
         .unwrap();
@@ -265,21 +265,20 @@ fn a_stopped_and_resumed_dqn_run_ends_exactly_as_the_uninterrupted_one() {
         "total_steps=4096",
     ];
     let cfg = dqn_config(&sets);
-    let whole = hive_learner::dqn::train(&cfg, &mut |_| {}).unwrap();
+    let whole = in_process::train(&cfg, &mut |_| {}).unwrap();
     let dir = tmp("dqn-exact");
     let calls = Cell::new(0);
     let stop = || {
         calls.set(calls.get() + 1);
         calls.get() > 6
     };
-    let stopped = hive_learner::dqn::train_from(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
+    let stopped = in_process::train_dqn(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
     assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
     let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
     assert_eq!(ckpt.actors.len(), 1);
     assert!(!ckpt.actors[0].state.is_empty() && !ckpt.actors[0].stream.is_empty());
     let resumed =
-        hive_learner::dqn::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
-            .unwrap();
+        in_process::train_dqn(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {}).unwrap();
     assert_eq!(resumed.updates, whole.updates);
     assert!(
         resumed.final_params == whole.final_params,

@@ -18,94 +18,24 @@ use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::Config;
 use hive_common::env::{EpisodeStats, make};
+use hive_common::exploration::{round_steps, schedule};
 use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
 use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
-use crate::dqn_feed::{ThreadTransitions, TransitionFeed};
+use crate::dqn_feed::TransitionFeed;
 use crate::eval::EvalOptions;
 use crate::memory::Memory;
 use crate::replay::{Batch, Transition};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
-use crate::schedule::{EpsProfile, EpsShape, apex_epsilon, epsilon};
 
-/// The Q-network for a config (see [`hive_actor::dqn_actor::network`]) and the number of actions.
+/// The Q-network for a config (see [`hive_common::network::q_network`]) and the number of actions.
 pub fn network(cfg: &Config) -> Result<(Spec, usize), LearnError> {
-    hive_actor::dqn_actor::network(cfg).map_err(LearnError::Unsupported)
+    hive_common::network::q_network(cfg).map_err(LearnError::Unsupported)
 }
 
-/// The exploration rate of actor `actor` of `actors` at the run's env step `step`: 1 (uniformly
-/// random, as SB3) until `learning_starts`, then the epsilon schedule over the run — or, with
-/// `dqn.apex_eps`, Ape-X's fixed rate for this actor. A drone env (run as
-/// [`crate::drone::as_transitions`] says) follows the thesis's `drone_train.eps_profile` instead, from 1
-/// to `eps_final` over the steps after the pre-training ones.
-pub fn exploration(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) -> f64 + Send + 'static {
-    let q = &cfg.dqn;
-    let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
-    let (eps0, eps1, frac) = (
-        q.exploration_initial_eps,
-        q.exploration_final_eps,
-        q.exploration_fraction,
-    );
-    let (starts, total) = (q.learning_starts, cfg.run.total_steps);
-    let apex = q.apex_eps.then(|| apex_epsilon(q.apex_eps_base, actor, actors));
-    let drone = crate::drone::is_drone_env(&cfg.run.env).then(|| {
-        let profile = EpsProfile::parse(&cfg.drone_train.eps_profile).unwrap_or(EpsProfile::Linear);
-        (profile, cfg.drone_train.eps_final)
-    });
-    move |step| match (apex, drone) {
-        _ if step < starts => 1.0,
-        (Some(e), _) => e,
-        (None, Some((profile, last))) => profile.epsilon(
-            last,
-            (step - starts) as f64 / total.saturating_sub(starts).max(1) as f64,
-        ),
-        (None, None) => epsilon(shape, eps0, eps1, frac, step as f64 / total as f64),
-    }
-}
-
-/// The run's env step, at the earliest, at which the learner publishes weights `version`: version 1
-/// before any step, then one more after each round, and rounds of `train_freq` steps (rounded up to
-/// whole vector steps, as [`train_on`] counts them) train from `learning_starts` on. An actor process
-/// places itself on the epsilon schedule with it, so a restarted actor does not explore as at the start.
-pub fn steps_at_version(cfg: &Config, version: u64) -> u64 {
-    let train_every = (round_steps(cfg) * cfg.run.num_envs) as u64;
-    match version {
-        0 | 1 => 0,
-        v => cfg.dqn.learning_starts.next_multiple_of(train_every) + (v - 2) * train_every,
-    }
-}
-
-/// Vector steps of one actor per round of gradient steps: `train_freq` counts env steps (all envs
-/// together, as SB3 does), rounded up to whole vector steps.
-fn round_steps(cfg: &Config) -> usize {
-    (cfg.dqn.train_freq as usize).div_ceil(cfg.run.num_envs).max(1)
-}
-
-/// Train DQN as `cfg` says with one actor thread; `on_update` sees the metrics after every round of
-/// gradient steps.
-pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    train_from(cfg, None, &mut Saver::disabled(), &|| false, on_update)
-}
-
-/// [`train`], continuing from `resume` if given, with checkpoints through `saver`; when `stop()` turns
-/// true (a signal) the run saves a checkpoint and ends with [`LearnError::Stopped`].
-pub fn train_from(
-    cfg: &Config,
-    resume: Option<&Checkpoint>,
-    saver: &mut Saver,
-    stop: &dyn Fn() -> bool,
-    on_update: &mut dyn FnMut(&UpdateReport),
-) -> Result<Outcome, LearnError> {
-    crossbeam::scope(|scope| {
-        let mut feed = ThreadTransitions::spawn(scope, cfg, round_steps(cfg), resume, stop)?;
-        train_on(cfg, &mut feed, resume, saver, on_update)
-        // dropping the feed closes the job channel: the actor thread ends
-    })
-    .map_err(|_| LearnError::ActorPanicked)?
-}
-
-/// The DQN loop over any transition feed (an actor thread or actor processes).
+/// The DQN loop over any transition feed (an actor thread, composed by `hive_deploy::in_process`, or
+/// actor processes).
 /// With `resume`, the online and target weights, Adam, the sampling generator, the counters and (if
 /// the checkpoint holds it) the replay continue from the checkpoint; a replay not saved with it
 /// (`dqn.checkpoint_replay = false`) refills to `learning_starts` transitions before training goes on.
@@ -143,7 +73,8 @@ pub fn train_on(
     let mut batch = Batch::default();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
     let mut td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
-    let explore: Vec<_> = (0..actors).map(|a| exploration(cfg, a, actors)).collect();
+    // The rates the actors explore with, for `charts/epsilon`: the same schedule, from the config.
+    let explore: Vec<_> = (0..actors).map(|a| schedule(cfg, a, actors)).collect();
 
     let mut tracker = match resume {
         Some(c) => EpisodeTracker::resumed(c, threshold)?,
@@ -489,11 +420,9 @@ fn combined_tau(tau: f64, n: u64) -> f64 {
     1.0 - (1.0 - tau).powi(n.min(i32::MAX as u64) as i32)
 }
 
-/// Whether an actor of this run would continue from `state` (the actor's own rule, on a throwaway one).
+/// Whether an actor of this run would continue from `state` (the rule the actor loads by).
 fn actor_state_fits(cfg: &Config, state: &[u8]) -> bool {
-    !state.is_empty()
-        && hive_actor::dqn_actor::DqnActor::for_run(cfg, 0, Some(state))
-            .is_ok_and(|(_, refused)| refused.is_none())
+    !state.is_empty() && hive_common::actor_state::dqn_state_fits(cfg, state)
 }
 
 impl EpisodeStreams {
@@ -654,7 +583,7 @@ pub fn evaluate_dqn(
     spec: &Spec,
     params: &[f32],
     episodes: usize,
-) -> Result<hive_actor::eval::EvalResult, LearnError> {
+) -> Result<hive_common::eval::EvalResult, LearnError> {
     let opts = EvalOptions {
         episodes,
         ..EvalOptions::final_eval(cfg)
@@ -763,7 +692,6 @@ impl TdLoss {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hive_actor::dqn_actor::DqnActor;
     use hive_common::config::ReplayConfig;
     use hive_common::nn::Activation;
     use hive_common::shm::{DType, ObsFormat, OwnedRollout, RolloutLayout};
@@ -825,21 +753,6 @@ mod tests {
             }
         }
         assert_eq!(combined_tau(1.0, 7), 1.0, "a hard copy stays a hard copy");
-    }
-
-    #[test]
-    fn steps_at_version_follows_the_rounds() {
-        let mut cfg = Config::defaults();
-        (cfg.run.num_envs, cfg.dqn.train_freq, cfg.dqn.learning_starts) = (1, 256, 1000);
-        assert_eq!(steps_at_version(&cfg, 1), 0, "the initial weights");
-        assert_eq!(
-            steps_at_version(&cfg, 2),
-            1024,
-            "after the first round that trains"
-        );
-        assert_eq!(steps_at_version(&cfg, 5), 1024 + 3 * 256);
-        cfg.run.num_envs = 3; // rounds of ceil(256 / 3) * 3 = 258 steps
-        assert_eq!(steps_at_version(&cfg, 3), 1032 + 258);
     }
 
     #[test]
@@ -905,154 +818,6 @@ mod tests {
     fn td_loss_gradient_matches_finite_differences() {
         check(true, true);
         check(false, false);
-    }
-
-    /// The batch's transitions as a minibatch, and the priorities the actor sent with them.
-    fn as_batch(r: &OwnedRollout) -> (Batch, Vec<f32>) {
-        let v = r.view().unwrap();
-        let f = |k| v.f32s(k).unwrap().to_vec();
-        let batch = Batch {
-            obs: f(ColumnKind::Obs),
-            next_obs: f(ColumnKind::NextObs),
-            actions: f(ColumnKind::Actions).iter().map(|&a| a as usize).collect(),
-            rewards: f(ColumnKind::Rewards),
-            terminated: v
-                .u8s(ColumnKind::Terminated)
-                .unwrap()
-                .iter()
-                .map(|&t| t != 0)
-                .collect(),
-            indices: (0..v.f32s(ColumnKind::Rewards).unwrap().len()).collect(),
-        };
-        (batch, f(ColumnKind::Priorities))
-    }
-
-    /// Collect `calls` batches of `steps` vector steps with `actor`; every priority must be the |TD
-    /// error| the learner's TD loss gives the same transition with target = online and no double DQN
-    /// (Ape-X's actor-side priority). Returns how many rows were terminated and truncated.
-    fn check_actor_priorities(
-        mut actor: DqnActor,
-        spec: &Spec,
-        gamma: f32,
-        steps: usize,
-        calls: usize,
-        eps: f64,
-    ) -> (usize, usize) {
-        let params: Vec<f32> = spec.init(11, Gains::VALUE);
-        let layout = actor.layout(steps);
-        let (mut terminated, mut truncated) = (0, 0);
-        for _ in 0..calls {
-            let mut r = OwnedRollout::new(&layout);
-            actor
-                .collect(&params, steps, |_| eps, &mut r.writer(&layout))
-                .unwrap();
-            let (batch, prio) = as_batch(&r);
-            let n = batch.rewards.len();
-            let mut td = TdLoss::new(spec, n, gamma, false, true);
-            let mut grads = vec![0.0; params.len()];
-            td.loss_and_grad(spec, &params, &params, &batch, &mut grads)
-                .unwrap();
-            assert_eq!(prio.len(), n);
-            for (j, (&p, &d)) in prio.iter().zip(td.td_errors()).enumerate() {
-                assert!(
-                    (p - d.abs()).abs() <= 1e-4 * (1.0 + d.abs()),
-                    "row {j}: actor {p}, learner |{d}|"
-                );
-            }
-            let v = r.view().unwrap();
-            terminated += v
-                .u8s(ColumnKind::Terminated)
-                .unwrap()
-                .iter()
-                .filter(|&&t| t != 0)
-                .count();
-            truncated += v
-                .u8s(ColumnKind::Truncated)
-                .unwrap()
-                .iter()
-                .filter(|&&t| t != 0)
-                .count();
-            assert!(prio.iter().any(|&p| p != prio[0]), "priorities all {}", prio[0]);
-        }
-        (terminated, truncated)
-    }
-
-    #[test]
-    fn actor_priorities_are_the_td_errors_of_the_learners_loss() {
-        let gamma = 0.9;
-        // CartPole, 2 envs, half greedy: episodes end terminated, across two batches (the bootstrap
-        // of a batch's last step comes from the observation the next batch starts with).
-        let spec = Spec::mlp(4, &[16], 2, Activation::Relu).unwrap();
-        let actor = DqnActor::new("CartPole-v1", 2, 5, spec.clone(), 2)
-            .unwrap()
-            .with_priorities(gamma);
-        let (term, trunc) = check_actor_priorities(actor, &spec, gamma, 40, 2, 0.5);
-        assert!(term >= 2 && trunc == 0, "{term} terminated, {trunc} truncated");
-        // Acrobot at random: its 500-step time limit truncates the episode (true final observation).
-        let spec = Spec::mlp(6, &[16], 3, Activation::Relu).unwrap();
-        let actor = DqnActor::new("Acrobot-v1", 1, 3, spec.clone(), 3)
-            .unwrap()
-            .with_priorities(gamma);
-        let (_, trunc) = check_actor_priorities(actor, &spec, gamma, 260, 2, 1.0);
-        assert_eq!(trunc, 1, "one time limit in 520 steps");
-        // A drone swarm (two drones moving at once, episodes of 3 steps): the drone path of the actor.
-        let mut cfg = Config::defaults();
-        cfg.run.env = "Drone-v0".into();
-        (cfg.drone.grid, cfg.drone.drones, cfg.drone.targets) = (4, 2, 2);
-        (cfg.drone.simultaneous, cfg.drone.episode_steps) = (true, 3);
-        (cfg.replay.kind, cfg.dqn.gamma) = ("prioritized".into(), gamma as f64);
-        let mut cfg = crate::drone::as_transitions(&cfg).unwrap();
-        let actor = DqnActor::for_config(&cfg, 9).unwrap();
-        assert!(
-            actor.sends_priorities(),
-            "prioritized replay, initial_priority = actor by default"
-        );
-        let (spec, _) = network(&cfg).unwrap();
-        let (_, trunc) = check_actor_priorities(actor, &spec, gamma, 7, 1, 0.3);
-        assert_eq!(trunc, 2 * 2, "two episode ends of two drones");
-        cfg.replay.initial_priority = "max".into();
-        assert!(!DqnActor::for_config(&cfg, 9).unwrap().sends_priorities());
-    }
-
-    #[test]
-    fn the_actor_thread_hands_the_learner_initial_priorities() {
-        let mut cfg = Config::defaults();
-        cfg.run.algo = "dqn".into();
-        (cfg.run.total_steps, cfg.run.num_envs, cfg.run.eval_episodes) = (700, 1, 1);
-        (
-            cfg.dqn.learning_starts,
-            cfg.dqn.train_freq,
-            cfg.dqn.gradient_steps,
-        ) = (200, 100, 2);
-        cfg.dqn.hidden = vec![16];
-        cfg.replay.kind = "prioritized".into();
-        let mut seen = Vec::new();
-        train(&cfg, &mut |u| {
-            let get = |k| u.scalars.iter().find(|(n, _)| *n == k).map(|s| s.1);
-            seen.push((get("replay/initial_priority"), get("replay/max_priority")));
-        })
-        .unwrap();
-        assert!(!seen.is_empty());
-        for (initial, max) in &seen {
-            let (initial, max) = (
-                initial.expect("initial priority reported"),
-                max.expect("max priority reported"),
-            );
-            assert!(
-                initial > 0.0 && initial < max,
-                "mean initial priority {initial}, max {max}"
-            );
-        }
-        cfg.replay.initial_priority = "max".into();
-        let mut reported = false;
-        train(&cfg, &mut |u| {
-            reported |= u.scalars.iter().any(|(n, _)| *n == "replay/initial_priority")
-        })
-        .unwrap();
-        assert!(
-            !reported,
-            "max: the learner gives new transitions the largest priority"
-        );
     }
 
     #[test]

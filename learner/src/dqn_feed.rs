@@ -1,5 +1,6 @@
 //! Where DQN's transitions come from: an actor thread in this process, or actor processes over shared
-//! memory. Both hand the learner the same thing — batches of transitions in the transitions layout
+//! memory (the thread's body, the actor, is plugged in by `hive_deploy::in_process` as a
+//! [`TransitionActor`]). Both hand the learner the same thing — batches of transitions in the transitions layout
 //! ([`RolloutView`]), each stamped with the weights version it was collected with — so the update loop
 //! in `dqn.rs` is one piece of code.
 //!
@@ -13,12 +14,9 @@ use std::time::{Duration, Instant};
 
 use crossbeam::channel;
 
-use hive_actor::dqn_actor::DqnActor;
-use hive_common::config::Config;
-use hive_common::shm::{OwnedRollout, RolloutView};
+use hive_common::shm::{OwnedRollout, RolloutLayout, RolloutView, RolloutWriter};
 
 use crate::LearnError;
-use crate::checkpoint::Checkpoint;
 use crate::transport::{Batch, RolloutSource};
 
 /// A source of DQN transitions.
@@ -54,8 +52,20 @@ struct Job {
     buffer: Box<OwnedRollout>,
 }
 
-/// One actor thread with `num_envs` envs (seeded `seed + i`) writing into ordinary memory in the
-/// shared-memory layout; the buffer goes to the thread and comes back.
+/// Fill one batch with `steps` vector steps on the given weights, the run being at env step
+/// `env_steps` when it starts (the header is stamped by the feed); an error ends the actor.
+pub type CollectTransitions<'env> =
+    Box<dyn FnMut(&[f32], usize, u64, &mut RolloutWriter<'_>) -> Result<(), String> + Send + 'env>;
+
+/// What the actor thread runs: the layout of its batches (room for the feed's `max_steps`) and the
+/// body that fills one.
+pub struct TransitionActor<'env> {
+    pub layout: RolloutLayout,
+    pub collect: CollectTransitions<'env>,
+}
+
+/// One actor thread with `num_envs` envs writing into ordinary memory in the shared-memory layout; the
+/// buffer goes to the thread and comes back.
 pub struct ThreadTransitions<'a> {
     jobs: channel::Sender<Job>,
     done: channel::Receiver<Result<Box<OwnedRollout>, String>>,
@@ -69,25 +79,17 @@ pub struct ThreadTransitions<'a> {
 }
 
 impl<'a> ThreadTransitions<'a> {
-    /// Start the actor thread in `scope` with room for `max_steps` vector steps per batch; it ends when
-    /// the feed is dropped.
+    /// Start the thread of `actor` (`num_envs` rows per vector step, room for `max_steps` vector steps
+    /// per batch) in `scope`; it ends when the feed is dropped.
     pub fn spawn<'env>(
         scope: &crossbeam::thread::Scope<'env>,
-        cfg: &'env Config,
+        actor: TransitionActor<'env>,
+        num_envs: usize,
         max_steps: usize,
-        resume: Option<&Checkpoint>,
         stop: &'a dyn Fn() -> bool,
-    ) -> Result<ThreadTransitions<'a>, LearnError> {
-        let k = cfg.run.num_envs;
-        let r = crate::feed::resume_of(resume, 0);
-        let seed = hive_actor::ppo_actor::actor_seed(cfg.run.seed, 0, 0, r.updates);
-        let (mut actor, refused) = DqnActor::for_run(cfg, seed, r.state).map_err(LearnError::Unsupported)?;
-        if let Some(e) = refused {
-            eprintln!("hive: actor 0: {e}; its envs start new episodes");
-        }
-        let layout = actor.layout(max_steps);
+    ) -> ThreadTransitions<'a> {
+        let TransitionActor { layout, mut collect } = actor;
         let buffer = Some(Box::new(OwnedRollout::new(&layout)));
-        let epsilon = crate::dqn::exploration(cfg, 0, 1);
         let (jobs, job_rx) = channel::bounded::<Job>(1);
         let (done_tx, done) = channel::bounded(1);
         scope.spawn(move |_| {
@@ -97,27 +99,23 @@ impl<'a> ThreadTransitions<'a> {
                 let h = w.header_mut();
                 (h.actor_id, h.seq, h.policy_version) = (0, seq, job.version);
                 seq += 1;
-                let eps = |i: usize| epsilon(job.env_steps + (i * k) as u64);
-                let result = actor
-                    .collect(&job.params, job.steps, eps, &mut w)
-                    .map(|_| job.buffer)
-                    .map_err(|e| e.to_string());
+                let result = collect(&job.params, job.steps, job.env_steps, &mut w).map(|_| job.buffer);
                 let failed = result.is_err();
                 if done_tx.send(result).is_err() || failed {
                     break;
                 }
             }
         });
-        Ok(ThreadTransitions {
+        ThreadTransitions {
             jobs,
             done,
             buffer,
             params: Arc::new(Vec::new()),
             version: 0,
-            num_envs: k,
+            num_envs,
             max_steps,
             stop,
-        })
+        }
     }
 }
 

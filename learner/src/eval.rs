@@ -4,14 +4,17 @@
 //!
 //! [`crate::ppo::evaluate_ppo`] and [`crate::dqn::evaluate_dqn`] are [`EvalOptions::final_eval`] of
 //! these, so evaluating a checkpoint with the training run's seed and episode count reproduces the
-//! run's final evaluation exactly.
+//! run's final evaluation exactly. The episodes themselves are `hive_common::eval`'s, and the networks
+//! `hive_common::network`'s: this module uses nothing of `ppo`, `dqn` or `drone`, which use it.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use hive_actor::eval::{EvalResult, EvalStep, Greedy, evaluate_observed};
 use hive_common::config::Config;
+use hive_common::env::drone::View;
 use hive_common::env::{Space, make};
+use hive_common::eval::{EvalResult, EvalStep, Greedy, evaluate_env, evaluate_observed};
+use hive_common::network::{actor_critic, drone_cnn, q_network};
 use hive_common::nn::{ActorCritic, ActorCriticWorkspace, Spec, Workspace, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
 
@@ -148,13 +151,13 @@ pub fn evaluate_checkpoint(
     opts: &EvalOptions,
     observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, LearnError> {
-    if crate::drone::is_drone_env(&cfg.run.env) {
+    if View::of_env(&cfg.run.env).is_some() {
         evaluate_drone_with(cfg, &ckpt.weights, opts, observer)
     } else if cfg.run.algo == "dqn" {
-        let (spec, _) = crate::dqn::network(cfg)?;
+        let (spec, _) = q_network(cfg).map_err(LearnError::Unsupported)?;
         evaluate_dqn_with(cfg, &spec, &ckpt.weights, opts, observer)
     } else {
-        let net = crate::ppo::network(cfg)?;
+        let net = actor_critic(cfg).map_err(LearnError::Unsupported)?;
         evaluate_ppo_with(cfg, &net, &ckpt.weights, ckpt.obs_norm.as_ref(), opts, observer)
     }
 }
@@ -168,7 +171,7 @@ pub fn evaluate_drone_with(
     observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, LearnError> {
     use hive_common::env::{DroneCentralized, DroneDistributed, Env};
-    let spec = crate::drone::network_for(cfg)?;
+    let (spec, _) = drone_cnn(cfg).map_err(LearnError::Unsupported)?;
     let world = cfg.drone_params();
     let bad = |e: hive_common::env::drone::DroneError| LearnError::Unsupported(e.to_string());
     let env: Box<dyn Env> = if cfg.run.env == DroneCentralized::ID {
@@ -183,7 +186,7 @@ pub fn evaluate_drone_with(
         Ok(q) if categorical::argmax(q, n, &mut best).is_ok() => best[0],
         _ => 0,
     };
-    Ok(hive_actor::eval::evaluate_env(
+    Ok(evaluate_env(
         env,
         opts.episodes,
         opts.seed,

@@ -1,5 +1,7 @@
 //! Where PPO's rollouts come from: actor threads in this process, or actor processes over shared
-//! memory. Both hand the learner the same thing — one [`RolloutView`] per actor slot of the batch — so
+//! memory. The threads' transport (job and done channels, buffers as credits) is here; what runs in
+//! them, the actor itself, is plugged in by the composer (`hive_deploy::in_process`) as a
+//! [`ThreadActor`], so the learner does not depend on the actor crate. Both hand the learner the same thing — one [`RolloutView`] per actor slot of the batch — so
 //! the training loop in `ppo.rs` is one piece of code. In sync mode every rollout is from the weights
 //! version the learner asked for, one per actor; in async mode (processes only) the slots fill with the
 //! oldest rollouts received so far that are at most `max_policy_lag` versions old, from any actor.
@@ -9,14 +11,9 @@ use std::time::Duration;
 
 use crossbeam::channel;
 
-use hive_actor::Resume;
-use hive_actor::ppo_actor::PpoActor;
-use hive_common::config::Config;
-use hive_common::nn::ActorCritic;
-use hive_common::shm::{OwnedRollout, RolloutView};
+use hive_common::shm::{OwnedRollout, RolloutLayout, RolloutView, RolloutWriter};
 
 use crate::LearnError;
-use crate::checkpoint::Checkpoint;
 use crate::transport::{Batch, RolloutSource};
 
 /// A source of one batch of rollouts (one per actor slot) per weights version.
@@ -51,8 +48,19 @@ enum Job {
 
 type Done = (usize, Result<Box<OwnedRollout>, String>);
 
-/// Actor threads, each owning K envs (seeded `seed + 1000 a + i`) and writing into ordinary memory in
-/// the shared-memory layout. Buffers go to the actor and come back: that is the credit.
+/// Fill one rollout with the given weights (the header is stamped by the feed); an error ends the
+/// actor with its message.
+pub type CollectRollout<'env> =
+    Box<dyn FnMut(&[f32], &mut RolloutWriter<'_>) -> Result<(), String> + Send + 'env>;
+
+/// What one actor thread runs: the layout of its rollouts and the body that fills one.
+pub struct ThreadActor<'env> {
+    pub layout: RolloutLayout,
+    pub collect: CollectRollout<'env>,
+}
+
+/// Actor threads writing into ordinary memory in the shared-memory layout. Buffers go to the actor and
+/// come back: that is the credit.
 pub struct ThreadFeed<'a> {
     jobs: Vec<channel::Sender<Job>>,
     done: channel::Receiver<Done>,
@@ -62,29 +70,21 @@ pub struct ThreadFeed<'a> {
 }
 
 impl<'a> ThreadFeed<'a> {
-    /// Start `cfg.run.actors` actor threads in `scope`; they end when the feed is dropped. In a run
-    /// resumed from `resume`, each actor continues from its saved state (see [`PpoActor::for_run`]).
+    /// Start one thread per actor in `scope` (actor `a` is `actors[a]`); they end when the feed is
+    /// dropped.
     pub fn spawn<'env>(
         scope: &crossbeam::thread::Scope<'env>,
-        cfg: &'env Config,
-        net: &ActorCritic,
-        resume: Option<&Checkpoint>,
+        actors: Vec<ThreadActor<'env>>,
         stop: &'a dyn Fn() -> bool,
-    ) -> Result<ThreadFeed<'a>, LearnError> {
+    ) -> ThreadFeed<'a> {
         let (done_tx, done) = channel::unbounded::<Done>();
         let (mut jobs, mut buffers) = (Vec::new(), Vec::new());
-        for a in 0..cfg.run.actors {
+        for (a, actor) in actors.into_iter().enumerate() {
             let (tx, rx) = channel::bounded::<Job>(1);
             jobs.push(tx);
-            let (mut actor, refused) =
-                PpoActor::for_run(cfg, net.clone(), a as u32, 0, resume_of(resume, a))?;
-            if let Some(e) = refused {
-                eprintln!("hive: actor {a}: {e}; its envs start new episodes");
-            }
-            let layout = actor.layout(cfg.ppo.n_steps);
+            let ThreadActor { layout, mut collect } = actor;
             buffers.push(Some(Box::new(OwnedRollout::new(&layout))));
             let done_tx = done_tx.clone();
-            let n_steps = cfg.ppo.n_steps;
             scope.spawn(move |_| {
                 let mut seq = 0;
                 while let Ok(Job::Collect {
@@ -97,10 +97,7 @@ impl<'a> ThreadFeed<'a> {
                     let h = w.header_mut();
                     (h.actor_id, h.seq, h.policy_version) = (a as u32, seq, version);
                     seq += 1;
-                    let result = actor
-                        .collect(&params, n_steps, &mut w)
-                        .map(|_| buffer)
-                        .map_err(|e| e.to_string());
+                    let result = collect(&params, &mut w).map(|_| buffer);
                     let failed = result.is_err();
                     if done_tx.send((a, result)).is_err() || failed {
                         break;
@@ -108,25 +105,13 @@ impl<'a> ThreadFeed<'a> {
                 }
             });
         }
-        Ok(ThreadFeed {
+        ThreadFeed {
             jobs,
             done,
             buffers,
             stop,
-        })
+        }
     }
-}
-
-/// What a checkpoint holds for actor `a` of a resumed run.
-pub fn resume_of(c: Option<&Checkpoint>, a: usize) -> Resume<'_> {
-    c.map_or_else(Resume::default, |c| Resume {
-        updates: c.updates,
-        obs_norm: c.obs_norm.as_ref(),
-        state: c
-            .actor(a as u32)
-            .map(|p| p.state.as_slice())
-            .filter(|s| !s.is_empty()),
-    })
 }
 
 impl RolloutFeed for ThreadFeed<'_> {

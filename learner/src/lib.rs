@@ -5,13 +5,18 @@
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
 //! - [`dqn_feed`]: where DQN's transitions come from: an actor thread, or actor processes over shared
 //!   memory that never wait for training.
+//!
+//!   The feeds carry the transport only: what runs on an actor thread is plugged in by
+//!   `hive_deploy::in_process`, which composes actor and learner in one process. This crate depends on
+//!   `hive_common` alone (networks, seeds, schedules, evaluation episodes and the saved-state rule are
+//!   there), never on `hive_actor`.
 //! - [`gae`]: advantages with bootstrap on truncation, none on termination; [`vtrace`]: IMPALA's
 //!   off-policy correction of lagged rollouts (async PPO).
 //! - [`replay`]: DQN's replay buffer; [`memory`]: the thesis's replay variants over it (prioritized with
 //!   a [`sum_tree`], reward-bucketed, both).
 //! - [`drone`]: the drone-swarm DQN of the thesis (episodes, pre-training, CNN), its evaluation and the
 //!   look-ahead baseline.
-//! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
+//! - [`schedule`]: learning-rate and clip-range schedules (epsilon: `hive_common::exploration`).
 //! - [`report`]: per-update metrics and the run's outcome.
 //! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically.
 //! - [`eval`]: evaluation of trained weights or a checkpoint, greedy or sampled, with a per-step observer.
@@ -20,7 +25,8 @@
 //! - [`bench`]: `hive learner` for the bench (consume batches, publish weights, report).
 //! - [`latency`]: a fixed-size latency histogram (p50 / p99 without storing samples).
 //!
-//! [`train`] picks the algorithm a config names.
+//! The training loops (`ppo::train_on`, `dqn::train_on`) take a feed; `hive_deploy::in_process::train`
+//! picks the algorithm a config names and composes it with actor threads.
 
 pub mod bench;
 pub mod checkpoint;
@@ -40,7 +46,6 @@ pub mod sum_tree;
 pub mod transport;
 pub mod vtrace;
 
-use hive_common::config::Config;
 use hive_common::env::UnknownEnv;
 use hive_common::nn::NnError;
 pub use report::{Outcome, UpdateReport};
@@ -95,14 +100,5 @@ impl From<UnknownEnv> for LearnError {
 impl From<NnError> for LearnError {
     fn from(e: NnError) -> Self {
         LearnError::Network(e)
-    }
-}
-
-/// Train with the algorithm `cfg.run.algo` names.
-pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    match cfg.run.algo.as_str() {
-        "dqn" if drone::is_drone_env(&cfg.run.env) => drone::train(cfg, on_update),
-        "dqn" => dqn::train(cfg, on_update),
-        _ => ppo::train(cfg, on_update),
     }
 }

@@ -27,43 +27,19 @@ use hive_common::shm::{ColumnKind, RolloutView};
 use crate::LearnError;
 use crate::checkpoint::{ActorPart, Checkpoint, Saver};
 use crate::eval::EvalOptions;
-use crate::feed::{RolloutFeed, ThreadFeed};
+use crate::feed::RolloutFeed;
 use crate::gae::{GaeInput, gae};
 use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 use crate::schedule::linear_decay;
 use crate::vtrace::vtrace;
 
-pub use hive_actor::ppo_actor::activation;
-
-/// The network PPO trains for a config (see [`hive_actor::ppo_actor::network`]).
+/// The network PPO trains for a config (see [`hive_common::network::actor_critic`]).
 pub fn network(cfg: &Config) -> Result<ActorCritic, LearnError> {
-    hive_actor::ppo_actor::network(cfg).map_err(LearnError::Unsupported)
+    hive_common::network::actor_critic(cfg).map_err(LearnError::Unsupported)
 }
 
-/// Train PPO as `cfg` says with `cfg.run.actors` actor threads; `on_update` sees every update.
-pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    train_from(cfg, None, &mut Saver::disabled(), &|| false, on_update)
-}
-
-/// [`train`], continuing from `resume` if given, with checkpoints through `saver`; when `stop()` turns
-/// true (a signal) the run saves a checkpoint and ends with [`LearnError::Stopped`] between updates.
-pub fn train_from(
-    cfg: &Config,
-    resume: Option<&Checkpoint>,
-    saver: &mut Saver,
-    stop: &dyn Fn() -> bool,
-    on_update: &mut dyn FnMut(&UpdateReport),
-) -> Result<Outcome, LearnError> {
-    let net = network(cfg)?;
-    crossbeam::scope(|scope| {
-        let mut feed = ThreadFeed::spawn(scope, cfg, &net, resume, stop)?;
-        train_on(cfg, &net, &mut feed, resume, saver, on_update)
-        // dropping the feed closes the job channels: the actor threads end
-    })
-    .map_err(|_| LearnError::ActorPanicked)?
-}
-
-/// The PPO loop over any rollout feed (actor threads or actor processes). With `resume`, the weights,
+/// The PPO loop over any rollout feed (actor threads or actor processes; `hive_deploy::in_process`
+/// composes the threads). With `resume`, the weights,
 /// Adam, the learner's generator, the reward scaler, the step and update counters and every actor's
 /// stream continue from the checkpoint (the actors, built from the same checkpoint, continue their
 /// episodes; see `PpoActor::for_run`). `saver` writes a checkpoint every
@@ -425,7 +401,7 @@ pub fn evaluate_ppo(
     params: &[f32],
     obs_stats: Option<&RunningMeanStd>,
     episodes: usize,
-) -> Result<hive_actor::eval::EvalResult, LearnError> {
+) -> Result<hive_common::eval::EvalResult, LearnError> {
     let opts = EvalOptions {
         episodes,
         ..EvalOptions::final_eval(cfg)
@@ -458,20 +434,10 @@ impl ActorStream {
     }
 
     /// The stream a checkpoint saved for this actor, if the actor itself will continue from its saved
-    /// state (checked by the actor's own rule, [`hive_actor::ppo_actor::PpoActor::for_run`]). A
+    /// state (checked by the rule the actor loads by, [`hive_common::actor_state::ppo_state_fits`]). A
     /// resumed run's actors are incarnation 0.
     fn resumable(&self, part: &ActorPart, cfg: &Config) -> Option<ActorStream> {
-        if part.state.is_empty() {
-            return None;
-        }
-        let net = network(cfg).ok()?;
-        let resume = hive_actor::Resume {
-            state: Some(&part.state),
-            ..Default::default()
-        };
-        // The actor's own rule, applied to a throwaway actor: does this state fit?
-        let (_, refused) = hive_actor::ppo_actor::PpoActor::for_run(cfg, net, part.id, 0, resume).ok()?;
-        if refused.is_some() {
+        if part.state.is_empty() || !hive_common::actor_state::ppo_state_fits(cfg, part.id, &part.state) {
             return None;
         }
         let mut saved: ActorStream = hive_common::state::read("an actor stream", &part.stream).ok()?;

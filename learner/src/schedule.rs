@@ -1,4 +1,5 @@
-//! Schedules over training progress: learning rate, clip range, exploration epsilon.
+//! Schedules over training progress: learning rate and clip range (exploration epsilon is
+//! `hive_common::exploration`).
 
 /// `start` at progress 0, falling linearly to `start * (1 - progress)`: SB3's `lin_<x>` and CleanRL's
 /// `anneal_lr` (frac = 1 - (update - 1) / num_updates).
@@ -6,149 +7,9 @@ pub fn linear_decay(start: f64, progress: f64) -> f64 {
     start * (1.0 - progress.clamp(0.0, 1.0))
 }
 
-/// The shape of an epsilon schedule.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum EpsShape {
-    /// Straight line from initial to final over the exploration fraction, then flat (SB3).
-    Linear,
-    /// Geometric decay that reaches the final value at the end of the exploration fraction.
-    Exponential,
-    /// Initial value for the first half of the exploration fraction, final after it.
-    Step,
-}
-
-impl EpsShape {
-    pub fn parse(name: &str) -> Option<EpsShape> {
-        match name {
-            "linear" => Some(EpsShape::Linear),
-            "exponential" => Some(EpsShape::Exponential),
-            "step" => Some(EpsShape::Step),
-            _ => None,
-        }
-    }
-}
-
-/// Epsilon at `progress` (fraction of the run done).
-pub fn epsilon(shape: EpsShape, initial: f64, last: f64, fraction: f64, progress: f64) -> f64 {
-    if fraction <= 0.0 || progress >= fraction {
-        return last;
-    }
-    let p = (progress / fraction).clamp(0.0, 1.0);
-    match shape {
-        EpsShape::Linear => initial + p * (last - initial),
-        EpsShape::Exponential => {
-            let floor = last.max(1e-6);
-            initial.max(floor) * (floor / initial.max(floor)).powf(p)
-        }
-        EpsShape::Step => {
-            if p < 0.5 {
-                initial
-            } else {
-                last
-            }
-        }
-    }
-}
-
-/// The three exploration profiles of the thesis (its Figure 3.6), over the training *episodes*: epsilon
-/// goes from 1 at the first training episode to `last` at the end, along a curve that explores less
-/// (`fast`), as much (`linear`) or more (`slow`) than a straight line. The figure's exact curves are not in
-/// the text; these are cubic shapes with the same start and end: at half-way `fast` is at 1/8 of the
-/// way from `last` to 1, `linear` at 1/2, `slow` at 7/8.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum EpsProfile {
-    Linear,
-    Fast,
-    Slow,
-}
-
-impl EpsProfile {
-    pub fn parse(name: &str) -> Option<EpsProfile> {
-        match name {
-            "linear" => Some(EpsProfile::Linear),
-            "fast" => Some(EpsProfile::Fast),
-            "slow" => Some(EpsProfile::Slow),
-            _ => None,
-        }
-    }
-
-    /// Epsilon at `progress` = training episode / training episodes, in [0, 1].
-    pub fn epsilon(self, last: f64, progress: f64) -> f64 {
-        let p = progress.clamp(0.0, 1.0);
-        let remaining = match self {
-            EpsProfile::Linear => 1.0 - p,
-            EpsProfile::Fast => (1.0 - p).powi(3),
-            EpsProfile::Slow => 1.0 - p.powi(3),
-        };
-        last + (1.0 - last) * remaining
-    }
-}
-
-/// Ape-X's fixed per-actor exploration (Horgan et al. 2018): actor `i` of `n` acts with
-/// `base^(1 + 7 i / (n - 1))`, so actor 0 explores with `base` and the last with `base^8`; a single
-/// actor gets `base`.
-pub fn apex_epsilon(base: f64, actor: usize, actors: usize) -> f64 {
-    let spread = if actors > 1 {
-        actor as f64 / (actors - 1) as f64
-    } else {
-        0.0
-    };
-    base.powf(1.0 + 7.0 * spread)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn apex_epsilon_spreads_from_base_to_base_to_the_eighth() {
-        assert_eq!(apex_epsilon(0.4, 0, 1), 0.4, "one actor explores with the base");
-        assert_eq!(apex_epsilon(0.4, 0, 8), 0.4);
-        assert!((apex_epsilon(0.4, 7, 8) - 0.4f64.powi(8)).abs() < 1e-15);
-        // i = 1 of 2 is the last actor: base^8.
-        assert!((apex_epsilon(0.4, 1, 2) - 0.000_655_36).abs() < 1e-12);
-        // Halfway (i = 2 of 5): base^(1 + 3.5).
-        assert!((apex_epsilon(0.4, 2, 5) - 0.4f64.powf(4.5)).abs() < 1e-15);
-        let eps: Vec<f64> = (0..8).map(|i| apex_epsilon(0.4, i, 8)).collect();
-        assert!(
-            eps.windows(2).all(|w| w[1] < w[0]),
-            "{eps:?}: later actors explore less"
-        );
-    }
-
-    #[test]
-    fn eps_profiles_share_their_ends_and_order_in_between() {
-        for p in [EpsProfile::Linear, EpsProfile::Fast, EpsProfile::Slow] {
-            assert_eq!(p.epsilon(0.05, 0.0), 1.0);
-            assert!((p.epsilon(0.05, 1.0) - 0.05).abs() < 1e-12);
-        }
-        let at = |p: EpsProfile| p.epsilon(0.0, 0.5);
-        assert_eq!(
-            (at(EpsProfile::Fast), at(EpsProfile::Linear), at(EpsProfile::Slow)),
-            (0.125, 0.5, 0.875)
-        );
-        assert_eq!(EpsProfile::parse("slow"), Some(EpsProfile::Slow));
-        assert_eq!(EpsProfile::parse("steep"), None);
-    }
-
-    #[test]
-    fn linear_epsilon_matches_sb3() {
-        // SB3: exploration_fraction 0.16 of 50k = 8k steps from 1.0 to 0.04.
-        let e = |step: f64| epsilon(EpsShape::Linear, 1.0, 0.04, 0.16, step / 50_000.0);
-        assert_eq!(e(0.0), 1.0);
-        assert!((e(4000.0) - 0.52).abs() < 1e-12);
-        assert_eq!(e(8000.0), 0.04);
-        assert_eq!(e(40_000.0), 0.04);
-    }
-
-    #[test]
-    fn exponential_and_step_reach_the_final_value() {
-        let x = epsilon(EpsShape::Exponential, 1.0, 0.01, 0.5, 0.25);
-        assert!((x - 0.1).abs() < 1e-12, "{x}");
-        assert_eq!(epsilon(EpsShape::Exponential, 1.0, 0.01, 0.5, 0.5), 0.01);
-        assert_eq!(epsilon(EpsShape::Step, 1.0, 0.1, 0.5, 0.2), 1.0);
-        assert_eq!(epsilon(EpsShape::Step, 1.0, 0.1, 0.5, 0.3), 0.1);
-    }
 
     #[test]
     fn linear_decay_goes_to_zero() {

@@ -1,6 +1,6 @@
 //! The drone-swarm DQN of the thesis (chapters 3–5): double DQN on the thesis CNN, trained in *episodes*
 //! (500 random-policy pre-training episodes, then 1000 epsilon-greedy ones, by default), with the replay
-//! variants of [`crate::memory`] and the epsilon profiles of [`crate::schedule::EpsProfile`].
+//! variants of [`crate::memory`] and the epsilon profiles of [`hive_common::exploration::EpsProfile`].
 //!
 //! - [`runner`] (in `hive_common`, as the actor processes step it too): steps a `DroneSwarm` in the
 //!   distributed or centralized view and hands out transitions.
@@ -54,17 +54,12 @@ pub fn view_of(cfg: &Config) -> Result<View, LearnError> {
     })
 }
 
-/// The thesis CNN (section 3.2.1): conv `c` k3 same, conv `c` k2 valid, conv `c` k2 valid (ReLU after
-/// each), flatten, dense to `actions`.
-pub fn network(channels: usize, grid: usize, conv: usize, actions: usize) -> Result<Spec, LearnError> {
-    Ok(runner::network(channels, grid, conv, actions)?)
-}
-
-/// The network a config trains: 3 input channels and 5 actions (distributed), or 1 + N channels and 5^N
-/// actions (centralized).
+/// The network a config trains (see [`hive_common::network::drone_cnn`]): 3 input channels and 5
+/// actions (distributed), or 1 + N channels and 5^N actions (centralized).
 pub fn network_for(cfg: &Config) -> Result<Spec, LearnError> {
-    let runner = Runner::new(&cfg.drone_params(), view_of(cfg)?)?;
-    Ok(runner.network(cfg.drone_train.conv_channels)?)
+    view_of(cfg)?;
+    let (spec, _) = hive_common::network::drone_cnn(cfg).map_err(LearnError::Unsupported)?;
+    Ok(spec)
 }
 
 impl From<hive_common::env::drone::DroneError> for LearnError {

@@ -19,7 +19,7 @@ use crate::dqn::TdLoss;
 use crate::memory::Memory;
 use crate::replay::{Batch, Transition};
 use crate::report::{Outcome, UpdateReport};
-use crate::schedule::EpsProfile;
+use hive_common::exploration::EpsProfile;
 
 /// A trained drone model and its test.
 #[derive(Debug, Clone)]

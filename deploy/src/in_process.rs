@@ -1,0 +1,128 @@
+//! Actor and learner in one process: the actors (`hive_actor`) on threads of the learner's feeds
+//! (`hive_learner::feed::ThreadFeed`, `hive_learner::dqn_feed::ThreadTransitions`). The feeds own the
+//! transport (job and done channels, buffers as credits); this module plugs the actors into them, so
+//! the learner does not depend on the actor crate. `hive train` in one process trains through here.
+
+use hive_actor::Resume;
+use hive_actor::dqn_actor::DqnActor;
+use hive_actor::exploration::Exploration;
+use hive_actor::ppo_actor::PpoActor;
+use hive_common::config::Config;
+use hive_common::exploration::round_steps;
+use hive_common::nn::ActorCritic;
+use hive_common::seed::actor_seed;
+use hive_learner::checkpoint::{Checkpoint, Saver};
+use hive_learner::dqn_feed::{ThreadTransitions, TransitionActor};
+use hive_learner::feed::{ThreadActor, ThreadFeed};
+use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo};
+
+/// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO with
+/// `cfg.run.actors` actor threads, DQN with one, the drone DQN with its own loop.
+pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
+    match cfg.run.algo.as_str() {
+        "dqn" if drone::is_drone_env(&cfg.run.env) => drone::train(cfg, on_update),
+        "dqn" => train_dqn(cfg, None, &mut Saver::disabled(), &|| false, on_update),
+        _ => train_ppo(cfg, None, &mut Saver::disabled(), &|| false, on_update),
+    }
+}
+
+/// PPO with `cfg.run.actors` actor threads, continuing from `resume` if given, with checkpoints
+/// through `saver`; when `stop()` turns true (a signal) the run saves a checkpoint and ends with
+/// [`LearnError::Stopped`] between updates.
+pub fn train_ppo(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    stop: &dyn Fn() -> bool,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
+    let net = ppo::network(cfg)?;
+    let actors = ppo_actors(cfg, &net, resume)?;
+    crossbeam::scope(|scope| {
+        let mut feed = ThreadFeed::spawn(scope, actors, stop);
+        ppo::train_on(cfg, &net, &mut feed, resume, saver, on_update)
+        // dropping the feed closes the job channels: the actor threads end
+    })
+    .map_err(|_| LearnError::ActorPanicked)?
+}
+
+/// DQN with one actor thread (SB3's loop: collect `train_freq` env steps, train), otherwise as
+/// [`train_ppo`].
+pub fn train_dqn(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    stop: &dyn Fn() -> bool,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
+    let max_steps = round_steps(cfg);
+    let actor = dqn_actor(cfg, max_steps, resume)?;
+    crossbeam::scope(|scope| {
+        let mut feed = ThreadTransitions::spawn(scope, actor, cfg.run.num_envs, max_steps, stop);
+        dqn::train_on(cfg, &mut feed, resume, saver, on_update)
+        // dropping the feed closes the job channel: the actor thread ends
+    })
+    .map_err(|_| LearnError::ActorPanicked)?
+}
+
+/// The PPO actors of a run, each owning K envs (seeded `seed + 1000 a + i`). In a run resumed from
+/// `resume`, each continues from its saved state (see [`PpoActor::for_run`]).
+pub fn ppo_actors(
+    cfg: &Config,
+    net: &ActorCritic,
+    resume: Option<&Checkpoint>,
+) -> Result<Vec<ThreadActor<'static>>, LearnError> {
+    let n_steps = cfg.ppo.n_steps;
+    (0..cfg.run.actors)
+        .map(|a| {
+            let (mut actor, refused) =
+                PpoActor::for_run(cfg, net.clone(), a as u32, 0, resume_of(resume, a))?;
+            if let Some(e) = refused {
+                eprintln!("hive: actor {a}: {e}; its envs start new episodes");
+            }
+            Ok(ThreadActor {
+                layout: actor.layout(n_steps),
+                collect: Box::new(move |params, w| {
+                    actor.collect(params, n_steps, w).map_err(|e| e.to_string())
+                }),
+            })
+        })
+        .collect()
+}
+
+/// The DQN actor of an in-process run, with room for `max_steps` vector steps per batch: actor 0 of 1,
+/// exploring by the run's schedule at the env step the learner says each batch starts at.
+pub fn dqn_actor(
+    cfg: &Config,
+    max_steps: usize,
+    resume: Option<&Checkpoint>,
+) -> Result<TransitionActor<'static>, LearnError> {
+    let r = resume_of(resume, 0);
+    let seed = actor_seed(cfg.run.seed, 0, 0, r.updates);
+    let (mut actor, refused) = DqnActor::for_run(cfg, seed, r.state).map_err(LearnError::Unsupported)?;
+    if let Some(e) = refused {
+        eprintln!("hive: actor 0: {e}; its envs start new episodes");
+    }
+    let explore = Exploration::for_actor(cfg, 0, 1);
+    let k = cfg.run.num_envs as u64;
+    Ok(TransitionActor {
+        layout: actor.layout(max_steps),
+        collect: Box::new(move |params, steps, env_steps, w| {
+            actor
+                .collect(params, steps, explore.over_batch(env_steps, k), w)
+                .map_err(|e| e.to_string())
+        }),
+    })
+}
+
+/// What a checkpoint holds for actor `a` of a resumed run.
+pub fn resume_of(c: Option<&Checkpoint>, a: usize) -> Resume<'_> {
+    c.map_or_else(Resume::default, |c| Resume {
+        updates: c.updates,
+        obs_norm: c.obs_norm.as_ref(),
+        state: c
+            .actor(a as u32)
+            .map(|p| p.state.as_slice())
+            .filter(|s| !s.is_empty()),
+    })
+}
