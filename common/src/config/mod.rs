@@ -16,7 +16,8 @@ pub mod schema;
 use crate::config_section;
 use schema::{Check, ConfigError, Flat, KeyDoc};
 
-const ALGOS: &[&str] = &["ppo", "dqn"];
+/// The values of `algo`; [`crate::algorithm::Algorithm::of`] says what each one runs.
+pub const ALGOS: &[&str] = &["ppo", "dqn"];
 const ACTIVATIONS: &[&str] = &["tanh", "relu", "elu"];
 const EPS_SCHEDULES: &[&str] = &["linear", "exponential", "step"];
 const LOSSES: &[&str] = &["huber", "mse"];
