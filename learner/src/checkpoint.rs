@@ -265,7 +265,7 @@ impl Checkpoint {
                 reason,
             })?;
         if let Some(s) = &self.obs_norm
-            && cfg.run.algo != "dqn"
+            && hive_common::algorithm::Algorithm::of(cfg) == Ok(hive_common::algorithm::Algorithm::Ppo)
             && let Ok(net) = crate::ppo::network(cfg)
             && s.mean.len() != net.obs_size()
         {
@@ -462,21 +462,26 @@ struct Header {
 /// The network a config trains, as one line (`ppo actor-critic obs 4: policy [linear 64, tanh, …] …`),
 /// and its parameter count. Two configs with the same line have interchangeable weights.
 pub fn network_description(cfg: &Config) -> Result<(String, usize), String> {
-    if cfg.run.algo == "dqn" && crate::drone::is_drone_env(&cfg.run.env) {
-        let spec = crate::drone::network_for(cfg).map_err(|e| e.to_string())?;
-        Ok((
-            format!("drone dqn q-network {}", describe_spec(&spec)),
-            spec.num_params(),
-        ))
-    } else if cfg.run.algo == "dqn" {
-        let (spec, _) = crate::dqn::network(cfg).map_err(|e| e.to_string())?;
-        Ok((
-            format!("dqn q-network {}", describe_spec(&spec)),
-            spec.num_params(),
-        ))
-    } else {
-        let net = crate::ppo::network(cfg).map_err(|e| e.to_string())?;
-        Ok((describe_actor_critic(&net), net.num_params()))
+    use hive_common::algorithm::Algorithm;
+    match Algorithm::of(cfg).map_err(|e| e.to_string())? {
+        Algorithm::DroneDqn => {
+            let spec = crate::drone::network_for(cfg).map_err(|e| e.to_string())?;
+            Ok((
+                format!("drone dqn q-network {}", describe_spec(&spec)),
+                spec.num_params(),
+            ))
+        }
+        Algorithm::Dqn => {
+            let (spec, _) = crate::dqn::network(cfg).map_err(|e| e.to_string())?;
+            Ok((
+                format!("dqn q-network {}", describe_spec(&spec)),
+                spec.num_params(),
+            ))
+        }
+        Algorithm::Ppo => {
+            let net = crate::ppo::network(cfg).map_err(|e| e.to_string())?;
+            Ok((describe_actor_critic(&net), net.num_params()))
+        }
     }
 }
 

@@ -150,7 +150,7 @@ pub fn evaluate_checkpoint(
 ) -> Result<EvalResult, LearnError> {
     if crate::drone::is_drone_env(&cfg.run.env) {
         evaluate_drone_with(cfg, &ckpt.weights, opts, observer)
-    } else if cfg.run.algo == "dqn" {
+    } else if hive_common::algorithm::Algorithm::of(cfg) == Ok(hive_common::algorithm::Algorithm::Dqn) {
         let (spec, _) = crate::dqn::network(cfg)?;
         evaluate_dqn_with(cfg, &spec, &ckpt.weights, opts, observer)
     } else {

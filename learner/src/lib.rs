@@ -100,9 +100,10 @@ impl From<NnError> for LearnError {
 
 /// Train with the algorithm `cfg.run.algo` names.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    match cfg.run.algo.as_str() {
-        "dqn" if drone::is_drone_env(&cfg.run.env) => drone::train(cfg, on_update),
-        "dqn" => dqn::train(cfg, on_update),
-        _ => ppo::train(cfg, on_update),
+    use hive_common::algorithm::Algorithm;
+    match Algorithm::of(cfg).map_err(|e| LearnError::Unsupported(e.to_string()))? {
+        Algorithm::DroneDqn => drone::train(cfg, on_update),
+        Algorithm::Dqn => dqn::train(cfg, on_update),
+        Algorithm::Ppo => ppo::train(cfg, on_update),
     }
 }
