@@ -22,6 +22,7 @@ use std::time::Duration;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use hive_common::algorithm::Algorithm;
 use hive_common::config::{self, all_keys};
 
 use crate::progress::Progress;
@@ -51,8 +52,8 @@ pub struct SearchState {
 }
 
 /// Parse `name=lo..hi`; a bare name (`gamma`) is resolved to the key of that leaf, preferring the
-/// section of `algo` (`dqn.gamma` for a DQN config) when several sections have it.
-pub fn parse_param(arg: &str, algo: &str) -> Result<Param, String> {
+/// section of `algorithm` (`dqn.gamma` for a DQN config) when several sections have it.
+pub fn parse_param(arg: &str, algorithm: Algorithm) -> Result<Param, String> {
     let (name, range) = arg
         .split_once('=')
         .ok_or_else(|| format!("--param {arg}: expected NAME=LO..HI, e.g. gamma=0.5..0.99"))?;
@@ -83,7 +84,7 @@ pub fn parse_param(arg: &str, algo: &str) -> Result<Param, String> {
         [one] => *one,
         many => many
             .iter()
-            .find(|k| k.name == name || k.name.starts_with(&format!("{algo}.")))
+            .find(|k| k.name == name || k.name.starts_with(&format!("{}.", algorithm.name())))
             .copied()
             .ok_or_else(|| {
                 let names: Vec<_> = many.iter().map(|k| k.name.as_str()).collect();
@@ -281,17 +282,16 @@ fn fmt_value(p: &Param, x: f64) -> String {
 /// Run `hive sweep`: returns the results table it printed.
 pub fn run(args: &SweepArgs) -> Result<String, String> {
     let base = config::load(&args.config, &args.sets).map_err(|e| e.to_string())?;
+    let algorithm = Algorithm::of(&base).map_err(|e| e.to_string())?;
     let params: Vec<Param> = args
         .params
         .iter()
-        .map(|a| parse_param(a, &base.run.algo))
+        .map(|a| parse_param(a, algorithm))
         .collect::<Result<_, _>>()?;
-    let metric = args.metric.clone().unwrap_or_else(|| {
-        if hive_learner::drone::is_drone_env(&base.run.env) {
-            "mean_reward_per_step".into()
-        } else {
-            "eval_return_mean".into()
-        }
+    // The drone DQN's summary carries its drone test; every run's has the test episodes' return.
+    let metric = args.metric.clone().unwrap_or_else(|| match algorithm {
+        Algorithm::DroneDqn => "mean_reward_per_step".into(),
+        Algorithm::Ppo | Algorithm::Dqn => "eval_return_mean".into(),
     });
     let dir = match &args.dir {
         Some(d) => d.clone(),
@@ -489,28 +489,28 @@ mod tests {
 
     #[test]
     fn parameters_resolve_to_keys() {
-        let p = parse_param("gamma=0.5..0.99", "dqn").unwrap();
+        let p = parse_param("gamma=0.5..0.99", Algorithm::Dqn).unwrap();
         assert_eq!(
             (p.key.as_str(), p.lo, p.hi, p.integer),
             ("dqn.gamma", 0.5, 0.99, false)
         );
         assert_eq!(
-            parse_param("overlap_malus=-1..0", "dqn").unwrap().key,
+            parse_param("overlap_malus=-1..0", Algorithm::Dqn).unwrap().key,
             "drone.overlap_malus"
         );
-        assert!(parse_param("batch_size=16..64", "dqn").unwrap().integer);
+        assert!(parse_param("batch_size=16..64", Algorithm::Dqn).unwrap().integer);
         assert!(
-            parse_param("gamma=0.9..0.5", "dqn")
+            parse_param("gamma=0.9..0.5", Algorithm::Dqn)
                 .unwrap_err()
                 .contains("below")
         );
         assert!(
-            parse_param("gamm=0..1", "dqn")
+            parse_param("gamm=0..1", Algorithm::Dqn)
                 .unwrap_err()
                 .contains("no config key")
         );
         assert!(
-            parse_param("env=0..1", "dqn")
+            parse_param("env=0..1", Algorithm::Dqn)
                 .unwrap_err()
                 .contains("not a number")
         );
