@@ -1,7 +1,7 @@
 //! The `hive` command's library: every sub-command is a function here; `main.rs` only parses arguments.
 //!
-//! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line.
-//! - [`train_dqn`]: the learner and actor roles of a multi-process DQN run.
+//! - [`train`]: `hive train` — config, run directory, training, evaluation, summary line, and the
+//!   learner and actor roles of a multi-process run.
 //! - [`config_cmd`]: `hive config show|keys`.
 //! - [`env_cmd`]: `hive env list|trace`.
 //! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
@@ -32,5 +32,4 @@ pub mod signals;
 pub mod supervisor;
 pub mod sweep;
 pub mod train;
-pub mod train_dqn;
 pub mod typeset;

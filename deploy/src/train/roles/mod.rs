@@ -1,0 +1,105 @@
+//! The processes of a multi-process run, which the launcher spawns from its own executable:
+//! `hive train-learner` and `hive train-actor`. Each reads the run's config once and runs its
+//! algorithm's role: [`ppo`] or [`dqn`] (the drone DQN included).
+
+mod dqn;
+mod ppo;
+
+use std::path::{Path, PathBuf};
+
+use hive_common::algorithm::Algorithm;
+use hive_common::config::{self, Config};
+use hive_learner::checkpoint::{self, Checkpoint};
+
+use super::exit::{actor_exit, learner_exit};
+
+/// `hive train-learner`: the learner process of a multi-process run.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LearnerRoleArgs {
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    #[arg(long)]
+    pub run: String,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Continue from this checkpoint.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+}
+
+/// `hive train-actor`: one actor process of a multi-process run.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ActorRoleArgs {
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    #[arg(long)]
+    pub run: String,
+    #[arg(long)]
+    pub id: u32,
+    #[arg(long, default_value_t = 0)]
+    pub incarnation: u64,
+    /// The checkpoint a resumed run continues from: the actor continues from its saved state there,
+    /// or (without one) seeds its envs anew by the checkpoint's update count.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+}
+
+impl LearnerRoleArgs {
+    /// The checkpoint the learner continues from, if this is a resumed run.
+    fn checkpoint(&self) -> Result<Option<Checkpoint>, String> {
+        read_checkpoint(self.resume.as_deref())
+    }
+}
+
+impl ActorRoleArgs {
+    /// The resumed run's checkpoint, if this is one.
+    fn checkpoint(&self) -> Result<Option<Checkpoint>, String> {
+        read_checkpoint(self.resume.as_deref())
+    }
+}
+
+fn read_checkpoint(path: Option<&Path>) -> Result<Option<Checkpoint>, String> {
+    path.map(|p| checkpoint::read(p).map_err(|e| e.to_string()))
+        .transpose()
+}
+
+/// The run's config as the launcher wrote it, and the algorithm it runs.
+fn run_config(dir: &Path) -> Result<(Config, Algorithm), String> {
+    let cfg = config::load(&dir.join("config.toml"), &[]).map_err(|e| e.to_string())?;
+    let algorithm = Algorithm::of(&cfg).map_err(|e| e.to_string())?;
+    Ok((cfg, algorithm))
+}
+
+/// The shared memory a multi-process run of `algorithm` plans to map and what it is, for the
+/// `/dev/shm` check before anything is created.
+pub(super) fn planned_shm(cfg: &Config, algorithm: Algorithm) -> Result<(u64, String), String> {
+    match algorithm {
+        Algorithm::Ppo => ppo::planned_shm(cfg),
+        Algorithm::Dqn | Algorithm::DroneDqn => dqn::planned_shm(cfg, algorithm),
+    }
+}
+
+/// Run the learner role; returns the exit status.
+pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
+    let res = (|| {
+        crate::roles::prologue()?;
+        match run_config(&a.run_dir)? {
+            (cfg, Algorithm::Ppo) => ppo::learner(a, &cfg),
+            (cfg, algorithm @ (Algorithm::Dqn | Algorithm::DroneDqn)) => dqn::learner(a, cfg, algorithm),
+        }
+    })();
+    learner_exit(res)
+}
+
+/// Run an actor role; returns the exit status.
+pub fn actor_role(a: &ActorRoleArgs) -> i32 {
+    let res = (|| {
+        crate::roles::prologue()?;
+        match run_config(&a.run_dir)? {
+            (cfg, Algorithm::Ppo) => ppo::actor(a, &cfg),
+            (cfg, algorithm @ (Algorithm::Dqn | Algorithm::DroneDqn)) => dqn::actor(a, cfg, algorithm),
+        }
+    })();
+    actor_exit(a.id, res)
+}

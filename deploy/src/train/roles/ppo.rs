@@ -1,0 +1,95 @@
+//! The learner and actor roles of a multi-process PPO run (sync or async): rollouts from the actor
+//! processes over shared memory, weights back after every update.
+
+use std::time::Duration;
+
+use hive_actor::ppo_actor::PpoActor;
+use hive_actor::transport::SinkConfig;
+use hive_common::algorithm::Algorithm;
+use hive_common::config::Config;
+use hive_common::shm::{Qos, RunId};
+use hive_learner::feed::{RolloutFeed, ShmFeed};
+use hive_learner::transport::{RolloutSource, SourceConfig};
+
+use super::{ActorRoleArgs, LearnerRoleArgs};
+use crate::train::learn::train_in;
+
+/// Shared-memory sizes of a multi-process PPO run: credits per actor, samples the learner holds.
+fn qos(cfg: &Config) -> Qos {
+    Qos {
+        actors: cfg.run.actors,
+        credits: 2,
+        // Sync holds one rollout per actor; async may hold every credit's rollout of one actor.
+        max_held: cfg.run.actors.max(2),
+    }
+}
+
+/// The shared memory a multi-process PPO run plans to map and what it is.
+pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
+    let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
+    let actor =
+        PpoActor::new(&cfg.run.env, cfg.run.num_envs, 0, net.clone(), false).map_err(|e| e.to_string())?;
+    let payload = actor.layout(cfg.ppo.n_steps).payload_bytes();
+    let what = format!(
+        "{} actors x {:.1} MiB rollouts",
+        cfg.run.actors,
+        payload as f64 / 1048576.0
+    );
+    Ok((qos(cfg).planned_bytes(payload, net.num_params()), what))
+}
+
+/// The learner process: PPO over the shared-memory feed; its summary line adds `lost_batches` and
+/// `stale_batches`.
+pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config) -> Result<(), String> {
+    let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
+    let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
+    let asynchronous = cfg.ppo.mode == "async";
+    let source = RolloutSource::create(SourceConfig {
+        run,
+        qos: qos(cfg),
+        weights_params: net.num_params(),
+        max_policy_lag: asynchronous.then_some(cfg.ppo.max_policy_lag),
+    })
+    .map_err(|e| e.to_string())?;
+    let mut feed = ShmFeed::new(
+        source,
+        cfg.run.actors,
+        net.num_params() as u64,
+        Duration::from_secs(60),
+        &crate::signals::stop_requested,
+        asynchronous.then_some(cfg.ppo.max_policy_lag),
+    );
+    let resume = a.checkpoint()?;
+    let mut summary = train_in(
+        cfg,
+        Algorithm::Ppo,
+        &a.run_dir,
+        a.quiet,
+        resume.as_ref(),
+        &mut |cfg, resume, saver, on_update| {
+            hive_learner::ppo::train_on(cfg, &net, &mut feed, resume, saver, on_update)
+        },
+    )?;
+    let (lost, stale) = feed.lost_and_stale();
+    summary["lost_batches"] = lost.into();
+    summary["stale_batches"] = stale.into();
+    println!("{summary}");
+    Ok(())
+}
+
+/// One actor process: the PPO actor on the newest weights, rollouts straight into loaned samples.
+pub(super) fn actor(a: &ActorRoleArgs, cfg: &Config) -> Result<(), String> {
+    let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
+    let sink = SinkConfig {
+        run: RunId::new(&a.run).map_err(|e| e.to_string())?,
+        actor_id: a.id,
+        incarnation: a.incarnation,
+        credits: qos(cfg).credits,
+        connect_timeout: Duration::from_secs(10),
+        heartbeat_every: Duration::from_millis(100),
+        spec_hash: net.num_params() as u64,
+    };
+    let ckpt = a.checkpoint()?;
+    let resume = hive_learner::feed::resume_of(ckpt.as_ref(), a.id as usize);
+    hive_actor::ppo_process::run(cfg, sink, resume, &crate::signals::stop_requested)
+}
