@@ -6,6 +6,7 @@
 //!   orthogonal initialisation, action distributions.
 //! - [`metrics`]: what a run records per update: `metrics.csv` and TensorBoard event files.
 //! - [`shm`]: the shared-memory message layouts (rollouts, weights, control) and their ports.
+//! - [`algorithm`]: the algorithm registry, the only reader of the `algo` key.
 //! - [`config`]: the TOML config with every key's default; [`normalize`]: running statistics.
 //! - [`state`]: the encoding of saved env and actor state that checkpoints carry; [`actor_state`]: an
 //!   actor's saved state decoded, and whether it fits a run (so the learner decides without an actor).
@@ -14,6 +15,7 @@
 //! - [`eval`]: deterministic evaluation episodes, for the learner's final evaluation and `hive eval`.
 
 pub mod actor_state;
+pub mod algorithm;
 pub mod config;
 pub mod env;
 pub mod eval;

@@ -7,6 +7,7 @@ use hive_actor::Resume;
 use hive_actor::dqn_actor::DqnActor;
 use hive_actor::exploration::Exploration;
 use hive_actor::ppo_actor::PpoActor;
+use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::exploration::round_steps;
 use hive_common::nn::ActorCritic;
@@ -19,10 +20,10 @@ use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo};
 /// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO with
 /// `cfg.run.actors` actor threads, DQN with one, the drone DQN with its own loop.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    match cfg.run.algo.as_str() {
-        "dqn" if drone::is_drone_env(&cfg.run.env) => drone::train(cfg, on_update),
-        "dqn" => train_dqn(cfg, None, &mut Saver::disabled(), &|| false, on_update),
-        _ => train_ppo(cfg, None, &mut Saver::disabled(), &|| false, on_update),
+    match Algorithm::of(cfg).map_err(|e| LearnError::Unsupported(e.to_string()))? {
+        Algorithm::DroneDqn => drone::train(cfg, on_update),
+        Algorithm::Dqn => train_dqn(cfg, None, &mut Saver::disabled(), &|| false, on_update),
+        Algorithm::Ppo => train_ppo(cfg, None, &mut Saver::disabled(), &|| false, on_update),
     }
 }
 

@@ -153,7 +153,7 @@ pub fn evaluate_checkpoint(
 ) -> Result<EvalResult, LearnError> {
     if View::of_env(&cfg.run.env).is_some() {
         evaluate_drone_with(cfg, &ckpt.weights, opts, observer)
-    } else if cfg.run.algo == "dqn" {
+    } else if hive_common::algorithm::Algorithm::of(cfg) == Ok(hive_common::algorithm::Algorithm::Dqn) {
         let (spec, _) = q_network(cfg).map_err(LearnError::Unsupported)?;
         evaluate_dqn_with(cfg, &spec, &ckpt.weights, opts, observer)
     } else {

@@ -1,0 +1,158 @@
+//! `hive train`: resolve the config, make a run directory, train, evaluate, save the final checkpoint
+//! (`checkpoints/final.ckpt`), print the summary line.
+//!
+//! The story, one file a step:
+//! - [`args`]: the command line, and the config it resolves to (a file or the built-in default, then
+//!   the overrides).
+//! - here: [`run`] makes the run directory and writes its `config.toml`; `--resume` continues a run
+//!   directory instead; `start` trains in one process, or hands the run to [`launch`].
+//! - [`launch`]: over processes, the learner and actor processes spawned and supervised;
+//!   [`roles`] are those processes (`hive train-learner` / `hive train-actor`), one file per algorithm.
+//! - [`learn`]: the learner's side of any run: metrics, progress, training, the final checkpoint.
+//! - [`summary`]: the summary line and `summary.json`; [`budget`]: what a run trains for;
+//!   [`exit`]: exit statuses and the resume hint of a run that did not finish.
+//!
+//! Which algorithm a run trains is [`Algorithm::of`] its config, read once per process.
+
+mod args;
+mod budget;
+mod exit;
+mod launch;
+mod learn;
+mod roles;
+mod summary;
+
+use std::path::Path;
+
+use hive_common::algorithm::Algorithm;
+use hive_common::config::{self, Config};
+use hive_learner::checkpoint::{self, Checkpoint};
+
+pub use args::{DEFAULT_CONFIG, TrainArgs, resolve};
+pub use roles::{ActorRoleArgs, LearnerRoleArgs, actor_role, learner_role};
+
+use crate::run_dir;
+
+/// Run `hive train`; returns the summary JSON line that was printed.
+pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
+    if let Some(dir) = &args.resume {
+        let summary = resume(args, dir)?;
+        println!("{summary}");
+        return Ok(summary);
+    }
+    let cfg = resolve(args)?;
+    let algorithm = Algorithm::of(&cfg).map_err(|e| e.to_string())?;
+    // Refuse an unknown env before a run directory exists for it.
+    hive_common::env::make(&cfg.run.env).map_err(|e| e.to_string())?;
+    let dir = run_dir::create(args.run_dir.as_deref(), &cfg.run.name)
+        .map_err(|e| format!("cannot create the run directory: {e}"))?;
+    summary::write(&dir.join("config.toml"), &cfg.to_toml())?;
+    if !args.quiet {
+        eprintln!(
+            "hive train: {} on {} for {}, seed {}, {} actor {} -> {}",
+            algorithm.name(),
+            cfg.run.env,
+            budget::describe(&cfg, algorithm),
+            cfg.run.seed,
+            cfg.run.actors,
+            match (cfg.run.transport == "processes", cfg.run.actors == 1) {
+                (true, true) => "process",
+                (true, false) => "processes",
+                (false, true) => "thread",
+                (false, false) => "threads",
+            },
+            dir.display()
+        );
+    }
+    let summary = start(&cfg, algorithm, &dir, args.quiet, None)?;
+    println!("{summary}");
+    Ok(summary)
+}
+
+/// `hive train --resume RUN_DIR`: the run's newest checkpoint, its config with the command line's
+/// overrides (e.g. another actor count), trained on in the same directory up to `total_steps`.
+fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
+    let path = checkpoint::latest(dir).map_err(|e| e.to_string())?;
+    let ckpt = checkpoint::read(&path).map_err(|e| e.to_string())?;
+    let cfg = config::from_str(
+        &ckpt.config_toml,
+        &path.display().to_string(),
+        &args::overrides(args),
+    )
+    .map_err(|e| e.to_string())?;
+    let algorithm = Algorithm::of(&cfg).map_err(|e| e.to_string())?;
+    if hive_learner::drone::is_drone_env(&ckpt.env) && cfg.run.transport == "processes" {
+        return Err(format!(
+            "--resume continues drone runs in one process only; {} is from a run over actor processes \
+             (resume it with --set transport=threads, or start it again)",
+            path.display()
+        ));
+    }
+    ckpt.check_network(&cfg).map_err(|e| e.at(&path).to_string())?;
+    let (total, key) = budget::resume_total(&cfg, algorithm);
+    if ckpt.env_steps >= total {
+        return Err(format!(
+            "{} already holds {} env steps of the run's {key} = {total}: nothing to resume \
+             (give a larger budget with --steps N, or --set drone_train.train_episodes=N for a drone run)",
+            path.display(),
+            ckpt.env_steps,
+        ));
+    }
+    summary::write(&dir.join("config.toml"), &cfg.to_toml())?;
+    if !args.quiet {
+        eprintln!(
+            "hive train: resuming {} from {} at step {} of {}, {} actor {}",
+            dir.display(),
+            path.display(),
+            ckpt.env_steps,
+            total,
+            cfg.run.actors,
+            cfg.run.transport
+        );
+    }
+    start(&cfg, algorithm, dir, args.quiet, Some((&path, &ckpt)))
+}
+
+/// Train `cfg` (which runs `algorithm`) in the run directory `dir`, fresh or from `resume` (a
+/// checkpoint's path and contents).
+fn start(
+    cfg: &Config,
+    algorithm: Algorithm,
+    dir: &Path,
+    quiet: bool,
+    resume: Option<(&Path, &Checkpoint)>,
+) -> Result<serde_json::Value, String> {
+    if cfg.run.transport == "processes" {
+        return launch::launch(cfg, algorithm, dir, quiet, resume.map(|(p, _)| p));
+    }
+    // In one process a signal stops the run between updates (or drone episodes), after a checkpoint.
+    crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
+    let stop = &crate::signals::stop_requested;
+    // The drone DQN's test reports success rates; the model is also kept as model.f32 for
+    // `hive drone-eval`.
+    let mut drone_test = None;
+    let trained = learn::train_in(
+        cfg,
+        algorithm,
+        dir,
+        quiet,
+        resume.map(|r| r.1),
+        &mut |cfg, resume, saver, on_update| match algorithm {
+            Algorithm::DroneDqn => {
+                let t = hive_learner::drone::train_from(cfg, resume, saver, stop, on_update)?;
+                drone_test = Some((t.eval, t.outcome.final_params.clone()));
+                Ok(t.outcome)
+            }
+            Algorithm::Dqn => crate::in_process::train_dqn(cfg, resume, saver, stop, on_update),
+            Algorithm::Ppo => crate::in_process::train_ppo(cfg, resume, saver, stop, on_update),
+        },
+    );
+    let mut summary = match trained {
+        Err(e) if crate::signals::stop_requested() => exit::stopped(&e, dir),
+        other => other?,
+    };
+    if let Some((e, params)) = drone_test {
+        summary::add_drone_test(&mut summary, dir, &e, &params)?;
+    }
+    Ok(summary)
+}
