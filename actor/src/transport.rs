@@ -78,6 +78,9 @@ pub struct RolloutSink {
     pub undelivered: u64,
     /// Weights samples refused (wrong magic / length / spec).
     pub weights_refused: u64,
+    /// Why the newest refused weights sample was refused (e.g. another network's spec hash), so an
+    /// actor that waits for weights in vain can say why.
+    pub weights_refusal: Option<LayoutError>,
     last_beat: Instant,
 }
 
@@ -148,6 +151,7 @@ impl RolloutSink {
             ack_flags: 0,
             undelivered: 0,
             weights_refused: 0,
+            weights_refusal: None,
             last_beat: Instant::now(),
             cfg,
         };
@@ -297,7 +301,10 @@ impl RolloutSink {
         while let Some(s) = self.weights_sub.receive().map_err(ctx("receiving weights"))? {
             match s.user_header().validate(s.payload().len(), self.cfg.spec_hash) {
                 Ok(()) => self.newest_weights = Some(s),
-                Err(_) => self.weights_refused += 1,
+                Err(e) => {
+                    self.weights_refused += 1;
+                    self.weights_refusal = Some(e);
+                }
             }
         }
         Ok(self.current_weights())

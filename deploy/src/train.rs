@@ -538,7 +538,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         let mut feed = ShmFeed::new(
             source,
             cfg.run.actors,
-            net.num_params() as u64,
+            net.spec_hash(),
             Duration::from_secs(60),
             &crate::signals::stop_requested,
             asynchronous.then_some(cfg.ppo.max_policy_lag),
@@ -582,7 +582,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             credits: qos(&cfg).credits,
             connect_timeout: Duration::from_secs(10),
             heartbeat_every: Duration::from_millis(100),
-            spec_hash: net.num_params() as u64,
+            spec_hash: net.spec_hash(),
         };
         let ckpt = a.checkpoint()?;
         let resume = hive_learner::feed::resume_of(ckpt.as_ref(), a.id as usize);

@@ -82,7 +82,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         })
         .map_err(|e| e.to_string())?;
         let stop = &crate::signals::stop_requested;
-        let mut feed = ShmTransitions::new(source, spec.num_params() as u64, Duration::from_secs(60), stop);
+        let mut feed = ShmTransitions::new(source, spec.spec_hash(), Duration::from_secs(60), stop);
         let resume = match &a.resume {
             Some(p) => Some(hive_learner::checkpoint::read(p).map_err(|e| e.to_string())?),
             None => None,
@@ -135,7 +135,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
             credits: qos(&cfg).credits,
             connect_timeout: Duration::from_secs(10),
             heartbeat_every: Duration::from_millis(100),
-            spec_hash: spec.num_params() as u64,
+            spec_hash: spec.spec_hash(),
         };
         let epsilon = hive_learner::dqn::exploration(&cfg, a.id as usize, cfg.run.actors);
         let explore = Exploration {

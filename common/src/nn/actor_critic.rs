@@ -10,6 +10,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::fnv::Fnv1a;
 use super::{Activation, Gains, NnError, Shape, Spec, Workspace};
 
 /// What the policy network outputs.
@@ -173,6 +174,31 @@ impl ActorCritic {
         self.log_std_params().end
     }
 
+    /// The network as one line: `actor-critic obs 4: trunk 4x1x1 [] policy 4x1x1 [linear 64, …] value …
+    /// head Categorical { actions: 2 }` (see [`Spec::describe`]).
+    pub fn describe(&self) -> String {
+        format!(
+            "actor-critic obs {}: trunk {} policy {} value {} head {:?}",
+            self.obs_size(),
+            self.trunk.describe(),
+            self.policy.describe(),
+            self.value.describe(),
+            self.head
+        )
+    }
+
+    /// A stable 64-bit hash of the trunk, both heads and the policy head's kind and action size (see
+    /// [`Spec::spec_hash`]); never 0.
+    pub fn spec_hash(&self) -> u64 {
+        let h = Fnv1a::new().bytes(b"actor-critic");
+        let h = self.value.hash_into(self.policy.hash_into(self.trunk.hash_into(h)));
+        let h = match self.head {
+            PolicyHead::Categorical { actions } => h.u64(1).usize(actions),
+            PolicyHead::Gaussian { dims } => h.u64(2).usize(dims),
+        };
+        h.finish()
+    }
+
     /// The Gaussian log-std (before clipping) inside `params`; empty for a categorical policy.
     pub fn log_std<'a>(&self, params: &'a [f32]) -> &'a [f32] {
         &params[self.log_std_params()]
@@ -272,5 +298,37 @@ impl ActorCriticWorkspace {
         self.d_feat.iter_mut().zip(dv).for_each(|(a, b)| *a += b);
         self.trunk
             .backward(&ac.trunk, &params[ac.trunk_params()], &self.d_feat, gt)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spec_hash_is_stable_and_tells_actor_critics_of_one_size_apart() {
+        let net = |act, shared| {
+            ActorCritic::mlp(4, &[64, 64], act, PolicyHead::Categorical { actions: 2 }, shared).unwrap()
+        };
+        let tanh = net(Activation::Tanh, false);
+        assert_eq!(tanh.spec_hash(), net(Activation::Tanh, false).spec_hash());
+        assert_ne!(tanh.spec_hash(), 0);
+        let relu = net(Activation::Relu, false);
+        assert_eq!(relu.num_params(), tanh.num_params());
+        assert_ne!(relu.spec_hash(), tanh.spec_hash());
+        assert_ne!(net(Activation::Tanh, true).spec_hash(), tanh.spec_hash());
+        // The policy alone is not the actor-critic.
+        assert_ne!(tanh.policy().spec_hash(), tanh.spec_hash());
+        // Same layers, another head kind.
+        let p = Spec::mlp(4, &[8], 2, Activation::Tanh).unwrap();
+        let v = Spec::mlp(4, &[8], 1, Activation::Tanh).unwrap();
+        let cat = ActorCritic::separate(p.clone(), v.clone(), PolicyHead::Categorical { actions: 2 });
+        let gauss = ActorCritic::separate(p, v, PolicyHead::Gaussian { dims: 2 });
+        assert_ne!(cat.unwrap().spec_hash(), gauss.unwrap().spec_hash());
+        assert_eq!(
+            tanh.describe(),
+            "actor-critic obs 4: trunk 4x1x1 [] policy 4x1x1 [linear 64, tanh, linear 64, tanh, linear 2] \
+             value 4x1x1 [linear 64, tanh, linear 64, tanh, linear 1] head Categorical { actions: 2 }"
+        );
     }
 }

@@ -154,6 +154,7 @@ mod adam;
 pub mod categorical;
 mod conv;
 mod error;
+mod fnv;
 mod gather_gemm;
 pub mod gaussian;
 mod init;

@@ -6,6 +6,7 @@ use std::ops::Range;
 use serde::{Deserialize, Serialize};
 
 use super::NnError;
+use super::fnv::Fnv1a;
 
 /// The shape of one sample: channels × height × width. A flat vector of `n` features is `n × 1 × 1`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -287,6 +288,66 @@ impl Spec {
     pub fn num_params(&self) -> usize {
         self.num_params
     }
+
+    /// The network as one line, `4x1x1 [linear 64, tanh, linear 2]`: input shape and layer list (what
+    /// checkpoints store, so a person can see which network a file's weights belong to).
+    pub fn describe(&self) -> String {
+        let s = self.input;
+        let layers: Vec<String> = self
+            .layers
+            .iter()
+            .map(|l| match l.layer {
+                Layer::Linear { out } => format!("linear {out}"),
+                Layer::Conv2d {
+                    out_channels,
+                    kernel,
+                    stride,
+                    padding,
+                } => format!("conv {out_channels} k{kernel} s{stride} {padding:?}"),
+                Layer::Act(a) => format!("{a:?}").to_lowercase(),
+                Layer::Flatten => "flatten".into(),
+            })
+            .collect();
+        format!("{}x{}x{} [{}]", s.c, s.h, s.w, layers.join(", "))
+    }
+
+    /// A stable 64-bit hash (FNV-1a) of the input shape and every layer's kind, settings and output
+    /// shape: two specs whose weights are interchangeable hash alike, and a different network with the
+    /// same parameter count does not. Never 0 (a weights header's "not checked").
+    pub fn spec_hash(&self) -> u64 {
+        self.hash_into(Fnv1a::new()).finish()
+    }
+
+    /// Feeds this spec into `h` (an actor-critic hashes its three specs in a row).
+    pub(crate) fn hash_into(&self, h: Fnv1a) -> Fnv1a {
+        let shape = |h: Fnv1a, s: Shape| h.usize(s.c).usize(s.h).usize(s.w);
+        let mut h = shape(h.bytes(b"spec"), self.input).usize(self.layers.len());
+        for l in &self.layers {
+            h = match l.layer {
+                Layer::Linear { out } => h.u64(1).usize(out),
+                Layer::Conv2d {
+                    out_channels,
+                    kernel,
+                    stride,
+                    padding,
+                } => {
+                    let padding = match padding {
+                        Padding::Same => 0,
+                        Padding::Valid => 1,
+                    };
+                    h.u64(2).usize(out_channels).usize(kernel).usize(stride).u64(padding)
+                }
+                Layer::Act(a) => h.u64(3).u64(match a {
+                    Activation::Tanh => 1,
+                    Activation::Relu => 2,
+                    Activation::Elu => 3,
+                }),
+                Layer::Flatten => h.u64(4),
+            };
+            h = shape(h, l.output);
+        }
+        h
+    }
 }
 
 /// Output length and leading padding of one convolution axis, or `None` if the kernel does not fit.
@@ -349,6 +410,56 @@ mod tests {
         let bad = json.replace("\"Flatten\",", "");
         let e = serde_json::from_str::<Spec>(&bad).unwrap_err();
         assert!(e.to_string().contains("flatten()"), "{e}");
+    }
+
+    #[test]
+    fn describe_names_the_shape_and_every_layer() {
+        let spec = Spec::new(Shape::image(3, 10, 10))
+            .conv2d(4, 3, 2, Padding::Same)
+            .elu()
+            .flatten()
+            .linear(5)
+            .build()
+            .unwrap();
+        assert_eq!(
+            spec.describe(),
+            "3x10x10 [conv 4 k3 s2 Same, elu, flatten, linear 5]"
+        );
+    }
+
+    #[test]
+    fn spec_hash_is_stable_and_tells_networks_of_one_size_apart() {
+        let mlp = |act| Spec::mlp(4, &[64, 64], 2, act).unwrap();
+        let tanh = mlp(Activation::Tanh);
+        assert_eq!(tanh.spec_hash(), mlp(Activation::Tanh).spec_hash());
+        assert_ne!(tanh.spec_hash(), 0);
+        // Pinned: the hash is part of what actors, learners and checkpoints agree on, so it must not
+        // change between builds (a change here breaks resuming every existing checkpoint by hash).
+        // The value is FNV-1a of the words this file feeds in, computed independently in Python.
+        assert_eq!(tanh.spec_hash(), 0xa160_39c8_0381_74de);
+        // Same parameter count, another activation.
+        let relu = mlp(Activation::Relu);
+        assert_eq!(relu.num_params(), tanh.num_params());
+        assert_ne!(relu.spec_hash(), tanh.spec_hash());
+        // Same parameter count and layers, another order (activation before and after a layer).
+        let a = Spec::new(Shape::flat(4)).linear(8).tanh().linear(2).build().unwrap();
+        let b = Spec::new(Shape::flat(4)).tanh().linear(8).linear(2).build().unwrap();
+        assert_eq!(a.num_params(), b.num_params());
+        assert_ne!(a.spec_hash(), b.spec_hash());
+        // Same parameter count, another input shape: 6 features, or a 1x2x3 image flattened.
+        let flat = Spec::new(Shape::flat(6)).linear(3).build().unwrap();
+        let image = Spec::new(Shape::image(1, 2, 3)).flatten().linear(3).build().unwrap();
+        assert_eq!(flat.num_params(), image.num_params());
+        assert_ne!(flat.spec_hash(), image.spec_hash());
+        // Same parameter count, another output shape: the same convolution at stride 1 and 2.
+        let conv = |stride| {
+            Spec::new(Shape::image(2, 4, 4))
+                .conv2d(2, 2, stride, Padding::Valid)
+                .build()
+                .unwrap()
+        };
+        assert_eq!(conv(1).num_params(), conv(2).num_params());
+        assert_ne!(conv(1).spec_hash(), conv(2).spec_hash());
     }
 
     #[test]

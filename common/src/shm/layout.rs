@@ -171,6 +171,11 @@ pub enum LayoutError {
         expected: u64,
         found: u64,
     },
+    /// Weights of another network than the reader's (`Spec::spec_hash` / `ActorCritic::spec_hash`).
+    SpecHash {
+        expected: u64,
+        found: u64,
+    },
     TooManyColumns {
         found: u32,
     },
@@ -233,6 +238,11 @@ impl std::fmt::Display for LayoutError {
             } => {
                 write!(f, "{what}: length {found}, expected {expected}")
             }
+            SpecHash { expected, found } => write!(
+                f,
+                "weights: network spec hash {found:#018x}, expected {expected:#018x} (the learner publishes \
+                 another network than this actor builds)"
+            ),
             TooManyColumns { found } => {
                 write!(f, "rollout: {found} columns, expected at most {MAX_COLUMNS}")
             }

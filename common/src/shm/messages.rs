@@ -19,8 +19,8 @@ pub struct WeightsHeader {
     /// Increases by one per published update; 0 means "no weights yet".
     pub version: u64,
     pub n_params: u64,
-    /// Hash of the network spec the parameters belong to (0 = unchecked), so an actor with another
-    /// network shape refuses them instead of running garbage.
+    /// Hash of the network spec the parameters belong to (`Spec::spec_hash`, `ActorCritic::spec_hash`;
+    /// 0 = unchecked), so an actor with another network refuses them instead of running garbage.
     pub spec_hash: u64,
     pub t_pub_ns: u64,
 }
@@ -61,8 +61,7 @@ impl WeightsHeader {
             });
         }
         if expected_spec_hash != 0 && self.spec_hash != 0 && self.spec_hash != expected_spec_hash {
-            return Err(LayoutError::BadLength {
-                what: "weights network spec hash",
+            return Err(LayoutError::SpecHash {
                 expected: expected_spec_hash,
                 found: self.spec_hash,
             });
@@ -189,7 +188,11 @@ mod tests {
         assert!(h.validate(10, 0).is_ok());
         let e = h.validate(9, 42).unwrap_err();
         assert!(e.to_string().contains("expected 10"), "{e}");
-        assert!(h.validate(10, 43).is_err());
+        let e = h.validate(10, 43).unwrap_err().to_string();
+        assert!(
+            e.contains("spec hash 0x000000000000002a, expected 0x000000000000002b"),
+            "{e}"
+        );
         let mut bad = h;
         bad.magic = 1;
         assert!(matches!(
