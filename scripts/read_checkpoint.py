@@ -1,12 +1,15 @@
 #!/usr/bin/env python3
 """Read a Hive checkpoint (`checkpoints/*.ckpt`) in Python, with nothing but the standard library and
-NumPy: the layout is documented at the top of `learner/src/checkpoint.rs`.
+NumPy: the layout is documented at the top of `learner/src/checkpoint/mod.rs`.
 
     python3 scripts/read_checkpoint.py runs/cartpole-ppo-*/checkpoints/final.ckpt
 
 Prints the header and each section's size; `load(path)` returns the header dict and a dict of sections
 (f32 arrays for weights / adam.m / adam.v / target, the config as text, raw bytes otherwise). Exits 1 with
 the reason if the file is not a valid checkpoint (wrong magic, version, length or CRC-32C).
+
+The header's `spec_hash` (the network's hash, printed in hex) is absent in checkpoints written before it
+was stored; both kinds read the same way.
 """
 
 import json
@@ -81,6 +84,10 @@ def main():
         print(f"error: {e}", file=sys.stderr)
         return 1
     print(json.dumps(header, indent=2))
+    if "spec_hash" in header:
+        print(f"spec_hash: {header['spec_hash']:#018x}")
+    else:
+        print("spec_hash: none (written before checkpoints stored it)")
     for name, value in sections.items():
         size = value.shape if isinstance(value, np.ndarray) else len(value)
         print(f"{name}: {size}")

@@ -155,6 +155,9 @@ pub fn run(args: &EvalArgs) -> Result<serde_json::Value, String> {
     let path = checkpoint::resolve(&args.target).map_err(|e| e.to_string())?;
     let ckpt = checkpoint::read(&path).map_err(|e| e.to_string())?;
     let cfg = ckpt.config().map_err(|e| e.at(&path).to_string())?;
+    hive_learner::network::id_for(&cfg)
+        .and_then(|net| ckpt.check_network(&net))
+        .map_err(|e| e.at(&path).to_string())?;
     let opts = EvalOptions {
         episodes: args.episodes.unwrap_or(cfg.run.eval_episodes),
         seed: args.seed.unwrap_or(cfg.run.seed + 100_000),

@@ -158,7 +158,9 @@ fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
             path.display()
         ));
     }
-    ckpt.check_network(&cfg).map_err(|e| e.at(&path).to_string())?;
+    hive_learner::network::id_for(&cfg)
+        .and_then(|net| ckpt.check_network(&net))
+        .map_err(|e| e.at(&path).to_string())?;
     // The drone trainer's budget is its training episodes (`drone_train.train_episodes`).
     let (total, key) = if hive_learner::drone::is_drone_env(&cfg.run.env) {
         (
@@ -319,7 +321,8 @@ pub(crate) fn train_in(
         return Err(format!("training finished but writing its metrics failed: {e}"));
     }
     let ckpt_path = dir.join("checkpoints").join(checkpoint::FINAL_NAME);
-    Checkpoint::from_outcome(cfg, &outcome)
+    hive_learner::network::id_for(cfg)
+        .map(|net| Checkpoint::from_outcome(cfg, &net, &outcome))
         .map_err(|e| e.at(&ckpt_path))
         .and_then(|c| checkpoint::write(&ckpt_path, &c))
         .map_err(|e| format!("training finished but its checkpoint was not saved: {e}"))?;

@@ -153,8 +153,8 @@ fn bad_checkpoints_are_refused_with_the_reason() {
     // Weights of a 16-unit network under a config that builds 64 units: refused, naming both.
     use hive_learner::checkpoint::{self, Checkpoint};
     let small = hive_common::config::from_str("", "x", &["ppo.hidden=[16]".into()]).unwrap();
-    let (_, n) = checkpoint::network_description(&small).unwrap();
-    let mut other = Checkpoint::new(&small, vec![0.1; n], 10, 1).unwrap();
+    let net = hive_learner::network::id_for(&small).unwrap();
+    let mut other = Checkpoint::new(&small, &net, vec![0.1; net.num_params], 10, 1);
     other.config_toml = std::fs::read_to_string(run.join("config.toml")).unwrap();
     checkpoint::write(&tmp.0.join("other.ckpt"), &other).unwrap();
     let msg = refusal(&["eval", "other.ckpt"]);

@@ -3,7 +3,7 @@
 //! same parameter count is no longer taken for the same one.
 
 use hive_actor::transport::{RolloutSink, SinkConfig};
-use hive_common::nn::{ActorCritic, Activation, PolicyHead};
+use hive_common::nn::{Activation, ActorCritic, PolicyHead};
 use hive_common::shm::{DType, ObsFormat, Qos, RolloutLayout, RunId, resources};
 use hive_learner::transport::{RolloutSource, SourceConfig};
 use std::time::{Duration, Instant};
@@ -49,7 +49,10 @@ fn weights_of_another_network_with_as_many_parameters_are_refused_naming_both_ha
         let mut sink = RolloutSink::connect(cfg, RolloutLayout::ppo(8, 1, obs, 1), &never).unwrap();
         let t0 = Instant::now();
         while sink.weights_refused == 0 && t0.elapsed() < Duration::from_secs(10) {
-            assert!(sink.weights().unwrap().is_none(), "weights of another network taken");
+            assert!(
+                sink.weights().unwrap().is_none(),
+                "weights of another network taken"
+            );
             std::thread::sleep(Duration::from_millis(10));
         }
         (sink.weights_refused, sink.weights_refusal.take())

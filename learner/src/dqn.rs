@@ -10,7 +10,7 @@
 //! error| with their local weights and the learner inserts it at that priority (Ape-X;
 //! `replay.initial_priority = "max"`: at the largest priority so far, Schaul et al.).
 
-use crate::checkpoint::{ActorPart, Checkpoint, CheckpointError, Saver};
+use crate::checkpoint::{ActorPart, Checkpoint, CheckpointError, NetworkId, Saver};
 use std::time::Instant;
 
 use rand::SeedableRng;
@@ -163,8 +163,19 @@ pub fn train_on(
     // Weights version 1 at the start, one more per publish; a resumed run goes on from about where
     // the checkpoint's rounds left it (actor processes place themselves on the epsilon schedule by it).
     let mut version = 1;
+    // What the checkpoints say the weights belong to, and what a resume checks them against.
+    let network = NetworkId::q_network(&spec);
     if let Some(c) = resume {
-        restore(c, cfg, &mut params, &mut target, &mut adam, &mut rng, &mut replay)?;
+        restore(
+            c,
+            cfg,
+            &network,
+            &mut params,
+            &mut target,
+            &mut adam,
+            &mut rng,
+            &mut replay,
+        )?;
         for (a, state) in actor_states.iter_mut().enumerate() {
             // An actor that continues from its saved state continues its episodes here too.
             if let Some(part) = c.actor(a as u32)
@@ -218,7 +229,7 @@ pub fn train_on(
                 .save(|| {
                     let run = (&streams, actor_states.as_slice(), &tracker);
                     checkpoint(
-                        cfg, &params, &target, &adam, &rng, &replay, run, env_steps, update,
+                        cfg, &network, &params, &target, &adam, &rng, &replay, run, env_steps, update,
                     )
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
@@ -326,7 +337,7 @@ pub fn train_on(
                 .save(|| {
                     let run = (&streams, actor_states.as_slice(), &tracker);
                     checkpoint(
-                        cfg, &params, &target, &adam, &rng, &replay, run, env_steps, update,
+                        cfg, &network, &params, &target, &adam, &rng, &replay, run, env_steps, update,
                     )
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
@@ -362,6 +373,7 @@ pub fn train_on(
 #[allow(clippy::too_many_arguments)]
 fn checkpoint(
     cfg: &Config,
+    network: &NetworkId,
     params: &[f32],
     target: &[f32],
     adam: &Adam,
@@ -371,7 +383,9 @@ fn checkpoint(
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, CheckpointError> {
-    let mut c = learner_checkpoint(cfg, params, target, adam, rng, replay, env_steps, updates)?;
+    let mut c = learner_checkpoint(
+        cfg, network, params, target, adam, rng, replay, env_steps, updates,
+    )?;
     c.actors = streams.parts(actor_states);
     c.tracker = Some(tracker.to_bytes());
     Ok(c)
@@ -382,6 +396,7 @@ fn checkpoint(
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn learner_checkpoint(
     cfg: &Config,
+    network: &NetworkId,
     params: &[f32],
     target: &[f32],
     adam: &Adam,
@@ -390,7 +405,7 @@ pub(crate) fn learner_checkpoint(
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, CheckpointError> {
-    let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
+    let mut c = Checkpoint::of_learner(cfg, network, params, adam, rng, env_steps, updates);
     c.target = Some(target.to_vec());
     if cfg.dqn.checkpoint_replay {
         c.replay = Some(replay.to_bytes().map_err(|reason| CheckpointError::Malformed {
@@ -402,9 +417,12 @@ pub(crate) fn learner_checkpoint(
 }
 
 /// Put a checkpoint's learner state back (see [`learner_checkpoint`]); its replay if it holds one.
+/// Refused unless its weights belong to `network`.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn restore(
     c: &Checkpoint,
     cfg: &Config,
+    network: &NetworkId,
     params: &mut [f32],
     target: &mut [f32],
     adam: &mut Adam,
@@ -412,7 +430,8 @@ pub(crate) fn restore(
     replay: &mut Memory,
 ) -> Result<(), LearnError> {
     let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
-    c.restore_learner("dqn", params, adam, rng).map_err(bad)?;
+    c.restore_learner("dqn", network, params, adam, rng)
+        .map_err(bad)?;
     let t = c
         .target
         .as_ref()

@@ -139,15 +139,18 @@ pub fn evaluate_dqn_with(
     )?)
 }
 
-/// Evaluate a checkpoint's weights (and observation normaliser) with the network `cfg` builds;
-/// `cfg` is normally [`Checkpoint::config`], already checked against the weights by
-/// [`crate::checkpoint::read`].
+/// Evaluate a checkpoint's weights (and observation normaliser) with the network `cfg` builds
+/// (normally [`Checkpoint::config`]); refused unless the weights belong to that network
+/// ([`Checkpoint::check_network`]).
 pub fn evaluate_checkpoint(
     cfg: &Config,
     ckpt: &Checkpoint,
     opts: &EvalOptions,
     observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, LearnError> {
+    crate::network::id_for(cfg)
+        .and_then(|net| ckpt.check_network(&net))
+        .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
     if crate::drone::is_drone_env(&cfg.run.env) {
         evaluate_drone_with(cfg, &ckpt.weights, opts, observer)
     } else if cfg.run.algo == "dqn" {

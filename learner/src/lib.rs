@@ -13,7 +13,8 @@
 //!   look-ahead baseline.
 //! - [`schedule`]: learning-rate, clip-range and epsilon schedules.
 //! - [`report`]: per-update metrics and the run's outcome.
-//! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically.
+//! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically;
+//!   [`network`]: the network a config builds, as a checkpoint names it (description, spec hash).
 //! - [`eval`]: evaluation of trained weights or a checkpoint, greedy or sampled, with a per-step observer.
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSource`]): batches with their
 //!   (actor, seq, policy version), credits returned on drop, per-actor accounting, weights publishing.
@@ -32,6 +33,7 @@ pub mod feed;
 pub mod gae;
 pub mod latency;
 pub mod memory;
+pub mod network;
 pub mod ppo;
 pub mod replay;
 pub mod report;

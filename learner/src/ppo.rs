@@ -25,7 +25,7 @@ use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
-use crate::checkpoint::{ActorPart, Checkpoint, Saver};
+use crate::checkpoint::{ActorPart, Checkpoint, NetworkId, Saver};
 use crate::eval::EvalOptions;
 use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
@@ -97,10 +97,13 @@ pub fn train_on(
     let mut streams: Vec<ActorStream> = (0..n_actors).map(|_| ActorStream::new(k, p)).collect();
     // The state each actor sent with its newest rollout taken, for the checkpoints (empty: none yet).
     let mut actor_states: Vec<Vec<u8>> = vec![Vec::new(); n_actors];
+    // What the checkpoints say the weights belong to, and what a resume checks them against.
+    let network = NetworkId::actor_critic(net);
     if let Some(c) = resume {
         restore(
             cfg,
             c,
+            &network,
             &mut params,
             &mut adam,
             &mut rng,
@@ -199,7 +202,17 @@ pub fn train_on(
             saver
                 .save(|| {
                     let run = (&streams[..], &actor_states[..], &tracker, lr_now);
-                    checkpoint(cfg, &params, &adam, &rng, obs, run, env_steps, update - 1)
+                    Ok(checkpoint(
+                        cfg,
+                        &network,
+                        &params,
+                        &adam,
+                        &rng,
+                        obs,
+                        run,
+                        env_steps,
+                        update - 1,
+                    ))
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
             return Err(LearnError::Stopped);
@@ -319,7 +332,9 @@ pub fn train_on(
             saver
                 .save(|| {
                     let run = (&streams[..], &actor_states[..], &tracker, lr_now);
-                    checkpoint(cfg, &params, &adam, &rng, obs, run, env_steps, update)
+                    Ok(checkpoint(
+                        cfg, &network, &params, &adam, &rng, obs, run, env_steps, update,
+                    ))
                 })
                 .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
         }
@@ -372,6 +387,7 @@ fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
 #[allow(clippy::too_many_arguments)]
 fn checkpoint(
     cfg: &Config,
+    network: &NetworkId,
     params: &[f32],
     adam: &Adam,
     rng: &ChaCha8Rng,
@@ -379,26 +395,29 @@ fn checkpoint(
     (streams, actor_states, tracker, lr): (&[ActorStream], &[Vec<u8>], &EpisodeTracker, f64),
     env_steps: u64,
     updates: u64,
-) -> Result<Checkpoint, crate::checkpoint::CheckpointError> {
-    let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
+) -> Checkpoint {
+    let mut c = Checkpoint::of_learner(cfg, network, params, adam, rng, env_steps, updates);
     c.obs_norm = obs_norm;
     c.actors = actor_parts(streams, actor_states);
     (c.tracker, c.lr) = (Some(tracker.to_bytes()), Some(lr));
     c.reward_norm = streams[0].scaler.as_ref().map(|s| s.stats.clone());
-    Ok(c)
+    c
 }
 
-/// Put a checkpoint's learner state back (see [`checkpoint`]).
+/// Put a checkpoint's learner state back (see [`checkpoint`]), refused unless its weights belong to
+/// `network`.
+#[allow(clippy::too_many_arguments)]
 fn restore(
     cfg: &Config,
     c: &Checkpoint,
+    network: &NetworkId,
     params: &mut [f32],
     adam: &mut Adam,
     rng: &mut ChaCha8Rng,
     streams: &mut [ActorStream],
     actor_states: &mut [Vec<u8>],
 ) -> Result<(), LearnError> {
-    c.restore_learner("ppo", params, adam, rng)
+    c.restore_learner("ppo", network, params, adam, rng)
         .map_err(|e| LearnError::Checkpoint(format!("cannot resume from it: {e}")))?;
     for (a, s) in streams.iter_mut().enumerate() {
         // An actor that continues from its saved state continues its stream too; any other (a new

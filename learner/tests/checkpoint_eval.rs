@@ -33,7 +33,8 @@ fn checkpoint_eval_reproduces_the_final_eval() {
         let cfg = config(file, &sets);
         let outcome = hive_learner::train(&cfg, &mut |_| {}).expect("training runs");
         let path = dir.join(format!("{file}.ckpt"));
-        checkpoint::write(&path, &Checkpoint::from_outcome(&cfg, &outcome).unwrap()).unwrap();
+        let net = hive_learner::network::id_for(&cfg).unwrap();
+        checkpoint::write(&path, &Checkpoint::from_outcome(&cfg, &net, &outcome)).unwrap();
 
         let ckpt = checkpoint::read(&path).unwrap();
         assert_eq!(ckpt.env_steps, outcome.env_steps, "{file}");

@@ -5,6 +5,7 @@ use std::cell::Cell;
 
 use hive_common::config::{self, Config};
 use hive_learner::checkpoint::{self, Saver};
+use hive_learner::network;
 use hive_learner::{LearnError, ppo};
 
 fn config(sets: &[&str]) -> Config {
@@ -68,7 +69,7 @@ fn a_stop_checkpoints_the_state_after_the_last_update_and_resume_goes_on_from_it
 fn resuming_a_finished_run_changes_nothing_and_evaluates_the_same() {
     let cfg = config(&["total_steps=2048", "eval_episodes=4"]);
     let done = ppo::train(&cfg, &mut |_| {}).unwrap();
-    let ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
+    let ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &network::id_for(&cfg).unwrap(), &done);
     // The final checkpoint is as complete as the ones a run writes on the way (a longer --steps
     // extends the run from it).
     assert!(ckpt.tracker.is_some() && ckpt.lr.is_some());
@@ -86,7 +87,7 @@ fn resuming_a_finished_run_changes_nothing_and_evaluates_the_same() {
 fn a_checkpoint_of_another_algorithm_or_network_is_refused() {
     let cfg = config(&["total_steps=512"]);
     let done = ppo::train(&cfg, &mut |_| {}).unwrap();
-    let mut ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
+    let mut ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &network::id_for(&cfg).unwrap(), &done);
     ckpt.weights.pop();
     let err = ppo::train_from(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
         .unwrap_err()
@@ -166,7 +167,8 @@ fn dqn_stop_checkpoints_weights_target_and_replay_and_resume_goes_on() {
     assert_eq!(resumed.env_steps, 4096);
     // A PPO checkpoint does not resume DQN.
     let ppo = ppo::train(&config(&["total_steps=512"]), &mut |_| {}).unwrap();
-    let ppo_ckpt = checkpoint::Checkpoint::from_outcome(&config(&["total_steps=512"]), &ppo).unwrap();
+    let ppo_cfg = config(&["total_steps=512"]);
+    let ppo_ckpt = checkpoint::Checkpoint::from_outcome(&ppo_cfg, &network::id_for(&ppo_cfg).unwrap(), &ppo);
     let err = hive_learner::dqn::train_from(
         &cfg,
         Some(&ppo_ckpt),

@@ -191,7 +191,9 @@ impl ActorCritic {
     /// [`Spec::spec_hash`]); never 0.
     pub fn spec_hash(&self) -> u64 {
         let h = Fnv1a::new().bytes(b"actor-critic");
-        let h = self.value.hash_into(self.policy.hash_into(self.trunk.hash_into(h)));
+        let h = self
+            .value
+            .hash_into(self.policy.hash_into(self.trunk.hash_into(h)));
         let h = match self.head {
             PolicyHead::Categorical { actions } => h.u64(1).usize(actions),
             PolicyHead::Gaussian { dims } => h.u64(2).usize(dims),

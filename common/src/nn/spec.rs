@@ -335,7 +335,11 @@ impl Spec {
                         Padding::Same => 0,
                         Padding::Valid => 1,
                     };
-                    h.u64(2).usize(out_channels).usize(kernel).usize(stride).u64(padding)
+                    h.u64(2)
+                        .usize(out_channels)
+                        .usize(kernel)
+                        .usize(stride)
+                        .u64(padding)
                 }
                 Layer::Act(a) => h.u64(3).u64(match a {
                     Activation::Tanh => 1,
@@ -442,13 +446,27 @@ mod tests {
         assert_eq!(relu.num_params(), tanh.num_params());
         assert_ne!(relu.spec_hash(), tanh.spec_hash());
         // Same parameter count and layers, another order (activation before and after a layer).
-        let a = Spec::new(Shape::flat(4)).linear(8).tanh().linear(2).build().unwrap();
-        let b = Spec::new(Shape::flat(4)).tanh().linear(8).linear(2).build().unwrap();
+        let a = Spec::new(Shape::flat(4))
+            .linear(8)
+            .tanh()
+            .linear(2)
+            .build()
+            .unwrap();
+        let b = Spec::new(Shape::flat(4))
+            .tanh()
+            .linear(8)
+            .linear(2)
+            .build()
+            .unwrap();
         assert_eq!(a.num_params(), b.num_params());
         assert_ne!(a.spec_hash(), b.spec_hash());
         // Same parameter count, another input shape: 6 features, or a 1x2x3 image flattened.
         let flat = Spec::new(Shape::flat(6)).linear(3).build().unwrap();
-        let image = Spec::new(Shape::image(1, 2, 3)).flatten().linear(3).build().unwrap();
+        let image = Spec::new(Shape::image(1, 2, 3))
+            .flatten()
+            .linear(3)
+            .build()
+            .unwrap();
         assert_eq!(flat.num_params(), image.num_params());
         assert_ne!(flat.spec_hash(), image.spec_hash());
         // Same parameter count, another output shape: the same convolution at stride 1 and 2.

@@ -14,7 +14,7 @@ use super::nstep::NStep;
 use super::runner::{Row, Runner};
 use super::{network_for, pretrain, view_of};
 use crate::LearnError;
-use crate::checkpoint::{ActorPart, Checkpoint, CheckpointError, Saver};
+use crate::checkpoint::{ActorPart, Checkpoint, CheckpointError, NetworkId, Saver};
 use crate::dqn::TdLoss;
 use crate::memory::Memory;
 use crate::replay::{Batch, Transition};
@@ -125,8 +125,10 @@ pub fn train_from(
     let mut best: Option<(f64, f64, Vec<f32>)> = None;
     runner.reset(Some(cfg.run.seed));
     let mut first_ep = 0;
+    let network = NetworkId::drone_q_network(&spec);
     if let Some(c) = resume {
-        crate::dqn::restore(c, cfg, &mut params, &mut target, &mut adam, &mut rng, &mut memory)?;
+        let (p, t) = (&mut params, &mut target);
+        crate::dqn::restore(c, cfg, &network, p, t, &mut adam, &mut rng, &mut memory)?;
         let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
         let world = c
             .actor(0)
@@ -154,8 +156,9 @@ pub fn train_from(
                     env_steps: u64,
                     update: u64|
      -> Result<Checkpoint, CheckpointError> {
-        let mut c =
-            crate::dqn::learner_checkpoint(cfg, params, target, adam, rng, memory, env_steps, update)?;
+        let mut c = crate::dqn::learner_checkpoint(
+            cfg, &network, params, target, adam, rng, memory, env_steps, update,
+        )?;
         let mut state = Vec::new();
         runner.save_state(&mut state);
         c.actors = vec![ActorPart {
