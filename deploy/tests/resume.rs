@@ -7,6 +7,7 @@ use hive_common::config::{self, Config};
 use hive_deploy::in_process;
 use hive_learner::LearnError;
 use hive_learner::checkpoint::{self, Saver};
+use hive_learner::network;
 
 fn config(sets: &[&str]) -> Config {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/cartpole-ppo.toml");
@@ -69,7 +70,7 @@ fn a_stop_checkpoints_the_state_after_the_last_update_and_resume_goes_on_from_it
 fn resuming_a_finished_run_changes_nothing_and_evaluates_the_same() {
     let cfg = config(&["total_steps=2048", "eval_episodes=4"]);
     let done = in_process::train(&cfg, &mut |_| {}).unwrap();
-    let ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
+    let ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &network::id_for(&cfg).unwrap(), &done);
     // The final checkpoint is as complete as the ones a run writes on the way (a longer --steps
     // extends the run from it).
     assert!(ckpt.tracker.is_some() && ckpt.lr.is_some());
@@ -87,7 +88,7 @@ fn resuming_a_finished_run_changes_nothing_and_evaluates_the_same() {
 fn a_checkpoint_of_another_algorithm_or_network_is_refused() {
     let cfg = config(&["total_steps=512"]);
     let done = in_process::train(&cfg, &mut |_| {}).unwrap();
-    let mut ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &done).unwrap();
+    let mut ckpt = checkpoint::Checkpoint::from_outcome(&cfg, &network::id_for(&cfg).unwrap(), &done);
     ckpt.weights.pop();
     let err = in_process::train_ppo(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {})
         .unwrap_err()
@@ -166,7 +167,8 @@ fn dqn_stop_checkpoints_weights_target_and_replay_and_resume_goes_on() {
     assert_eq!(resumed.env_steps, 4096);
     // A PPO checkpoint does not resume DQN.
     let ppo = in_process::train(&config(&["total_steps=512"]), &mut |_| {}).unwrap();
-    let ppo_ckpt = checkpoint::Checkpoint::from_outcome(&config(&["total_steps=512"]), &ppo).unwrap();
+    let ppo_cfg = config(&["total_steps=512"]);
+    let ppo_ckpt = checkpoint::Checkpoint::from_outcome(&ppo_cfg, &network::id_for(&ppo_cfg).unwrap(), &ppo);
     let err = in_process::train_dqn(
         &cfg,
         Some(&ppo_ckpt),

@@ -67,7 +67,8 @@ pub(super) fn train_in(
         return Err(format!("training finished but writing its metrics failed: {e}"));
     }
     let ckpt_path = dir.join("checkpoints").join(checkpoint::FINAL_NAME);
-    Checkpoint::from_outcome(cfg, &outcome)
+    hive_learner::network::id_for(cfg)
+        .map(|net| Checkpoint::from_outcome(cfg, &net, &outcome))
         .map_err(|e| e.at(&ckpt_path))
         .and_then(|c| checkpoint::write(&ckpt_path, &c))
         .map_err(|e| format!("training finished but its checkpoint was not saved: {e}"))?;

@@ -88,7 +88,9 @@ fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
             path.display()
         ));
     }
-    ckpt.check_network(&cfg).map_err(|e| e.at(&path).to_string())?;
+    hive_learner::network::id_for(&cfg)
+        .and_then(|net| ckpt.check_network(&net))
+        .map_err(|e| e.at(&path).to_string())?;
     let (total, key) = budget::resume_total(&cfg, algorithm);
     if ckpt.env_steps >= total {
         return Err(format!(

@@ -71,7 +71,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
     })
     .map_err(|e| e.to_string())?;
     let stop = &crate::signals::stop_requested;
-    let mut feed = ShmTransitions::new(source, spec.num_params() as u64, Duration::from_secs(60), stop);
+    let mut feed = ShmTransitions::new(source, spec.spec_hash(), Duration::from_secs(60), stop);
     let resume = a.checkpoint()?;
     let mut trained = None;
     let mut summary = train_in(
@@ -115,7 +115,7 @@ pub(super) fn actor(a: &ActorRoleArgs, cfg: Config, algorithm: Algorithm) -> Res
         credits: qos(&cfg).credits,
         connect_timeout: Duration::from_secs(10),
         heartbeat_every: Duration::from_millis(100),
-        spec_hash: spec.num_params() as u64,
+        spec_hash: spec.spec_hash(),
     };
     let ckpt = a.checkpoint()?;
     let resume = crate::in_process::resume_of(ckpt.as_ref(), a.id as usize);

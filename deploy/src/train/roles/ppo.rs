@@ -54,7 +54,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config) -> Result<(), String> {
     let mut feed = ShmFeed::new(
         source,
         cfg.run.actors,
-        net.num_params() as u64,
+        net.spec_hash(),
         Duration::from_secs(60),
         &crate::signals::stop_requested,
         asynchronous.then_some(cfg.ppo.max_policy_lag),
@@ -87,7 +87,7 @@ pub(super) fn actor(a: &ActorRoleArgs, cfg: &Config) -> Result<(), String> {
         credits: qos(cfg).credits,
         connect_timeout: Duration::from_secs(10),
         heartbeat_every: Duration::from_millis(100),
-        spec_hash: net.num_params() as u64,
+        spec_hash: net.spec_hash(),
     };
     let ckpt = a.checkpoint()?;
     let resume = crate::in_process::resume_of(ckpt.as_ref(), a.id as usize);
