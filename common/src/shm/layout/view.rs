@@ -1,0 +1,250 @@
+//! The learner's side: [`RolloutView`], a received sample checked before any column is read. The sample
+//! comes from another process, so every field of its header is distrusted: magic, version, the column
+//! table, every offset, capacity and row count against the payload it came with.
+
+use super::error::LayoutError;
+use super::schema::{
+    Column, ColumnKind, DType, MAX_COLUMNS, ROLLOUT_LAYOUT_VERSION, ROLLOUT_MAGIC, RolloutHeader,
+    RolloutLayout, find,
+};
+use crate::normalize::RunningMeanStd;
+
+/// A validated, read-only rollout: the learner's view of a received sample.
+#[derive(Debug, Clone, Copy)]
+pub struct RolloutView<'a> {
+    header: &'a RolloutHeader,
+    payload: &'a [u8],
+}
+
+impl<'a> RolloutView<'a> {
+    /// Check everything a corrupt or foreign sender could get wrong before exposing any column.
+    pub fn new(header: &'a RolloutHeader, payload: &'a [u8]) -> Result<Self, LayoutError> {
+        validate(header, payload.len())?;
+        if !(payload.as_ptr() as usize).is_multiple_of(4) {
+            // the service is created with 64-byte payload alignment; this only fires for a foreign buffer
+            return Err(LayoutError::Misaligned {
+                kind: ColumnKind::Obs,
+                offset: payload.as_ptr() as u64 % 4,
+            });
+        }
+        Ok(RolloutView { header, payload })
+    }
+
+    pub fn header(&self) -> &'a RolloutHeader {
+        self.header
+    }
+
+    pub fn column(&self, kind: ColumnKind) -> Option<&'a Column> {
+        find(self.header, kind).map(|i| &self.header.columns[i])
+    }
+
+    fn bytes(&self, kind: ColumnKind, dtype: DType) -> Result<(&'a [u8], &'a Column), LayoutError> {
+        let c = self.column(kind).ok_or(LayoutError::MissingColumn { kind })?;
+        let found = DType::from_u32(c.dtype).ok_or(LayoutError::UnknownDType {
+            index: 0,
+            found: c.dtype,
+        })?;
+        if found != dtype {
+            return Err(LayoutError::WrongDType {
+                kind,
+                expected: dtype,
+                found,
+            });
+        }
+        let start = c.offset as usize;
+        let len = c.rows as usize * c.row_len as usize * dtype.size();
+        Ok((&self.payload[start..start + len], c))
+    }
+
+    pub fn f32s(&self, kind: ColumnKind) -> Result<&'a [f32], LayoutError> {
+        let (b, _) = self.bytes(kind, DType::F32)?;
+        Ok(cast_f32(b))
+    }
+
+    pub fn u8s(&self, kind: ColumnKind) -> Result<&'a [u8], LayoutError> {
+        Ok(self.bytes(kind, DType::U8)?.0)
+    }
+
+    pub fn u32s(&self, kind: ColumnKind) -> Result<&'a [u32], LayoutError> {
+        let (b, _) = self.bytes(kind, DType::U32)?;
+        // SAFETY: validated in-bounds, offset aligned to 4 (checked in `validate` and `new`), every bit
+        // pattern is a valid u32.
+        let (pre, mid, _) = unsafe { b.align_to::<u32>() };
+        debug_assert!(pre.is_empty());
+        Ok(mid)
+    }
+
+    /// Bytes of used rows, over all columns.
+    pub fn used_bytes(&self) -> u64 {
+        RolloutLayout::used_bytes(&self.header.columns[..self.header.n_columns as usize])
+    }
+
+    /// The actor's state it sent with the batch ([`ColumnKind::ActorState`]), if the layout has one.
+    pub fn actor_state(&self) -> Result<Option<&'a [u8]>, LayoutError> {
+        match self.column(ColumnKind::ActorState) {
+            None => Ok(None),
+            Some(_) => self.u8s(ColumnKind::ActorState).map(Some),
+        }
+    }
+
+    /// The observation statistics the actor sent ([`ColumnKind::ObsStats`]), if it sent any.
+    pub fn obs_stats(&self) -> Result<Option<RunningMeanStd>, LayoutError> {
+        if self.column(ColumnKind::ObsStats).is_none() {
+            return Ok(None);
+        }
+        let (b, c) = self.bytes(ColumnKind::ObsStats, DType::F64)?;
+        let dim = (c.row_len as usize).saturating_sub(1) / 2;
+        if c.rows != 1 || c.row_len as usize != 1 + 2 * dim {
+            return Err(LayoutError::BadLength {
+                what: "observation statistics (rows x row length)",
+                expected: 1 + 2 * dim as u64,
+                found: c.rows as u64 * c.row_len as u64,
+            });
+        }
+        let values: Vec<f64> = b
+            .chunks_exact(8)
+            .map(|x| f64::from_le_bytes(x.try_into().unwrap_or([0; 8])))
+            .collect();
+        Ok(Some(RunningMeanStd {
+            count: values[0],
+            mean: values[1..1 + dim].to_vec(),
+            var: values[1 + dim..].to_vec(),
+        }))
+    }
+}
+
+fn cast_f32(b: &[u8]) -> &[f32] {
+    // SAFETY: callers pass validated, 4-aligned, in-bounds column bytes; every bit pattern is a valid f32.
+    let (pre, mid, _) = unsafe { b.align_to::<f32>() };
+    debug_assert!(pre.is_empty());
+    mid
+}
+
+/// Validate a header against the length of the payload it came with.
+pub fn validate(h: &RolloutHeader, payload_len: usize) -> Result<(), LayoutError> {
+    if h.magic != ROLLOUT_MAGIC {
+        return Err(LayoutError::BadMagic {
+            what: "rollout",
+            expected: ROLLOUT_MAGIC,
+            found: h.magic,
+        });
+    }
+    if h.layout_version != ROLLOUT_LAYOUT_VERSION {
+        return Err(LayoutError::BadVersion {
+            what: "rollout",
+            expected: ROLLOUT_LAYOUT_VERSION,
+            found: h.layout_version,
+        });
+    }
+    if h.payload_bytes != payload_len as u64 {
+        return Err(LayoutError::BadLength {
+            what: "rollout payload",
+            expected: h.payload_bytes,
+            found: payload_len as u64,
+        });
+    }
+    if h.n_columns as usize > MAX_COLUMNS {
+        return Err(LayoutError::TooManyColumns { found: h.n_columns });
+    }
+    for (index, c) in h.columns[..h.n_columns as usize].iter().enumerate() {
+        let kind =
+            ColumnKind::from_u32(c.kind).ok_or(LayoutError::UnknownColumnKind { index, found: c.kind })?;
+        let dtype = DType::from_u32(c.dtype).ok_or(LayoutError::UnknownDType {
+            index,
+            found: c.dtype,
+        })?;
+        if !c.offset.is_multiple_of(dtype.size() as u64) {
+            return Err(LayoutError::Misaligned {
+                kind,
+                offset: c.offset,
+            });
+        }
+        if c.rows > c.capacity_rows {
+            return Err(LayoutError::RowsOverCapacity {
+                kind,
+                rows: c.rows,
+                capacity: c.capacity_rows,
+            });
+        }
+        let end = c
+            .capacity_bytes()
+            .and_then(|b| b.checked_add(c.offset))
+            .unwrap_or(u64::MAX);
+        if end > payload_len as u64 {
+            return Err(LayoutError::ColumnOutOfBounds {
+                kind,
+                end,
+                payload_bytes: payload_len as u64,
+            });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::schema::tests::layout;
+    use super::*;
+
+    #[test]
+    fn foreign_or_corrupt_headers_are_refused_with_what_was_expected() {
+        let l = layout();
+        let good = l.header();
+        let n = l.payload_bytes();
+        assert!(validate(&good, n).is_ok());
+
+        let mut h = good;
+        h.magic = 0xdead_beef;
+        let e = validate(&h, n).unwrap_err();
+        assert!(e.to_string().contains("expected 0x"), "{e}");
+
+        let mut h = good;
+        h.layout_version = 99;
+        assert_eq!(
+            validate(&h, n).unwrap_err(),
+            LayoutError::BadVersion {
+                what: "rollout",
+                expected: 1,
+                found: 99
+            }
+        );
+
+        let e = validate(&good, n - 1).unwrap_err();
+        assert!(matches!(e, LayoutError::BadLength { .. }));
+        assert!(e.to_string().contains(&format!("expected {n}")), "{e}");
+
+        let mut h = good;
+        h.columns[2].offset = n as u64; // past the end
+        h.payload_bytes = n as u64;
+        assert!(matches!(
+            validate(&h, n),
+            Err(LayoutError::ColumnOutOfBounds { .. })
+        ));
+
+        let mut h = good;
+        h.columns[0].rows = h.columns[0].capacity_rows + 1;
+        assert!(matches!(
+            validate(&h, n),
+            Err(LayoutError::RowsOverCapacity { .. })
+        ));
+
+        let mut h = good;
+        h.n_columns = 200;
+        assert!(matches!(validate(&h, n), Err(LayoutError::TooManyColumns { .. })));
+
+        let mut h = good;
+        h.columns[1].kind = 77;
+        assert!(matches!(
+            validate(&h, n),
+            Err(LayoutError::UnknownColumnKind { index: 1, found: 77 })
+        ));
+
+        let mut h = good;
+        h.columns[1].capacity_rows = u32::MAX;
+        h.columns[1].row_len = u32::MAX;
+        assert!(matches!(
+            validate(&h, n),
+            Err(LayoutError::ColumnOutOfBounds { .. })
+        ));
+    }
+}

@@ -1,0 +1,436 @@
+//! The actor's side: [`RolloutWriter`], mutable column slices over a loaned payload, and [`OwnedRollout`],
+//! the same format in ordinary memory for the in-process transport.
+
+use super::error::LayoutError;
+use super::schema::{ColumnKind, DType, RolloutHeader, RolloutLayout, find};
+use super::view::RolloutView;
+use crate::normalize::RunningMeanStd;
+
+/// The actor's side: mutable column slices over a loaned payload, laid out by a [`RolloutLayout`].
+pub struct RolloutWriter<'a> {
+    header: &'a mut RolloutHeader,
+    payload: &'a mut [u8],
+}
+
+impl<'a> RolloutWriter<'a> {
+    /// Stamp `layout` into `header` and wrap the payload. Panics only on a programming error (a payload
+    /// of another length than the layout was made for, or an unaligned buffer).
+    pub fn new(layout: &RolloutLayout, header: &'a mut RolloutHeader, payload: &'a mut [u8]) -> Self {
+        assert_eq!(
+            payload.len(),
+            layout.payload_bytes(),
+            "payload loaned for another layout"
+        );
+        assert!(
+            (payload.as_ptr() as usize).is_multiple_of(4),
+            "payload must be 4-byte aligned"
+        );
+        let id = (
+            header.actor_id,
+            header.incarnation,
+            header.seq,
+            header.policy_version,
+        );
+        *header = layout.header();
+        (
+            header.actor_id,
+            header.incarnation,
+            header.seq,
+            header.policy_version,
+        ) = id;
+        RolloutWriter { header, payload }
+    }
+
+    /// Wrap a header that was already stamped with a layout (e.g. by [`RolloutLayout::header`]).
+    pub fn stamped(header: &'a mut RolloutHeader, payload: &'a mut [u8]) -> Self {
+        assert_eq!(
+            header.payload_bytes,
+            payload.len() as u64,
+            "payload loaned for another layout"
+        );
+        assert!(
+            (payload.as_ptr() as usize).is_multiple_of(4),
+            "payload must be 4-byte aligned"
+        );
+        RolloutWriter { header, payload }
+    }
+
+    pub fn header_mut(&mut self) -> &mut RolloutHeader {
+        self.header
+    }
+
+    fn range(&self, kind: ColumnKind, dtype: DType) -> std::ops::Range<usize> {
+        let i = find(self.header, kind).unwrap_or_else(|| panic!("layout has no {kind:?} column"));
+        let c = &self.header.columns[i];
+        assert_eq!(c.dtype, dtype as u32, "column {kind:?} is not {dtype:?}");
+        let start = c.offset as usize;
+        start..start + c.capacity_rows as usize * c.row_len as usize * dtype.size()
+    }
+
+    /// The whole capacity of an `f32` column (panics if the layout has no such column: the actor chose
+    /// the layout, so that is a programming error, not input).
+    pub fn f32_mut(&mut self, kind: ColumnKind) -> &mut [f32] {
+        let r = self.range(kind, DType::F32);
+        cast_f32_mut(&mut self.payload[r])
+    }
+
+    /// Writes `stats` into the [`ColumnKind::ObsStats`] row (the layout must have one of its size).
+    pub fn set_obs_stats(&mut self, stats: &RunningMeanStd) {
+        let r = self.range(ColumnKind::ObsStats, DType::F64);
+        let values = std::iter::once(stats.count)
+            .chain(stats.mean.iter().copied())
+            .chain(stats.var.iter().copied());
+        let out = &mut self.payload[r];
+        assert_eq!(
+            out.len(),
+            8 * (1 + 2 * stats.mean.len()),
+            "ObsStats column of another size"
+        );
+        for (o, v) in out.chunks_exact_mut(8).zip(values) {
+            o.copy_from_slice(&v.to_le_bytes());
+        }
+    }
+
+    /// Writes the actor's state into the [`ColumnKind::ActorState`] column; refused when it is longer
+    /// than the room the layout has for it.
+    pub fn set_actor_state(&mut self, state: &[u8]) -> Result<(), LayoutError> {
+        let room = self.range(ColumnKind::ActorState, DType::U8);
+        if state.len() > room.len() {
+            return Err(LayoutError::BadLength {
+                what: "actor state (bytes, at most)",
+                expected: room.len() as u64,
+                found: state.len() as u64,
+            });
+        }
+        self.payload[room.start..room.start + state.len()].copy_from_slice(state);
+        self.set_rows(ColumnKind::ActorState, state.len());
+        Ok(())
+    }
+
+    pub fn u8_mut(&mut self, kind: ColumnKind) -> &mut [u8] {
+        let r = self.range(kind, DType::U8);
+        &mut self.payload[r]
+    }
+
+    pub fn u32_mut(&mut self, kind: ColumnKind) -> &mut [u32] {
+        let r = self.range(kind, DType::U32);
+        // SAFETY: in-bounds, 4-aligned (COLUMN_ALIGN offsets on a 4-aligned payload), any bits valid.
+        let (pre, mid, _) = unsafe { self.payload[r].align_to_mut::<u32>() };
+        debug_assert!(pre.is_empty());
+        mid
+    }
+
+    /// Several `f32` columns at once (they never overlap), e.g. obs and actions while stepping.
+    pub fn f32_many<const N: usize>(&mut self, kinds: [ColumnKind; N]) -> [&mut [f32]; N] {
+        let ranges = kinds.map(|k| self.range(k, DType::F32));
+        let mut out: [&mut [f32]; N] = std::array::from_fn(|_| <&mut [f32]>::default());
+        let base = self.payload.as_mut_ptr();
+        for (o, r) in out.iter_mut().zip(ranges.iter()) {
+            // SAFETY: layout columns are disjoint and in bounds (built by `RolloutLayout::push`),
+            // and `kinds` are distinct columns (checked below), so the slices do not alias.
+            *o = cast_f32_mut(unsafe { std::slice::from_raw_parts_mut(base.add(r.start), r.len()) });
+        }
+        for i in 0..N {
+            for j in i + 1..N {
+                assert!(kinds[i] != kinds[j], "f32_many: {:?} requested twice", kinds[i]);
+            }
+        }
+        out
+    }
+
+    /// Every column of a [`RolloutLayout::ppo`] layout with `f32` observations at once, for the loop
+    /// that fills a rollout step by step.
+    pub fn ppo_mut(&mut self) -> PpoColumnsMut<'_> {
+        let f = [
+            ColumnKind::Obs,
+            ColumnKind::Actions,
+            ColumnKind::Rewards,
+            ColumnKind::LogProbs,
+            ColumnKind::Values,
+            ColumnKind::BootstrapObs,
+            ColumnKind::FinalObs,
+        ]
+        .map(|k| self.range(k, DType::F32));
+        let b = [ColumnKind::Terminated, ColumnKind::Truncated].map(|k| self.range(k, DType::U8));
+        let idx = self.range(ColumnKind::FinalObsIndex, DType::U32);
+        let base = self.payload.as_mut_ptr();
+        // SAFETY: the ten columns of a ppo layout are distinct, disjoint and in bounds (RolloutLayout::push
+        // or, for a stamped header, checked when it was stamped by the same layout code), so the slices
+        // never alias; alignment as in `f32_mut`.
+        unsafe {
+            let fs = |r: &std::ops::Range<usize>| {
+                cast_f32_mut(std::slice::from_raw_parts_mut(base.add(r.start), r.len()))
+            };
+            let (pre, final_obs_index, _) =
+                std::slice::from_raw_parts_mut(base.add(idx.start), idx.len()).align_to_mut::<u32>();
+            debug_assert!(pre.is_empty());
+            PpoColumnsMut {
+                obs: fs(&f[0]),
+                actions: fs(&f[1]),
+                rewards: fs(&f[2]),
+                log_probs: fs(&f[3]),
+                values: fs(&f[4]),
+                bootstrap_obs: fs(&f[5]),
+                final_obs: fs(&f[6]),
+                terminated: std::slice::from_raw_parts_mut(base.add(b[0].start), b[0].len()),
+                truncated: std::slice::from_raw_parts_mut(base.add(b[1].start), b[1].len()),
+                final_obs_index,
+            }
+        }
+    }
+
+    /// Every column of a [`RolloutLayout::transitions`] layout with `f32` observations at once.
+    pub fn transitions_mut(&mut self) -> TransitionColumnsMut<'_> {
+        let f = [
+            ColumnKind::Obs,
+            ColumnKind::Actions,
+            ColumnKind::Rewards,
+            ColumnKind::NextObs,
+        ]
+        .map(|k| self.range(k, DType::F32));
+        let b = [ColumnKind::Terminated, ColumnKind::Truncated].map(|k| self.range(k, DType::U8));
+        let p =
+            find(self.header, ColumnKind::Priorities).map(|_| self.range(ColumnKind::Priorities, DType::F32));
+        let base = self.payload.as_mut_ptr();
+        // SAFETY: as `ppo_mut`: six (seven with priorities) distinct, disjoint, in-bounds columns, so the
+        // slices never alias.
+        unsafe {
+            let fs = |r: &std::ops::Range<usize>| {
+                cast_f32_mut(std::slice::from_raw_parts_mut(base.add(r.start), r.len()))
+            };
+            TransitionColumnsMut {
+                obs: fs(&f[0]),
+                actions: fs(&f[1]),
+                rewards: fs(&f[2]),
+                next_obs: fs(&f[3]),
+                terminated: std::slice::from_raw_parts_mut(base.add(b[0].start), b[0].len()),
+                truncated: std::slice::from_raw_parts_mut(base.add(b[1].start), b[1].len()),
+                priorities: p.map_or(&mut [][..], |r| fs(&r)),
+            }
+        }
+    }
+
+    /// Mark the first `steps` steps (of `n_envs` each) of a transitions batch as used.
+    pub fn set_steps(&mut self, steps: usize) {
+        let rows = steps * self.header.n_envs as usize;
+        for kind in [
+            ColumnKind::Obs,
+            ColumnKind::Actions,
+            ColumnKind::Rewards,
+            ColumnKind::Terminated,
+            ColumnKind::Truncated,
+            ColumnKind::NextObs,
+        ] {
+            self.set_rows(kind, rows);
+        }
+        if find(self.header, ColumnKind::Priorities).is_some() {
+            self.set_rows(ColumnKind::Priorities, rows);
+        }
+        self.header.n_steps = steps as u32;
+    }
+
+    /// Set how many rows of a variable-length column (FinalObs, FinalObsIndex) are used.
+    pub fn set_rows(&mut self, kind: ColumnKind, rows: usize) {
+        let i = find(self.header, kind).unwrap_or_else(|| panic!("layout has no {kind:?} column"));
+        let c = &mut self.header.columns[i];
+        assert!(
+            rows <= c.capacity_rows as usize,
+            "{kind:?}: {rows} rows over capacity"
+        );
+        c.rows = rows as u32;
+    }
+}
+
+/// All columns of a PPO rollout (full capacity), see [`RolloutWriter::ppo_mut`].
+pub struct PpoColumnsMut<'a> {
+    pub obs: &'a mut [f32],
+    pub actions: &'a mut [f32],
+    pub rewards: &'a mut [f32],
+    pub terminated: &'a mut [u8],
+    pub truncated: &'a mut [u8],
+    pub log_probs: &'a mut [f32],
+    pub values: &'a mut [f32],
+    pub bootstrap_obs: &'a mut [f32],
+    pub final_obs: &'a mut [f32],
+    pub final_obs_index: &'a mut [u32],
+}
+
+/// All columns of a DQN transitions batch (full capacity), see [`RolloutWriter::transitions_mut`].
+pub struct TransitionColumnsMut<'a> {
+    pub obs: &'a mut [f32],
+    pub actions: &'a mut [f32],
+    pub rewards: &'a mut [f32],
+    pub terminated: &'a mut [u8],
+    pub truncated: &'a mut [u8],
+    pub next_obs: &'a mut [f32],
+    /// [`ColumnKind::Priorities`]; empty when the layout has none.
+    pub priorities: &'a mut [f32],
+}
+
+/// A rollout in ordinary memory with the same layout: the in-process transport and the bench's
+/// no-IPC baseline use it, so the learning code reads one format through either transport.
+pub struct OwnedRollout {
+    header: RolloutHeader,
+    words: Vec<u64>, // u64 storage keeps the byte buffer 8-aligned
+    bytes: usize,
+}
+
+impl OwnedRollout {
+    pub fn new(layout: &RolloutLayout) -> Self {
+        let bytes = layout.payload_bytes();
+        OwnedRollout {
+            header: layout.header(),
+            words: vec![0; bytes.div_ceil(8)],
+            bytes,
+        }
+    }
+
+    fn payload_mut(&mut self) -> (&mut RolloutHeader, &mut [u8]) {
+        // SAFETY: u64 storage reinterpreted as bytes; length within the allocation.
+        let b = unsafe { std::slice::from_raw_parts_mut(self.words.as_mut_ptr().cast::<u8>(), self.bytes) };
+        (&mut self.header, b)
+    }
+
+    pub fn writer(&mut self, layout: &RolloutLayout) -> RolloutWriter<'_> {
+        let (h, p) = self.payload_mut();
+        RolloutWriter::new(layout, h, p)
+    }
+
+    pub fn view(&self) -> Result<RolloutView<'_>, LayoutError> {
+        // SAFETY: as `payload_mut`.
+        let b = unsafe { std::slice::from_raw_parts(self.words.as_ptr().cast::<u8>(), self.bytes) };
+        RolloutView::new(&self.header, b)
+    }
+}
+
+fn cast_f32_mut(b: &mut [u8]) -> &mut [f32] {
+    // SAFETY: as `cast_f32`.
+    let (pre, mid, _) = unsafe { b.align_to_mut::<f32>() };
+    debug_assert!(pre.is_empty());
+    mid
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::schema::ObsFormat;
+    use super::super::schema::tests::layout;
+    use super::*;
+
+    #[test]
+    fn written_rollout_reads_back() {
+        let l = layout();
+        let mut r = OwnedRollout::new(&l);
+        {
+            let mut w = r.writer(&l);
+            w.header_mut().seq = 7;
+            let [obs, rew] = w.f32_many([ColumnKind::Obs, ColumnKind::Rewards]);
+            obs.iter_mut().enumerate().for_each(|(i, x)| *x = i as f32);
+            rew.fill(1.5);
+            w.u8_mut(ColumnKind::Truncated)[5] = 1;
+            w.u32_mut(ColumnKind::FinalObsIndex)[0] = 5;
+            w.f32_mut(ColumnKind::FinalObs)[..4].copy_from_slice(&[9.0; 4]);
+            w.set_rows(ColumnKind::FinalObs, 1);
+            w.set_rows(ColumnKind::FinalObsIndex, 1);
+        }
+        let v = r.view().unwrap();
+        assert_eq!(v.header().seq, 7);
+        assert_eq!(v.f32s(ColumnKind::Obs).unwrap().len(), 8 * 3 * 4);
+        assert_eq!(v.f32s(ColumnKind::Obs).unwrap()[13], 13.0);
+        assert!(v.f32s(ColumnKind::Rewards).unwrap().iter().all(|&x| x == 1.5));
+        assert_eq!(v.u8s(ColumnKind::Truncated).unwrap()[5], 1);
+        assert_eq!(v.u32s(ColumnKind::FinalObsIndex).unwrap(), &[5]);
+        assert_eq!(v.f32s(ColumnKind::FinalObs).unwrap(), &[9.0; 4]);
+        assert!(matches!(
+            v.f32s(ColumnKind::NextObs),
+            Err(LayoutError::MissingColumn { .. })
+        ));
+        assert!(matches!(
+            v.f32s(ColumnKind::Terminated),
+            Err(LayoutError::WrongDType { .. })
+        ));
+    }
+
+    #[test]
+    fn transitions_and_pixels() {
+        let l = RolloutLayout::transitions(
+            16,
+            2,
+            ObsFormat {
+                len: 84 * 84,
+                dtype: DType::U8,
+            },
+            1,
+        );
+        let mut r = OwnedRollout::new(&l);
+        r.writer(&l).u8_mut(ColumnKind::NextObs)[0] = 255;
+        let v = r.view().unwrap();
+        assert_eq!(v.u8s(ColumnKind::Obs).unwrap().len(), 32 * 84 * 84);
+        assert_eq!(v.u8s(ColumnKind::NextObs).unwrap()[0], 255);
+        assert_eq!(v.header().n_envs, 2);
+    }
+
+    #[test]
+    fn transitions_batch_uses_only_the_steps_written() {
+        let l = RolloutLayout::transitions(
+            8,
+            3,
+            ObsFormat {
+                len: 4,
+                dtype: DType::F32,
+            },
+            1,
+        );
+        let mut r = OwnedRollout::new(&l);
+        {
+            let mut w = r.writer(&l);
+            let c = w.transitions_mut();
+            assert_eq!((c.obs.len(), c.next_obs.len(), c.terminated.len()), (96, 96, 24));
+            c.actions[5] = 1.0;
+            c.next_obs[5 * 4] = 2.5;
+            c.truncated[5] = 1;
+            w.set_steps(2);
+        }
+        let v = r.view().unwrap();
+        assert_eq!(v.header().n_steps, 2);
+        assert_eq!(
+            v.f32s(ColumnKind::Actions).unwrap(),
+            &[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+        );
+        assert_eq!(v.f32s(ColumnKind::NextObs).unwrap().len(), 6 * 4);
+        assert_eq!(v.f32s(ColumnKind::NextObs).unwrap()[20], 2.5);
+        assert_eq!(v.u8s(ColumnKind::Truncated).unwrap()[5], 1);
+    }
+
+    #[test]
+    fn transitions_with_priorities_carry_one_per_used_row() {
+        let obs = ObsFormat {
+            len: 4,
+            dtype: DType::F32,
+        };
+        let l = RolloutLayout::transitions(8, 3, obs, 1).with_priorities();
+        let mut r = OwnedRollout::new(&l);
+        {
+            let mut w = r.writer(&l);
+            let c = w.transitions_mut();
+            assert_eq!(c.priorities.len(), 24);
+            c.priorities[4] = 0.75;
+            w.set_steps(2);
+        }
+        let v = r.view().unwrap();
+        let p = v.f32s(ColumnKind::Priorities).unwrap();
+        assert_eq!(p.len(), 6, "only the steps written");
+        assert_eq!(p[4], 0.75);
+        let mut plain = OwnedRollout::new(&RolloutLayout::transitions(8, 3, obs, 1));
+        assert!(
+            plain
+                .writer(&RolloutLayout::transitions(8, 3, obs, 1))
+                .transitions_mut()
+                .priorities
+                .is_empty()
+        );
+        assert!(matches!(
+            plain.view().unwrap().f32s(ColumnKind::Priorities),
+            Err(LayoutError::MissingColumn { .. })
+        ));
+    }
+}
