@@ -2,7 +2,8 @@
 # Does this tree train exactly as OLD_COMMIT did? Builds OLD_COMMIT in a git worktree (its own target
 # folder, kept between calls) and this tree, runs every case below with seed 1 in both, and compares
 # metrics.csv (every column but the wall-clock ones) and the final weights (the checkpoint's `weights`
-# and, for DQN, `target` sections, read by each tree's own scripts/read_checkpoint.py), bit for bit.
+# and, for DQN, `target` sections of checkpoints/final.ckpt), bit for bit. The old tree's runs are cached
+# in its folder (.same-results/), so later calls run only this tree's.
 #
 # Usage: scripts/same_results.sh OLD_COMMIT [CASE ...]   (cases: the names below; default: all)
 # Exit 0 when every case matches; 1 with the first differing column or weight otherwise.
@@ -39,19 +40,31 @@ fail=0
 for c in "${cases[@]}"; do
   IFS='|' read -r name cfg args <<<"$c"
   if [ ${#wanted[@]} -gt 0 ] && [[ ! " ${wanted[*]} " =~ " $name " ]]; then continue; fi
-  for side in old new; do
-    if [ $side = old ]; then dir=$old_tree; else dir=$root; fi
+  # The old tree's runs are deterministic: kept in its folder and reused by later calls.
+  cache="$old_tree/.same-results/$name"
+  if [ ! -f "$cache/done" ]; then
+    rm -rf "$cache"
+    mkdir -p "$(dirname "$cache")"
     # shellcheck disable=SC2086
-    (cd "$dir" && target/release/hive train "$cfg" --seed 1 -q --run-dir "$out/$side-$name" $args \
-      >"$out/$side-$name.json" 2>"$out/$side-$name.err") || {
-      echo "$name: the $side tree's run failed:" >&2
-      tail -5 "$out/$side-$name.err" >&2
+    (cd "$old_tree" && target/release/hive train "$cfg" --seed 1 -q --run-dir "$cache" $args \
+      >"$cache.json" 2>"$cache.err") || {
+      echo "$name: the old tree's run failed:" >&2
+      tail -5 "$cache.err" >&2
       fail=1
-      continue 2
+      continue
     }
-  done
-  if python3 - "$old_tree" "$root" "$out/old-$name" "$out/new-$name" <<'PY'
-import csv, glob, importlib.util, sys
+    touch "$cache/done"
+  fi
+  # shellcheck disable=SC2086
+  target/release/hive train "$cfg" --seed 1 -q --run-dir "$out/new-$name" $args \
+    >"$out/new-$name.json" 2>"$out/new-$name.err" || {
+    echo "$name: this tree's run failed:" >&2
+    tail -5 "$out/new-$name.err" >&2
+    fail=1
+    continue
+  }
+  if python3 - "$old_tree" "$root" "$cache" "$out/new-$name" <<'PY'
+import csv, glob, struct, sys
 
 old_tree, new_tree, old_run, new_run = sys.argv[1:5]
 # Columns that depend on the wall clock (or on how many processes the machine scheduled when).
@@ -62,11 +75,21 @@ def rows(run):
         r = list(csv.DictReader(f))
     return r
 
-def reader(tree):
-    spec = importlib.util.spec_from_file_location("rc_" + str(abs(hash(tree))), f"{tree}/scripts/read_checkpoint.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
+def sections(path):
+    """The checkpoint's sections as raw bytes (the format at the top of learner/src/checkpoint*): 8 bytes
+    magic, u32 version, u32 CRC, u64 length, then (u32 name length, name, u64 size, bytes) each."""
+    data = open(path, "rb").read()
+    if data[:8] != b"HIVECKPT":
+        sys.exit(f"{path}: not a Hive checkpoint")
+    out, at = {}, 24
+    while at < len(data):
+        (n,) = struct.unpack_from("<I", data, at)
+        name = data[at + 4 : at + 4 + n].decode()
+        (size,) = struct.unpack_from("<Q", data, at + 4 + n)
+        start = at + 12 + n
+        out[name] = data[start : start + size]
+        at = start + size
+    return out
 
 a, b = rows(old_run), rows(new_run)
 if len(a) != len(b):
@@ -83,17 +106,17 @@ old_ck = glob.glob(f"{old_run}/checkpoints/final.ckpt") + glob.glob(f"{old_run}/
 new_ck = glob.glob(f"{new_run}/checkpoints/final.ckpt") + glob.glob(f"{new_run}/**/*.ckpt", recursive=True)
 if not old_ck or not new_ck:
     sys.exit(f"no final checkpoint (before: {old_ck[:1]}, now: {new_ck[:1]})")
-_, sa = reader(old_tree).load(old_ck[0])
-_, sb = reader(new_tree).load(new_ck[0])
+sa, sb = sections(old_ck[0]), sections(new_ck[0])
 compared = []
 for s in ("weights", "target"):
     if s in sa:
         if s not in sb:
             sys.exit(f"checkpoint section {s} is gone")
-        if sa[s].tobytes() != sb[s].tobytes():
-            n = int((sa[s] != sb[s]).sum()) if sa[s].shape == sb[s].shape else -1
-            sys.exit(f"final {s} differ ({n} of {sa[s].size} values)")
-        compared.append(f"{s} {sa[s].size}")
+        if sa[s] != sb[s]:
+            x, y = sa[s], sb[s]
+            n = sum(x[i : i + 4] != y[i : i + 4] for i in range(0, len(x), 4)) if len(x) == len(y) else -1
+            sys.exit(f"final {s} differ ({n} of {len(x) // 4} values)")
+        compared.append(f"{s} {len(sa[s]) // 4}")
 print(f"{len(a)} metrics rows x {len(cols)} columns, final {', '.join(compared)}: identical")
 PY
   then

@@ -1,9 +1,10 @@
 //! Environments in Gymnasium's terms.
 //!
 //! An [`Env`] is reset with an optional seed and stepped with one action; it writes its observation
-//! into a caller-owned `f32` slice so that a vector of envs (and later an actor writing straight into
-//! shared memory) never allocates per step. [`VecEnv`] steps K envs together with auto-reset and keeps
-//! the true final observation of every finished episode, so PPO can bootstrap truncated episodes.
+//! into a caller-owned slice so that a vector of envs (and later an actor writing straight into
+//! shared memory) never allocates per step: `f32`, or `u8` for pixels ([`Env::obs_dtype`], [`ObsElem`]).
+//! [`VecEnv`] steps K envs together with auto-reset and keeps the true final observation of every
+//! finished episode, so PPO can bootstrap truncated episodes.
 //!
 //! The classic-control envs ([`CartPole`], [`Acrobot`], [`Pendulum`], [`MountainCarContinuous`]) are
 //! transcriptions of Gymnasium 1.x that match it bit for bit (including its `TimeLimit`), checked
@@ -19,6 +20,7 @@ pub mod drone;
 mod mountain_car_continuous;
 pub mod numpy_math;
 pub mod numpy_rng;
+mod obs;
 mod pendulum;
 pub mod scene;
 mod space;
@@ -28,6 +30,7 @@ pub use acrobot::Acrobot;
 pub use cartpole::CartPole;
 pub use drone::{Centralized as DroneCentralized, Distributed as DroneDistributed, DroneParams};
 pub use mountain_car_continuous::MountainCarContinuous;
+pub use obs::{Obs, ObsDtype, ObsElem};
 pub use pendulum::Pendulum;
 pub use space::{ActionError, Space};
 pub use vec_env::{EpisodeStats, VecEnv, VecStepError};
@@ -66,6 +69,23 @@ pub trait Env: Send {
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]);
     /// Apply `action`; `truncated` includes the time limit.
     fn step(&mut self, action: Action<'_>, obs: &mut [f32]) -> Step;
+    /// The element type this env's observations are natively: `F32` (the default) or `U8` for pixels,
+    /// which such an env writes through [`Env::reset_u8`] and [`Env::step_u8`] (its `f32` methods write
+    /// the same frame scaled by 1/255, as the network sees it, for tools that read `f32`).
+    fn obs_dtype(&self) -> ObsDtype {
+        ObsDtype::F32
+    }
+    /// [`Env::reset`] writing `u8` observations; only an env whose [`Env::obs_dtype`] is `U8` has it
+    /// (asking another is a programming error, hence a panic).
+    fn reset_u8(&mut self, seed: Option<u64>, obs: &mut [u8]) {
+        let _ = (seed, obs);
+        panic!("{} has f32 observations, not u8", self.id())
+    }
+    /// [`Env::step`] writing `u8` observations; see [`Env::reset_u8`].
+    fn step_u8(&mut self, action: Action<'_>, obs: &mut [u8]) -> Step {
+        let _ = (action, obs);
+        panic!("{} has f32 observations, not u8", self.id())
+    }
     /// The reward at which Gymnasium / rl-zoo consider the env solved (CartPole 475), if it has one.
     fn reward_threshold(&self) -> Option<f64> {
         None

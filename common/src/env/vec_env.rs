@@ -14,7 +14,7 @@
 //! an earlier version dispatched on the concrete env types and measured no faster (the bench
 //! `cargo bench -p hive-common --bench envs` showed the two within noise for all four envs).
 
-use super::{Action, ActionError, Env, Space, UnknownEnv, make};
+use super::{Action, ActionError, Env, Obs, ObsDtype, ObsElem, Space, UnknownEnv, make};
 use crate::state::{self, StateError};
 
 /// Return and length of one finished episode.
@@ -49,14 +49,89 @@ impl std::fmt::Display for VecStepError {
 
 impl std::error::Error for VecStepError {}
 
+/// The current observation of every env and the true last one of those whose episode just ended, of the
+/// envs' element type.
+struct Frames<T> {
+    obs: Vec<T>,
+    final_obs: Vec<T>,
+}
+
+impl<T: ObsElem> Frames<T> {
+    fn new(len: usize) -> Frames<T> {
+        Frames {
+            obs: vec![T::default(); len],
+            final_obs: vec![T::default(); len],
+        }
+    }
+}
+
+/// [`Frames`] of `f32` or of `u8`: matched once per vector step, not per env.
+enum AnyFrames {
+    F32(Frames<f32>),
+    U8(Frames<u8>),
+}
+
+impl AnyFrames {
+    fn obs(&self) -> Obs<'_> {
+        match self {
+            AnyFrames::F32(f) => Obs::F32(&f.obs),
+            AnyFrames::U8(f) => Obs::U8(&f.obs),
+        }
+    }
+
+    fn final_obs(&self) -> Obs<'_> {
+        match self {
+            AnyFrames::F32(f) => Obs::F32(&f.final_obs),
+            AnyFrames::U8(f) => Obs::U8(&f.final_obs),
+        }
+    }
+
+    /// Appends the observations and the episode counters, as one tuple (for `f32` the encoding
+    /// checkpoints have always had).
+    fn append_state(&self, ep_ret: &[f64], ep_len: &[usize], out: &mut Vec<u8>) {
+        match self {
+            AnyFrames::F32(f) => state::append(&(&f.obs, ep_ret, ep_len), out),
+            AnyFrames::U8(f) => state::append(&(&f.obs, ep_ret, ep_len), out),
+        }
+    }
+
+    /// Decodes what [`Self::append_state`] wrote, as this element type: the observations (no final
+    /// ones) and the episode counters.
+    fn read_state(&self, into: &str, bytes: &[u8]) -> Result<(AnyFrames, Vec<f64>, Vec<usize>), StateError> {
+        fn frames<T>(obs: Vec<T>) -> Frames<T> {
+            Frames {
+                obs,
+                final_obs: Vec::new(),
+            }
+        }
+        Ok(match self {
+            AnyFrames::F32(_) => {
+                let (obs, ep_ret, ep_len) = state::read(into, bytes)?;
+                (AnyFrames::F32(frames(obs)), ep_ret, ep_len)
+            }
+            AnyFrames::U8(_) => {
+                let (obs, ep_ret, ep_len) = state::read(into, bytes)?;
+                (AnyFrames::U8(frames(obs)), ep_ret, ep_len)
+            }
+        })
+    }
+
+    /// Takes the observations of `decoded`, which [`Self::read_state`] made for this element type.
+    fn set_obs(&mut self, decoded: AnyFrames) {
+        match (self, decoded) {
+            (AnyFrames::F32(f), AnyFrames::F32(d)) => f.obs = d.obs,
+            (AnyFrames::U8(f), AnyFrames::U8(d)) => f.obs = d.obs,
+            _ => unreachable!("read_state decodes the frames' own element type"),
+        }
+    }
+}
+
 /// The per-step outputs and the episode bookkeeping, all flat.
 struct Buffers {
     obs_dim: usize,
-    obs: Vec<f32>,
     rewards: Vec<f32>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
-    final_obs: Vec<f32>,
     has_final: Vec<bool>,
     ep_ret: Vec<f64>,
     ep_len: Vec<usize>,
@@ -66,12 +141,30 @@ struct Buffers {
 impl Buffers {
     /// Step every env with `action(i)`, auto-resetting finished ones.
     #[inline(always)]
-    fn step_all<'a>(&mut self, envs: &mut [Box<dyn Env>], action: impl Fn(usize) -> Action<'a>) {
+    fn step_all<'a>(
+        &mut self,
+        frames: &mut AnyFrames,
+        envs: &mut [Box<dyn Env>],
+        action: impl Fn(usize) -> Action<'a>,
+    ) {
+        match frames {
+            AnyFrames::F32(f) => self.step_frames(f, envs, action),
+            AnyFrames::U8(f) => self.step_frames(f, envs, action),
+        }
+    }
+
+    #[inline(always)]
+    fn step_frames<'a, T: ObsElem>(
+        &mut self,
+        f: &mut Frames<T>,
+        envs: &mut [Box<dyn Env>],
+        action: impl Fn(usize) -> Action<'a>,
+    ) {
         let d = self.obs_dim;
         self.finished.clear();
         for (i, env) in envs.iter_mut().enumerate() {
-            let obs = &mut self.obs[i * d..(i + 1) * d];
-            let step = env.step(action(i), obs);
+            let obs = &mut f.obs[i * d..(i + 1) * d];
+            let step = T::step(env.as_mut(), action(i), obs);
             self.rewards[i] = step.reward as f32;
             self.terminated[i] = step.terminated;
             self.truncated[i] = step.truncated;
@@ -80,16 +173,27 @@ impl Buffers {
             let done = step.terminated || step.truncated;
             self.has_final[i] = done;
             if done {
-                self.final_obs[i * d..(i + 1) * d].copy_from_slice(obs);
+                f.final_obs[i * d..(i + 1) * d].copy_from_slice(obs);
                 self.finished.push(EpisodeStats {
                     ret: self.ep_ret[i],
                     len: self.ep_len[i],
                 });
                 self.ep_ret[i] = 0.0;
                 self.ep_len[i] = 0;
-                env.reset(None, obs);
+                T::reset(env.as_mut(), None, obs);
             }
         }
+    }
+}
+
+/// Reset env `i` of `envs` with seed `seed + i` into its `d` values of `obs`.
+fn reset_frames<T: ObsElem>(envs: &mut [Box<dyn Env>], seed: u64, d: usize, obs: &mut [T]) {
+    for (i, env) in envs.iter_mut().enumerate() {
+        T::reset(
+            env.as_mut(),
+            Some(seed.wrapping_add(i as u64)),
+            &mut obs[i * d..(i + 1) * d],
+        );
     }
 }
 
@@ -122,6 +226,7 @@ pub struct VecEnv {
     action_space: Space,
     max_episode_steps: Option<usize>,
     reward_threshold: Option<f64>,
+    frames: AnyFrames,
     buf: Buffers,
 }
 
@@ -150,13 +255,15 @@ impl VecEnv {
         } = meta;
         let k = envs.len();
         let d = observation_space.flat_len();
+        let frames = match envs[0].obs_dtype() {
+            ObsDtype::F32 => AnyFrames::F32(Frames::new(k * d)),
+            ObsDtype::U8 => AnyFrames::U8(Frames::new(k * d)),
+        };
         let buf = Buffers {
             obs_dim: d,
-            obs: vec![0.0; k * d],
             rewards: vec![0.0; k],
             terminated: vec![false; k],
             truncated: vec![false; k],
-            final_obs: vec![0.0; k * d],
             has_final: vec![false; k],
             ep_ret: vec![0.0; k],
             ep_len: vec![0; k],
@@ -169,6 +276,7 @@ impl VecEnv {
             action_space,
             max_episode_steps,
             reward_threshold,
+            frames,
             buf,
         };
         v.reset(seed);
@@ -179,8 +287,9 @@ impl VecEnv {
     pub fn reset(&mut self, seed: u64) {
         let b = &mut self.buf;
         let d = b.obs_dim;
-        for (i, env) in self.envs.iter_mut().enumerate() {
-            env.reset(Some(seed.wrapping_add(i as u64)), &mut b.obs[i * d..(i + 1) * d]);
+        match &mut self.frames {
+            AnyFrames::F32(f) => reset_frames(&mut self.envs, seed, d, &mut f.obs),
+            AnyFrames::U8(f) => reset_frames(&mut self.envs, seed, d, &mut f.obs),
         }
         b.rewards.fill(0.0);
         b.terminated.fill(false);
@@ -212,7 +321,7 @@ impl VecEnv {
             return Err(VecStepError::Action { env, error });
         }
         let b = &mut self.buf;
-        b.step_all(&mut self.envs, |i| Action::Discrete(actions[i]));
+        b.step_all(&mut self.frames, &mut self.envs, |i| Action::Discrete(actions[i]));
         Ok(())
     }
 
@@ -237,7 +346,7 @@ impl VecEnv {
             });
         }
         let b = &mut self.buf;
-        b.step_all(&mut self.envs, |i| {
+        b.step_all(&mut self.frames, &mut self.envs, |i| {
             Action::Continuous(&actions[i * a..(i + 1) * a])
         });
         Ok(())
@@ -258,7 +367,7 @@ impl VecEnv {
                 .map_err(|error| VecStepError::Action { env, error })?;
         }
         let b = &mut self.buf;
-        b.step_all(&mut self.envs, |i| actions[i]);
+        b.step_all(&mut self.frames, &mut self.envs, |i| actions[i]);
         Ok(())
     }
 
@@ -291,9 +400,36 @@ impl VecEnv {
         self.reward_threshold
     }
 
-    /// The current observations, `num_envs() * obs_dim()` values, env-major.
+    /// The element type of the observations (the envs' [`Env::obs_dtype`]).
+    pub fn obs_dtype(&self) -> ObsDtype {
+        self.observations().dtype()
+    }
+
+    /// The current observations, `num_envs() * obs_dim()` values, env-major, of either element type.
+    pub fn observations(&self) -> Obs<'_> {
+        self.frames.obs()
+    }
+
+    /// [`Self::observations`] as `T`; panics if the envs write another element type (the caller chose
+    /// `T` from [`Self::obs_dtype`], so that is a programming error).
+    pub fn obs_of<T: ObsElem>(&self) -> &[T] {
+        self.typed(self.frames.obs())
+    }
+
+    fn typed<'a, T: ObsElem>(&self, obs: Obs<'a>) -> &'a [T] {
+        T::of(obs).unwrap_or_else(|| {
+            panic!(
+                "{} observations are {:?}, read as {:?}",
+                self.id,
+                obs.dtype(),
+                T::DTYPE
+            )
+        })
+    }
+
+    /// The current `f32` observations, `num_envs() * obs_dim()` values, env-major ([`Self::obs_of`]).
     pub fn obs(&self) -> &[f32] {
-        &self.buf.obs
+        self.obs_of::<f32>()
     }
 
     /// The last step's rewards (the exact `f64` reward rounded to `f32`; returns use the `f64`).
@@ -309,15 +445,22 @@ impl VecEnv {
         &self.buf.truncated
     }
 
-    /// The true last observation of env `i`'s episode if it ended in the last step.
-    pub fn final_obs(&self, i: usize) -> Option<&[f32]> {
+    /// The true last `T` observation of env `i`'s episode if it ended in the last step; panics as
+    /// [`Self::obs_of`] does for another element type.
+    pub fn final_obs_of<T: ObsElem>(&self, i: usize) -> Option<&[T]> {
         let d = self.buf.obs_dim;
+        let all = self.typed::<T>(self.frames.final_obs());
         self.buf
             .has_final
             .get(i)
             .copied()
             .unwrap_or(false)
-            .then(|| &self.buf.final_obs[i * d..(i + 1) * d])
+            .then(|| &all[i * d..(i + 1) * d])
+    }
+
+    /// The true last `f32` observation of env `i`'s episode if it ended in the last step.
+    pub fn final_obs(&self, i: usize) -> Option<&[f32]> {
+        self.final_obs_of::<f32>(i)
     }
 
     /// The episodes that ended in the last step, in env order.
@@ -334,7 +477,7 @@ impl VecEnv {
             // Each env's bytes behind their length, so loading can hand every env exactly its own.
             state::append_bytes(|out| env.save_state(out), out);
         }
-        state::append(&(&b.obs, &b.ep_ret, &b.ep_len), out);
+        self.frames.append_state(&b.ep_ret, &b.ep_len, out);
     }
 
     /// Put back what [`Self::save_state`] wrote. Refused, with nothing changed, for the state of
@@ -356,9 +499,12 @@ impl VecEnv {
             env_bytes.push(mine);
             rest = after;
         }
-        let (obs, ep_ret, ep_len): (Vec<f32>, Vec<f64>, Vec<usize>) = state::read(&into, rest)?;
+        let (obs, ep_ret, ep_len) = self.frames.read_state(&into, rest)?;
         let b = &self.buf;
-        if obs.len() != b.obs.len() || ep_ret.len() != b.ep_ret.len() || ep_len.len() != b.ep_len.len() {
+        if obs.obs().len() != self.frames.obs().len()
+            || ep_ret.len() != b.ep_ret.len()
+            || ep_len.len() != b.ep_len.len()
+        {
             return Err(err("its buffers have other lengths"));
         }
         // An env refusing its bytes must leave the vector as it was: keep the old states to put back.
@@ -371,8 +517,9 @@ impl VecEnv {
                 return Err(err(&format!("env {i}: {}", e.reason)));
             }
         }
+        self.frames.set_obs(obs);
         let b = &mut self.buf;
-        (b.obs, b.ep_ret, b.ep_len) = (obs, ep_ret, ep_len);
+        (b.ep_ret, b.ep_len) = (ep_ret, ep_len);
         Ok(())
     }
 }

@@ -10,6 +10,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::input::Input;
 use super::{Activation, Gains, NnError, Shape, Spec, Workspace};
 
 /// What the policy network outputs.
@@ -221,19 +222,46 @@ impl ActorCriticWorkspace {
         obs: &[f32],
         batch: usize,
     ) -> Result<(&[f32], &[f32]), NnError> {
+        self.forward_input(ac, params, Input::F32(obs), batch)
+    }
+
+    /// [`forward`](Self::forward) on `u8` pixel observations, read as `x / 255` while the first layer
+    /// packs them (see [`Workspace::forward_u8`]).
+    pub fn forward_u8(
+        &mut self,
+        ac: &ActorCritic,
+        params: &[f32],
+        obs: &[u8],
+        batch: usize,
+    ) -> Result<(&[f32], &[f32]), NnError> {
+        self.forward_input(ac, params, Input::U8(obs), batch)
+    }
+
+    fn forward_input(
+        &mut self,
+        ac: &ActorCritic,
+        params: &[f32],
+        obs: Input<'_>,
+        batch: usize,
+    ) -> Result<(&[f32], &[f32]), NnError> {
         NnError::check_len("params", ac.num_params(), params.len())?;
         // The trunk's features may stay feature-major (batch along the vector lanes) for the heads, which
-        // then run on them without a transpose (see `Workspace::forward_with`).
-        let (feat, fm) = if ac.is_shared() {
+        // then run on them without a transpose (see `Workspace::forward_input`).
+        let heads_in = if ac.is_shared() {
             let tp = &params[ac.trunk_params()];
-            self.trunk.forward_with(&ac.trunk, tp, obs, false, batch, true)?
+            match self.trunk.forward_input(&ac.trunk, tp, obs, batch, true)? {
+                (feat, true) => Input::F32FeatureMajor(feat),
+                (feat, false) => Input::F32(feat),
+            }
         } else {
-            (obs, false)
+            obs
         };
         let pp = &params[ac.policy_params()];
-        let (p, _) = self.policy.forward_with(&ac.policy, pp, feat, fm, batch, false)?;
+        let (p, _) = self
+            .policy
+            .forward_input(&ac.policy, pp, heads_in, batch, false)?;
         let vp = &params[ac.value_params()];
-        let (v, _) = self.value.forward_with(&ac.value, vp, feat, fm, batch, false)?;
+        let (v, _) = self.value.forward_input(&ac.value, vp, heads_in, batch, false)?;
         Ok((p, v))
     }
 

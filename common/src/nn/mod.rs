@@ -157,6 +157,7 @@ mod error;
 mod gather_gemm;
 pub mod gaussian;
 mod init;
+mod input;
 mod linalg;
 mod simd;
 mod spec;

@@ -801,3 +801,88 @@ fn transpose_matches_definition() {
         }
     }
 }
+
+/// Pixels and the `f32` values `x / 255` the network reads them as.
+fn pixels(rng: &mut ChaCha8Rng, n: usize) -> (Vec<u8>, Vec<f32>) {
+    let x: Vec<u8> = randn(rng, n, 100.0)
+        .iter()
+        .map(|v| (v.abs() as u32 % 256) as u8)
+        .collect();
+    let f = x.iter().map(|&v| v as f32 / 255.0).collect();
+    (x, f)
+}
+
+/// A `u8` forward pass (scaled while the first layer packs its input) and the backward pass after it
+/// equal the `f32` ones on `x / 255` bit for bit: the network's input buffer holds the same floats, and
+/// everything after it is the same code. (That the `f32` path's gradients are right is what the
+/// finite-difference checks above show.) Both the conv stack (sample by sample with AVX-512, im2col
+/// without) and a dense first layer (matrix-vector, GEMM and feature-major batches) are covered.
+#[test]
+fn u8_input_forward_and_backward_equal_f32_on_scaled_values() {
+    let conv = Spec::new(Shape::image(1, 10, 16))
+        .conv2d(4, 4, 2, Padding::Valid)
+        .relu()
+        .conv2d(3, 3, 1, Padding::Same)
+        .relu()
+        .flatten()
+        .linear(5)
+        .tanh()
+        .linear(3)
+        .build()
+        .unwrap();
+    let mlp = Spec::mlp(20, &[8], 3, Activation::Tanh).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    for (name, spec) in [("conv", &conv), ("mlp", &mlp)] {
+        let params = randn(&mut rng, spec.num_params(), 0.3);
+        for batch in [1, 3, 9, 40] {
+            for force_portable in [false, true] {
+                let run = || {
+                    let (x, xf) = pixels(
+                        &mut ChaCha8Rng::seed_from_u64(batch as u64),
+                        batch * spec.input_size(),
+                    );
+                    let r = randn(&mut ChaCha8Rng::seed_from_u64(7), batch * spec.output_size(), 1.0);
+                    let mut ws = Workspace::new(spec);
+                    let mut g8 = vec![0.0; spec.num_params()];
+                    let y8 = ws.forward_u8(spec, &params, &x, batch).unwrap().to_vec();
+                    ws.backward(spec, &params, &r, &mut g8).unwrap();
+                    let mut gf = vec![0.0; spec.num_params()];
+                    let yf = ws.forward(spec, &params, &xf, batch).unwrap().to_vec();
+                    ws.backward(spec, &params, &r, &mut gf).unwrap();
+                    (y8, yf, g8, gf)
+                };
+                let (y8, yf, g8, gf) = if force_portable { portable(run) } else { run() };
+                let what = format!("{name} b{batch} portable {force_portable}");
+                assert!(y8.iter().any(|&y| y != 0.0), "{what}: a trivial output");
+                assert_eq!(y8, yf, "{what}: outputs");
+                assert_eq!(g8, gf, "{what}: parameter gradients");
+            }
+        }
+    }
+}
+
+#[test]
+fn actor_critic_u8_forward_equals_f32_on_scaled_values() {
+    for (shared, batch) in [(true, 4), (false, 4), (true, 17), (false, 17)] {
+        let head = PolicyHead::Categorical { actions: 3 };
+        let ac = ActorCritic::mlp(12, &[6, 5], Activation::Tanh, head, shared).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let params = randn(&mut rng, ac.num_params(), 0.5);
+        let (x, xf) = pixels(&mut rng, batch * 12);
+        let (rp, rv) = (randn(&mut rng, batch * 3, 1.0), randn(&mut rng, batch, 1.0));
+        let mut ws = ActorCriticWorkspace::new(&ac);
+        let mut outs = Vec::new();
+        for u8_input in [true, false] {
+            let mut grads = vec![0.0; ac.num_params()];
+            let (p, v) = if u8_input {
+                ws.forward_u8(&ac, &params, &x, batch).unwrap()
+            } else {
+                ws.forward(&ac, &params, &xf, batch).unwrap()
+            };
+            let (p, v) = (p.to_vec(), v.to_vec());
+            ws.backward(&ac, &params, &rp, &rv, &mut grads).unwrap();
+            outs.push((p, v, grads));
+        }
+        assert_eq!(outs[0], outs[1], "shared={shared} b{batch}");
+    }
+}

@@ -4,6 +4,7 @@
 use std::ops::Range;
 
 use super::conv::{self, Geom};
+use super::input::Input;
 use super::linalg::{self, ALIGN_SLACK, aligned, linear_backward, linear_forward, transpose};
 use super::{Activation, Layer, NnError, Spec, activation, gather_gemm};
 
@@ -100,22 +101,38 @@ impl Workspace {
         input: &[f32],
         batch: usize,
     ) -> Result<&[f32], NnError> {
-        self.forward_with(spec, params, input, false, batch, false)?;
+        self.forward_input(spec, params, Input::F32(input), batch, false)?;
         Ok(self.output())
     }
 
-    /// [`forward`](Self::forward) for a network feeding or fed by another one (an actor-critic's trunk and
-    /// heads): `input` is feature-major (`input_size × batch`) when `input_fm`, and with `keep_fm` an
-    /// output that a feature-major dense run computed stays so (`output_size × batch`) instead of being
-    /// transposed back. Returns the output and whether it is feature-major; [`output`](Self::output) is
-    /// sample-major only after a call that returned `false`. A feature-major input that a dense run
-    /// reads is not copied: a backward pass then needs [`restore_input`](Self::restore_input) first.
-    pub(crate) fn forward_with(
+    /// [`forward`](Self::forward) on `u8` pixels (`batch × spec.input_size()`, sample-major), which the
+    /// network reads as `x / 255`: they are scaled as they are packed into its input buffer, so the
+    /// caller's frames (a rollout in shared memory) are read in place and never copied to `f32`. The
+    /// result, and a [`backward`](Self::backward) after it, equal those of `forward` on `x as f32 / 255.0`
+    /// bit for bit.
+    pub fn forward_u8(
         &mut self,
         spec: &Spec,
         params: &[f32],
-        input: &[f32],
-        input_fm: bool,
+        input: &[u8],
+        batch: usize,
+    ) -> Result<&[f32], NnError> {
+        self.forward_input(spec, params, Input::U8(input), batch, false)?;
+        Ok(self.output())
+    }
+
+    /// [`forward`](Self::forward) for any [`Input`], and for a network feeding or fed by another one (an
+    /// actor-critic's trunk and heads): the input may be feature-major (`input_size × batch`), and with
+    /// `keep_fm` an output that a feature-major dense run computed stays so (`output_size × batch`)
+    /// instead of being transposed back. Returns the output and whether it is feature-major;
+    /// [`output`](Self::output) is sample-major only after a call that returned `false`. A feature-major
+    /// input that a dense run reads is not copied: a backward pass then needs
+    /// [`restore_input`](Self::restore_input) first.
+    pub(crate) fn forward_input(
+        &mut self,
+        spec: &Spec,
+        params: &[f32],
+        input: Input<'_>,
         batch: usize,
         keep_fm: bool,
     ) -> Result<(&[f32], bool), NnError> {
@@ -160,14 +177,17 @@ impl Workspace {
         self.feature_major.fill(None);
         let in_size = spec.input_size();
         // Read in place by the first dense run (an actor-critic's head over the trunk's features).
-        let in_place = input_fm && dense_end(0, true) > 0;
+        let input_fm = input.feature_major();
+        let in_place = input_fm.is_some() && dense_end(0, true) > 0;
         self.input_missing = in_place;
-        if input_fm && !in_place {
-            transpose(input, in_size, batch, sized(&mut self.bufs[0], input.len()));
-        } else if !in_place {
-            let buf0 = sized(&mut self.bufs[0], input.len());
-            if run_end(0) == 0 {
-                buf0.copy_from_slice(input);
+        match input_fm {
+            Some(x) if !in_place => transpose(x, in_size, batch, sized(&mut self.bufs[0], x.len())),
+            Some(_) => {}
+            None => {
+                let buf0 = sized(&mut self.bufs[0], input.len());
+                if run_end(0) == 0 {
+                    input.pack(0, buf0);
+                }
             }
         }
         // A conv layer applies the ReLU that follows it as it stores its output (one pass over the
@@ -188,7 +208,7 @@ impl Workspace {
             let end = dense_end(i, fm_in);
             if end > i {
                 let keep = keep_fm && end == layers.len();
-                let outer = (in_place && i == 0).then_some(input);
+                let outer = input_fm.filter(|_| in_place && i == 0);
                 self.dense_run(spec, params, i..end, batch, outer, keep);
                 skip_to = end;
                 continue;
@@ -232,7 +252,7 @@ impl Workspace {
     }
 
     /// Gives a workspace whose last forward pass read its feature-major input in place (see
-    /// [`forward_with`](Self::forward_with)) that input again, for the backward pass; otherwise (or if
+    /// [`forward_input`](Self::forward_input)) that input again, for the backward pass; otherwise (or if
     /// `input` is not of that pass's length) does nothing.
     pub(crate) fn restore_input(&mut self, input: &[f32]) {
         let n = self.batch.unwrap_or(0) * self.spec.input_size();
@@ -247,7 +267,7 @@ impl Workspace {
     /// pass, sample by sample through all of them: each layer then reads the previous one's output for
     /// that sample from L2, not a batch-sized buffer from memory (the Nature CNN's conv1 output is 7.7 MB
     /// at batch 64). A run that starts at the input also copies the input sample by sample.
-    fn conv_run(&mut self, spec: &Spec, params: &[f32], input: &[f32], run: Range<usize>, batch: usize) {
+    fn conv_run(&mut self, spec: &Spec, params: &[f32], input: Input<'_>, run: Range<usize>, batch: usize) {
         let layers = &spec.layers()[run.clone()];
         let (mut n_taps, mut n_phases, mut n_weights) = (0, 0, 0);
         for l in layers.iter().filter(|l| matches!(l.layer, Layer::Conv2d { .. })) {
@@ -282,7 +302,7 @@ impl Workspace {
         let in_size = spec.input_size();
         for s in 0..batch {
             if run.start == 0 {
-                self.bufs[0][s * in_size..][..in_size].copy_from_slice(&input[s * in_size..][..in_size]);
+                input.pack(s * in_size, &mut self.bufs[0][s * in_size..][..in_size]);
             }
             let (mut t0, mut w0) = (0, 0);
             let mut fused = false;

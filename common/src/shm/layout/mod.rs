@@ -20,8 +20,8 @@ mod writer;
 
 pub use error::LayoutError;
 pub use schema::{
-    COLUMN_ALIGN, Column, ColumnKind, DType, MAX_COLUMNS, ObsFormat, ROLLOUT_LAYOUT_VERSION, ROLLOUT_MAGIC,
-    RolloutHeader, RolloutLayout,
+    COLUMN_ALIGN, Column, ColumnKind, DType, MAX_COLUMNS, OBS_COLUMNS, ObsFormat, ROLLOUT_LAYOUT_VERSION,
+    ROLLOUT_MAGIC, RolloutHeader, RolloutLayout,
 };
 pub use view::{RolloutView, validate};
 pub use writer::{OwnedRollout, PpoColumnsMut, RolloutWriter, TransitionColumnsMut};

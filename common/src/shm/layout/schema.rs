@@ -2,6 +2,7 @@
 //! column table, and [`RolloutLayout`], the description an actor computes once (with the PPO and DQN
 //! presets) and stamps into every header.
 
+use crate::env::{ObsDtype, VecEnv};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// `b"HVRL"` read as a little-endian `u32`: first word of every rollout header.
@@ -74,6 +75,14 @@ impl ColumnKind {
     }
 }
 
+/// The columns that hold observations: all of one element type, the env's ([`ObsFormat::dtype`]).
+pub const OBS_COLUMNS: [ColumnKind; 4] = [
+    ColumnKind::Obs,
+    ColumnKind::BootstrapObs,
+    ColumnKind::FinalObs,
+    ColumnKind::NextObs,
+];
+
 /// Element type of a column.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
@@ -98,6 +107,15 @@ impl DType {
         [DType::F32, DType::U8, DType::U32, DType::F64]
             .into_iter()
             .find(|d| *d as u32 == v)
+    }
+}
+
+impl From<ObsDtype> for DType {
+    fn from(d: ObsDtype) -> DType {
+        match d {
+            ObsDtype::F32 => DType::F32,
+            ObsDtype::U8 => DType::U8,
+        }
     }
 }
 
@@ -163,6 +181,16 @@ pub struct ObsFormat {
     pub len: usize,
     /// `F32` for vectors, `U8` for pixels.
     pub dtype: DType,
+}
+
+impl ObsFormat {
+    /// The format of `envs`' observations: the layout follows the env's element type.
+    pub fn of(envs: &VecEnv) -> ObsFormat {
+        ObsFormat {
+            len: envs.obs_dim(),
+            dtype: envs.obs_dtype().into(),
+        }
+    }
 }
 
 impl RolloutLayout {

@@ -4,9 +4,10 @@
 
 use super::error::LayoutError;
 use super::schema::{
-    Column, ColumnKind, DType, MAX_COLUMNS, ROLLOUT_LAYOUT_VERSION, ROLLOUT_MAGIC, RolloutHeader,
-    RolloutLayout, find,
+    Column, ColumnKind, DType, MAX_COLUMNS, OBS_COLUMNS, ROLLOUT_LAYOUT_VERSION, ROLLOUT_MAGIC,
+    RolloutHeader, RolloutLayout, find,
 };
+use crate::env::{ObsDtype, ObsElem};
 use crate::normalize::RunningMeanStd;
 
 /// A validated, read-only rollout: the learner's view of a received sample.
@@ -58,7 +59,36 @@ impl<'a> RolloutView<'a> {
 
     pub fn f32s(&self, kind: ColumnKind) -> Result<&'a [f32], LayoutError> {
         let (b, _) = self.bytes(kind, DType::F32)?;
-        Ok(cast_f32(b))
+        Ok(cast(b))
+    }
+
+    /// An observation column ([`ColumnKind::Obs`], `BootstrapObs`, `FinalObs`, `NextObs`) as `O`;
+    /// [`LayoutError::WrongDType`] when the sample's observations are of the other element type.
+    pub fn obs<O: ObsElem>(&self, kind: ColumnKind) -> Result<&'a [O], LayoutError> {
+        let (b, _) = self.bytes(kind, O::DTYPE.into())?;
+        Ok(cast(b))
+    }
+
+    /// Refuses a sample whose observation columns are not of the element type the run expects (an
+    /// actor of a pixel env talking to a learner of a vector one, or the other way round).
+    pub fn check_obs(&self, dtype: ObsDtype) -> Result<(), LayoutError> {
+        let expected = DType::from(dtype);
+        for kind in OBS_COLUMNS {
+            if let Some(c) = self.column(kind)
+                && c.dtype != expected as u32
+            {
+                let found = DType::from_u32(c.dtype).ok_or(LayoutError::UnknownDType {
+                    index: find(self.header, kind).unwrap_or(0),
+                    found: c.dtype,
+                })?;
+                return Err(LayoutError::WrongDType {
+                    kind,
+                    expected,
+                    found,
+                });
+            }
+        }
+        Ok(())
     }
 
     pub fn u8s(&self, kind: ColumnKind) -> Result<&'a [u8], LayoutError> {
@@ -113,9 +143,11 @@ impl<'a> RolloutView<'a> {
     }
 }
 
-fn cast_f32(b: &[u8]) -> &[f32] {
-    // SAFETY: callers pass validated, 4-aligned, in-bounds column bytes; every bit pattern is a valid f32.
-    let (pre, mid, _) = unsafe { b.align_to::<f32>() };
+/// A validated column's bytes as `T` (`f32` or `u8`: [`ObsElem`] is sealed to those two).
+fn cast<T: ObsElem>(b: &[u8]) -> &[T] {
+    // SAFETY: callers pass validated, 4-aligned, in-bounds column bytes; every bit pattern is a valid
+    // `f32` or `u8`.
+    let (pre, mid, _) = unsafe { b.align_to::<T>() };
     debug_assert!(pre.is_empty());
     mid
 }

@@ -4,6 +4,7 @@
 use super::error::LayoutError;
 use super::schema::{ColumnKind, DType, RolloutHeader, RolloutLayout, find};
 use super::view::RolloutView;
+use crate::env::ObsElem;
 use crate::normalize::RunningMeanStd;
 
 /// The actor's side: mutable column slices over a loaned payload, laid out by a [`RolloutLayout`].
@@ -71,7 +72,7 @@ impl<'a> RolloutWriter<'a> {
     /// the layout, so that is a programming error, not input).
     pub fn f32_mut(&mut self, kind: ColumnKind) -> &mut [f32] {
         let r = self.range(kind, DType::F32);
-        cast_f32_mut(&mut self.payload[r])
+        cast_mut::<f32>(&mut self.payload[r])
     }
 
     /// Writes `stats` into the [`ColumnKind::ObsStats`] row (the layout must have one of its size).
@@ -128,7 +129,7 @@ impl<'a> RolloutWriter<'a> {
         for (o, r) in out.iter_mut().zip(ranges.iter()) {
             // SAFETY: layout columns are disjoint and in bounds (built by `RolloutLayout::push`),
             // and `kinds` are distinct columns (checked below), so the slices do not alias.
-            *o = cast_f32_mut(unsafe { std::slice::from_raw_parts_mut(base.add(r.start), r.len()) });
+            *o = cast_mut::<f32>(unsafe { std::slice::from_raw_parts_mut(base.add(r.start), r.len()) });
         }
         for i in 0..N {
             for j in i + 1..N {
@@ -141,14 +142,19 @@ impl<'a> RolloutWriter<'a> {
     /// Every column of a [`RolloutLayout::ppo`] layout with `f32` observations at once, for the loop
     /// that fills a rollout step by step.
     pub fn ppo_mut(&mut self) -> PpoColumnsMut<'_> {
+        self.ppo_mut_of::<f32>()
+    }
+
+    /// [`Self::ppo_mut`] for a layout whose observation columns are `O` (`f32`, or `u8` pixels); panics
+    /// for a layout of the other element type (the actor chose it).
+    pub fn ppo_mut_of<O: ObsElem>(&mut self) -> PpoColumnsMut<'_, O> {
+        let o = [ColumnKind::Obs, ColumnKind::BootstrapObs, ColumnKind::FinalObs]
+            .map(|k| self.range(k, O::DTYPE.into()));
         let f = [
-            ColumnKind::Obs,
             ColumnKind::Actions,
             ColumnKind::Rewards,
             ColumnKind::LogProbs,
             ColumnKind::Values,
-            ColumnKind::BootstrapObs,
-            ColumnKind::FinalObs,
         ]
         .map(|k| self.range(k, DType::F32));
         let b = [ColumnKind::Terminated, ColumnKind::Truncated].map(|k| self.range(k, DType::U8));
@@ -158,22 +164,19 @@ impl<'a> RolloutWriter<'a> {
         // or, for a stamped header, checked when it was stamped by the same layout code), so the slices
         // never alias; alignment as in `f32_mut`.
         unsafe {
-            let fs = |r: &std::ops::Range<usize>| {
-                cast_f32_mut(std::slice::from_raw_parts_mut(base.add(r.start), r.len()))
-            };
-            let (pre, final_obs_index, _) =
-                std::slice::from_raw_parts_mut(base.add(idx.start), idx.len()).align_to_mut::<u32>();
+            let raw = |r: &std::ops::Range<usize>| std::slice::from_raw_parts_mut(base.add(r.start), r.len());
+            let (pre, final_obs_index, _) = raw(&idx).align_to_mut::<u32>();
             debug_assert!(pre.is_empty());
             PpoColumnsMut {
-                obs: fs(&f[0]),
-                actions: fs(&f[1]),
-                rewards: fs(&f[2]),
-                log_probs: fs(&f[3]),
-                values: fs(&f[4]),
-                bootstrap_obs: fs(&f[5]),
-                final_obs: fs(&f[6]),
-                terminated: std::slice::from_raw_parts_mut(base.add(b[0].start), b[0].len()),
-                truncated: std::slice::from_raw_parts_mut(base.add(b[1].start), b[1].len()),
+                obs: cast_mut(raw(&o[0])),
+                actions: cast_mut(raw(&f[0])),
+                rewards: cast_mut(raw(&f[1])),
+                log_probs: cast_mut(raw(&f[2])),
+                values: cast_mut(raw(&f[3])),
+                bootstrap_obs: cast_mut(raw(&o[1])),
+                final_obs: cast_mut(raw(&o[2])),
+                terminated: raw(&b[0]),
+                truncated: raw(&b[1]),
                 final_obs_index,
             }
         }
@@ -181,31 +184,29 @@ impl<'a> RolloutWriter<'a> {
 
     /// Every column of a [`RolloutLayout::transitions`] layout with `f32` observations at once.
     pub fn transitions_mut(&mut self) -> TransitionColumnsMut<'_> {
-        let f = [
-            ColumnKind::Obs,
-            ColumnKind::Actions,
-            ColumnKind::Rewards,
-            ColumnKind::NextObs,
-        ]
-        .map(|k| self.range(k, DType::F32));
+        self.transitions_mut_of::<f32>()
+    }
+
+    /// [`Self::transitions_mut`] for a layout whose observation columns are `O`.
+    pub fn transitions_mut_of<O: ObsElem>(&mut self) -> TransitionColumnsMut<'_, O> {
+        let o = [ColumnKind::Obs, ColumnKind::NextObs].map(|k| self.range(k, O::DTYPE.into()));
+        let f = [ColumnKind::Actions, ColumnKind::Rewards].map(|k| self.range(k, DType::F32));
         let b = [ColumnKind::Terminated, ColumnKind::Truncated].map(|k| self.range(k, DType::U8));
         let p =
             find(self.header, ColumnKind::Priorities).map(|_| self.range(ColumnKind::Priorities, DType::F32));
         let base = self.payload.as_mut_ptr();
-        // SAFETY: as `ppo_mut`: six (seven with priorities) distinct, disjoint, in-bounds columns, so the
-        // slices never alias.
+        // SAFETY: as `ppo_mut_of`: six (seven with priorities) distinct, disjoint, in-bounds columns, so
+        // the slices never alias.
         unsafe {
-            let fs = |r: &std::ops::Range<usize>| {
-                cast_f32_mut(std::slice::from_raw_parts_mut(base.add(r.start), r.len()))
-            };
+            let raw = |r: &std::ops::Range<usize>| std::slice::from_raw_parts_mut(base.add(r.start), r.len());
             TransitionColumnsMut {
-                obs: fs(&f[0]),
-                actions: fs(&f[1]),
-                rewards: fs(&f[2]),
-                next_obs: fs(&f[3]),
-                terminated: std::slice::from_raw_parts_mut(base.add(b[0].start), b[0].len()),
-                truncated: std::slice::from_raw_parts_mut(base.add(b[1].start), b[1].len()),
-                priorities: p.map_or(&mut [][..], |r| fs(&r)),
+                obs: cast_mut(raw(&o[0])),
+                actions: cast_mut(raw(&f[0])),
+                rewards: cast_mut(raw(&f[1])),
+                next_obs: cast_mut(raw(&o[1])),
+                terminated: raw(&b[0]),
+                truncated: raw(&b[1]),
+                priorities: p.map_or(&mut [][..], |r| cast_mut(raw(&r))),
             }
         }
     }
@@ -241,28 +242,30 @@ impl<'a> RolloutWriter<'a> {
     }
 }
 
-/// All columns of a PPO rollout (full capacity), see [`RolloutWriter::ppo_mut`].
-pub struct PpoColumnsMut<'a> {
-    pub obs: &'a mut [f32],
+/// All columns of a PPO rollout (full capacity), see [`RolloutWriter::ppo_mut`]; the observation
+/// columns are `O` (`f32`, or `u8` pixels).
+pub struct PpoColumnsMut<'a, O = f32> {
+    pub obs: &'a mut [O],
     pub actions: &'a mut [f32],
     pub rewards: &'a mut [f32],
     pub terminated: &'a mut [u8],
     pub truncated: &'a mut [u8],
     pub log_probs: &'a mut [f32],
     pub values: &'a mut [f32],
-    pub bootstrap_obs: &'a mut [f32],
-    pub final_obs: &'a mut [f32],
+    pub bootstrap_obs: &'a mut [O],
+    pub final_obs: &'a mut [O],
     pub final_obs_index: &'a mut [u32],
 }
 
-/// All columns of a DQN transitions batch (full capacity), see [`RolloutWriter::transitions_mut`].
-pub struct TransitionColumnsMut<'a> {
-    pub obs: &'a mut [f32],
+/// All columns of a DQN transitions batch (full capacity), see [`RolloutWriter::transitions_mut`]; the
+/// observation columns are `O`.
+pub struct TransitionColumnsMut<'a, O = f32> {
+    pub obs: &'a mut [O],
     pub actions: &'a mut [f32],
     pub rewards: &'a mut [f32],
     pub terminated: &'a mut [u8],
     pub truncated: &'a mut [u8],
-    pub next_obs: &'a mut [f32],
+    pub next_obs: &'a mut [O],
     /// [`ColumnKind::Priorities`]; empty when the layout has none.
     pub priorities: &'a mut [f32],
 }
@@ -303,9 +306,11 @@ impl OwnedRollout {
     }
 }
 
-fn cast_f32_mut(b: &mut [u8]) -> &mut [f32] {
-    // SAFETY: as `cast_f32`.
-    let (pre, mid, _) = unsafe { b.align_to_mut::<f32>() };
+/// A column's bytes as `T` (`f32` or `u8`: [`ObsElem`] is sealed to those two).
+fn cast_mut<T: ObsElem>(b: &mut [u8]) -> &mut [T] {
+    // SAFETY: callers pass in-bounds column bytes at a COLUMN_ALIGN offset of a 4-aligned payload, so
+    // aligned for `T`; every bit pattern is a valid `f32` or `u8`.
+    let (pre, mid, _) = unsafe { b.align_to_mut::<T>() };
     debug_assert!(pre.is_empty());
     mid
 }
