@@ -216,6 +216,7 @@ pub fn validate(h: &RolloutHeader, payload_len: usize) -> Result<(), LayoutError
 #[cfg(test)]
 mod tests {
     use super::super::schema::tests::layout;
+    use super::super::writer::OwnedRollout;
     use super::*;
 
     #[test]
@@ -277,6 +278,26 @@ mod tests {
         assert!(matches!(
             validate(&h, n),
             Err(LayoutError::ColumnOutOfBounds { .. })
+        ));
+    }
+
+    #[test]
+    fn a_sample_of_other_observations_than_the_run_expects_is_refused() {
+        let r = OwnedRollout::new(&layout());
+        let v = r.view().unwrap();
+        assert!(v.check_obs(ObsDtype::F32).is_ok());
+        assert_eq!(
+            v.check_obs(ObsDtype::U8),
+            Err(LayoutError::WrongDType {
+                kind: ColumnKind::Obs,
+                expected: DType::U8,
+                found: DType::F32
+            })
+        );
+        assert_eq!(v.obs::<f32>(ColumnKind::BootstrapObs).unwrap().len(), 3 * 4);
+        assert!(matches!(
+            v.obs::<u8>(ColumnKind::Obs),
+            Err(LayoutError::WrongDType { .. })
         ));
     }
 }
