@@ -202,8 +202,8 @@ fn u8_frames_travel_env_to_rollout_to_network() {
             c.obs[t * k * d..][..k * d].copy_from_slice(v.obs_of::<u8>());
             let a = actions(t, k);
             v.step_discrete(&a).unwrap();
-            for i in 0..k {
-                c.actions[t * k + i] = a[i] as f32;
+            for (i, &a) in a.iter().enumerate() {
+                c.actions[t * k + i] = a as f32;
                 if let Some(f) = v.final_obs_of::<u8>(i) {
                     c.final_obs[finals * d..][..d].copy_from_slice(f);
                     c.final_obs_index[finals] = (t * k + i) as u32;
