@@ -158,6 +158,7 @@ mod fnv;
 mod gather_gemm;
 pub mod gaussian;
 mod init;
+mod input;
 mod linalg;
 mod simd;
 mod spec;
