@@ -1,5 +1,7 @@
 //! The learner: PPO, DQN, GAE, replay, checkpoints.
 //!
+//! - [`algorithm`]: the seam every algorithm implements; [`driver`]: the one training loop over it
+//!   (collect, ingest, update, report, publish, checkpoint / stop) and the feeds it runs on.
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
@@ -22,10 +24,12 @@
 //!
 //! [`train`] picks the algorithm a config names.
 
+pub mod algorithm;
 pub mod bench;
 pub mod checkpoint;
 pub mod dqn;
 pub mod dqn_feed;
+pub mod driver;
 pub mod drone;
 pub mod eval;
 pub mod feed;

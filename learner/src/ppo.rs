@@ -25,7 +25,9 @@ use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
-use crate::checkpoint::{ActorPart, Checkpoint, Saver};
+use crate::algorithm::{Algorithm, Context, Learned, Update};
+use crate::checkpoint::{ActorPart, Checkpoint, CheckpointError, Saver};
+use crate::driver::{self, Rollouts};
 use crate::eval::EvalOptions;
 use crate::feed::{RolloutFeed, ThreadFeed};
 use crate::gae::{GaeInput, gae};
@@ -76,138 +78,208 @@ pub fn train_on(
     saver: &mut Saver,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
-    let p = &cfg.ppo;
-    let threshold = make(&cfg.run.env)?.reward_threshold();
-    let n_actors = feed.actors();
-    let k = cfg.run.num_envs;
-    let batch_size = n_actors * k * p.n_steps;
-    let obs_dim = net.obs_size();
-    let head = net.head();
-    let a_len = head.action_len();
+    let ppo = Ppo::new(cfg, net, feed.actors(), resume)?;
+    driver::run(cfg, ppo, &mut Rollouts::new(feed), saver, on_update)
+}
 
-    // Parameters (orthogonal init; log-std at log_std_init), Adam (eps 1e-5 as CleanRL), and the
-    // learner's RNG for minibatch shuffling.
-    let mut params = net.init(cfg.run.seed);
-    params[net.log_std_params()].fill(p.log_std_init as f32);
-    let mut adam = Adam::new(params.len(), p.adam_eps as f32);
-    let mut grads = vec![0.0f32; params.len()];
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
-    let (mut done_updates, mut env_steps) = (0u64, 0u64);
-    // What the learner keeps per actor: its envs' running episodes and reward normaliser.
-    let mut streams: Vec<ActorStream> = (0..n_actors).map(|_| ActorStream::new(k, p)).collect();
-    // The state each actor sent with its newest rollout taken, for the checkpoints (empty: none yet).
-    let mut actor_states: Vec<Vec<u8>> = vec![Vec::new(); n_actors];
-    if let Some(c) = resume {
-        restore(
-            cfg,
-            c,
-            &mut params,
-            &mut adam,
-            &mut rng,
-            &mut streams,
-            &mut actor_states,
-        )?;
-        (done_updates, env_steps) = (c.updates, c.env_steps);
-    }
-    // Updates of this run's batch size that the remaining steps take; a resumed run with the same
-    // actor count anneals exactly as the uninterrupted one.
-    let num_updates = done_updates
-        + cfg
-            .run
-            .total_steps
-            .saturating_sub(env_steps)
-            .div_ceil(batch_size as u64);
-    let mut ws = ActorCriticWorkspace::new(net);
-    let mut lr_now = p.learning_rate;
+/// PPO's learner: the parameters and Adam, the batch of one update and the minibatch buffers, and
+/// what it keeps of each actor between updates.
+struct Ppo<'a> {
+    cfg: &'a Config,
+    net: &'a ActorCritic,
+    n_actors: usize,
+    /// Rows of one update's batch: actors x envs x `n_steps`.
+    batch_size: usize,
+    params: Vec<f32>,
+    adam: Adam,
+    grads: Vec<f32>,
+    /// The learner's generator, for minibatch shuffling.
+    rng: ChaCha8Rng,
+    /// Updates done, and of the run (a resumed run's included).
+    updates: u64,
+    num_updates: u64,
+    env_steps: u64,
+    /// What the learner keeps per actor: its envs' running episodes and reward normaliser.
+    streams: Vec<ActorStream>,
+    /// The state each actor sent with its newest rollout taken, for the checkpoints (empty: none yet).
+    actor_states: Vec<Vec<u8>>,
+    ws: ActorCriticWorkspace,
+    /// This update's learning rate and clip range (annealed, or kl-adapted).
+    lr_now: f64,
+    clip: f32,
+    /// The whole batch of one update, flat, time-major per actor.
+    batch: UpdateBatch,
+    /// One minibatch, gathered from the batch, and the loss's scratch buffers.
+    minibatch: Minibatch,
+    scratch: LossScratch,
+    coefs: LossCoefs,
+    indices: Vec<usize>,
+    tracker: EpisodeTracker,
+    /// Actor 0's observation statistics as of its newest rollout (norm_obs).
+    obs_norm: Option<RunningMeanStd>,
+    /// Policy lag (min, max, sum) and ingest seconds of this update's rollouts.
+    lag: (u64, u64, u64),
+    ingest_s: f64,
+}
 
-    // The whole batch of one update, flat, time-major per actor.
-    let mut batch = UpdateBatch::new(batch_size, obs_dim, a_len);
-    // One minibatch, gathered from the batch, and the loss's scratch buffers.
-    let mb = p.minibatch_size;
-    let mut minibatch = Minibatch::with_capacity(mb, obs_dim, a_len);
-    let mut scratch = LossScratch::new(net, mb);
-    let coefs = LossCoefs {
-        clip: p.clip_coef as f32,
-        ent_coef: p.ent_coef as f32,
-        vf_coef: p.vf_coef as f32,
-        clip_vloss: p.clip_vloss,
-        vf_clip: p.vf_clip_coef as f32,
-    };
-    let mut indices: Vec<usize> = (0..batch_size).collect();
+impl<'a> Ppo<'a> {
+    /// The learner for `n_actors` actors, fresh or continuing from `resume`.
+    fn new(
+        cfg: &'a Config,
+        net: &'a ActorCritic,
+        n_actors: usize,
+        resume: Option<&Checkpoint>,
+    ) -> Result<Ppo<'a>, LearnError> {
+        let p = &cfg.ppo;
+        let threshold = make(&cfg.run.env)?.reward_threshold();
+        let k = cfg.run.num_envs;
+        let batch_size = n_actors * k * p.n_steps;
+        let obs_dim = net.obs_size();
+        let a_len = net.head().action_len();
 
-    let mut tracker = EpisodeTracker::new(threshold);
-    if let Some(c) = resume {
-        tracker = EpisodeTracker::resumed(c, threshold)?;
-        // With kl_adaptive_lr the rate carries over between updates (annealing sets it anew each one).
-        lr_now = c.lr.unwrap_or(lr_now);
-    }
-    let start = Instant::now();
-    let steps_at_start = env_steps;
-    let mut obs_norm = resume.and_then(|c| c.obs_norm.clone());
-
-    for update in done_updates + 1..=num_updates {
-        // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
-        let progress = (update - 1) as f64 / num_updates as f64;
-        if p.anneal_lr {
-            lr_now = linear_decay(p.learning_rate, progress);
+        // Parameters (orthogonal init; log-std at log_std_init), Adam (eps 1e-5 as CleanRL), and the
+        // learner's RNG for minibatch shuffling.
+        let mut params = net.init(cfg.run.seed);
+        params[net.log_std_params()].fill(p.log_std_init as f32);
+        let mut adam = Adam::new(params.len(), p.adam_eps as f32);
+        let grads = vec![0.0f32; params.len()];
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
+        let (mut updates, mut env_steps) = (0u64, 0u64);
+        let mut streams: Vec<ActorStream> = (0..n_actors).map(|_| ActorStream::new(k, p)).collect();
+        let mut actor_states: Vec<Vec<u8>> = vec![Vec::new(); n_actors];
+        if let Some(c) = resume {
+            restore(
+                cfg,
+                c,
+                &mut params,
+                &mut adam,
+                &mut rng,
+                &mut streams,
+                &mut actor_states,
+            )?;
+            (updates, env_steps) = (c.updates, c.env_steps);
         }
-        let clip = if p.anneal_clip {
+        // Updates of this run's batch size that the remaining steps take; a resumed run with the same
+        // actor count anneals exactly as the uninterrupted one.
+        let num_updates = updates
+            + cfg
+                .run
+                .total_steps
+                .saturating_sub(env_steps)
+                .div_ceil(batch_size as u64);
+        let mb = p.minibatch_size;
+        let mut tracker = EpisodeTracker::new(threshold);
+        let mut lr_now = p.learning_rate;
+        if let Some(c) = resume {
+            tracker = EpisodeTracker::resumed(c, threshold)?;
+            // With kl_adaptive_lr the rate carries over between updates (annealing sets it anew each one).
+            lr_now = c.lr.unwrap_or(lr_now);
+        }
+        Ok(Ppo {
+            cfg,
+            net,
+            n_actors,
+            batch_size,
+            params,
+            adam,
+            grads,
+            rng,
+            updates,
+            num_updates,
+            env_steps,
+            streams,
+            actor_states,
+            ws: ActorCriticWorkspace::new(net),
+            lr_now,
+            clip: p.clip_coef as f32,
+            batch: UpdateBatch::new(batch_size, obs_dim, a_len),
+            minibatch: Minibatch::with_capacity(mb, obs_dim, a_len),
+            scratch: LossScratch::new(net, mb),
+            coefs: LossCoefs {
+                clip: p.clip_coef as f32,
+                ent_coef: p.ent_coef as f32,
+                vf_coef: p.vf_coef as f32,
+                clip_vloss: p.clip_vloss,
+                vf_clip: p.vf_clip_coef as f32,
+            },
+            indices: (0..batch_size).collect(),
+            tracker,
+            obs_norm: resume.and_then(|c| c.obs_norm.clone()),
+            lag: (u64::MAX, 0, 0),
+            ingest_s: 0.0,
+        })
+    }
+}
+
+impl Algorithm for Ppo<'_> {
+    /// The next update's batch, one rollout per actor; anneals the learning rate and clip range for it.
+    fn next_collection(&mut self) -> Option<u64> {
+        if self.updates >= self.num_updates {
+            return None;
+        }
+        let p = &self.cfg.ppo;
+        // Annealing: CleanRL's frac = 1 - (update - 1) / num_updates, for the lr and (SB3) the clip.
+        let progress = self.updates as f64 / self.num_updates as f64;
+        if p.anneal_lr {
+            self.lr_now = linear_decay(p.learning_rate, progress);
+        }
+        self.clip = if p.anneal_clip {
             linear_decay(p.clip_coef, progress)
         } else {
             p.clip_coef
         } as f32;
+        (self.lag, self.ingest_s) = ((u64::MAX, 0, 0), 0.0);
+        Some(self.batch_size as u64)
+    }
 
-        // 1. Rollouts: one per actor, all from the current weights; each is ingested into the batch in
-        //    actor order (deterministic): rewards, episode statistics, bootstrap values, GAE.
-        let t_rollout = Instant::now();
-        let mut ingest_s = 0.0;
-        let (mut lag_min, mut lag_max, mut lag_sum) = (u64::MAX, 0u64, 0u64);
-        let collected = feed.collect(&params, update, &mut |slot, view| {
-            let t = Instant::now();
-            // Policy lag: how many versions behind the current weights this rollout was collected.
-            let lag = update.saturating_sub(view.header().policy_version);
-            (lag_min, lag_max, lag_sum) = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
-            // Episodes run on across an actor's rollouts: its stream, whichever slot the rollout fills.
-            let a = view.header().actor_id as usize;
-            // Evaluation and checkpoints use actor 0's observation statistics (norm_obs), as of its
-            // newest rollout.
-            if a == 0
-                && let Some(s) = view
-                    .obs_stats()
-                    .map_err(|e| LearnError::Rollout(a, e.to_string()))?
-            {
-                obs_norm = Some(s);
-            }
-            let stream = streams
-                .get_mut(a)
-                .ok_or_else(|| LearnError::Rollout(a, format!("actor id beyond the run's {n_actors}")))?;
-            if let Some(state) = view
-                .actor_state()
+    /// 1. A rollout, all from the current weights in sync mode, into the batch in slot order
+    ///    (deterministic): rewards, episode statistics, bootstrap values, GAE.
+    fn ingest(&mut self, slot: usize, view: &RolloutView<'_>) -> Result<(), LearnError> {
+        let t = Instant::now();
+        let (p, n_actors) = (&self.cfg.ppo, self.n_actors);
+        // Policy lag: how many versions behind the current weights this rollout was collected.
+        let lag = (self.updates + 1).saturating_sub(view.header().policy_version);
+        let (lag_min, lag_max, lag_sum) = self.lag;
+        self.lag = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
+        // Episodes run on across an actor's rollouts: its stream, whichever slot the rollout fills.
+        let a = view.header().actor_id as usize;
+        // Evaluation and checkpoints use actor 0's observation statistics (norm_obs), as of its
+        // newest rollout.
+        if a == 0
+            && let Some(s) = view
+                .obs_stats()
                 .map_err(|e| LearnError::Rollout(a, e.to_string()))?
-            {
-                actor_states[a].clear();
-                actor_states[a].extend_from_slice(state);
-            }
-            let finished = batch.ingest(slot * k * p.n_steps, view, stream, net, &params, &mut ws, p)?;
-            tracker.record(finished, env_steps + batch_size as u64);
-            ingest_s += t.elapsed().as_secs_f64();
-            Ok(())
-        });
-        if let Err(LearnError::Stopped) = collected {
-            // A signal: keep what the finished updates learned (this one's rollouts are incomplete).
-            let obs = obs_norm.clone();
-            saver
-                .save(|| {
-                    let run = (&streams[..], &actor_states[..], &tracker, lr_now);
-                    checkpoint(cfg, &params, &adam, &rng, obs, run, env_steps, update - 1)
-                })
-                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-            return Err(LearnError::Stopped);
+        {
+            self.obs_norm = Some(s);
         }
-        collected?;
-        env_steps += batch_size as u64;
-        let rollout_s = t_rollout.elapsed().as_secs_f64() - ingest_s;
+        let stream = self
+            .streams
+            .get_mut(a)
+            .ok_or_else(|| LearnError::Rollout(a, format!("actor id beyond the run's {n_actors}")))?;
+        if let Some(state) = view
+            .actor_state()
+            .map_err(|e| LearnError::Rollout(a, e.to_string()))?
+        {
+            self.actor_states[a].clear();
+            self.actor_states[a].extend_from_slice(state);
+        }
+        let at = slot * self.cfg.run.num_envs * p.n_steps;
+        let finished = self
+            .batch
+            .ingest(at, view, stream, self.net, &self.params, &mut self.ws, p)?;
+        self.tracker
+            .record(finished, self.env_steps + self.batch_size as u64);
+        self.ingest_s += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    fn update(&mut self, ctx: &Context<'_>) -> Result<Update, LearnError> {
+        let (cfg, net) = (self.cfg, self.net);
+        let p = &cfg.ppo;
+        self.env_steps += self.batch_size as u64;
+        let rollout_s = ctx.collect_s - self.ingest_s;
         let t_learn = Instant::now();
+        let batch = &self.batch;
         let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
             &batch.obs,
             &batch.actions,
@@ -221,13 +293,13 @@ pub fn train_on(
         let mut stats = LossStats::default();
         // CleanRL's `b_inds = np.arange(batch_size)` each update, shuffled in place every epoch: each
         // update's minibatches depend on the generator alone (so a resumed run makes the same ones).
-        indices.iter_mut().enumerate().for_each(|(i, x)| *x = i);
+        self.indices.iter_mut().enumerate().for_each(|(i, x)| *x = i);
         'epochs: for _epoch in 0..p.epochs {
-            indices.shuffle(&mut rng);
+            self.indices.shuffle(&mut self.rng);
             let mut epoch_kl = 0.0;
             let mut epoch_mbs = 0;
-            for mb_idx in indices.chunks(mb) {
-                minibatch.gather(
+            for mb_idx in self.indices.chunks(p.minibatch_size) {
+                self.minibatch.gather(
                     mb_idx,
                     b_obs,
                     b_actions,
@@ -237,22 +309,26 @@ pub fn train_on(
                     b_values,
                 );
                 if p.norm_adv {
-                    minibatch.normalize_advantages();
+                    self.minibatch.normalize_advantages();
                 }
-                grads.fill(0.0);
-                let coefs = LossCoefs { clip, ..coefs };
+                self.grads.fill(0.0);
+                let coefs = LossCoefs {
+                    clip: self.clip,
+                    ..self.coefs
+                };
                 let parts = loss_and_grad(
                     net,
-                    &mut ws,
-                    &params,
-                    &minibatch,
+                    &mut self.ws,
+                    &self.params,
+                    &self.minibatch,
                     &coefs,
-                    &mut scratch,
-                    &mut grads,
+                    &mut self.scratch,
+                    &mut self.grads,
                 )?;
                 // Global gradient-norm clip, then Adam.
-                stats.grad_norm += clip_grad_norm(&mut grads, p.max_grad_norm as f32) as f64;
-                adam.step(&mut params, &grads, lr_now as f32)?;
+                stats.grad_norm += clip_grad_norm(&mut self.grads, p.max_grad_norm as f32) as f64;
+                self.adam
+                    .step(&mut self.params, &self.grads, self.lr_now as f32)?;
                 stats.add(&parts);
                 epoch_kl += parts.approx_kl;
                 epoch_mbs += 1;
@@ -261,9 +337,9 @@ pub fn train_on(
             // skrl's KLAdaptiveLR, stepped once per epoch on the epoch's mean KL.
             if p.kl_adaptive_lr {
                 if epoch_kl > p.kl_threshold * 2.0 {
-                    lr_now = (lr_now / 1.5).max(1e-6);
+                    self.lr_now = (self.lr_now / 1.5).max(1e-6);
                 } else if epoch_kl < p.kl_threshold / 2.0 {
-                    lr_now = (lr_now * 1.5).min(1e-2);
+                    self.lr_now = (self.lr_now * 1.5).min(1e-2);
                 }
             }
             // CleanRL's target_kl: stop this update's epochs once the policy moved too far.
@@ -271,22 +347,27 @@ pub fn train_on(
                 break 'epochs;
             }
         }
+        self.updates += 1;
         let learn_s = t_learn.elapsed().as_secs_f64();
 
-        // 4. Report: losses, diagnostics, explained variance, speed, episode statistics.
+        // 4. Report: losses, diagnostics, explained variance, speed.
         let explained_variance = explained_variance(b_values, b_returns);
-        let wall_s = start.elapsed().as_secs_f64();
         let n = stats.minibatches.max(1) as f64;
+        let (lag_min, lag_max, lag_sum) = self.lag;
+        let (lost, stale) = ctx.feed.lost_and_stale();
         let mut scalars = vec![
-            ("charts/learning_rate", lr_now),
-            ("charts/clip_range", clip as f64),
-            ("charts/policy_lag", lag_sum as f64 / n_actors as f64),
+            ("charts/learning_rate", self.lr_now),
+            ("charts/clip_range", self.clip as f64),
+            ("charts/policy_lag", lag_sum as f64 / self.n_actors as f64),
             ("charts/policy_lag_min", lag_min as f64),
             ("charts/policy_lag_max", lag_max as f64),
-            ("charts/lost_batches", feed.lost_and_stale().0 as f64),
-            ("charts/stale_batches", feed.lost_and_stale().1 as f64),
-            ("charts/actors_alive", feed.actors_alive() as f64),
-            ("charts/SPS", (env_steps - steps_at_start) as f64 / wall_s),
+            ("charts/lost_batches", lost as f64),
+            ("charts/stale_batches", stale as f64),
+            ("charts/actors_alive", ctx.feed.actors_alive() as f64),
+            (
+                "charts/SPS",
+                ctx.clock.steps_per_s(self.env_steps, ctx.clock.wall_s()),
+            ),
             ("losses/policy_loss", stats.pg_loss / n),
             ("losses/value_loss", stats.v_loss / n),
             ("losses/entropy", stats.entropy / n),
@@ -298,53 +379,77 @@ pub fn train_on(
             ("time/rollout_s", rollout_s),
             ("time/learn_s", learn_s),
         ];
-        if let PolicyHead::Gaussian { .. } = head {
-            let ls = net.log_std(&params);
+        if let PolicyHead::Gaussian { .. } = net.head() {
+            let ls = net.log_std(&self.params);
             scalars.push((
                 "charts/action_std",
                 (ls.iter().sum::<f32>() / ls.len() as f32).exp() as f64,
             ));
         }
-        tracker.scalars(&mut scalars);
-        on_update(&UpdateReport {
-            update,
-            env_steps,
-            total_steps: cfg.run.total_steps,
-            wall_s,
-            mean100: tracker.mean_return(),
-            scalars,
-        });
-        if saver.due() {
-            let obs = obs_norm.clone();
-            saver
-                .save(|| {
-                    let run = (&streams[..], &actor_states[..], &tracker, lr_now);
-                    checkpoint(cfg, &params, &adam, &rng, obs, run, env_steps, update)
-                })
-                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-        }
+        Ok(Update {
+            trained: true,
+            report: Some(scalars),
+        })
     }
-    let wall_s = start.elapsed().as_secs_f64();
-    let obs_stats = obs_norm;
-    let eval = evaluate_ppo(cfg, net, &params, obs_stats.as_ref(), cfg.run.eval_episodes)?;
-    Ok(Outcome {
-        env_steps,
-        wall_s,
-        steps_per_s: (env_steps - steps_at_start) as f64 / wall_s,
-        first_step_mean100_at: tracker.first_step_mean100_at,
-        eval_returns: eval.returns,
-        eval_lengths: eval.lengths,
-        final_params: params,
-        obs_stats,
-        updates: num_updates,
-        adam: Some(adam),
-        target_params: None,
-        rng: Some(rng),
-        replay: None,
-        actors: actor_parts(&streams, &actor_states),
-        tracker: Some(tracker.to_bytes()),
-        lr: Some(lr_now),
-    })
+
+    /// Version `u` is the weights update `u` collects with: the next update's number.
+    fn weights(&self) -> (&[f32], u64) {
+        (&self.params, self.updates + 1)
+    }
+
+    fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn tracker(&self) -> &EpisodeTracker {
+        &self.tracker
+    }
+
+    fn checkpoint(&self) -> Result<Checkpoint, CheckpointError> {
+        let run = (
+            &self.streams[..],
+            &self.actor_states[..],
+            &self.tracker,
+            self.lr_now,
+        );
+        checkpoint(
+            self.cfg,
+            &self.params,
+            &self.adam,
+            &self.rng,
+            self.obs_norm.clone(),
+            run,
+            self.env_steps,
+            self.updates,
+        )
+    }
+
+    fn finish(self) -> Result<Learned, LearnError> {
+        let (cfg, obs_stats) = (self.cfg, self.obs_norm);
+        let eval = evaluate_ppo(
+            cfg,
+            self.net,
+            &self.params,
+            obs_stats.as_ref(),
+            cfg.run.eval_episodes,
+        )?;
+        Ok(Learned {
+            eval_returns: eval.returns,
+            eval_lengths: eval.lengths,
+            params: self.params,
+            obs_stats,
+            adam: Some(self.adam),
+            target_params: None,
+            rng: Some(self.rng),
+            replay: None,
+            actors: actor_parts(&self.streams, &self.actor_states),
+            lr: Some(self.lr_now),
+        })
+    }
 }
 
 /// Every actor's part of a checkpoint: the state it sent with its newest rollout taken and the
@@ -379,7 +484,7 @@ fn checkpoint(
     (streams, actor_states, tracker, lr): (&[ActorStream], &[Vec<u8>], &EpisodeTracker, f64),
     env_steps: u64,
     updates: u64,
-) -> Result<Checkpoint, crate::checkpoint::CheckpointError> {
+) -> Result<Checkpoint, CheckpointError> {
     let mut c = Checkpoint::of_learner(cfg, params, adam, rng, env_steps, updates)?;
     c.obs_norm = obs_norm;
     c.actors = actor_parts(streams, actor_states);
