@@ -22,7 +22,9 @@ use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm,
 use hive_common::shm::{ColumnKind, RolloutView};
 
 use crate::LearnError;
+use crate::algorithm::{Algorithm, Context, Learned, Update};
 use crate::dqn_feed::{ThreadTransitions, TransitionFeed};
+use crate::driver::{self, Transitions};
 use crate::eval::EvalOptions;
 use crate::memory::Memory;
 use crate::replay::{Batch, Transition};
@@ -116,244 +118,355 @@ pub fn train_on(
     saver: &mut Saver,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
-    let q = &cfg.dqn;
-    let (spec, n_actions) = network(cfg)?;
-    let threshold = make(&cfg.run.env)?.reward_threshold();
-    let k = cfg.run.num_envs;
-    let obs_dim = spec.input_size();
-    let total = cfg.run.total_steps;
-    let actors = feed.actors().max(1);
+    let dqn = Dqn::new(cfg, feed.actors().max(1), resume)?;
+    driver::run(cfg, dqn, &mut Transitions(feed), saver, on_update)
+}
 
-    // Online and target networks are two flat vectors over one spec.
-    let mut params = match q.init.as_str() {
-        "orthogonal" => spec.init(cfg.run.seed, Gains::VALUE),
-        _ => spec.init_torch_default(cfg.run.seed),
-    };
-    let mut target = params.clone();
-    let mut adam = Adam::new(params.len(), q.adam_eps as f32);
-    let mut grads = vec![0.0f32; params.len()];
-    // `[replay]` picks the variant; uniform draws exactly as `Replay` does (same rng calls, same rows).
-    if cfg.replay.priority == "maxq" && cfg.replay.kind.starts_with("prioritized") {
-        return Err(LearnError::Unsupported(
-            "replay.priority = \"maxq\" sweeps priorities every N episodes: only the drone trainer does that; use \"td\"".into(),
-        ));
-    }
-    let mut replay = Memory::new(&cfg.replay, q.buffer_size, obs_dim);
-    let mut weights = Vec::new();
-    let mut batch = Batch::default();
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
-    let mut td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
-    let explore: Vec<_> = (0..actors).map(|a| exploration(cfg, a, actors)).collect();
+/// DQN's learner: online and target networks, Adam, the replay, and the counters that pace rounds
+/// of gradient steps, target updates, publishes and reports by the env steps received.
+struct Dqn<'a> {
+    cfg: &'a Config,
+    spec: Spec,
+    n_actions: usize,
+    /// Online and target networks are two flat vectors over one spec.
+    params: Vec<f32>,
+    target: Vec<f32>,
+    adam: Adam,
+    grads: Vec<f32>,
+    replay: Memory,
+    /// One sampled minibatch and its importance weights (prioritized replay).
+    minibatch: Batch,
+    weights: Vec<f32>,
+    /// The sampling generator.
+    rng: ChaCha8Rng,
+    td: TdLoss,
+    /// Each actor's exploration rate by env step, for the reports.
+    explore: Vec<Box<dyn Fn(u64) -> f64>>,
+    tracker: EpisodeTracker,
+    streams: EpisodeStreams,
+    /// The state each actor sent with its newest batch, for the checkpoints (empty: none yet).
+    actor_states: Vec<Vec<u8>>,
+    lag: Lag,
+    env_steps: u64,
+    last_target_update: u64,
+    /// Rounds of gradient steps done.
+    updates: u64,
+    /// A round of gradient steps per `train_every` env steps received; `since_train` of them so far.
+    train_every: u64,
+    since_train: u64,
+    /// Weights version 1 at the start, one more per publish; a resumed run goes on from about where
+    /// the checkpoint's rounds left it (actor processes place themselves on the epsilon schedule by it).
+    version: u64,
+    /// Steps of this run before training may (re)start: learning_starts, or a refill of the replay.
+    refill_until: u64,
+    /// Losses summed over the rounds since the last report, and when the next report is due.
+    td_loss: f64,
+    q_mean: f64,
+    n_losses: u64,
+    report_every: u64,
+    next_report_at: u64,
+    rollout_s: f64,
+    learn_s: f64,
+    /// Transitions and ingest seconds of the collection under way.
+    rows: usize,
+    ingest_s: f64,
+}
 
-    let mut tracker = match resume {
-        Some(c) => EpisodeTracker::resumed(c, threshold)?,
-        None => EpisodeTracker::new(threshold),
-    };
-    let mut streams = EpisodeStreams::new(actors, k, cfg.replay.actor_priorities());
-    // The state each actor sent with its newest batch, for the checkpoints (empty: none yet).
-    let mut actor_states: Vec<Vec<u8>> = vec![Vec::new(); actors];
-    let mut lag = Lag::default();
-    let start = Instant::now();
-    let mut env_steps = 0u64;
-    let mut last_target_update = 0u64;
-    let mut update = 0u64;
-    // A round of gradient steps per `train_freq` env steps received.
-    let train_every = (round_steps(cfg) * k) as u64;
-    let mut since_train = 0u64;
-    // Weights version 1 at the start, one more per publish; a resumed run goes on from about where
-    // the checkpoint's rounds left it (actor processes place themselves on the epsilon schedule by it).
-    let mut version = 1;
-    if let Some(c) = resume {
-        restore(c, cfg, &mut params, &mut target, &mut adam, &mut rng, &mut replay)?;
-        for (a, state) in actor_states.iter_mut().enumerate() {
-            // An actor that continues from its saved state continues its episodes here too.
-            if let Some(part) = c.actor(a as u32)
-                && actor_state_fits(cfg, &part.state)
-                && streams.restore(a, &part.stream)
-            {
-                *state = part.state.clone();
-            }
+impl<'a> Dqn<'a> {
+    /// The learner for `actors` actors, fresh or continuing from `resume`.
+    fn new(cfg: &'a Config, actors: usize, resume: Option<&Checkpoint>) -> Result<Dqn<'a>, LearnError> {
+        let q = &cfg.dqn;
+        let (spec, n_actions) = network(cfg)?;
+        let threshold = make(&cfg.run.env)?.reward_threshold();
+        let k = cfg.run.num_envs;
+        let obs_dim = spec.input_size();
+
+        let mut params = match q.init.as_str() {
+            "orthogonal" => spec.init(cfg.run.seed, Gains::VALUE),
+            _ => spec.init_torch_default(cfg.run.seed),
+        };
+        let mut target = params.clone();
+        let mut adam = Adam::new(params.len(), q.adam_eps as f32);
+        let grads = vec![0.0f32; params.len()];
+        // `[replay]` picks the variant; uniform draws exactly as `Replay` does (same rng calls, same rows).
+        if cfg.replay.priority == "maxq" && cfg.replay.kind.starts_with("prioritized") {
+            return Err(LearnError::Unsupported(
+                "replay.priority = \"maxq\" sweeps priorities every N episodes: only the drone trainer does that; use \"td\"".into(),
+            ));
         }
-        (env_steps, update, version) = (c.env_steps, c.updates, c.updates + 1);
-        last_target_update = env_steps - env_steps % q.target_update_interval.max(1);
-    }
-    // Steps of this run before training may (re)start: learning_starts, or a refill of the replay.
-    let refill_until = match resume {
-        Some(_) if replay.is_empty() => env_steps + q.learning_starts,
-        _ => q.learning_starts,
-    };
-    let steps_at_start = env_steps;
-    // Losses summed over the rounds since the last report, and when the next report is due.
-    let (mut td_loss, mut q_mean, mut n_losses) = (0.0f64, 0.0f64, 0u64);
-    let report_every = (total / 1000).max(1);
-    let mut next_report_at = env_steps;
-    feed.publish(&params, version)?;
-    let (mut rollout_s, mut learn_s) = (0.0f64, 0.0f64);
+        let mut replay = Memory::new(&cfg.replay, q.buffer_size, obs_dim);
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
+        let td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
+        let explore = (0..actors)
+            .map(|a| Box::new(exploration(cfg, a, actors)) as Box<dyn Fn(u64) -> f64>)
+            .collect();
 
-    while env_steps < total {
-        // 1. Batches of transitions into the replay, with their policy lag and finished episodes.
-        let want = (train_every - since_train).min(total - env_steps);
-        let t_batch = Instant::now();
-        let mut ingest_s = 0.0;
-        let mut rows = 0;
-        streams.finished.clear();
-        let got = feed.next(env_steps, want, &mut |view| {
-            let t = Instant::now();
-            lag.add(version.saturating_sub(view.header().policy_version));
-            rows += streams.ingest(view, &mut replay, n_actions, obs_dim)?;
-            let a = view.header().actor_id as usize; // checked by the ingest
-            if let Some(state) = view
-                .actor_state()
-                .map_err(|e| LearnError::Rollout(a, e.to_string()))?
-            {
-                actor_states[a].clear();
-                actor_states[a].extend_from_slice(state);
+        let tracker = match resume {
+            Some(c) => EpisodeTracker::resumed(c, threshold)?,
+            None => EpisodeTracker::new(threshold),
+        };
+        let mut streams = EpisodeStreams::new(actors, k, cfg.replay.actor_priorities());
+        let mut actor_states: Vec<Vec<u8>> = vec![Vec::new(); actors];
+        let (mut env_steps, mut updates, mut version) = (0u64, 0u64, 1u64);
+        let mut last_target_update = 0u64;
+        if let Some(c) = resume {
+            restore(c, cfg, &mut params, &mut target, &mut adam, &mut rng, &mut replay)?;
+            for (a, state) in actor_states.iter_mut().enumerate() {
+                // An actor that continues from its saved state continues its episodes here too.
+                if let Some(part) = c.actor(a as u32)
+                    && actor_state_fits(cfg, &part.state)
+                    && streams.restore(a, &part.stream)
+                {
+                    *state = part.state.clone();
+                }
             }
-            ingest_s += t.elapsed().as_secs_f64();
-            Ok(())
-        });
-        if let Err(LearnError::Stopped) = got {
-            // A signal: keep what the finished rounds learned.
-            saver
-                .save(|| {
-                    let run = (&streams, actor_states.as_slice(), &tracker);
-                    checkpoint(
-                        cfg, &params, &target, &adam, &rng, &replay, run, env_steps, update,
-                    )
-                })
-                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-            return Err(LearnError::Stopped);
+            (env_steps, updates, version) = (c.env_steps, c.updates, c.updates + 1);
+            last_target_update = env_steps - env_steps % q.target_update_interval.max(1);
         }
-        got?;
-        rollout_s += t_batch.elapsed().as_secs_f64() - ingest_s;
+        let refill_until = match resume {
+            Some(_) if replay.is_empty() => env_steps + q.learning_starts,
+            _ => q.learning_starts,
+        };
+        Ok(Dqn {
+            cfg,
+            spec,
+            n_actions,
+            params,
+            target,
+            adam,
+            grads,
+            replay,
+            minibatch: Batch::default(),
+            weights: Vec::new(),
+            rng,
+            td,
+            explore,
+            tracker,
+            streams,
+            actor_states,
+            lag: Lag::default(),
+            env_steps,
+            last_target_update,
+            updates,
+            train_every: (round_steps(cfg) * k) as u64,
+            since_train: 0,
+            version,
+            refill_until,
+            td_loss: 0.0,
+            q_mean: 0.0,
+            n_losses: 0,
+            report_every: (cfg.run.total_steps / 1000).max(1),
+            next_report_at: env_steps,
+            rollout_s: 0.0,
+            learn_s: 0.0,
+            rows: 0,
+            ingest_s: 0.0,
+        })
+    }
+
+    /// 3. Report: losses, exploration, policy lag and losses on the way, speed. At most about 1000
+    ///    reports a run: with a small train_freq (the drone swarm's 2) one per round made 125k rows;
+    ///    the rounds in between are averaged into the next report.
+    fn report(&mut self, ctx: &Context<'_>) -> Vec<(&'static str, f64)> {
+        let env_steps = self.env_steps;
+        self.next_report_at = env_steps + self.report_every;
+        let n = self.n_losses.max(1) as f64;
+        let eps_now = self.explore.iter().map(|e| e(env_steps)).sum::<f64>() / self.explore.len() as f64;
+        let (lost, stale) = ctx.feed.lost_and_stale();
+        let (lag_min, lag_mean, lag_max) = self.lag.report();
+        let mut scalars = vec![
+            ("losses/td_loss", self.td_loss / n),
+            ("losses/q_values", self.q_mean / n),
+            ("charts/epsilon", eps_now),
+            ("charts/learning_rate", self.cfg.dqn.learning_rate),
+            ("charts/policy_lag", lag_mean),
+            ("charts/policy_lag_min", lag_min),
+            ("charts/policy_lag_max", lag_max),
+            ("charts/lost_batches", lost as f64),
+            ("charts/stale_batches", stale as f64),
+            ("charts/actors_alive", ctx.feed.actors_alive() as f64),
+            ("charts/SPS", ctx.clock.steps_per_s(env_steps, ctx.clock.wall_s())),
+            ("time/rollout_s", self.rollout_s),
+            ("time/learn_s", self.learn_s),
+        ];
+        if self.replay.is_prioritized() {
+            scalars.push(("replay/max_priority", self.replay.max_priority()));
+        }
+        if self.streams.actor_priorities {
+            // NaN (an empty cell) for a round whose transitions an earlier round reported
+            let p = self.streams.take_initial_priority().unwrap_or(f64::NAN);
+            scalars.push(("replay/initial_priority", p));
+        }
+        (self.rollout_s, self.learn_s) = (0.0, 0.0);
+        (self.td_loss, self.q_mean, self.n_losses) = (0.0, 0.0, 0);
+        scalars
+    }
+}
+
+impl Algorithm for Dqn<'_> {
+    /// The env steps up to the next round of gradient steps (or the budget's end).
+    fn next_collection(&mut self) -> Option<u64> {
+        let total = self.cfg.run.total_steps;
+        if self.env_steps >= total {
+            return None;
+        }
+        self.streams.finished.clear();
+        (self.rows, self.ingest_s) = (0, 0.0);
+        Some((self.train_every - self.since_train).min(total - self.env_steps))
+    }
+
+    /// 1. A batch of transitions into the replay, with its policy lag and finished episodes.
+    fn ingest(&mut self, _slot: usize, view: &RolloutView<'_>) -> Result<(), LearnError> {
+        let t = Instant::now();
+        self.lag
+            .add(self.version.saturating_sub(view.header().policy_version));
+        self.rows += self
+            .streams
+            .ingest(view, &mut self.replay, self.n_actions, self.spec.input_size())?;
+        let a = view.header().actor_id as usize; // checked by the ingest
+        if let Some(state) = view
+            .actor_state()
+            .map_err(|e| LearnError::Rollout(a, e.to_string()))?
+        {
+            self.actor_states[a].clear();
+            self.actor_states[a].extend_from_slice(state);
+        }
+        self.ingest_s += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    fn update(&mut self, ctx: &Context<'_>) -> Result<Update, LearnError> {
+        let cfg = self.cfg;
+        let (q, total) = (&cfg.dqn, cfg.run.total_steps);
+        self.rollout_s += ctx.collect_s - self.ingest_s;
         let t_learn = Instant::now();
-        env_steps += rows as u64;
-        since_train += rows as u64;
-        tracker.record(&streams.finished, env_steps);
+        self.env_steps += self.rows as u64;
+        self.since_train += self.rows as u64;
+        let env_steps = self.env_steps;
+        self.tracker.record(&self.streams.finished, env_steps);
         // The online net does not change while a batch is collected, so the n target updates SB3 makes
         // in it (one per `target_update_interval` env steps) are one update now: a hard copy (tau = 1)
         // once, Polyak's n steps towards the same weights as one of 1 - (1 - tau)^n.
         let interval = q.target_update_interval.max(1);
-        let updates_due = env_steps / interval - last_target_update / interval;
+        let updates_due = env_steps / interval - self.last_target_update / interval;
         if updates_due > 0 {
-            polyak(&mut target, &params, combined_tau(q.tau, updates_due) as f32)?;
-            last_target_update = env_steps - env_steps % interval;
+            polyak(
+                &mut self.target,
+                &self.params,
+                combined_tau(q.tau, updates_due) as f32,
+            )?;
+            self.last_target_update = env_steps - env_steps % interval;
         }
         // Rounds due: one per `train_every` steps received, and one for the last, shorter stretch.
-        let mut rounds = since_train / train_every;
-        since_train %= train_every;
-        if env_steps >= total && since_train > 0 {
-            (rounds, since_train) = (rounds + 1, 0);
+        let mut rounds = self.since_train / self.train_every;
+        self.since_train %= self.train_every;
+        if env_steps >= total && self.since_train > 0 {
+            (rounds, self.since_train) = (rounds + 1, 0);
         }
-        learn_s += ingest_s + t_learn.elapsed().as_secs_f64();
-        if env_steps < refill_until {
-            continue; // rounds before learning starts are skipped, not made up later (SB3)
+        self.learn_s += self.ingest_s + t_learn.elapsed().as_secs_f64();
+        if env_steps < self.refill_until {
+            // rounds before learning starts are skipped, not made up later (SB3)
+            return Ok(Update {
+                trained: false,
+                report: None,
+            });
         }
 
         // 2. Gradient steps on the TD loss.
+        let mut report = None;
         for round in 0..rounds {
             let t_learn = Instant::now();
             let bs = q.batch_size;
             for _ in 0..q.gradient_steps {
                 let beta = cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / total as f64);
-                replay.sample(bs, beta.min(1.0), &mut rng, &mut batch, &mut weights);
-                grads.fill(0.0);
-                let w: &[f32] = if replay.is_prioritized() { &weights } else { &[] };
-                let (loss, q_sa) =
-                    td.weighted_loss_and_grad(&spec, &params, &target, &batch, w, &mut grads)?;
-                replay.update_td(&batch.indices, td.td_errors());
-                (td_loss, q_mean, n_losses) = (td_loss + loss, q_mean + q_sa, n_losses + 1);
-                clip_grad_norm(&mut grads, q.max_grad_norm as f32);
-                adam.step(&mut params, &grads, q.learning_rate as f32)?;
+                let (batch, weights) = (&mut self.minibatch, &mut self.weights);
+                self.replay
+                    .sample(bs, beta.min(1.0), &mut self.rng, batch, weights);
+                self.grads.fill(0.0);
+                let w: &[f32] = if self.replay.is_prioritized() {
+                    weights
+                } else {
+                    &[]
+                };
+                let (loss, q_sa) = self.td.weighted_loss_and_grad(
+                    &self.spec,
+                    &self.params,
+                    &self.target,
+                    batch,
+                    w,
+                    &mut self.grads,
+                )?;
+                self.replay.update_td(&batch.indices, self.td.td_errors());
+                (self.td_loss, self.q_mean, self.n_losses) =
+                    (self.td_loss + loss, self.q_mean + q_sa, self.n_losses + 1);
+                clip_grad_norm(&mut self.grads, q.max_grad_norm as f32);
+                self.adam
+                    .step(&mut self.params, &self.grads, q.learning_rate as f32)?;
             }
-            update += 1;
-            learn_s += t_learn.elapsed().as_secs_f64();
-
-            // 3. Report: losses, exploration, policy lag and losses on the way, speed, episodes. At most
-            //    about 1000 reports a run: with a small train_freq (the drone swarm's 2) one per round
-            //    made 125k rows; the rounds in between are averaged into the next report.
+            self.updates += 1;
+            self.learn_s += t_learn.elapsed().as_secs_f64();
             let last_round_of_batch = round + 1 == rounds;
-            if !(last_round_of_batch && (env_steps >= next_report_at || env_steps >= total)) {
-                continue;
+            if last_round_of_batch && (env_steps >= self.next_report_at || env_steps >= total) {
+                report = Some(self.report(ctx));
             }
-            next_report_at = env_steps + report_every;
-            let n = n_losses.max(1) as f64;
-            let wall_s = start.elapsed().as_secs_f64();
-            let eps_now = explore.iter().map(|e| e(env_steps)).sum::<f64>() / actors as f64;
-            let (lost, stale) = feed.lost_and_stale();
-            let (lag_min, lag_mean, lag_max) = lag.report();
-            let mut scalars = vec![
-                ("losses/td_loss", td_loss / n),
-                ("losses/q_values", q_mean / n),
-                ("charts/epsilon", eps_now),
-                ("charts/learning_rate", q.learning_rate),
-                ("charts/policy_lag", lag_mean),
-                ("charts/policy_lag_min", lag_min),
-                ("charts/policy_lag_max", lag_max),
-                ("charts/lost_batches", lost as f64),
-                ("charts/stale_batches", stale as f64),
-                ("charts/actors_alive", feed.actors_alive() as f64),
-                ("charts/SPS", (env_steps - steps_at_start) as f64 / wall_s),
-                ("time/rollout_s", rollout_s),
-                ("time/learn_s", learn_s),
-            ];
-            if replay.is_prioritized() {
-                scalars.push(("replay/max_priority", replay.max_priority()));
-            }
-            if streams.actor_priorities {
-                // NaN (an empty cell) for a round whose transitions an earlier round reported
-                let p = streams.take_initial_priority().unwrap_or(f64::NAN);
-                scalars.push(("replay/initial_priority", p));
-            }
-            (rollout_s, learn_s) = (0.0, 0.0);
-            (td_loss, q_mean, n_losses) = (0.0, 0.0, 0);
-            tracker.scalars(&mut scalars);
-            on_update(&UpdateReport {
-                update,
-                env_steps,
-                total_steps: total,
-                wall_s,
-                mean100: tracker.mean_return(),
-                scalars,
-            });
         }
         if rounds > 0 && env_steps < total {
-            version += 1;
-            feed.publish(&params, version)?;
+            self.version += 1; // the driver publishes it
         }
-        if rounds > 0 && saver.due() {
-            saver
-                .save(|| {
-                    let run = (&streams, actor_states.as_slice(), &tracker);
-                    checkpoint(
-                        cfg, &params, &target, &adam, &rng, &replay, run, env_steps, update,
-                    )
-                })
-                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-        }
+        Ok(Update {
+            trained: rounds > 0,
+            report,
+        })
     }
 
-    let wall_s = start.elapsed().as_secs_f64();
-    let eval = evaluate_dqn(cfg, &spec, &params, cfg.run.eval_episodes)?;
-    let replay_bytes = cfg.dqn.checkpoint_replay.then(|| replay.to_bytes());
-    Ok(Outcome {
-        env_steps,
-        wall_s,
-        steps_per_s: (env_steps - steps_at_start) as f64 / wall_s,
-        first_step_mean100_at: tracker.first_step_mean100_at,
-        eval_returns: eval.returns,
-        eval_lengths: eval.lengths,
-        final_params: params,
-        obs_stats: None,
-        updates: update,
-        adam: Some(adam),
-        target_params: Some(target),
-        rng: Some(rng),
-        replay: replay_bytes.transpose().map_err(LearnError::Checkpoint)?,
-        actors: streams.parts(&actor_states),
-        tracker: Some(tracker.to_bytes()),
-        lr: None,
-    })
+    fn weights(&self) -> (&[f32], u64) {
+        (&self.params, self.version)
+    }
+
+    fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn tracker(&self) -> &EpisodeTracker {
+        &self.tracker
+    }
+
+    fn checkpoint(&self) -> Result<Checkpoint, CheckpointError> {
+        let run = (&self.streams, self.actor_states.as_slice(), &self.tracker);
+        checkpoint(
+            self.cfg,
+            &self.params,
+            &self.target,
+            &self.adam,
+            &self.rng,
+            &self.replay,
+            run,
+            self.env_steps,
+            self.updates,
+        )
+    }
+
+    fn finish(self) -> Result<Learned, LearnError> {
+        let cfg = self.cfg;
+        let eval = evaluate_dqn(cfg, &self.spec, &self.params, cfg.run.eval_episodes)?;
+        let replay_bytes = cfg.dqn.checkpoint_replay.then(|| self.replay.to_bytes());
+        Ok(Learned {
+            eval_returns: eval.returns,
+            eval_lengths: eval.lengths,
+            params: self.params,
+            obs_stats: None,
+            adam: Some(self.adam),
+            target_params: Some(self.target),
+            rng: Some(self.rng),
+            replay: replay_bytes.transpose().map_err(LearnError::Checkpoint)?,
+            actors: self.streams.parts(&self.actor_states),
+            lr: None,
+        })
+    }
 }
 
 /// The learner's state after `updates` rounds, as a checkpoint: online and target weights, Adam, the
