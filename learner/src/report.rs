@@ -4,9 +4,12 @@ use std::collections::VecDeque;
 
 use rand_chacha::ChaCha8Rng;
 
+use hive_common::config::Config;
 use hive_common::env::EpisodeStats;
 use hive_common::nn::Adam;
 use hive_common::normalize::RunningMeanStd;
+
+use crate::checkpoint::{AdamState, Checkpoint, NetworkId, rng_bytes};
 
 /// One update's metrics, under CleanRL's TensorBoard names.
 #[derive(Debug, Clone)]
@@ -140,6 +143,32 @@ impl EpisodeTracker {
         out.push(("charts/episodic_return_max", hi));
         out.push(("charts/episodic_length", self.mean_length().unwrap_or(f64::NAN)));
         out.push(("charts/episodes", self.episodes as f64));
+    }
+}
+
+// Here, not in `checkpoint`, so that the run's outcome points to the checkpoint record and never the
+// other way round (no module cycle).
+impl Checkpoint {
+    /// The checkpoint of a finished run of `network`: weights, Adam, DQN's target, the observation
+    /// normaliser, the learner's generator (`rng.learner`) and each actor's part.
+    pub fn from_outcome(cfg: &Config, network: &NetworkId, outcome: &Outcome) -> Checkpoint {
+        let mut c = Checkpoint::new(
+            cfg,
+            network,
+            outcome.final_params.clone(),
+            outcome.env_steps,
+            outcome.updates,
+        );
+        c.adam = outcome.adam.as_ref().map(AdamState::from);
+        c.target = outcome.target_params.clone();
+        c.obs_norm = outcome.obs_stats.clone();
+        if let Some(rng) = &outcome.rng {
+            c.rngs.push(("learner".into(), rng_bytes(rng)));
+        }
+        c.replay = outcome.replay.clone();
+        c.actors = outcome.actors.clone();
+        (c.tracker, c.lr) = (outcome.tracker.clone(), outcome.lr);
+        c
     }
 }
 

@@ -12,7 +12,6 @@ use hive_common::normalize::RunningMeanStd;
 
 use super::format::{frame, sections_of};
 use super::{CheckpointError, NetworkId};
-use crate::Outcome;
 
 /// Adam's state: both moment vectors and the step count (for bias correction).
 #[derive(Debug, Clone, PartialEq)]
@@ -109,28 +108,6 @@ impl Checkpoint {
             tracker: None,
             lr: None,
         }
-    }
-
-    /// The checkpoint of a finished run of `network`: weights, Adam, DQN's target, the observation
-    /// normaliser, the learner's generator (`rng.learner`) and each actor's part.
-    pub fn from_outcome(cfg: &Config, network: &NetworkId, outcome: &Outcome) -> Self {
-        let mut c = Checkpoint::new(
-            cfg,
-            network,
-            outcome.final_params.clone(),
-            outcome.env_steps,
-            outcome.updates,
-        );
-        c.adam = outcome.adam.as_ref().map(AdamState::from);
-        c.target = outcome.target_params.clone();
-        c.obs_norm = outcome.obs_stats.clone();
-        if let Some(rng) = &outcome.rng {
-            c.rngs.push(("learner".into(), rng_bytes(rng)));
-        }
-        c.replay = outcome.replay.clone();
-        c.actors = outcome.actors.clone();
-        (c.tracker, c.lr) = (outcome.tracker.clone(), outcome.lr);
-        c
     }
 
     /// A checkpoint of the state every learner keeps: the weights of `network`, Adam and its generator
