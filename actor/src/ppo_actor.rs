@@ -12,11 +12,12 @@ use rand_chacha::ChaCha8Rng;
 
 use hive_common::actor_state::{PpoState, ppo_into};
 use hive_common::config::Config;
-use hive_common::env::{Space, UnknownEnv, VecEnv};
+use hive_common::env::{Obs, ObsDtype, ObsElem, Space, UnknownEnv, VecEnv};
+use hive_common::network::forward;
 use hive_common::nn::{ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
 use hive_common::seed::actor_seed;
-use hive_common::shm::{ColumnKind, DType, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::shm::{ColumnKind, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
 use crate::{ActorError, Resume};
@@ -31,18 +32,19 @@ pub struct PpoActor {
     pub obs_stats: Option<RunningMeanStd>,
     /// Action bounds the env's action is clipped to (Gaussian policies).
     bounds: Option<(Vec<f32>, Vec<f32>)>,
-    /// Current observations, normalised as the policy sees them.
+    /// Current `f32` observations, normalised as the policy sees them; empty for a pixel env, whose
+    /// `u8` frames the policy reads from `envs` as they are.
     obs: Vec<f32>,
     env_actions: Vec<f32>,
     discrete_actions: Vec<usize>,
     logp: Vec<f32>,
-    final_obs: Vec<f32>,
     /// The state sent with each rollout, encoded into this buffer (reused: no allocation per rollout).
     state: Vec<u8>,
 }
 
 impl PpoActor {
     /// Env `i` is seeded with `seed + i`; the action sampler with `seed` as well (its own stream).
+    /// `norm_obs` applies to `f32` observations only (the config refuses it for a pixel env).
     pub fn new(
         env_id: &str,
         num_envs: usize,
@@ -56,18 +58,22 @@ impl PpoActor {
             Space::Box { low, high, .. } => Some((low.clone(), high.clone())),
             _ => None,
         };
+        let vectors = envs.obs_dtype() == ObsDtype::F32;
         let mut actor = PpoActor {
-            obs_stats: norm_obs.then(|| RunningMeanStd::new(obs_dim)),
+            obs_stats: (norm_obs && vectors).then(|| RunningMeanStd::new(obs_dim)),
             envs,
             ws: ActorCriticWorkspace::new(&net),
             net,
             bounds,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_ac70),
-            obs: vec![0.0; num_envs * obs_dim],
+            obs: if vectors {
+                vec![0.0; num_envs * obs_dim]
+            } else {
+                Vec::new()
+            },
             env_actions: Vec::new(),
             discrete_actions: vec![0; num_envs],
             logp: vec![0.0; num_envs],
-            final_obs: Vec::new(),
             state: Vec::new(),
         };
         actor.observe_current();
@@ -138,10 +144,7 @@ impl PpoActor {
     /// The rollout layout of `n_steps` steps of this actor's envs.
     pub fn layout(&self, n_steps: usize) -> RolloutLayout {
         let act_len = self.net.head().action_len();
-        let obs = ObsFormat {
-            len: self.net.obs_size(),
-            dtype: DType::F32,
-        };
+        let obs = ObsFormat::of(&self.envs);
         let mut state = Vec::new();
         self.save_state(&mut state);
         let layout = RolloutLayout::ppo(n_steps, self.envs.num_envs(), obs, act_len);
@@ -153,13 +156,26 @@ impl PpoActor {
         layout.with_actor_state(state.len())
     }
 
-    /// Copy the envs' observations into `self.obs`, updating and applying normalisation.
+    /// Copy the envs' `f32` observations into `self.obs`, updating and applying normalisation (a pixel
+    /// env's frames stay in `envs`).
     fn observe_current(&mut self) {
+        if self.envs.obs_dtype() == ObsDtype::U8 {
+            return;
+        }
         self.obs.copy_from_slice(self.envs.obs());
         if let Some(stats) = &mut self.obs_stats {
             stats.update(&self.obs);
             stats.normalize(&mut self.obs, 10.0);
         }
+    }
+
+    /// The observations the policy sees now: `self.obs`, or a pixel env's frames.
+    fn current<'a, O: ObsElem>(obs: &'a [f32], envs: &'a VecEnv) -> &'a [O] {
+        let now = match envs.obs_dtype() {
+            ObsDtype::F32 => Obs::F32(obs),
+            ObsDtype::U8 => envs.observations(),
+        };
+        O::of(now).expect("collect_of is called with the envs' element type")
     }
 
     /// Step `n_steps` times with `params`, writing every step into `w` (a layout from [`Self::layout`]).
@@ -169,15 +185,29 @@ impl PpoActor {
         n_steps: usize,
         w: &mut RolloutWriter<'_>,
     ) -> Result<(), ActorError> {
+        match self.envs.obs_dtype() {
+            ObsDtype::F32 => self.collect_of::<f32>(params, n_steps, w),
+            ObsDtype::U8 => self.collect_of::<u8>(params, n_steps, w),
+        }
+    }
+
+    /// [`Self::collect`] for envs whose observations are `O`.
+    fn collect_of<O: ObsElem>(
+        &mut self,
+        params: &[f32],
+        n_steps: usize,
+        w: &mut RolloutWriter<'_>,
+    ) -> Result<(), ActorError> {
         let k = self.envs.num_envs();
         let d = self.net.obs_size();
         let head = self.net.head();
-        let c = w.ppo_mut();
+        let c = w.ppo_mut_of::<O>();
         let mut n_final = 0;
         for t in 0..n_steps {
             let row = t * k;
-            c.obs[row * d..(row + k) * d].copy_from_slice(&self.obs);
-            let (out, values) = self.ws.forward(&self.net, params, &self.obs, k)?;
+            let obs = &mut c.obs[row * d..(row + k) * d];
+            obs.copy_from_slice(Self::current(&self.obs, &self.envs));
+            let (out, values) = forward(&mut self.ws, &self.net, params, O::obs(obs), k)?;
             c.values[row..row + k].copy_from_slice(values);
             // Sample actions and their log-probabilities.
             match head {
@@ -216,21 +246,22 @@ impl PpoActor {
                 // A truncated episode bootstraps from V(true final observation): keep it.
                 if trunc
                     && !term
-                    && let Some(f) = self.envs.final_obs(e)
+                    && let Some(f) = self.envs.final_obs_of::<O>(e)
                 {
-                    self.final_obs.clear();
-                    self.final_obs.extend_from_slice(f);
-                    if let Some(stats) = &self.obs_stats {
-                        stats.normalize(&mut self.final_obs, 10.0);
+                    let kept = &mut c.final_obs[n_final * d..(n_final + 1) * d];
+                    kept.copy_from_slice(f);
+                    if let Some(stats) = &self.obs_stats
+                        && let Some(kept) = O::f32s_mut(kept)
+                    {
+                        stats.normalize(kept, 10.0);
                     }
-                    c.final_obs[n_final * d..(n_final + 1) * d].copy_from_slice(&self.final_obs);
                     c.final_obs_index[n_final] = (row + e) as u32;
                     n_final += 1;
                 }
             }
             self.observe_current();
         }
-        c.bootstrap_obs[..k * d].copy_from_slice(&self.obs);
+        c.bootstrap_obs[..k * d].copy_from_slice(Self::current(&self.obs, &self.envs));
         w.set_rows(ColumnKind::FinalObs, n_final);
         w.set_rows(ColumnKind::FinalObsIndex, n_final);
         if let Some(stats) = &self.obs_stats {

@@ -2,8 +2,8 @@
 //! The same code fills a shared-memory sample (`hive actor`) or an [`hive_common::shm::OwnedRollout`]
 //! (the bench's in-process baseline), so the two measure the same work.
 
-use hive_common::env::{Action, Env, Space, UnknownEnv, make};
-use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::env::{Action, Env, ObsDtype, ObsElem, ObsVec, Space, UnknownEnv, make};
+use hive_common::shm::{ObsFormat, RolloutLayout, RolloutWriter};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -28,8 +28,9 @@ pub struct RandomPolicyActor {
     act_len: usize,
     policy: Policy,
     rng: ChaCha8Rng,
-    /// Current observation of every env (row k), carried from one rollout to the next.
-    cur_obs: Vec<f32>,
+    /// Current observation of every env (row k), carried from one rollout to the next, of the envs'
+    /// element type.
+    cur_obs: ObsVec,
     act_buf: Vec<f32>,
     pub episodes: u64,
     pub steps: u64,
@@ -64,9 +65,10 @@ impl RandomPolicyActor {
                 (Policy::Uniform { low, high, log_prob }, n)
             }
         };
-        let mut cur_obs = vec![0.0; n_envs * obs_len];
-        for (k, (env, obs)) in envs.iter_mut().zip(cur_obs.chunks_mut(obs_len)).enumerate() {
-            env.reset(Some(seed.wrapping_mul(1_000_003).wrapping_add(k as u64)), obs);
+        let mut cur_obs = ObsVec::zeros(envs[0].obs_dtype(), n_envs * obs_len);
+        match &mut cur_obs {
+            ObsVec::F32(obs) => reset_all(&mut envs, seed, obs),
+            ObsVec::U8(obs) => reset_all(&mut envs, seed, obs),
         }
         Ok(RandomPolicyActor {
             envs,
@@ -88,7 +90,7 @@ impl RandomPolicyActor {
             self.envs.len(),
             ObsFormat {
                 len: self.obs_len,
-                dtype: DType::F32,
+                dtype: self.cur_obs.dtype().into(),
             },
             self.act_len,
         )
@@ -102,8 +104,17 @@ impl RandomPolicyActor {
     /// [`Self::fill`], calling `between()` every [`BETWEEN_EVERY`] steps (the actor keeps its
     /// heartbeats going through a long rollout).
     pub fn fill_with(&mut self, w: &mut RolloutWriter<'_>, n_steps: usize, between: &mut dyn FnMut()) {
+        match self.cur_obs.dtype() {
+            ObsDtype::F32 => self.fill_of::<f32>(w, n_steps, between),
+            ObsDtype::U8 => self.fill_of::<u8>(w, n_steps, between),
+        }
+    }
+
+    /// [`Self::fill_with`] for envs whose observations are `O`.
+    fn fill_of<O: ObsElem>(&mut self, w: &mut RolloutWriter<'_>, n_steps: usize, between: &mut dyn FnMut()) {
         let (k_envs, ol, al) = (self.envs.len(), self.obs_len, self.act_len);
-        let c = w.ppo_mut();
+        let c = w.ppo_mut_of::<O>();
+        let cur_obs = self.cur_obs.of_mut::<O>();
         let mut n_final = 0;
         for t in 0..n_steps {
             if t % BETWEEN_EVERY == BETWEEN_EVERY - 1 {
@@ -111,7 +122,7 @@ impl RandomPolicyActor {
             }
             for k in 0..k_envs {
                 let row = t * k_envs + k;
-                let obs_k = &mut self.cur_obs[k * ol..(k + 1) * ol];
+                let obs_k = &mut cur_obs[k * ol..(k + 1) * ol];
                 c.obs[row * ol..(row + 1) * ol].copy_from_slice(obs_k);
                 let (action, log_prob) = match &self.policy {
                     Policy::Discrete { n, log_prob } => {
@@ -127,7 +138,7 @@ impl RandomPolicyActor {
                         (Action::Continuous(&self.act_buf), *log_prob)
                     }
                 };
-                let step = self.envs[k].step(action, obs_k);
+                let step = O::step(self.envs[k].as_mut(), action, obs_k);
                 c.rewards[row] = step.reward as f32;
                 c.terminated[row] = step.terminated as u8;
                 c.truncated[row] = step.truncated as u8;
@@ -139,15 +150,27 @@ impl RandomPolicyActor {
                         c.final_obs_index[n_final] = row as u32;
                         n_final += 1;
                     }
-                    self.envs[k].reset(None, obs_k);
+                    O::reset(self.envs[k].as_mut(), None, obs_k);
                     self.episodes += 1;
                 }
             }
         }
-        c.bootstrap_obs[..k_envs * ol].copy_from_slice(&self.cur_obs);
+        c.bootstrap_obs[..k_envs * ol].copy_from_slice(cur_obs);
         self.steps += (n_steps * k_envs) as u64;
         w.set_rows(hive_common::shm::ColumnKind::FinalObs, n_final);
         w.set_rows(hive_common::shm::ColumnKind::FinalObsIndex, n_final);
+    }
+}
+
+/// Resets env `k` with its seed of the actor's `seed`.
+fn reset_all<O: ObsElem>(envs: &mut [Box<dyn Env>], seed: u64, obs: &mut [O]) {
+    let obs_len = obs.len() / envs.len();
+    for (k, (env, obs)) in envs.iter_mut().zip(obs.chunks_mut(obs_len)).enumerate() {
+        O::reset(
+            env.as_mut(),
+            Some(seed.wrapping_mul(1_000_003).wrapping_add(k as u64)),
+            obs,
+        );
     }
 }
 

@@ -4,8 +4,8 @@
 //! one rule for both, so a resumed run continues exactly the episodes its actors continue.
 
 use crate::config::Config;
-use crate::env::VecEnv;
 use crate::env::drone::{Runner, View};
+use crate::env::{ObsDtype, VecEnv};
 use crate::normalize::RunningMeanStd;
 use crate::seed::actor_seed;
 use crate::state::{self, StateError};
@@ -59,8 +59,12 @@ pub fn ppo_state_fits(cfg: &Config, id: u32, bytes: &[u8]) -> bool {
         return false;
     };
     let d = envs.obs_dim();
-    let stats_dims = cfg.ppo.norm_obs.then_some(d);
-    PpoState::decode(&ppo_into(&envs), bytes, envs.num_envs() * d, stats_dims)
+    // A pixel actor keeps no f32 copy of its frames (its envs' state has them) nor statistics.
+    let (obs_len, stats_dims) = match envs.obs_dtype() {
+        ObsDtype::F32 => (envs.num_envs() * d, cfg.ppo.norm_obs.then_some(d)),
+        ObsDtype::U8 => (0, None),
+    };
+    PpoState::decode(&ppo_into(&envs), bytes, obs_len, stats_dims)
         .and_then(|s| envs.load_state(s.envs))
         .is_ok()
 }

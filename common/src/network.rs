@@ -3,8 +3,8 @@
 
 use crate::config::Config;
 use crate::env::drone::{Runner, View};
-use crate::env::{Space, make};
-use crate::nn::{Activation, ActorCritic, PolicyHead, Spec};
+use crate::env::{Obs, Space, make};
+use crate::nn::{Activation, ActorCritic, ActorCriticWorkspace, NnError, Padding, PolicyHead, Shape, Spec};
 
 /// A config's network: what [`network_for`] builds.
 #[derive(Debug, Clone)]
@@ -41,9 +41,68 @@ pub fn actor_critic(cfg: &Config) -> Result<ActorCritic, String> {
         Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
         other => return Err(format!("PPO does not handle the action space {other} yet")),
     };
+    if cfg.ppo.network == "nature_cnn" {
+        return nature_cnn(&cfg.run.env, &env.observation_space(), head);
+    }
     let obs_dim = env.observation_space().flat_len();
     let act = activation(&cfg.ppo.activation);
     ActorCritic::mlp(obs_dim, &cfg.ppo.hidden, act, head, cfg.ppo.shared_trunk).map_err(|e| e.to_string())
+}
+
+/// The Nature-DQN CNN as CleanRL's Atari PPO shares it: conv 32 8x8 stride 4, conv 64 4x4 stride 2,
+/// conv 64 3x3 stride 1 (valid padding, ReLU after each), flatten, dense 512, ReLU, then a policy and a
+/// value head (orthogonal gains 0.01 and 1, see [`ActorCritic::init`]). The frames are `(H, W, C)`
+/// row-major, which the convolutions (channel-major) read as they are only with one channel.
+fn nature_cnn(env: &str, space: &Space, head: PolicyHead) -> Result<ActorCritic, String> {
+    let refuse = |why: String| format!("config key `ppo.network`: \"nature_cnn\" on {env}: {why}");
+    let (h, w) = match space {
+        Space::Box { shape, .. } => match shape[..] {
+            [h, w, 1] => (h, w),
+            _ => {
+                return Err(refuse(format!(
+                    "it needs an observation space of shape (H, W, 1), {env} has {shape:?}"
+                )));
+            }
+        },
+        other => return Err(refuse(format!("it needs a Box observation space, not {other}"))),
+    };
+    let net = || -> Result<ActorCritic, NnError> {
+        let trunk = Spec::new(Shape::image(1, h, w))
+            .conv2d(32, 8, 4, Padding::Valid)
+            .relu()
+            .conv2d(64, 4, 2, Padding::Valid)
+            .relu()
+            .conv2d(64, 3, 1, Padding::Valid)
+            .relu()
+            .flatten()
+            .linear(512)
+            .relu()
+            .build()?;
+        let feat = trunk.output();
+        let policy = Spec::new(feat).linear(head.size()).build()?;
+        let value = Spec::new(feat).linear(1).build()?;
+        ActorCritic::shared(trunk, policy, value, head)
+    };
+    net().map_err(|e| {
+        refuse(format!(
+            "{e} (the convolutions need frames of at least 36x36, not {h}x{w})"
+        ))
+    })
+}
+
+/// [`ActorCriticWorkspace::forward`] on observations of either element type (`u8` pixels go through
+/// [`ActorCriticWorkspace::forward_u8`]): the one call the actor and the learner make whatever the env.
+pub fn forward<'w>(
+    ws: &'w mut ActorCriticWorkspace,
+    ac: &ActorCritic,
+    params: &[f32],
+    obs: Obs<'_>,
+    batch: usize,
+) -> Result<(&'w [f32], &'w [f32]), NnError> {
+    match obs {
+        Obs::F32(x) => ws.forward(ac, params, x, batch),
+        Obs::U8(x) => ws.forward_u8(ac, params, x, batch),
+    }
 }
 
 /// The Q-network for a config (obs -> hidden... -> one value per action) and the number of actions. A

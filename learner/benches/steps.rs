@@ -9,6 +9,7 @@
 use std::time::Instant;
 
 use hive_common::config::{self, Config};
+use hive_common::env::{Obs, ObsDtype};
 use hive_common::nn::{ActorCriticWorkspace, Adam, clip_grad_norm};
 use hive_learner::dqn::{self, TdLoss};
 use hive_learner::ppo::{self, LossCoefs, LossScratch, Minibatch};
@@ -45,12 +46,20 @@ fn ppo_row(file: &str) {
     let d = net.obs_size();
     let a_len = net.head().action_len();
     let m = p.minibatch_size;
-    let mut mb = Minibatch::with_capacity(m, d, a_len);
+    let mut mb = Minibatch::with_capacity(m, d, ObsDtype::F32, a_len);
     let idx: Vec<usize> = (0..m).collect();
     let obs: Vec<f32> = (0..m * d).map(|i| (i % 7) as f32 * 0.1 - 0.3).collect();
     let actions: Vec<f32> = (0..m * a_len).map(|i| (i % 2) as f32).collect();
     let ones = vec![0.5f32; m];
-    mb.gather(&idx, &obs, &actions, &vec![-0.7; m], &ones, &ones, &ones);
+    mb.gather(
+        &idx,
+        Obs::F32(&obs),
+        &actions,
+        &vec![-0.7; m],
+        &ones,
+        &ones,
+        &ones,
+    );
     let k = LossCoefs {
         clip: p.clip_coef as f32,
         ent_coef: p.ent_coef as f32,

@@ -15,8 +15,8 @@ use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::Config;
 use hive_common::config::PpoConfig;
-use hive_common::env::EpisodeStats;
-use hive_common::env::make;
+use hive_common::env::{EpisodeStats, Obs, ObsDtype, ObsVec, make};
+use hive_common::network::forward;
 use hive_common::nn::{
     ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
 };
@@ -53,7 +53,8 @@ pub fn train_on(
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     let p = &cfg.ppo;
-    let threshold = make(&cfg.run.env)?.reward_threshold();
+    let env = make(&cfg.run.env)?;
+    let (threshold, obs_dtype) = (env.reward_threshold(), env.obs_dtype());
     let n_actors = feed.actors();
     let k = cfg.run.num_envs;
     let batch_size = n_actors * k * p.n_steps;
@@ -100,10 +101,10 @@ pub fn train_on(
     let mut lr_now = p.learning_rate;
 
     // The whole batch of one update, flat, time-major per actor.
-    let mut batch = UpdateBatch::new(batch_size, obs_dim, a_len);
+    let mut batch = UpdateBatch::new(batch_size, obs_dim, obs_dtype, a_len);
     // One minibatch, gathered from the batch, and the loss's scratch buffers.
     let mb = p.minibatch_size;
-    let mut minibatch = Minibatch::with_capacity(mb, obs_dim, a_len);
+    let mut minibatch = Minibatch::with_capacity(mb, obs_dim, obs_dtype, a_len);
     let mut scratch = LossScratch::new(net, mb);
     let coefs = LossCoefs {
         clip: p.clip_coef as f32,
@@ -198,7 +199,7 @@ pub fn train_on(
         let rollout_s = t_rollout.elapsed().as_secs_f64() - ingest_s;
         let t_learn = Instant::now();
         let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
-            &batch.obs,
+            batch.obs.as_obs(),
             &batch.actions,
             &batch.logprobs,
             &batch.values,
@@ -483,7 +484,8 @@ impl ActorStream {
 pub struct UpdateBatch {
     obs_dim: usize,
     a_len: usize,
-    pub obs: Vec<f32>,
+    /// Of the run's element type: a pixel env's frames stay `u8`.
+    pub obs: ObsVec,
     pub actions: Vec<f32>,
     pub logprobs: Vec<f32>,
     pub values: Vec<f32>,
@@ -498,11 +500,11 @@ pub struct UpdateBatch {
 }
 
 impl UpdateBatch {
-    pub fn new(rows: usize, obs_dim: usize, a_len: usize) -> UpdateBatch {
+    pub fn new(rows: usize, obs_dim: usize, obs_dtype: ObsDtype, a_len: usize) -> UpdateBatch {
         UpdateBatch {
             obs_dim,
             a_len,
-            obs: vec![0.0; rows * obs_dim],
+            obs: ObsVec::zeros(obs_dtype, rows * obs_dim),
             actions: vec![0.0; rows * a_len],
             logprobs: vec![0.0; rows],
             values: vec![0.0; rows],
@@ -535,8 +537,9 @@ impl UpdateBatch {
         let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
         let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
         let n = k * steps;
-        let (d, a_len) = (self.obs_dim, self.a_len);
-        let obs = view.f32s(ColumnKind::Obs).map_err(bad)?;
+        let (d, a_len, dtype) = (self.obs_dim, self.a_len, self.obs.dtype());
+        view.check_obs(dtype).map_err(bad)?;
+        let obs = view.observations(ColumnKind::Obs, dtype).map_err(bad)?;
         let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
         if k != stream.ret.len()
             || obs.len() != n * d
@@ -559,7 +562,7 @@ impl UpdateBatch {
         // The one copy of the rollout on the learner side: the batch holds every actor's rows at once,
         // so each shared-memory sample (and its actor's credit) is released right after ingest, and the
         // epochs' shuffled minibatches read across actors.
-        self.obs[at * d..(at + n) * d].copy_from_slice(obs);
+        self.obs.copy_at(at * d, obs);
         self.actions[at * a_len..(at + n) * a_len].copy_from_slice(actions);
         self.logprobs[rows.clone()].copy_from_slice(view.f32s(ColumnKind::LogProbs).map_err(bad)?);
         self.values[rows.clone()].copy_from_slice(view.f32s(ColumnKind::Values).map_err(bad)?);
@@ -592,11 +595,11 @@ impl UpdateBatch {
 
         // Truncated episodes bootstrap from V(true final observation); the rollout bootstraps from
         // V(observation after its last step).
-        let final_obs = view.f32s(ColumnKind::FinalObs).map_err(bad)?;
+        let final_obs = view.observations(ColumnKind::FinalObs, dtype).map_err(bad)?;
         let final_index = view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?;
         self.truncated_values[rows.clone()].fill(0.0);
         if !final_index.is_empty() {
-            let (_, v) = ws.forward(net, params, final_obs, final_index.len())?;
+            let (_, v) = forward(ws, net, params, final_obs, final_index.len())?;
             for (&i, &v) in final_index.iter().zip(v) {
                 let i = i as usize;
                 if i >= n {
@@ -611,7 +614,7 @@ impl UpdateBatch {
         if p.vtrace {
             // The rollout's policy μ may be older than `params` (π): V-trace needs π's log-probabilities
             // of the actions taken and the current V of every observation (which replaces the actor's).
-            let (out, v) = ws.forward(net, params, obs, n)?;
+            let (out, v) = forward(ws, net, params, obs, n)?;
             self.values[rows.clone()].copy_from_slice(v);
             let log_rhos = &mut self.log_rhos[rows.clone()];
             match net.head() {
@@ -630,8 +633,8 @@ impl UpdateBatch {
                 *l -= mu;
             }
         }
-        let bootstrap = view.f32s(ColumnKind::BootstrapObs).map_err(bad)?;
-        let (_, last_values) = ws.forward(net, params, bootstrap, k)?;
+        let bootstrap = view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?;
+        let (_, last_values) = forward(ws, net, params, bootstrap, k)?;
         let input = GaeInput {
             num_envs: k,
             rewards: &self.rewards[rows.clone()],
@@ -668,7 +671,8 @@ pub struct Minibatch {
     pub m: usize,
     pub obs_dim: usize,
     pub a_len: usize,
-    pub obs: Vec<f32>,
+    /// Of the run's element type, as the batch.
+    pub obs: ObsVec,
     /// Actions as stored (a discrete index as `f32`), and discrete ones as indices.
     pub actions: Vec<f32>,
     pub discrete: Vec<usize>,
@@ -679,12 +683,12 @@ pub struct Minibatch {
 }
 
 impl Minibatch {
-    pub fn with_capacity(m: usize, obs_dim: usize, a_len: usize) -> Minibatch {
+    pub fn with_capacity(m: usize, obs_dim: usize, obs_dtype: ObsDtype, a_len: usize) -> Minibatch {
         Minibatch {
             m: 0,
             obs_dim,
             a_len,
-            obs: Vec::with_capacity(m * obs_dim),
+            obs: ObsVec::with_capacity(obs_dtype, m * obs_dim),
             actions: Vec::with_capacity(m * a_len),
             discrete: Vec::with_capacity(m),
             old_logp: Vec::with_capacity(m),
@@ -699,7 +703,7 @@ impl Minibatch {
     pub fn gather(
         &mut self,
         idx: &[usize],
-        obs: &[f32],
+        obs: Obs<'_>,
         actions: &[f32],
         logp: &[f32],
         adv: &[f32],
@@ -716,7 +720,7 @@ impl Minibatch {
         self.returns.clear();
         self.old_values.clear();
         for &i in idx {
-            self.obs.extend_from_slice(&obs[i * d..(i + 1) * d]);
+            self.obs.extend_from(obs.slice(i * d..(i + 1) * d));
             self.actions.extend_from_slice(&actions[i * a..(i + 1) * a]);
             self.discrete.push(actions[i * a] as usize);
             self.old_logp.push(logp[i]);
@@ -804,7 +808,7 @@ pub fn loss_and_grad(
     let m = mb.m;
     let head = net.head();
     let w = head.size();
-    let (out, values) = ws.forward(net, params, &mb.obs, m)?;
+    let (out, values) = forward(ws, net, params, mb.obs.as_obs(), m)?;
     let log_std = net.log_std(params);
     // New log-probabilities and entropies under the current parameters.
     match head {
@@ -942,9 +946,9 @@ mod tests {
     fn minibatch(net: &ActorCritic, params: &[f32], m: usize) -> Minibatch {
         let d = net.obs_size();
         let a_len = net.head().action_len();
-        let mut mb = Minibatch::with_capacity(m, d, a_len);
+        let mut mb = Minibatch::with_capacity(m, d, ObsDtype::F32, a_len);
         mb.m = m;
-        mb.obs = (0..m * d).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();
+        mb.obs = ObsVec::F32((0..m * d).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect());
         mb.actions = (0..m * a_len)
             .map(|i| match net.head() {
                 PolicyHead::Categorical { actions } => (i % actions) as f32,
@@ -958,7 +962,7 @@ mod tests {
         mb.returns = (0..m).map(|j| j as f32 * 0.5 - 1.0).collect();
         // Old log-probs: the current ones shifted by offsets away from ln(0.8) and ln(1.2).
         let mut ws = ActorCriticWorkspace::new(net);
-        let (out, values) = ws.forward(net, params, &mb.obs, m).unwrap();
+        let (out, values) = forward(&mut ws, net, params, mb.obs.as_obs(), m).unwrap();
         let mut logp = vec![0.0; m];
         match net.head() {
             PolicyHead::Categorical { actions } => {

@@ -19,6 +19,8 @@ use schema::{Check, ConfigError, Flat, KeyDoc};
 /// The values of `algo`; [`crate::algorithm::Algorithm::of`] says what each one runs.
 pub const ALGOS: &[&str] = &["ppo", "dqn"];
 const ACTIVATIONS: &[&str] = &["tanh", "relu", "elu"];
+/// The values of `ppo.network`; [`crate::network::actor_critic`] builds each.
+pub const PPO_NETWORKS: &[&str] = &["mlp", "nature_cnn"];
 const EPS_SCHEDULES: &[&str] = &["linear", "exponential", "step"];
 const LOSSES: &[&str] = &["huber", "mse"];
 const INITS: &[&str] = &["torch", "orthogonal"];
@@ -95,6 +97,8 @@ config_section! {
         activation: String = "tanh".into(), Check::OneOf(ACTIVATIONS);
         /// One trunk with two heads instead of separate policy and value networks.
         shared_trunk: bool = false, Check::Any;
+        /// mlp: ppo.hidden layers of ppo.activation. nature_cnn (pixel envs, observation (H, W, 1)): a shared trunk conv 32 8x8 s4, conv 64 4x4 s2, conv 64 3x3 s1, dense 512, ReLU (ppo.hidden, activation and shared_trunk unused).
+        network: String = "mlp".into(), Check::OneOf(PPO_NETWORKS);
         /// Initial log standard deviation of the Gaussian policy (continuous actions).
         log_std_init: f64 = 0.0, Check::Range(-20.0, 2.0);
         /// Running mean/std normalisation of observations (clipped to +-10).
@@ -371,6 +375,20 @@ impl Config {
                 message: "\"async\" needs transport = \"processes\" (actor threads always collect with the \
                           current weights)"
                     .into(),
+            });
+        }
+        // Pixels reach the network as u8 (scaled by 1/255 in its input packing): there is no f32 frame
+        // to normalise.
+        if self.run.algo == "ppo"
+            && self.ppo.norm_obs
+            && crate::env::make(&self.run.env).is_ok_and(|e| e.obs_dtype() == crate::env::ObsDtype::U8)
+        {
+            return Err(ConfigError::Invalid {
+                key: "ppo.norm_obs".into(),
+                message: format!(
+                    "{} has u8 (pixel) observations, which are not normalised: set ppo.norm_obs = false",
+                    self.run.env
+                ),
             });
         }
         for (key, hidden) in [("ppo.hidden", &self.ppo.hidden), ("dqn.hidden", &self.dqn.hidden)] {

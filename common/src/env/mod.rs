@@ -16,6 +16,7 @@
 
 mod acrobot;
 mod cartpole;
+mod dot_center;
 pub mod drone;
 mod mountain_car_continuous;
 pub mod numpy_math;
@@ -28,9 +29,10 @@ mod vec_env;
 
 pub use acrobot::Acrobot;
 pub use cartpole::CartPole;
+pub use dot_center::DotCenter;
 pub use drone::{Centralized as DroneCentralized, Distributed as DroneDistributed, DroneParams};
 pub use mountain_car_continuous::MountainCarContinuous;
-pub use obs::{Obs, ObsDtype, ObsElem};
+pub use obs::{Obs, ObsDtype, ObsElem, ObsVec};
 pub use pendulum::Pendulum;
 pub use space::{ActionError, Space};
 pub use vec_env::{EpisodeStats, VecEnv, VecStepError};
@@ -115,6 +117,10 @@ pub const ENV_IDS: &[&str] = &[CartPole::ID, Acrobot::ID, Pendulum::ID, Mountain
 /// The drone views [`make`] also builds (default world; `hive train` builds them from `[drone]`).
 pub const DRONE_ENV_IDS: &[&str] = &[DroneDistributed::ID, DroneCentralized::ID];
 
+/// Test envs [`make`] also builds: not Gymnasium's, and not listed by `hive env list` ([`DotCenter`]: u8
+/// pixel frames, for the pixel path end to end).
+pub const TEST_ENV_IDS: &[&str] = &[DotCenter::ID];
+
 /// Build an environment by its Gymnasium id. It needs a `reset` before the first `step`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
     Ok(match id {
@@ -122,6 +128,7 @@ pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
         Acrobot::ID => Box::new(Acrobot::new()),
         Pendulum::ID => Box::new(Pendulum::new()),
         MountainCarContinuous::ID => Box::new(MountainCarContinuous::new()),
+        DotCenter::ID => Box::new(DotCenter::new()),
         // The drone ids with the default world (one drone, 6x6); `hive train` builds them from `[drone]`.
         // (The defaults always pass the checks; the arms map an impossible refusal to "unknown".)
         DroneDistributed::ID => match DroneDistributed::new(DroneParams::default()) {

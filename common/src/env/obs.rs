@@ -41,6 +41,90 @@ impl Obs<'_> {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+
+    /// Elements `range` (for rows of `d` values, `i * d..(i + 1) * d`).
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Obs<'_> {
+        match self {
+            Obs::F32(x) => Obs::F32(&x[range]),
+            Obs::U8(x) => Obs::U8(&x[range]),
+        }
+    }
+}
+
+/// Observations of either element type, owned: what the learner keeps of a batch (a batch of frames
+/// stays `u8`: a quarter of the memory), or an actor's current frames.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ObsVec {
+    F32(Vec<f32>),
+    U8(Vec<u8>),
+}
+
+impl ObsVec {
+    /// `len` zeros of `dtype`.
+    pub fn zeros(dtype: ObsDtype, len: usize) -> ObsVec {
+        match dtype {
+            ObsDtype::F32 => ObsVec::F32(vec![0.0; len]),
+            ObsDtype::U8 => ObsVec::U8(vec![0; len]),
+        }
+    }
+
+    /// An empty vector of `dtype` with room for `capacity` values.
+    pub fn with_capacity(dtype: ObsDtype, capacity: usize) -> ObsVec {
+        match dtype {
+            ObsDtype::F32 => ObsVec::F32(Vec::with_capacity(capacity)),
+            ObsDtype::U8 => ObsVec::U8(Vec::with_capacity(capacity)),
+        }
+    }
+
+    pub fn as_obs(&self) -> Obs<'_> {
+        match self {
+            ObsVec::F32(x) => Obs::F32(x),
+            ObsVec::U8(x) => Obs::U8(x),
+        }
+    }
+
+    pub fn dtype(&self) -> ObsDtype {
+        self.as_obs().dtype()
+    }
+
+    pub fn len(&self) -> usize {
+        self.as_obs().len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The values as `O`; panics for the other element type (the caller chose `O` from the dtype).
+    pub fn of_mut<O: ObsElem>(&mut self) -> &mut [O] {
+        let found = self.dtype();
+        O::vec_mut(self).unwrap_or_else(|| panic!("{found:?} observations used as {:?}", O::DTYPE))
+    }
+
+    pub fn clear(&mut self) {
+        match self {
+            ObsVec::F32(x) => x.clear(),
+            ObsVec::U8(x) => x.clear(),
+        }
+    }
+
+    /// Appends `x`, which must be of this element type (checked: a mismatch is a programming error).
+    pub fn extend_from(&mut self, x: Obs<'_>) {
+        match (self, x) {
+            (ObsVec::F32(v), Obs::F32(x)) => v.extend_from_slice(x),
+            (ObsVec::U8(v), Obs::U8(x)) => v.extend_from_slice(x),
+            (v, x) => panic!("{:?} observations appended to {:?} ones", x.dtype(), v.dtype()),
+        }
+    }
+
+    /// Overwrites values `at..at + x.len()` with `x`, of this element type.
+    pub fn copy_at(&mut self, at: usize, x: Obs<'_>) {
+        match (self, x) {
+            (ObsVec::F32(v), Obs::F32(x)) => v[at..at + x.len()].copy_from_slice(x),
+            (ObsVec::U8(v), Obs::U8(x)) => v[at..at + x.len()].copy_from_slice(x),
+            (v, x) => panic!("{:?} observations copied into {:?} ones", x.dtype(), v.dtype()),
+        }
+    }
 }
 
 mod sealed {
@@ -70,6 +154,12 @@ pub trait ObsElem:
     fn step(env: &mut dyn Env, action: Action<'_>, obs: &mut [Self]) -> Step;
     /// The slice, if `obs` is of this element type.
     fn of<'a>(obs: Obs<'a>) -> Option<&'a [Self]>;
+    /// `x` as an [`Obs`] (what the network's forward pass takes).
+    fn obs(x: &[Self]) -> Obs<'_>;
+    /// The slice as `f32`, if that is this element type (what observation normalisation writes).
+    fn f32s_mut(x: &mut [Self]) -> Option<&mut [f32]>;
+    /// The vector's values, if it holds this element type.
+    fn vec_mut(v: &mut ObsVec) -> Option<&mut [Self]>;
 }
 
 impl ObsElem for f32 {
@@ -91,6 +181,21 @@ impl ObsElem for f32 {
             Obs::U8(_) => None,
         }
     }
+
+    fn obs(x: &[f32]) -> Obs<'_> {
+        Obs::F32(x)
+    }
+
+    fn f32s_mut(x: &mut [f32]) -> Option<&mut [f32]> {
+        Some(x)
+    }
+
+    fn vec_mut(v: &mut ObsVec) -> Option<&mut [f32]> {
+        match v {
+            ObsVec::F32(x) => Some(x),
+            ObsVec::U8(_) => None,
+        }
+    }
 }
 
 impl ObsElem for u8 {
@@ -110,6 +215,21 @@ impl ObsElem for u8 {
         match obs {
             Obs::U8(x) => Some(x),
             Obs::F32(_) => None,
+        }
+    }
+
+    fn obs(x: &[u8]) -> Obs<'_> {
+        Obs::U8(x)
+    }
+
+    fn f32s_mut(_: &mut [u8]) -> Option<&mut [f32]> {
+        None
+    }
+
+    fn vec_mut(v: &mut ObsVec) -> Option<&mut [u8]> {
+        match v {
+            ObsVec::U8(x) => Some(x),
+            ObsVec::F32(_) => None,
         }
     }
 }

@@ -7,7 +7,7 @@ use super::schema::{
     Column, ColumnKind, DType, MAX_COLUMNS, OBS_COLUMNS, ROLLOUT_LAYOUT_VERSION, ROLLOUT_MAGIC,
     RolloutHeader, RolloutLayout, find,
 };
-use crate::env::{ObsDtype, ObsElem};
+use crate::env::{Obs, ObsDtype, ObsElem};
 use crate::normalize::RunningMeanStd;
 
 /// A validated, read-only rollout: the learner's view of a received sample.
@@ -67,6 +67,15 @@ impl<'a> RolloutView<'a> {
     pub fn obs<O: ObsElem>(&self, kind: ColumnKind) -> Result<&'a [O], LayoutError> {
         let (b, _) = self.bytes(kind, O::DTYPE.into())?;
         Ok(cast(b))
+    }
+
+    /// An observation column as [`Obs`] of the run's element type `dtype` (the learner's code is not
+    /// generic over it); [`LayoutError::WrongDType`] for the other one.
+    pub fn observations(&self, kind: ColumnKind, dtype: ObsDtype) -> Result<Obs<'a>, LayoutError> {
+        Ok(match dtype {
+            ObsDtype::F32 => Obs::F32(self.obs::<f32>(kind)?),
+            ObsDtype::U8 => Obs::U8(self.obs::<u8>(kind)?),
+        })
     }
 
     /// Refuses a sample whose observation columns are not of the element type the run expects (an
