@@ -273,3 +273,53 @@ impl PpoActor {
         sent
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hive_common::config;
+    use hive_common::env::ObsDtype;
+    use hive_common::shm::{DType, OwnedRollout};
+
+    /// A pixel env's rollout carries its frames as they are: u8 columns of one byte per pixel, which
+    /// the actor's CNN read through the u8 input path.
+    #[test]
+    fn a_pixel_env_fills_u8_columns_of_one_byte_per_pixel() {
+        let sets = ["ppo.network=\"nature_cnn\"".to_string(), "num_envs=3".to_string()];
+        let cfg = config::from_str("env = \"DotCenter-v0\"", "test", &sets).unwrap();
+        let net = hive_common::network::actor_critic(&cfg).unwrap();
+        let frame = net.obs_size();
+        assert_eq!(frame, 36 * 36);
+        let (k, n_steps) = (cfg.run.num_envs, 50);
+        let mut actor = PpoActor::new(&cfg.run.env, k, 1, net.clone(), false).unwrap();
+        let layout = actor.layout(n_steps);
+        let obs = layout
+            .columns()
+            .iter()
+            .find(|c| c.kind == ColumnKind::Obs as u32)
+            .unwrap();
+        assert_eq!((obs.dtype, obs.row_len as usize), (DType::U8 as u32, frame));
+        let mut r = OwnedRollout::new(&layout);
+        let params = net.init(1);
+        actor.collect(&params, n_steps, &mut r.writer(&layout)).unwrap();
+        let view = r.view().unwrap();
+        view.check_obs(ObsDtype::U8).unwrap();
+        let frames = view.obs::<u8>(ColumnKind::Obs).unwrap();
+        assert_eq!(frames.len(), n_steps * k * frame, "one byte per pixel");
+        assert!(frames.iter().any(|&p| p == 255), "the dot is drawn");
+        assert!(view.f32s(ColumnKind::Obs).is_err());
+        // 50 steps of at most 40-step episodes: some were truncated, their final frames kept.
+        assert!(!view.obs::<u8>(ColumnKind::FinalObs).unwrap().is_empty());
+        assert_eq!(
+            view.obs::<u8>(ColumnKind::BootstrapObs).unwrap(),
+            actor.envs.obs_of::<u8>()
+        );
+        // The saved state continues the actor (a pixel actor keeps no f32 copy of its frames).
+        let mut state = Vec::new();
+        actor.save_state(&mut state);
+        let mut again = PpoActor::new(&cfg.run.env, k, 7, net, false).unwrap();
+        again.load_state(&state).unwrap();
+        assert_eq!(again.envs.obs_of::<u8>(), actor.envs.obs_of::<u8>());
+        assert!(hive_common::actor_state::ppo_state_fits(&cfg, 0, &state));
+    }
+}

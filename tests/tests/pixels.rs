@@ -1,0 +1,90 @@
+//! Pixels end to end through `hive train`: PPO with the Nature CNN (`ppo.network = "nature_cnn"`) on
+//! the test env DotCenter-v0, whose u8 frames go from the env through the rollout's u8 columns to the
+//! network's input packing. Two actor threads and two actor processes (sync mode) train exactly alike,
+//! learn the task, and the final checkpoint evaluates. (That the columns are one byte per pixel is
+//! checked where the layout is built: `hive_actor::ppo_actor`'s tests.)
+
+use hive_tests::*;
+use std::process::Command;
+
+fn tmp(name: &str) -> String {
+    let d = std::env::temp_dir().join(format!("hive-pixels-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d.display().to_string()
+}
+
+/// `hive <args>`, which must succeed; its JSON summary line.
+fn hive(args: &[&str]) -> serde_json::Value {
+    let out = Command::new(hive_bin()).args(args).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    last_json(&out.stdout).expect("summary line")
+}
+
+/// The metrics without the columns that measure time.
+fn metrics(dir: &str) -> Vec<String> {
+    let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !(header[i].starts_with("time/") || header[i] == "wall_s" || header[i] == "charts/SPS"))
+        .collect();
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn ppo_learns_from_u8_frames_with_the_nature_cnn_in_process_and_over_two_actor_processes() {
+    let cfg = format!("{}/../configs/dot-center-ppo.toml", env!("CARGO_MANIFEST_DIR"));
+    let (dt, dp) = (tmp("threads"), tmp("processes"));
+    let t = hive(&[
+        "train",
+        &cfg,
+        "--set",
+        "actors=2",
+        "--set",
+        "num_envs=4",
+        "-q",
+        "--run-dir",
+        &dt,
+    ]);
+    let p = hive(&[
+        "train",
+        &cfg,
+        "--actors",
+        "2",
+        "--envs-per-actor",
+        "4",
+        "-q",
+        "--run-dir",
+        &dp,
+    ]);
+    assert_eq!(
+        (t["transport"].as_str(), p["transport"].as_str()),
+        (Some("threads"), Some("processes"))
+    );
+    assert_eq!(metrics(&dt).len(), 4, "4096 steps of 2 x 4 envs x 128: 4 updates");
+    assert_eq!(
+        metrics(&dp),
+        metrics(&dt),
+        "processes and threads trained differently"
+    );
+    assert_eq!(p["eval_return_mean"], t["eval_return_mean"], "{p}\n{t}");
+    assert_eq!(p["lost_batches"], 0, "{p}");
+    // A random walk scores about 0.1-0.3 (and often never arrives); walking straight to the centre
+    // scores 1 + 0.1 per cell of the start's distance (1.66 on the evaluation's starts).
+    let learnt = t["eval_return_mean"].as_f64().unwrap();
+    assert!(learnt >= 1.5, "the dot task is not learnt in 4096 steps: {t}");
+
+    let ckpt = p["checkpoint"].as_str().expect("a final checkpoint");
+    let e = hive(&["eval", ckpt, "--episodes", "10", "-q"]);
+    assert_eq!(e["env"], "DotCenter-v0");
+    assert_eq!(e["return_mean"], p["eval_return_mean"], "{e}");
+    assert_eq!(e["success_rate"], 1.0, "{e}");
+    for d in [dt, dp] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
