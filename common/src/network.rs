@@ -3,7 +3,7 @@
 
 use crate::config::Config;
 use crate::env::drone::{Runner, View};
-use crate::env::{Obs, Space, make};
+use crate::env::{Obs, ObsDtype, Space, make};
 use crate::nn::{Activation, ActorCritic, ActorCriticWorkspace, NnError, Padding, PolicyHead, Shape, Spec};
 
 /// A config's network: what [`network_for`] builds.
@@ -112,6 +112,13 @@ pub fn q_network(cfg: &Config) -> Result<(Spec, usize), String> {
         return drone_cnn(cfg);
     }
     let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
+    if env.obs_dtype() == ObsDtype::U8 {
+        // The replay and the DQN actor store f32 rows; u8 frames through them are still to come.
+        return Err(format!(
+            "DQN does not train on u8 (pixel) observations yet; {} has them",
+            cfg.run.env
+        ));
+    }
     let Space::Discrete(n_actions) = env.action_space() else {
         return Err(format!(
             "DQN needs a Discrete action space; {} has {}",

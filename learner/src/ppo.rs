@@ -1042,6 +1042,88 @@ mod tests {
         check_gradient(PolicyHead::Gaussian { dims: 2 }, true, false);
     }
 
+    /// A pixel run keeps its frames as u8 in the batch and its minibatches (no f32 copy), takes values
+    /// from the u8 input path equal to the f32 one on the scaled frames, and refuses a rollout of the
+    /// other element type.
+    #[test]
+    fn u8_rollouts_stay_u8_in_the_batch_and_other_dtypes_are_refused() {
+        use hive_common::shm::{ObsFormat, OwnedRollout, RolloutLayout};
+        let (steps, k, d) = (4, 2, 6);
+        let net = ActorCritic::mlp(
+            d,
+            &[5],
+            Activation::Relu,
+            PolicyHead::Categorical { actions: 2 },
+            true,
+        )
+        .unwrap();
+        let params = net.init(3);
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let p = PpoConfig::default();
+        let rollout = |dtype| {
+            let layout = RolloutLayout::ppo(steps, k, ObsFormat { len: d, dtype }, 1);
+            let mut r = OwnedRollout::new(&layout);
+            {
+                let mut w = r.writer(&layout);
+                match dtype {
+                    hive_common::shm::DType::U8 => {
+                        let c = w.ppo_mut_of::<u8>();
+                        c.obs
+                            .iter_mut()
+                            .enumerate()
+                            .for_each(|(i, o)| *o = (i * 37 % 256) as u8);
+                        c.bootstrap_obs.fill(200);
+                    }
+                    _ => {
+                        let c = w.ppo_mut();
+                        c.obs
+                            .iter_mut()
+                            .enumerate()
+                            .for_each(|(i, o)| *o = (i * 37 % 256) as f32 / 255.0);
+                        c.bootstrap_obs.fill(200.0 / 255.0);
+                    }
+                }
+            }
+            r
+        };
+        let (pixels, vectors) = (
+            rollout(hive_common::shm::DType::U8),
+            rollout(hive_common::shm::DType::F32),
+        );
+        let ingest = |batch: &mut UpdateBatch, r: &OwnedRollout, ws: &mut ActorCriticWorkspace| {
+            let mut stream = ActorStream::new(k, &p);
+            batch
+                .ingest(0, &r.view().unwrap(), &mut stream, &net, &params, ws, &p)
+                .map(|_| ())
+        };
+        let mut u8_batch = UpdateBatch::new(steps * k, d, ObsDtype::U8, 1);
+        ingest(&mut u8_batch, &pixels, &mut ws).unwrap();
+        assert!(matches!(&u8_batch.obs, ObsVec::U8(o) if o.len() == steps * k * d));
+        let mut f32_batch = UpdateBatch::new(steps * k, d, ObsDtype::F32, 1);
+        ingest(&mut f32_batch, &vectors, &mut ws).unwrap();
+        // The same GAE from frames and from their scaled values: the u8 path is the f32 one on x / 255.
+        assert_eq!(u8_batch.returns, f32_batch.returns);
+        let mut mb = Minibatch::with_capacity(3, d, ObsDtype::U8, 1);
+        let acts = vec![0.0; steps * k];
+        let rows = vec![0.0; steps * k];
+        mb.gather(
+            &[5, 0, 2],
+            u8_batch.obs.as_obs(),
+            &acts,
+            &rows,
+            &rows,
+            &rows,
+            &rows,
+        );
+        assert!(matches!(&mb.obs, ObsVec::U8(o) if o.len() == 3 * d));
+        for (batch, other) in [(&mut f32_batch, &pixels), (&mut u8_batch, &vectors)] {
+            match ingest(batch, other, &mut ws) {
+                Err(LearnError::Rollout(_, why)) => assert!(why.contains("column Obs is"), "{why}"),
+                other => panic!("a rollout of the other dtype was taken: {other:?}"),
+            }
+        }
+    }
+
     #[test]
     fn explained_variance_is_one_for_perfect_values() {
         let r = [1.0, 2.0, 3.0];
