@@ -306,7 +306,7 @@ mod tests {
         view.check_obs(ObsDtype::U8).unwrap();
         let frames = view.obs::<u8>(ColumnKind::Obs).unwrap();
         assert_eq!(frames.len(), n_steps * k * frame, "one byte per pixel");
-        assert!(frames.iter().any(|&p| p == 255), "the dot is drawn");
+        assert!(frames.contains(&255), "the dot is drawn");
         assert!(view.f32s(ColumnKind::Obs).is_err());
         // 50 steps of at most 40-step episodes: some were truncated, their final frames kept.
         assert!(!view.obs::<u8>(ColumnKind::FinalObs).unwrap().is_empty());
