@@ -15,8 +15,8 @@ use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::Config;
 use hive_common::config::PpoConfig;
-use hive_common::env::EpisodeStats;
-use hive_common::env::make;
+use hive_common::env::{EpisodeStats, Obs, ObsDtype, ObsVec, make};
+use hive_common::network::forward;
 use hive_common::nn::{
     ActorCritic, ActorCriticWorkspace, Adam, PolicyHead, categorical, clip_grad_norm, gaussian,
 };
@@ -109,7 +109,8 @@ impl<'a> Ppo<'a> {
         resume: Option<&Checkpoint>,
     ) -> Result<Ppo<'a>, LearnError> {
         let p = &cfg.ppo;
-        let threshold = make(&cfg.run.env)?.reward_threshold();
+        let env = make(&cfg.run.env)?;
+        let (threshold, obs_dtype) = (env.reward_threshold(), env.obs_dtype());
         let k = cfg.run.num_envs;
         let batch_size = n_actors * k * p.n_steps;
         let obs_dim = net.obs_size();
@@ -173,8 +174,8 @@ impl<'a> Ppo<'a> {
             ws: ActorCriticWorkspace::new(net),
             lr_now,
             clip: p.clip_coef as f32,
-            batch: UpdateBatch::new(batch_size, obs_dim, a_len),
-            minibatch: Minibatch::with_capacity(mb, obs_dim, a_len),
+            batch: UpdateBatch::new(batch_size, obs_dim, obs_dtype, a_len),
+            minibatch: Minibatch::with_capacity(mb, obs_dim, obs_dtype, a_len),
             scratch: LossScratch::new(net, mb),
             coefs: LossCoefs {
                 clip: p.clip_coef as f32,
@@ -262,7 +263,7 @@ impl Algorithm for Ppo<'_> {
         let t_learn = Instant::now();
         let batch = &self.batch;
         let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
-            &batch.obs,
+            batch.obs.as_obs(),
             &batch.actions,
             &batch.logprobs,
             &batch.values,
@@ -579,7 +580,8 @@ impl ActorStream {
 pub struct UpdateBatch {
     obs_dim: usize,
     a_len: usize,
-    pub obs: Vec<f32>,
+    /// Of the run's element type: a pixel env's frames stay `u8`.
+    pub obs: ObsVec,
     pub actions: Vec<f32>,
     pub logprobs: Vec<f32>,
     pub values: Vec<f32>,
@@ -594,11 +596,11 @@ pub struct UpdateBatch {
 }
 
 impl UpdateBatch {
-    pub fn new(rows: usize, obs_dim: usize, a_len: usize) -> UpdateBatch {
+    pub fn new(rows: usize, obs_dim: usize, obs_dtype: ObsDtype, a_len: usize) -> UpdateBatch {
         UpdateBatch {
             obs_dim,
             a_len,
-            obs: vec![0.0; rows * obs_dim],
+            obs: ObsVec::zeros(obs_dtype, rows * obs_dim),
             actions: vec![0.0; rows * a_len],
             logprobs: vec![0.0; rows],
             values: vec![0.0; rows],
@@ -631,8 +633,9 @@ impl UpdateBatch {
         let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
         let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
         let n = k * steps;
-        let (d, a_len) = (self.obs_dim, self.a_len);
-        let obs = view.f32s(ColumnKind::Obs).map_err(bad)?;
+        let (d, a_len, dtype) = (self.obs_dim, self.a_len, self.obs.dtype());
+        view.check_obs(dtype).map_err(bad)?;
+        let obs = view.observations(ColumnKind::Obs, dtype).map_err(bad)?;
         let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
         if k != stream.ret.len()
             || obs.len() != n * d
@@ -655,7 +658,7 @@ impl UpdateBatch {
         // The one copy of the rollout on the learner side: the batch holds every actor's rows at once,
         // so each shared-memory sample (and its actor's credit) is released right after ingest, and the
         // epochs' shuffled minibatches read across actors.
-        self.obs[at * d..(at + n) * d].copy_from_slice(obs);
+        self.obs.copy_at(at * d, obs);
         self.actions[at * a_len..(at + n) * a_len].copy_from_slice(actions);
         self.logprobs[rows.clone()].copy_from_slice(view.f32s(ColumnKind::LogProbs).map_err(bad)?);
         self.values[rows.clone()].copy_from_slice(view.f32s(ColumnKind::Values).map_err(bad)?);
@@ -688,11 +691,11 @@ impl UpdateBatch {
 
         // Truncated episodes bootstrap from V(true final observation); the rollout bootstraps from
         // V(observation after its last step).
-        let final_obs = view.f32s(ColumnKind::FinalObs).map_err(bad)?;
+        let final_obs = view.observations(ColumnKind::FinalObs, dtype).map_err(bad)?;
         let final_index = view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?;
         self.truncated_values[rows.clone()].fill(0.0);
         if !final_index.is_empty() {
-            let (_, v) = ws.forward(net, params, final_obs, final_index.len())?;
+            let (_, v) = forward(ws, net, params, final_obs, final_index.len())?;
             for (&i, &v) in final_index.iter().zip(v) {
                 let i = i as usize;
                 if i >= n {
@@ -707,7 +710,7 @@ impl UpdateBatch {
         if p.vtrace {
             // The rollout's policy μ may be older than `params` (π): V-trace needs π's log-probabilities
             // of the actions taken and the current V of every observation (which replaces the actor's).
-            let (out, v) = ws.forward(net, params, obs, n)?;
+            let (out, v) = forward(ws, net, params, obs, n)?;
             self.values[rows.clone()].copy_from_slice(v);
             let log_rhos = &mut self.log_rhos[rows.clone()];
             match net.head() {
@@ -726,8 +729,8 @@ impl UpdateBatch {
                 *l -= mu;
             }
         }
-        let bootstrap = view.f32s(ColumnKind::BootstrapObs).map_err(bad)?;
-        let (_, last_values) = ws.forward(net, params, bootstrap, k)?;
+        let bootstrap = view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?;
+        let (_, last_values) = forward(ws, net, params, bootstrap, k)?;
         let input = GaeInput {
             num_envs: k,
             rewards: &self.rewards[rows.clone()],
@@ -764,7 +767,8 @@ pub struct Minibatch {
     pub m: usize,
     pub obs_dim: usize,
     pub a_len: usize,
-    pub obs: Vec<f32>,
+    /// Of the run's element type, as the batch.
+    pub obs: ObsVec,
     /// Actions as stored (a discrete index as `f32`), and discrete ones as indices.
     pub actions: Vec<f32>,
     pub discrete: Vec<usize>,
@@ -775,12 +779,12 @@ pub struct Minibatch {
 }
 
 impl Minibatch {
-    pub fn with_capacity(m: usize, obs_dim: usize, a_len: usize) -> Minibatch {
+    pub fn with_capacity(m: usize, obs_dim: usize, obs_dtype: ObsDtype, a_len: usize) -> Minibatch {
         Minibatch {
             m: 0,
             obs_dim,
             a_len,
-            obs: Vec::with_capacity(m * obs_dim),
+            obs: ObsVec::with_capacity(obs_dtype, m * obs_dim),
             actions: Vec::with_capacity(m * a_len),
             discrete: Vec::with_capacity(m),
             old_logp: Vec::with_capacity(m),
@@ -795,7 +799,7 @@ impl Minibatch {
     pub fn gather(
         &mut self,
         idx: &[usize],
-        obs: &[f32],
+        obs: Obs<'_>,
         actions: &[f32],
         logp: &[f32],
         adv: &[f32],
@@ -812,7 +816,7 @@ impl Minibatch {
         self.returns.clear();
         self.old_values.clear();
         for &i in idx {
-            self.obs.extend_from_slice(&obs[i * d..(i + 1) * d]);
+            self.obs.extend_from(obs.slice(i * d..(i + 1) * d));
             self.actions.extend_from_slice(&actions[i * a..(i + 1) * a]);
             self.discrete.push(actions[i * a] as usize);
             self.old_logp.push(logp[i]);
@@ -900,7 +904,7 @@ pub fn loss_and_grad(
     let m = mb.m;
     let head = net.head();
     let w = head.size();
-    let (out, values) = ws.forward(net, params, &mb.obs, m)?;
+    let (out, values) = forward(ws, net, params, mb.obs.as_obs(), m)?;
     let log_std = net.log_std(params);
     // New log-probabilities and entropies under the current parameters.
     match head {
@@ -1038,9 +1042,9 @@ mod tests {
     fn minibatch(net: &ActorCritic, params: &[f32], m: usize) -> Minibatch {
         let d = net.obs_size();
         let a_len = net.head().action_len();
-        let mut mb = Minibatch::with_capacity(m, d, a_len);
+        let mut mb = Minibatch::with_capacity(m, d, ObsDtype::F32, a_len);
         mb.m = m;
-        mb.obs = (0..m * d).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();
+        mb.obs = ObsVec::F32((0..m * d).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect());
         mb.actions = (0..m * a_len)
             .map(|i| match net.head() {
                 PolicyHead::Categorical { actions } => (i % actions) as f32,
@@ -1054,7 +1058,7 @@ mod tests {
         mb.returns = (0..m).map(|j| j as f32 * 0.5 - 1.0).collect();
         // Old log-probs: the current ones shifted by offsets away from ln(0.8) and ln(1.2).
         let mut ws = ActorCriticWorkspace::new(net);
-        let (out, values) = ws.forward(net, params, &mb.obs, m).unwrap();
+        let (out, values) = forward(&mut ws, net, params, mb.obs.as_obs(), m).unwrap();
         let mut logp = vec![0.0; m];
         match net.head() {
             PolicyHead::Categorical { actions } => {
@@ -1132,6 +1136,88 @@ mod tests {
     fn gaussian_loss_gradient_matches_finite_differences() {
         check_gradient(PolicyHead::Gaussian { dims: 2 }, false, true);
         check_gradient(PolicyHead::Gaussian { dims: 2 }, true, false);
+    }
+
+    /// A pixel run keeps its frames as u8 in the batch and its minibatches (no f32 copy), takes values
+    /// from the u8 input path equal to the f32 one on the scaled frames, and refuses a rollout of the
+    /// other element type.
+    #[test]
+    fn u8_rollouts_stay_u8_in_the_batch_and_other_dtypes_are_refused() {
+        use hive_common::shm::{ObsFormat, OwnedRollout, RolloutLayout};
+        let (steps, k, d) = (4, 2, 6);
+        let net = ActorCritic::mlp(
+            d,
+            &[5],
+            Activation::Relu,
+            PolicyHead::Categorical { actions: 2 },
+            true,
+        )
+        .unwrap();
+        let params = net.init(3);
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let p = PpoConfig::default();
+        let rollout = |dtype| {
+            let layout = RolloutLayout::ppo(steps, k, ObsFormat { len: d, dtype }, 1);
+            let mut r = OwnedRollout::new(&layout);
+            {
+                let mut w = r.writer(&layout);
+                match dtype {
+                    hive_common::shm::DType::U8 => {
+                        let c = w.ppo_mut_of::<u8>();
+                        c.obs
+                            .iter_mut()
+                            .enumerate()
+                            .for_each(|(i, o)| *o = (i * 37 % 256) as u8);
+                        c.bootstrap_obs.fill(200);
+                    }
+                    _ => {
+                        let c = w.ppo_mut();
+                        c.obs
+                            .iter_mut()
+                            .enumerate()
+                            .for_each(|(i, o)| *o = (i * 37 % 256) as f32 / 255.0);
+                        c.bootstrap_obs.fill(200.0 / 255.0);
+                    }
+                }
+            }
+            r
+        };
+        let (pixels, vectors) = (
+            rollout(hive_common::shm::DType::U8),
+            rollout(hive_common::shm::DType::F32),
+        );
+        let ingest = |batch: &mut UpdateBatch, r: &OwnedRollout, ws: &mut ActorCriticWorkspace| {
+            let mut stream = ActorStream::new(k, &p);
+            batch
+                .ingest(0, &r.view().unwrap(), &mut stream, &net, &params, ws, &p)
+                .map(|_| ())
+        };
+        let mut u8_batch = UpdateBatch::new(steps * k, d, ObsDtype::U8, 1);
+        ingest(&mut u8_batch, &pixels, &mut ws).unwrap();
+        assert!(matches!(&u8_batch.obs, ObsVec::U8(o) if o.len() == steps * k * d));
+        let mut f32_batch = UpdateBatch::new(steps * k, d, ObsDtype::F32, 1);
+        ingest(&mut f32_batch, &vectors, &mut ws).unwrap();
+        // The same GAE from frames and from their scaled values: the u8 path is the f32 one on x / 255.
+        assert_eq!(u8_batch.returns, f32_batch.returns);
+        let mut mb = Minibatch::with_capacity(3, d, ObsDtype::U8, 1);
+        let acts = vec![0.0; steps * k];
+        let rows = vec![0.0; steps * k];
+        mb.gather(
+            &[5, 0, 2],
+            u8_batch.obs.as_obs(),
+            &acts,
+            &rows,
+            &rows,
+            &rows,
+            &rows,
+        );
+        assert!(matches!(&mb.obs, ObsVec::U8(o) if o.len() == 3 * d));
+        for (batch, other) in [(&mut f32_batch, &pixels), (&mut u8_batch, &vectors)] {
+            match ingest(batch, other, &mut ws) {
+                Err(LearnError::Rollout(_, why)) => assert!(why.contains("column Obs is"), "{why}"),
+                other => panic!("a rollout of the other dtype was taken: {other:?}"),
+            }
+        }
     }
 
     #[test]
