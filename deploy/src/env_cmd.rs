@@ -11,7 +11,8 @@ use std::fmt::Write as _;
 use std::io::{self, Write};
 
 use clap::Subcommand;
-use hive_common::env::{Action, ENV_IDS, Space, UnknownEnv, make};
+use hive_common::config::Config;
+use hive_common::env::{Action, Space, UnknownEnv, make, registry};
 
 /// `hive env ...`
 #[derive(Debug, Subcommand)]
@@ -85,19 +86,26 @@ pub fn run(cmd: &EnvCommand) -> Result<(), EnvCmdError> {
     Ok(())
 }
 
-/// Per environment: its id, observation and action spaces, time limit and reward threshold.
+/// Per registered environment: its id and summary, observation and action spaces with their kinds, time
+/// limit and reward threshold (the spaces of the default config's env, e.g. the default `[drone]` world).
 pub fn list(out: &mut impl Write) -> io::Result<()> {
-    for id in ENV_IDS {
-        let env = make(id).expect("every id in ENV_IDS is known to make");
+    let cfg = Config::defaults();
+    for entry in registry::ENTRIES {
+        let env = registry::make(entry.id, &cfg).map_err(io::Error::other)?;
         let threshold = env
             .reward_threshold()
             .map_or("none".to_string(), |t| t.to_string());
         let limit = env
             .max_episode_steps()
             .map_or("none".to_string(), |t| t.to_string());
-        writeln!(out, "{id}")?;
-        writeln!(out, "  observation: {}", env.observation_space())?;
-        writeln!(out, "  action:      {}", env.action_space())?;
+        writeln!(out, "{}: {}", entry.id, entry.summary)?;
+        writeln!(
+            out,
+            "  observation: {} ({})",
+            env.observation_space(),
+            entry.observation
+        )?;
+        writeln!(out, "  action:      {} ({})", env.action_space(), entry.action)?;
         writeln!(out, "  max_episode_steps: {limit}, reward_threshold: {threshold}")?;
     }
     Ok(())
@@ -276,7 +284,7 @@ mod tests {
         let mut out = Vec::new();
         list(&mut out).unwrap();
         let text = String::from_utf8(out).unwrap();
-        for id in ENV_IDS {
+        for id in registry::ids() {
             assert!(text.contains(id), "{text}");
         }
         assert!(

@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use hive_common::env::scene::{self, Scene};
-use hive_common::env::{Action, make};
+use hive_common::env::{Action, UnknownEnv, registry};
 use hive_common::eval::{EvalResult, EvalStep};
 use hive_learner::checkpoint;
 use hive_learner::eval::{EvalOptions, evaluate_checkpoint};
@@ -114,24 +114,21 @@ fn scene_of(step: &EvalStep<'_>) -> Option<Scene> {
     })
 }
 
-/// Refuse `--render` early for an env that cannot draw itself.
+/// Refuse `--render` early for an env that cannot draw itself (the registry says which can).
 fn check_drawable(env_id: &str) -> Result<(), String> {
-    let mut env = make(env_id).map_err(|e| e.to_string())?;
-    let mut obs = vec![0.0f32; env.observation_space().flat_len()];
-    env.reset(Some(0), &mut obs);
-    if env.scene().is_some() || scene::from_observation(env_id, &obs, None).is_some() {
+    let entry = registry::entry(env_id).ok_or_else(|| {
+        UnknownEnv {
+            id: env_id.to_string(),
+        }
+        .to_string()
+    })?;
+    if entry.scene {
         return Ok(());
     }
-    let drawable: Vec<&str> = hive_common::env::ENV_IDS
+    let drawable: Vec<&str> = registry::ENTRIES
         .iter()
-        .copied()
-        .filter(|id| {
-            make(id).is_ok_and(|mut e| {
-                let mut o = vec![0.0f32; e.observation_space().flat_len()];
-                e.reset(Some(0), &mut o);
-                e.scene().is_some() || scene::from_observation(id, &o, None).is_some()
-            })
-        })
+        .filter(|e| e.scene)
+        .map(|e| e.id)
         .collect();
     Err(format!(
         "--render: {env_id} cannot draw itself; envs that can: {}",

@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::Config;
 use hive_common::env::drone::View;
-use hive_common::env::{Space, make};
+use hive_common::env::{Space, make, registry};
 use hive_common::eval::{EvalResult, EvalStep, Greedy, evaluate_env, evaluate_observed};
 use hive_common::network::{actor_critic, drone_cnn, q_network};
 use hive_common::nn::{ActorCritic, ActorCriticWorkspace, Spec, Workspace, categorical, gaussian};
@@ -173,15 +173,8 @@ pub fn evaluate_drone_with(
     opts: &EvalOptions,
     observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, LearnError> {
-    use hive_common::env::{DroneCentralized, DroneDistributed, Env};
     let (spec, _) = drone_cnn(cfg).map_err(LearnError::Unsupported)?;
-    let world = cfg.drone_params();
-    let bad = |e: hive_common::env::drone::DroneError| LearnError::Unsupported(e.to_string());
-    let env: Box<dyn Env> = if cfg.run.env == DroneCentralized::ID {
-        Box::new(DroneCentralized::new(world).map_err(bad)?)
-    } else {
-        Box::new(DroneDistributed::new(world).map_err(bad)?)
-    };
+    let env = registry::make(&cfg.run.env, cfg).map_err(|e| LearnError::Unsupported(e.to_string()))?;
     let mut ws = Workspace::new(&spec);
     let mut best = [0usize];
     let n = spec.output_size();

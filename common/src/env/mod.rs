@@ -13,6 +13,11 @@
 //! and [`numpy_math`] (the NumPy 2 scalar operations whose results differ from the obvious Rust).
 //! A `step` with an action outside the action space panics, as Gymnasium asserts; untrusted actions
 //! go through [`Space::check_action`] (the [`VecEnv`] step methods and `hive env trace` do that).
+//!
+//! Every env is built through [`registry`]: `registry::make(id, &config)` (or [`make`] with the default
+//! config), so an env with parameters reads them from its own config section.
+//! **To add an env**: write `common/src/env/<name>.rs` implementing [`Env`], and add one line to the
+//! table in `registry.rs` (id, summary, observation and action kinds, whether it draws, constructor).
 
 mod acrobot;
 mod cartpole;
@@ -22,6 +27,7 @@ pub mod numpy_math;
 pub mod numpy_rng;
 mod obs;
 mod pendulum;
+pub mod registry;
 pub mod scene;
 mod space;
 mod vec_env;
@@ -32,9 +38,11 @@ pub use drone::{Centralized as DroneCentralized, Distributed as DroneDistributed
 pub use mountain_car_continuous::MountainCarContinuous;
 pub use obs::{Obs, ObsDtype, ObsElem};
 pub use pendulum::Pendulum;
+pub use registry::{EnvError, UnknownEnv};
 pub use space::{ActionError, Space};
 pub use vec_env::{EpisodeStats, VecEnv, VecStepError};
 
+use crate::config::Config;
 use numpy_rng::NumpyRng;
 
 /// One action, borrowed: a discrete index, a continuous vector, or one index per sub-space.
@@ -108,31 +116,20 @@ pub trait Env: Send {
     fn load_state(&mut self, bytes: &[u8]) -> Result<(), crate::state::StateError>;
 }
 
-/// Every Gymnasium environment id that [`make`] knows, in the order `hive env list` prints them (each
-/// has a Gymnasium fixture; the drone ids, which Gymnasium does not have, are in [`DRONE_ENV_IDS`]).
+/// The Gymnasium ids of the registry, in its order (each has a Gymnasium fixture; the drone ids,
+/// which Gymnasium does not have, are in [`DRONE_ENV_IDS`]). A test checks both are registered.
 pub const ENV_IDS: &[&str] = &[CartPole::ID, Acrobot::ID, Pendulum::ID, MountainCarContinuous::ID];
 
-/// The drone views [`make`] also builds (default world; `hive train` builds them from `[drone]`).
+/// The drone views of the registry (their world is the config's `[drone]` section).
 pub const DRONE_ENV_IDS: &[&str] = &[DroneDistributed::ID, DroneCentralized::ID];
 
-/// Build an environment by its Gymnasium id. It needs a `reset` before the first `step`.
+/// [`registry::make`] with the default config (for the drone ids: the default `[drone]` world, one
+/// drone on 6x6), for callers without a config at hand. It needs a `reset` before the first `step`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, UnknownEnv> {
-    Ok(match id {
-        CartPole::ID => Box::new(CartPole::new()),
-        Acrobot::ID => Box::new(Acrobot::new()),
-        Pendulum::ID => Box::new(Pendulum::new()),
-        MountainCarContinuous::ID => Box::new(MountainCarContinuous::new()),
-        // The drone ids with the default world (one drone, 6x6); `hive train` builds them from `[drone]`.
-        // (The defaults always pass the checks; the arms map an impossible refusal to "unknown".)
-        DroneDistributed::ID => match DroneDistributed::new(DroneParams::default()) {
-            Ok(env) => Box::new(env),
-            Err(_) => return Err(UnknownEnv { id: id.to_string() }),
-        },
-        DroneCentralized::ID => match DroneCentralized::new(DroneParams::default()) {
-            Ok(env) => Box::new(env),
-            Err(_) => return Err(UnknownEnv { id: id.to_string() }),
-        },
-        _ => return Err(UnknownEnv { id: id.to_string() }),
+    registry::make(id, &Config::defaults()).map_err(|e| match e {
+        EnvError::Unknown(e) => e,
+        // The default config builds every registered env (a registry test checks it).
+        EnvError::Invalid { .. } => UnknownEnv { id: id.to_string() },
     })
 }
 
@@ -145,23 +142,3 @@ fn seeded(rng: &mut Option<NumpyRng>, seed: Option<u64>) -> &mut NumpyRng {
     }
     rng.get_or_insert_with(NumpyRng::from_entropy)
 }
-
-/// An id that [`make`] does not know.
-#[derive(Debug, Clone, PartialEq)]
-pub struct UnknownEnv {
-    pub id: String,
-}
-
-impl std::fmt::Display for UnknownEnv {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "unknown environment `{}`; known: {}, {}",
-            self.id,
-            ENV_IDS.join(", "),
-            DRONE_ENV_IDS.join(", ")
-        )
-    }
-}
-
-impl std::error::Error for UnknownEnv {}
