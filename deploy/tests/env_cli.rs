@@ -14,7 +14,7 @@ fn env_list_names_all_envs() {
     let out = hive(&["env", "list"]);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    for id in hive_common::env::ENV_IDS {
+    for id in hive_common::env::registry::ids() {
         assert!(text.contains(id), "{text}");
     }
 }
