@@ -3,7 +3,7 @@
 
 use crate::config::Config;
 use crate::env::drone::{Runner, View};
-use crate::env::{Space, registry};
+use crate::env::{Space, make};
 use crate::nn::{Activation, ActorCritic, PolicyHead, Spec};
 
 /// A config's network: what [`network_for`] builds.
@@ -35,7 +35,7 @@ pub fn activation(name: &str) -> Activation {
 /// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
 /// means (plus a learned log-std) for a Box.
 pub fn actor_critic(cfg: &Config) -> Result<ActorCritic, String> {
-    let env = registry::make(&cfg.run.env, cfg).map_err(|e| e.to_string())?;
+    let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
     let head = match env.action_space() {
         Space::Discrete(n) => PolicyHead::Categorical { actions: n },
         Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
@@ -52,7 +52,7 @@ pub fn q_network(cfg: &Config) -> Result<(Spec, usize), String> {
     if View::of_env(&cfg.run.env).is_some() {
         return drone_cnn(cfg);
     }
-    let env = registry::make(&cfg.run.env, cfg).map_err(|e| e.to_string())?;
+    let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
     let Space::Discrete(n_actions) = env.action_space() else {
         return Err(format!(
             "DQN needs a Discrete action space; {} has {}",

@@ -43,7 +43,13 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
     let cfg = resolve(args)?;
     let algorithm = Algorithm::of(&cfg).map_err(|e| e.to_string())?;
     // Refuse an unknown env before a run directory exists for it.
-    hive_common::env::registry::make(&cfg.run.env, &cfg).map_err(|e| e.to_string())?;
+    // (Only the id: a drone world the single-agent views refuse, e.g. simultaneous moves, is the swarm's.)
+    if hive_common::env::registry::entry(&cfg.run.env).is_none() {
+        return Err(hive_common::env::UnknownEnv {
+            id: cfg.run.env.clone(),
+        }
+        .to_string());
+    }
     let dir = run_dir::create(args.run_dir.as_deref(), &cfg.run.name)
         .map_err(|e| format!("cannot create the run directory: {e}"))?;
     summary::write(&dir.join("config.toml"), &cfg.to_toml())?;
