@@ -8,6 +8,7 @@
 //! - [`shm`]: the shared-memory message layouts (rollouts, weights, control) and their ports.
 //! - [`algorithm`]: the algorithm registry, the only reader of the `algo` key.
 //! - [`config`]: the TOML config with every key's default; [`normalize`]: running statistics.
+//! - [`spelling`]: "did you mean" for config keys and env ids.
 //! - [`state`]: the encoding of saved env and actor state that checkpoints carry; [`actor_state`]: an
 //!   actor's saved state decoded, and whether it fits a run (so the learner decides without an actor).
 //! - [`network`]: the networks a config trains (`network_for`), built the same by actor and learner.
@@ -26,4 +27,5 @@ pub mod nn;
 pub mod normalize;
 pub mod seed;
 pub mod shm;
+pub mod spelling;
 pub mod state;

@@ -427,6 +427,13 @@ impl Config {
         Ok(())
     }
 
+    /// What the env registry builds this config's env from (`hive_common::env::registry::make`).
+    pub fn env_params(&self) -> crate::env::EnvParams {
+        crate::env::EnvParams {
+            drone: self.drone_params(),
+        }
+    }
+
     /// The drone world these keys describe.
     pub fn drone_params(&self) -> crate::env::DroneParams {
         let d = &self.drone;
