@@ -6,6 +6,8 @@
 //!   orthogonal initialisation, action distributions.
 //! - [`metrics`]: what a run records per update: `metrics.csv` and TensorBoard event files.
 //! - [`shm`]: the shared-memory message layouts (rollouts, weights, control) and their ports.
+//! - [`transport`]: the transport seam (batches up, weights down, credits) and its two ends over
+//!   iceoryx2 and over in-process channels.
 //! - [`algorithm`]: the algorithm registry, the only reader of the `algo` key.
 //! - [`config`]: the TOML config with every key's default; [`normalize`]: running statistics.
 //! - [`state`]: the encoding of saved env and actor state that checkpoints carry; [`actor_state`]: an
@@ -27,3 +29,4 @@ pub mod normalize;
 pub mod seed;
 pub mod shm;
 pub mod state;
+pub mod transport;

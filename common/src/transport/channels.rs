@@ -1,0 +1,428 @@
+//! The in-process transport: actor threads and the learner in one process, over crossbeam channels.
+//!
+//! Batches are [`OwnedRollout`]s in ordinary memory, in the shared-memory layout. Each actor owns
+//! `credits` of them: a buffer travels to the learner and comes back when the learner drops the batch
+//! (that is the credit), so a rollout is written once and never copied. Weights are published once
+//! per version as an `Arc` every actor reads in place.
+//!
+//! A thread loses nothing and has no heartbeat; an actor that ends without saying goodbye (its thread
+//! failed or panicked) is reported to the learner, whose next [`BatchSource::recv`] fails with it.
+
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use crossbeam::channel::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
+
+use super::{ActorStats, BatchSink, BatchSource, Goodbye, Loaned, Received, TransportStats};
+use crate::shm::{
+    LayoutError, OwnedRollout, RolloutLayout, RolloutView, RolloutWriter, TransportError, now_ns,
+};
+
+/// How often a blocked end looks at `stop()` and at whether the other end closed.
+const POLL: Duration = Duration::from_millis(50);
+
+/// What an actor sends up.
+enum Up {
+    Batch(Box<OwnedRollout>),
+    /// The actor's loop failed with this message.
+    Failed(u32, String),
+    /// The actor's end was dropped without a goodbye (its thread ended early or panicked).
+    Gone(u32),
+}
+
+/// The newest weights, shared by all actors.
+#[derive(Default)]
+struct Weights {
+    version: u64,
+    params: Option<Arc<Vec<f32>>>,
+    /// The learner's end was dropped: actors waiting for weights or credits stop.
+    closed: bool,
+}
+
+#[derive(Default)]
+struct Shared {
+    weights: Mutex<Weights>,
+    changed: Condvar,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Weights> {
+        // a panicking thread cannot leave `Weights` half-written (every write is one assignment)
+        self.weights.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// Create the two ends for actors `0..layouts.len()` (actor `a` writes batches of `layouts[a]`),
+/// each with `credits` buffers. Batches older than `max_policy_lag` versions are dropped as stale
+/// (`None`: keep all).
+pub fn connect(
+    layouts: &[RolloutLayout],
+    credits: usize,
+    max_policy_lag: Option<u64>,
+) -> (ChannelSource, Vec<ChannelSink>) {
+    let shared = Arc::new(Shared::default());
+    let (up_tx, up) = channel::unbounded();
+    let credits = credits.max(1);
+    let mut returns = Vec::new();
+    let sinks = layouts
+        .iter()
+        .enumerate()
+        .map(|(a, layout)| {
+            let (tx, rx) = channel::bounded(credits);
+            for _ in 0..credits {
+                // the channel has room for exactly these
+                let _ = tx.send(Box::new(OwnedRollout::new(layout)));
+            }
+            returns.push(tx);
+            ChannelSink {
+                actor_id: a as u32,
+                layout: Arc::new(layout.clone()),
+                up: up_tx.clone(),
+                credits: rx,
+                credits_total: credits as u64,
+                shared: shared.clone(),
+                newest: None,
+                sent: 0,
+                said_goodbye: false,
+            }
+        })
+        .collect();
+    let source = ChannelSource {
+        up,
+        returns,
+        shared,
+        max_policy_lag,
+        stats: (0..layouts.len())
+            .map(|a| ActorStats {
+                actor_id: a as u32,
+                incarnations: 1,
+                ..Default::default()
+            })
+            .collect(),
+        gone: vec![false; layouts.len()],
+    };
+    (source, sinks)
+}
+
+/// The learner's end.
+pub struct ChannelSource {
+    up: Receiver<Up>,
+    /// Per actor: where its buffers go back to.
+    returns: Vec<Sender<Box<OwnedRollout>>>,
+    shared: Arc<Shared>,
+    max_policy_lag: Option<u64>,
+    stats: Vec<ActorStats>,
+    gone: Vec<bool>,
+}
+
+/// One received batch; dropping it hands the buffer back to its actor.
+pub struct ChannelBatch {
+    buffer: Option<Box<OwnedRollout>>,
+    back: Sender<Box<OwnedRollout>>,
+    actor_id: u32,
+    incarnation: u64,
+    seq: u64,
+    policy_version: u64,
+}
+
+impl ChannelBatch {
+    fn rollout(&self) -> &OwnedRollout {
+        self.buffer
+            .as_deref()
+            .expect("a batch holds its buffer until dropped")
+    }
+}
+
+impl Drop for ChannelBatch {
+    fn drop(&mut self) {
+        if let Some(b) = self.buffer.take() {
+            let _ = self.back.send(b); // an actor that already ended needs no credit
+        }
+    }
+}
+
+impl Received for ChannelBatch {
+    fn actor_id(&self) -> u32 {
+        self.actor_id
+    }
+
+    fn incarnation(&self) -> u64 {
+        self.incarnation
+    }
+
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+
+    fn policy_version(&self) -> u64 {
+        self.policy_version
+    }
+
+    fn view(&self) -> Result<RolloutView<'_>, LayoutError> {
+        self.rollout().view()
+    }
+}
+
+impl ChannelSource {
+    /// Account one message; `Some(batch)` if the learner should use it.
+    fn admit(&mut self, m: Up) -> Result<Option<ChannelBatch>, TransportError> {
+        let buffer = match m {
+            Up::Batch(b) => b,
+            Up::Failed(a, e) => {
+                self.note_gone(a);
+                return Err(TransportError(format!("actor {a}: {e}")));
+            }
+            Up::Gone(a) => {
+                self.note_gone(a);
+                return Err(TransportError(format!("actor {a} stopped unexpectedly")));
+            }
+        };
+        let h = *buffer.view().map_err(|e| TransportError(e.to_string()))?.header();
+        let a = h.actor_id as usize;
+        let back = self
+            .returns
+            .get(a)
+            .ok_or_else(|| {
+                TransportError(format!(
+                    "batch from actor id {a} (expected 0..{})",
+                    self.returns.len()
+                ))
+            })?
+            .clone();
+        let version = self.shared.lock().version;
+        let stale = self
+            .max_policy_lag
+            .is_some_and(|lag| version.saturating_sub(h.policy_version) > lag);
+        self.stats[a].received += 1;
+        self.stats[a].stale += u64::from(stale);
+        let batch = ChannelBatch {
+            buffer: Some(buffer),
+            back,
+            actor_id: h.actor_id,
+            incarnation: h.incarnation,
+            seq: h.seq,
+            policy_version: h.policy_version,
+        };
+        Ok((!stale).then_some(batch)) // a dropped batch returns its credit right here
+    }
+
+    fn note_gone(&mut self, a: u32) {
+        if let Some(g) = self.gone.get_mut(a as usize) {
+            *g = true;
+        }
+    }
+}
+
+impl BatchSource for ChannelSource {
+    type Batch = ChannelBatch;
+
+    fn recv(
+        &mut self,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<ChannelBatch>, TransportError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let m = if timeout.is_zero() {
+                match self.up.try_recv() {
+                    Ok(m) => Some(m),
+                    Err(TryRecvError::Empty) => None,
+                    Err(TryRecvError::Disconnected) => return Err(every_actor_gone()),
+                }
+            } else {
+                let wait = deadline.saturating_duration_since(Instant::now()).min(POLL);
+                match self.up.recv_timeout(wait) {
+                    Ok(m) => Some(m),
+                    Err(RecvTimeoutError::Timeout) => None,
+                    Err(RecvTimeoutError::Disconnected) => return Err(every_actor_gone()),
+                }
+            };
+            match m {
+                Some(m) => {
+                    if let Some(b) = self.admit(m)? {
+                        return Ok(Some(b));
+                    }
+                }
+                None if Instant::now() >= deadline || stop() => return Ok(None),
+                None => {}
+            }
+        }
+    }
+
+    fn publish_weights_as(
+        &mut self,
+        params: &[f32],
+        _spec_hash: u64,
+        version: u64,
+    ) -> Result<u64, TransportError> {
+        let mut w = self.shared.lock();
+        if version <= w.version {
+            return Err(TransportError(format!(
+                "publishing weights: version {version} is not above the last one published, {}",
+                w.version
+            )));
+        }
+        // the one copy of a version: every actor reads this `Arc` in place
+        (w.version, w.params) = (version, Some(Arc::new(params.to_vec())));
+        drop(w);
+        self.shared.changed.notify_all();
+        Ok(version)
+    }
+
+    fn weights_version(&self) -> u64 {
+        self.shared.lock().version
+    }
+
+    fn stats(&self, _closing: bool) -> TransportStats {
+        TransportStats {
+            actors: self.stats.clone(),
+            ..Default::default()
+        }
+    }
+
+    fn actors_alive(&self) -> usize {
+        self.gone.iter().filter(|g| !**g).count()
+    }
+}
+
+fn every_actor_gone() -> TransportError {
+    TransportError("every actor stopped".into())
+}
+
+impl Drop for ChannelSource {
+    fn drop(&mut self) {
+        self.shared.lock().closed = true;
+        self.shared.changed.notify_all();
+    }
+}
+
+/// An actor's end.
+pub struct ChannelSink {
+    actor_id: u32,
+    layout: Arc<RolloutLayout>,
+    up: Sender<Up>,
+    /// This actor's free buffers (its credits).
+    credits: Receiver<Box<OwnedRollout>>,
+    credits_total: u64,
+    shared: Arc<Shared>,
+    newest: Option<(u64, Arc<Vec<f32>>)>,
+    sent: u64,
+    said_goodbye: bool,
+}
+
+/// A loaned buffer of a [`ChannelSink`].
+pub struct ChannelLoan {
+    buffer: Box<OwnedRollout>,
+    layout: Arc<RolloutLayout>,
+}
+
+impl Loaned for ChannelLoan {
+    fn writer(&mut self) -> RolloutWriter<'_> {
+        self.buffer.writer(&self.layout)
+    }
+}
+
+impl ChannelSink {
+    pub fn actor_id(&self) -> u32 {
+        self.actor_id
+    }
+
+    /// End this actor with `error`: the learner's next receive fails with it.
+    pub fn fail(mut self, error: String) {
+        self.said_goodbye = true;
+        let _ = self.up.send(Up::Failed(self.actor_id, error)); // a learner that is gone needs no word
+    }
+
+    fn closed(&self) -> bool {
+        self.shared.lock().closed
+    }
+}
+
+impl BatchSink for ChannelSink {
+    type Loan = ChannelLoan;
+
+    fn loan(&mut self, stop: &dyn Fn() -> bool) -> Result<Option<ChannelLoan>, TransportError> {
+        loop {
+            match self.credits.recv_timeout(POLL) {
+                Ok(buffer) => {
+                    return Ok(Some(ChannelLoan {
+                        buffer,
+                        layout: self.layout.clone(),
+                    }));
+                }
+                Err(RecvTimeoutError::Disconnected) => return Ok(None),
+                Err(RecvTimeoutError::Timeout) if stop() || self.closed() => return Ok(None),
+                Err(RecvTimeoutError::Timeout) => {}
+            }
+        }
+    }
+
+    fn send(&mut self, mut r: ChannelLoan, policy_version: u64) -> Result<(), TransportError> {
+        {
+            let mut w = r.writer();
+            let h = w.header_mut();
+            (h.actor_id, h.incarnation, h.seq) = (self.actor_id, 0, self.sent);
+            (h.policy_version, h.t_send_ns) = (policy_version, now_ns());
+        }
+        self.sent += 1;
+        // a learner that is gone ended the run: the batch has nobody to go to, which is no error
+        let _ = self.up.send(Up::Batch(r.buffer));
+        Ok(())
+    }
+
+    fn weights(&mut self) -> Result<Option<(u64, &[f32])>, TransportError> {
+        let w = self.shared.lock();
+        if let Some(p) = &w.params
+            && self.newest.as_ref().is_none_or(|(v, _)| *v < w.version)
+        {
+            self.newest = Some((w.version, p.clone()));
+        }
+        drop(w);
+        Ok(self.current_weights())
+    }
+
+    fn current_weights(&self) -> Option<(u64, &[f32])> {
+        self.newest.as_ref().map(|(v, p)| (*v, p.as_slice()))
+    }
+
+    fn wait_weights(&mut self, after: u64, stop: &dyn Fn() -> bool) -> Result<Option<u64>, TransportError> {
+        let mut w = self.shared.lock();
+        loop {
+            if let Some(p) = &w.params
+                && w.version > after
+            {
+                self.newest = Some((w.version, p.clone()));
+                return Ok(Some(w.version));
+            }
+            if w.closed || stop() {
+                return Ok(None);
+            }
+            w = match self.shared.changed.wait_timeout(w, POLL) {
+                Ok((w, _)) => w,
+                Err(e) => e.into_inner().0,
+            };
+        }
+    }
+
+    fn beat_if_due(&mut self) -> Result<(), TransportError> {
+        Ok(()) // a thread's liveness is its channel
+    }
+
+    fn goodbye(mut self, _timeout: Duration) -> Result<Goodbye, TransportError> {
+        self.said_goodbye = true;
+        let in_flight = self.credits_total - self.credits.len() as u64;
+        Ok(Goodbye {
+            sent: self.sent,
+            consumed: self.sent.saturating_sub(in_flight),
+            acked: true,
+        })
+    }
+}
+
+impl Drop for ChannelSink {
+    fn drop(&mut self) {
+        if !self.said_goodbye {
+            let _ = self.up.send(Up::Gone(self.actor_id));
+        }
+    }
+}

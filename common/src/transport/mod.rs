@@ -1,0 +1,128 @@
+//! The transport seam: batches go up from actors to the learner, weights come down, with credits as
+//! flow control and accounting per actor.
+//!
+//! - [`BatchSource`] is the learner's end: receive the next batch ([`Received`]: a validated
+//!   [`RolloutView`] with its sender's actor id, incarnation, seq and policy version; dropping it
+//!   returns the credit), publish weights (params, spec hash, version), and say what was lost, stale
+//!   or is alive.
+//! - [`BatchSink`] is the actor's end: loan a batch buffer ([`Loaned`]), send it, read the newest
+//!   weights, heartbeat, say goodbye.
+//!
+//! Two implementations: [`shm`] (iceoryx2 between processes) and [`channels`] (crossbeam channels
+//! between threads of one process). The learner's feeds and the actor loops are written once over the
+//! two traits, so a remote transport is one more file here that implements them.
+
+pub mod channels;
+pub mod shm;
+
+use std::time::Duration;
+
+use crate::shm::{LayoutError, RolloutView, RolloutWriter, TransportError};
+
+/// One batch received by the learner. Dropping it releases the buffer and returns the actor's credit.
+pub trait Received {
+    fn actor_id(&self) -> u32;
+    fn incarnation(&self) -> u64;
+    fn seq(&self) -> u64;
+    /// The weights version the actor acted with.
+    fn policy_version(&self) -> u64;
+    /// The validated rollout, read in place.
+    fn view(&self) -> Result<RolloutView<'_>, LayoutError>;
+}
+
+/// The learner's end of a transport.
+pub trait BatchSource {
+    type Batch: Received;
+    /// The next batch, blocking up to `timeout`; `None` on timeout or when `stop()` turns true.
+    fn recv(
+        &mut self,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Option<Self::Batch>, TransportError>;
+    /// Publish `params` as weights `version`, which must be above every version published before (a
+    /// resumed learner goes on numbering from its checkpoint's updates).
+    fn publish_weights_as(
+        &mut self,
+        params: &[f32],
+        spec_hash: u64,
+        version: u64,
+    ) -> Result<u64, TransportError>;
+    fn weights_version(&self) -> u64;
+    /// Current totals; `closing` also counts batches reported sent that never arrived as lost (use it
+    /// at the end of a run, when nothing is in flight any more).
+    fn stats(&self, closing: bool) -> TransportStats;
+    /// Actors alive now, as far as the learner can tell.
+    fn actors_alive(&self) -> usize;
+}
+
+/// One loaned batch buffer: fill it through its writer, then [`BatchSink::send`] it.
+pub trait Loaned {
+    fn writer(&mut self) -> RolloutWriter<'_>;
+}
+
+/// The actor's end of a transport.
+pub trait BatchSink {
+    type Loan: Loaned;
+    /// Wait for a credit, then loan a batch buffer; `None` when `stop()` became true (or the learner
+    /// closed the transport) while waiting.
+    fn loan(&mut self, stop: &dyn Fn() -> bool) -> Result<Option<Self::Loan>, TransportError>;
+    /// Send a filled batch, stamped with this actor's identity, the next sequence number and the
+    /// weights version it acted with.
+    fn send(&mut self, r: Self::Loan, policy_version: u64) -> Result<(), TransportError>;
+    /// Receive the newest weights (version, flat parameters), if any were published.
+    fn weights(&mut self) -> Result<Option<(u64, &[f32])>, TransportError>;
+    /// The weights last picked up by [`BatchSink::weights`], without receiving newer ones.
+    fn current_weights(&self) -> Option<(u64, &[f32])>;
+    /// Wait until weights newer than `after` arrive and return their version; `None` when `stop()`
+    /// became true (or the learner closed the transport) first.
+    fn wait_weights(&mut self, after: u64, stop: &dyn Fn() -> bool) -> Result<Option<u64>, TransportError>;
+    /// Send a heartbeat if one is due.
+    fn beat_if_due(&mut self) -> Result<(), TransportError>;
+    /// Tell the learner this actor stops and wait (up to `timeout`) until it released every batch.
+    fn goodbye(self, timeout: Duration) -> Result<Goodbye, TransportError>
+    where
+        Self: Sized;
+}
+
+/// What the goodbye handshake achieved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Goodbye {
+    pub sent: u64,
+    pub consumed: u64,
+    /// The learner confirmed it released every batch (false: it did not answer in time).
+    pub acked: bool,
+}
+
+/// Per-actor totals over all incarnations.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct ActorStats {
+    pub actor_id: u32,
+    pub received: u64,
+    pub lost: u64,
+    pub duplicated: u64,
+    pub stale: u64,
+    pub refused: u64,
+    pub incarnations: u64,
+    pub goodbyes: u64,
+}
+
+/// Totals of a run, as reported at the end.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TransportStats {
+    pub actors: Vec<ActorStats>,
+    /// Samples whose header names no known actor (counted, dropped).
+    pub foreign: u64,
+    /// First validation error seen, for the report.
+    pub first_error: Option<String>,
+}
+
+impl TransportStats {
+    pub fn lost(&self) -> u64 {
+        self.actors.iter().map(|a| a.lost).sum()
+    }
+
+    /// Batches dropped for being older than `max_policy_lag`.
+    pub fn stale(&self) -> u64 {
+        self.actors.iter().map(|a| a.stale).sum()
+    }
+}
