@@ -3,15 +3,19 @@
 //! it: exactly one rollout per version (sync mode), so the learner sees what the in-process run sees.
 //! In async mode it never waits for new weights: each rollout uses the newest it has, and only the
 //! credits (rollouts in flight) hold it back.
+//!
+//! [`collect_loop`] is that loop over any transport: the process runs it over the shared-memory sink,
+//! an in-process run (`hive_deploy::in_process`) on threads over channel sinks.
 
 use std::time::Duration;
 
 use hive_common::config::Config;
 use hive_common::network::actor_critic;
+use hive_common::transport::shm::{RolloutSink, SinkConfig};
+use hive_common::transport::{BatchSink, Loaned};
 
 use crate::Resume;
 use crate::ppo_actor::PpoActor;
-use crate::transport::{RolloutSink, SinkConfig};
 
 /// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. A resumed run passes what its
 /// checkpoint holds for this actor (see [`PpoActor::for_run`]; a new run passes the default).
@@ -32,6 +36,22 @@ pub fn run(
     }
     let layout = actor.layout(cfg.ppo.n_steps);
     let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;
+    collect_loop(cfg, &mut actor, &mut sink, stop)?;
+    // The learner may already be gone (it ends the run): do not wait long for its answer.
+    sink.goodbye(Duration::from_millis(300))
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// The actor loop: one rollout per weights version (sync), or one per credit on the newest weights
+/// (async, `ppo.mode = "async"`), until `stop()` or the learner closes the transport. The caller says
+/// goodbye.
+pub fn collect_loop<S: BatchSink>(
+    cfg: &Config,
+    actor: &mut PpoActor,
+    sink: &mut S,
+    stop: &dyn Fn() -> bool,
+) -> Result<(), String> {
     let asynchronous = cfg.ppo.mode == "async";
     let mut version = 0;
     // Sync: wait for a version newer than the last rollout's. Async: only for the first weights.
@@ -52,8 +72,5 @@ pub fn run(
             .map_err(|e| e.to_string())?;
         sink.send(r, version).map_err(|e| e.to_string())?;
     }
-    // The learner may already be gone (it ends the run): do not wait long for its answer.
-    sink.goodbye(Duration::from_millis(300))
-        .map_err(|e| e.to_string())?;
     Ok(())
 }

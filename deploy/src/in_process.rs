@@ -1,20 +1,27 @@
-//! Actor and learner in one process: the actors (`hive_actor`) on threads of the learner's feeds
-//! (`hive_learner::feed::ThreadFeed`, `hive_learner::dqn_feed::ThreadTransitions`). The feeds own the
-//! transport (job and done channels, buffers as credits); this module plugs the actors into them, so
-//! the learner does not depend on the actor crate. `hive train` in one process trains through here.
+//! Actor and learner in one process: PPO's actors (`hive_actor`) run their loop
+//! ([`ppo_process::collect_loop`], the same as an actor process's) on threads over the channel
+//! transport (`hive_common::transport::channels`), the learner reads them through
+//! `hive_learner::feed::ThreadFeed`; DQN's actor runs on the thread of
+//! `hive_learner::dqn_feed::ThreadTransitions`. Composing them here keeps the learner independent of
+//! the actor crate. `hive train` in one process trains through here.
+
+use std::time::Duration;
 
 use hive_actor::Resume;
 use hive_actor::dqn_actor::DqnActor;
 use hive_actor::exploration::Exploration;
 use hive_actor::ppo_actor::PpoActor;
+use hive_actor::ppo_process;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::exploration::round_steps;
 use hive_common::nn::ActorCritic;
 use hive_common::seed::actor_seed;
+use hive_common::transport::BatchSink;
+use hive_common::transport::channels::{self, ChannelSink};
 use hive_learner::checkpoint::{Checkpoint, Saver};
 use hive_learner::dqn_feed::{ThreadTransitions, TransitionActor};
-use hive_learner::feed::{ThreadActor, ThreadFeed};
+use hive_learner::feed::ThreadFeed;
 use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo};
 
 /// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO with
@@ -39,12 +46,30 @@ pub fn train_ppo(
 ) -> Result<Outcome, LearnError> {
     let net = ppo::network(cfg)?;
     let actors = ppo_actors(cfg, &net, resume)?;
+    let layouts: Vec<_> = actors.iter().map(|a| a.layout(cfg.ppo.n_steps)).collect();
+    let lag = (cfg.ppo.mode == "async").then_some(cfg.ppo.max_policy_lag);
+    // sync: one rollout per actor per version, so one buffer each; async: as over processes
+    let credits = if lag.is_some() { 2 } else { 1 };
+    let (source, sinks) = channels::connect(&layouts, credits, lag);
     crossbeam::scope(|scope| {
-        let mut feed = ThreadFeed::spawn(scope, actors, stop);
+        for (mut actor, sink) in actors.into_iter().zip(sinks) {
+            scope.spawn(move |_| run_ppo_actor(cfg, &mut actor, sink));
+        }
+        // a thread cannot be lost and reports its failure: no reason to give up waiting for it
+        let mut feed = ThreadFeed::new(source, cfg.run.actors, net.spec_hash(), Duration::MAX, stop, lag);
         ppo::train_on(cfg, &net, &mut feed, resume, saver, on_update)
-        // dropping the feed closes the job channels: the actor threads end
+        // dropping the feed closes the transport: the actor threads end
     })
     .map_err(|_| LearnError::ActorPanicked)?
+}
+
+/// One PPO actor thread: the actor process's loop over a channel sink, ended by the learner closing the
+/// transport; a failure reaches the learner through the transport.
+fn run_ppo_actor(cfg: &Config, actor: &mut PpoActor, mut sink: ChannelSink) {
+    match ppo_process::collect_loop(cfg, actor, &mut sink, &|| false) {
+        Ok(()) => drop(sink.goodbye(Duration::ZERO)),
+        Err(e) => sink.fail(e),
+    }
 }
 
 /// DQN with one actor thread (SB3's loop: collect `train_freq` env steps, train), otherwise as
@@ -72,21 +97,14 @@ pub fn ppo_actors(
     cfg: &Config,
     net: &ActorCritic,
     resume: Option<&Checkpoint>,
-) -> Result<Vec<ThreadActor<'static>>, LearnError> {
-    let n_steps = cfg.ppo.n_steps;
+) -> Result<Vec<PpoActor>, LearnError> {
     (0..cfg.run.actors)
         .map(|a| {
-            let (mut actor, refused) =
-                PpoActor::for_run(cfg, net.clone(), a as u32, 0, resume_of(resume, a))?;
+            let (actor, refused) = PpoActor::for_run(cfg, net.clone(), a as u32, 0, resume_of(resume, a))?;
             if let Some(e) = refused {
                 eprintln!("hive: actor {a}: {e}; its envs start new episodes");
             }
-            Ok(ThreadActor {
-                layout: actor.layout(n_steps),
-                collect: Box::new(move |params, w| {
-                    actor.collect(params, n_steps, w).map_err(|e| e.to_string())
-                }),
-            })
+            Ok(actor)
         })
         .collect()
 }

@@ -358,12 +358,9 @@ impl BatchSink for ChannelSink {
     }
 
     fn send(&mut self, mut r: ChannelLoan, policy_version: u64) -> Result<(), TransportError> {
-        {
-            let mut w = r.writer();
-            let h = w.header_mut();
-            (h.actor_id, h.incarnation, h.seq) = (self.actor_id, 0, self.sent);
-            (h.policy_version, h.t_send_ns) = (policy_version, now_ns());
-        }
+        let h = r.buffer.header_mut();
+        (h.actor_id, h.incarnation, h.seq) = (self.actor_id, 0, self.sent);
+        (h.policy_version, h.t_send_ns) = (policy_version, now_ns());
         self.sent += 1;
         // a learner that is gone ended the run: the batch has nobody to go to, which is no error
         let _ = self.up.send(Up::Batch(r.buffer));

@@ -299,6 +299,12 @@ impl OwnedRollout {
         RolloutWriter::new(layout, h, p)
     }
 
+    /// The header as filled so far, for the transport to stamp the sender's identity on it after the
+    /// actor wrote the batch (a new [`OwnedRollout::writer`] would reset what the actor set).
+    pub fn header_mut(&mut self) -> &mut RolloutHeader {
+        &mut self.header
+    }
+
     pub fn view(&self) -> Result<RolloutView<'_>, LayoutError> {
         // SAFETY: as `payload_mut`.
         let b = unsafe { std::slice::from_raw_parts(self.words.as_ptr().cast::<u8>(), self.bytes) };
