@@ -99,3 +99,27 @@ fn two_actor_threads_train_like_one_vector_env() {
         .1;
     assert!(ret >= 150.0, "mean return after 30k steps with 2 actors: {ret}");
 }
+
+#[test]
+fn async_ppo_runs_on_actor_threads() {
+    // The threads run the actor processes' loop over channels: each rollout is on the newest weights
+    // the actor has, at most `max_policy_lag` versions behind the learner's.
+    let cfg = config(
+        "cartpole-ppo.toml",
+        &[
+            "total_steps=8192",
+            "eval_episodes=0",
+            "actors=2",
+            "num_envs=4",
+            "ppo.mode=\"async\"",
+            "ppo.max_policy_lag=2",
+        ],
+    );
+    assert_eq!(cfg.ppo.mode, "async");
+    let (updates, outcome) = run(&cfg);
+    assert!(outcome.env_steps >= 8192, "ended early at {}", outcome.env_steps);
+    for u in &updates {
+        let lag = u.iter().find(|(k, _)| *k == "charts/policy_lag_max").unwrap().1;
+        assert!(lag <= 2.0, "a rollout {lag} versions old was trained on");
+    }
+}

@@ -107,7 +107,7 @@ config_section! {
         kl_adaptive_lr: bool = false, Check::Any;
         /// KL threshold of the adaptive learning rate.
         kl_threshold: f64 = 0.008, Check::AboveRange(0.0, MAX);
-        /// sync: each update trains on one rollout per actor from the current weights. async (transport = "processes"): actors never wait for new weights; the learner takes the first rollouts to arrive.
+        /// sync: each update trains on one rollout per actor from the current weights. async: actors never wait for new weights; the learner takes the first rollouts to arrive.
         mode: String = "sync".into(), Check::OneOf(PPO_MODES);
         /// async: drop rollouts collected more than this many weights versions ago (counted as stale).
         max_policy_lag: u64 = 4, Check::Range(0.0, 1e9);
@@ -365,14 +365,6 @@ impl Config {
                 });
             }
         }
-        if self.run.algo == "ppo" && self.ppo.mode == "async" && self.run.transport != "processes" {
-            return Err(ConfigError::Invalid {
-                key: "ppo.mode".into(),
-                message: "\"async\" needs transport = \"processes\" (actor threads always collect with the \
-                          current weights)"
-                    .into(),
-            });
-        }
         for (key, hidden) in [("ppo.hidden", &self.ppo.hidden), ("dqn.hidden", &self.dqn.hidden)] {
             if hidden.iter().any(|&h| h == 0 || h > 65536) {
                 return Err(ConfigError::Invalid {
@@ -579,13 +571,11 @@ mod tests {
         assert!(e.to_string().contains("must divide"), "{e}");
     }
     #[test]
-    fn async_ppo_needs_actor_processes() {
-        let e = from_str("ppo.mode = \"async\"\n", "t", &[])
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("ppo.mode") && e.contains("processes"), "{e}");
-        let c = from_str("ppo.mode = \"async\"\ntransport = \"processes\"\n", "t", &[]).unwrap();
-        assert_eq!(c.ppo.mode, "async");
+    fn async_ppo_runs_over_either_transport() {
+        for transport in ["threads", "processes"] {
+            let toml = format!("ppo.mode = \"async\"\ntransport = \"{transport}\"\n");
+            assert_eq!(from_str(&toml, "t", &[]).unwrap().ppo.mode, "async");
+        }
         let e = from_str("ppo.mode = \"later\"\n", "t", &[])
             .unwrap_err()
             .to_string();

@@ -423,3 +423,97 @@ impl Drop for ChannelSink {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shm::{DType, ObsFormat};
+
+    fn layout() -> RolloutLayout {
+        let obs = ObsFormat {
+            len: 4,
+            dtype: DType::F32,
+        };
+        RolloutLayout::ppo(8, 1, obs, 1)
+    }
+
+    const NEVER: &dyn Fn() -> bool = &|| false;
+
+    #[test]
+    fn a_batch_goes_up_stamped_and_its_buffer_comes_back_on_drop() {
+        let (mut source, mut sinks) = connect(&[layout(), layout()], 1, None);
+        let mut sink = sinks.pop().expect("two sinks");
+        source.publish_weights_as(&[1.0, 2.0], 0, 3).unwrap();
+        assert_eq!(sink.wait_weights(0, NEVER).unwrap(), Some(3));
+        assert_eq!(sink.current_weights(), Some((3, &[1.0, 2.0][..])));
+        let r = sink.loan(NEVER).unwrap().expect("a credit");
+        sink.send(r, 3).unwrap();
+        let b = source
+            .recv(Duration::from_secs(5), NEVER)
+            .unwrap()
+            .expect("a batch");
+        assert_eq!((b.actor_id(), b.seq(), b.policy_version()), (1, 0, 3));
+        assert_eq!(b.view().unwrap().header().actor_id, 1);
+        // the only credit is out: no loan until the learner drops the batch
+        assert!(sink.credits.is_empty());
+        drop(b);
+        assert!(sink.loan(NEVER).unwrap().is_some());
+        assert_eq!(source.stats(true).actors[1].received, 1);
+    }
+
+    #[test]
+    fn weights_versions_must_rise() {
+        let (mut source, _sinks) = connect(&[layout()], 1, None);
+        source.publish_weights_as(&[0.0], 0, 2).unwrap();
+        assert!(source.publish_weights_as(&[0.0], 0, 2).is_err());
+        assert_eq!(source.weights_version(), 2);
+    }
+
+    #[test]
+    fn batches_older_than_the_lag_are_stale() {
+        let (mut source, mut sinks) = connect(&[layout()], 2, Some(1));
+        source.publish_weights_as(&[0.0], 0, 5).unwrap();
+        let sink = &mut sinks[0];
+        for version in [3, 4] {
+            let r = sink.loan(NEVER).unwrap().expect("a credit");
+            sink.send(r, version).unwrap();
+        }
+        let b = source
+            .recv(Duration::from_secs(5), NEVER)
+            .unwrap()
+            .expect("the fresh one");
+        assert_eq!(b.policy_version(), 4);
+        assert_eq!(source.stats(false).stale(), 1);
+    }
+
+    #[test]
+    fn a_failed_or_vanished_actor_reaches_the_learner() {
+        let (mut source, mut sinks) = connect(&[layout(), layout()], 1, None);
+        sinks.pop().expect("two sinks").fail("env exploded".into());
+        let e = source
+            .recv(Duration::from_secs(5), NEVER)
+            .err()
+            .expect("an error");
+        assert_eq!(e.0, "actor 1: env exploded");
+        drop(sinks.pop());
+        let e = source
+            .recv(Duration::from_secs(5), NEVER)
+            .err()
+            .expect("an error");
+        assert_eq!(e.0, "actor 0 stopped unexpectedly");
+        assert_eq!(source.actors_alive(), 0);
+    }
+
+    #[test]
+    fn closing_the_learner_end_releases_waiting_actors() {
+        let (source, mut sinks) = connect(&[layout()], 1, None);
+        let sink = &mut sinks[0];
+        let held = sink.loan(NEVER).unwrap().expect("a credit");
+        drop(source);
+        assert_eq!(sink.wait_weights(0, NEVER).unwrap(), None);
+        assert!(sink.loan(NEVER).unwrap().is_none());
+        drop(held);
+        let g = sinks.pop().expect("one sink").goodbye(Duration::ZERO).unwrap();
+        assert!(g.acked);
+    }
+}
