@@ -16,8 +16,11 @@ use crossbeam::channel;
 
 use hive_common::shm::{OwnedRollout, RolloutLayout, RolloutView, RolloutWriter};
 
+use hive_common::shm::TransportError;
+use hive_common::transport::shm::RolloutSource;
+use hive_common::transport::{BatchSource, Received};
+
 use crate::LearnError;
-use crate::transport::{Batch, RolloutSource};
 
 /// A source of DQN transitions.
 pub trait TransitionFeed {
@@ -167,33 +170,36 @@ impl TransitionFeed for ThreadTransitions<'_> {
     }
 }
 
-/// Actor processes over iceoryx2: weights go out on the weights service (history 1); [`Self::next`]
-/// waits for a batch, then also takes every other batch queued at that moment, and only then ingests
+/// Actors that set their own pace, over a transport (processes over iceoryx2: [`ShmTransitions`]):
+/// weights go out to every actor (history 1); [`Self::next`] waits for a batch, then also takes every other batch queued at that moment, and only then ingests
 /// and releases them (returning the actors' credits).
 ///
 /// Taking what is queued, not just the first batch, matters because the subscriber serves its
 /// publishers in a fixed order: an actor that refilled its queue while the learner trained was served
 /// first every time, and another actor's batches grew 20-45 versions old (measured). Holding them
 /// until all are taken bounds one call to `actors x credits` batches, as no credit comes back before.
-pub struct ShmTransitions<'a> {
-    source: RolloutSource,
+pub struct SourceTransitions<'a, S: BatchSource> {
+    source: S,
     spec_hash: u64,
     timeout: Duration,
     stop: &'a dyn Fn() -> bool,
-    held: Vec<Batch>,
+    held: Vec<S::Batch>,
 }
 
-impl<'a> ShmTransitions<'a> {
+/// Actor processes over iceoryx2.
+pub type ShmTransitions<'a> = SourceTransitions<'a, RolloutSource>;
+
+impl<'a, S: BatchSource> SourceTransitions<'a, S> {
     /// A feed over `source` (sized with `max_held` >= credits, so every queued batch can be held);
     /// `next` gives up when no batch arrives for `timeout`, or returns [`LearnError::Stopped`] once
     /// `stop()` is true.
     pub fn new(
-        source: RolloutSource,
+        source: S,
         spec_hash: u64,
         timeout: Duration,
         stop: &'a dyn Fn() -> bool,
-    ) -> ShmTransitions<'a> {
-        ShmTransitions {
+    ) -> SourceTransitions<'a, S> {
+        SourceTransitions {
             source,
             spec_hash,
             timeout,
@@ -202,12 +208,12 @@ impl<'a> ShmTransitions<'a> {
         }
     }
 
-    pub fn source(&self) -> &RolloutSource {
+    pub fn source(&self) -> &S {
         &self.source
     }
 }
 
-impl TransitionFeed for ShmTransitions<'_> {
+impl<S: BatchSource> TransitionFeed for SourceTransitions<'_, S> {
     fn actors(&self) -> usize {
         self.source.stats(false).actors.len()
     }
@@ -225,7 +231,7 @@ impl TransitionFeed for ShmTransitions<'_> {
         _want: u64,
         ingest: &mut dyn FnMut(&RolloutView<'_>) -> Result<(), LearnError>,
     ) -> Result<(), LearnError> {
-        let shm = |e: hive_common::shm::ports::TransportError| LearnError::Transport(e.to_string());
+        let transport = |e: TransportError| LearnError::Transport(e.to_string());
         let started = Instant::now();
         while self.held.is_empty() {
             if (self.stop)() {
@@ -240,12 +246,12 @@ impl TransitionFeed for ShmTransitions<'_> {
             if let Some(b) = self
                 .source
                 .recv(Duration::from_millis(100), self.stop)
-                .map_err(shm)?
+                .map_err(transport)?
             {
                 self.held.push(b);
             }
         }
-        while let Some(b) = self.source.recv(Duration::ZERO, self.stop).map_err(shm)? {
+        while let Some(b) = self.source.recv(Duration::ZERO, self.stop).map_err(transport)? {
             self.held.push(b);
         }
         // Dropping a batch releases its sample and returns its actor's credit.
@@ -262,7 +268,6 @@ impl TransitionFeed for ShmTransitions<'_> {
     }
 
     fn actors_alive(&self) -> usize {
-        // connected publishers: a crashed actor counts until the supervisor cleaned up its node
-        self.source.publishers()
+        self.source.actors_alive()
     }
 }
