@@ -149,3 +149,27 @@ pub fn send_signal(pid: u32, sig: i32) {
     // SAFETY: kill(2) on a pid the test started (or one of its children).
     unsafe { libc::kill(pid as i32, sig) };
 }
+
+/// A fresh temporary directory path for a test's run, `hive-<prefix>-<name>-<pid>` (removed if left
+/// over from an earlier run).
+pub fn tmp_dir(prefix: &str, name: &str) -> String {
+    let d = std::env::temp_dir().join(format!("hive-{prefix}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d.display().to_string()
+}
+
+/// The rows of a run's `metrics.csv` without the columns that measure time.
+pub fn metrics(dir: &str) -> Vec<String> {
+    let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !(header[i].starts_with("time/") || header[i] == "wall_s" || header[i] == "charts/SPS"))
+        .collect();
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
+        })
+        .collect()
+}

@@ -8,9 +8,7 @@ use hive_tests::*;
 use std::process::Command;
 
 fn tmp(name: &str) -> String {
-    let d = std::env::temp_dir().join(format!("hive-pixels-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d.display().to_string()
+    tmp_dir("pixels", name)
 }
 
 /// `hive <args>`, which must succeed; its JSON summary line.
@@ -18,22 +16,6 @@ fn hive(args: &[&str]) -> serde_json::Value {
     let out = Command::new(hive_bin()).args(args).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     last_json(&out.stdout).expect("summary line")
-}
-
-/// The metrics without the columns that measure time.
-fn metrics(dir: &str) -> Vec<String> {
-    let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| !(header[i].starts_with("time/") || header[i] == "wall_s" || header[i] == "charts/SPS"))
-        .collect();
-    lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
-        })
-        .collect()
 }
 
 #[test]

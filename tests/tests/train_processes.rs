@@ -16,9 +16,7 @@ fn config(file: &str) -> String {
 }
 
 fn tmp(name: &str) -> String {
-    let d = std::env::temp_dir().join(format!("hive-train-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d.display().to_string()
+    tmp_dir("train", name)
 }
 
 fn train(args: &[&str]) -> Command {
@@ -28,22 +26,6 @@ fn train(args: &[&str]) -> Command {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
     c
-}
-
-/// The metrics of a run without the columns that measure time.
-fn metrics(dir: &str) -> Vec<String> {
-    let csv = std::fs::read_to_string(format!("{dir}/metrics.csv")).expect("metrics.csv");
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| !(header[i].starts_with("time/") || header[i] == "wall_s" || header[i] == "charts/SPS"))
-        .collect();
-    lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
-        })
-        .collect()
 }
 
 /// The in-process run the two-actor-process runs are checked against: 2 actor threads x 4 envs.
