@@ -229,6 +229,32 @@ config_section! {
 }
 
 config_section! {
+    /// The FPS levels (`Fps-Basic-v0`, `Fps-DefendTheCenter-v0`, `Fps-DeadlyCorridor-v0`; docs/fps.md). Time is in tics.
+    pub struct FpsConfig in "fps" {
+        /// Tics per env step: the action is repeated, the rewards summed, only the last frame observed.
+        frame_skip: u32 = 1, Check::Range(1.0, 1000.0);
+        /// Tics per episode before it is truncated; 0: the level's own (Basic 300, Defend The Center and Deadly Corridor 2100).
+        time_limit: u32 = 0, Check::Range(0.0, 1e9);
+        /// Deadly Corridor's map: easy (2 enemies, short), medium (4), hard (6, the full corridor).
+        difficulty: String = "hard".into(), Check::OneOf(crate::env::fps::DIFFICULTIES);
+        /// Deadly Corridor: reward for reaching the flag (ends the episode).
+        corridor_flag: f64 = 1000.0, Check::Range(-1e9, 1e9);
+        /// Deadly Corridor: reward for dying (ends the episode).
+        corridor_death: f64 = -1000.0, Check::Range(-1e9, 1e9);
+        /// Deadly Corridor: reward, once, for firing the last bullet with enemies left.
+        corridor_out_of_ammo: f64 = -500.0, Check::Range(-1e9, 1e9);
+        /// Deadly Corridor shaping: reward per unit walked towards the flag (the same negative away from it).
+        corridor_progress: f64 = 1.0, Check::Range(-1e9, 1e9);
+        /// Deadly Corridor shaping: penalty per health point lost.
+        corridor_damage: f64 = 10.0, Check::Range(-1e9, 1e9);
+        /// Deadly Corridor shaping: reward per hit on an enemy.
+        corridor_hit: f64 = 200.0, Check::Range(-1e9, 1e9);
+        /// Deadly Corridor shaping: penalty per bullet fired.
+        corridor_ammo: f64 = 5.0, Check::Range(-1e9, 1e9);
+    }
+}
+
+config_section! {
     /// The drone DQN's budget in episodes (the thesis's 500 random + 1000 training episodes), its
     /// epsilon profile over the training episodes and its network. For drone envs `total_steps` is unused.
     pub struct DroneTrainConfig in "drone_train" {
@@ -296,6 +322,7 @@ pub struct Config {
     pub drone: DroneConfig,
     pub drone_train: DroneTrainConfig,
     pub replay: ReplayConfig,
+    pub fps: FpsConfig,
 }
 
 /// Every key of every section, in the order `hive config keys` prints them.
@@ -306,6 +333,7 @@ pub fn all_keys() -> Vec<KeyDoc> {
     keys.extend(DroneConfig::keys());
     keys.extend(DroneTrainConfig::keys());
     keys.extend(ReplayConfig::keys());
+    keys.extend(FpsConfig::keys());
     keys
 }
 
@@ -319,6 +347,7 @@ impl Config {
             drone: DroneConfig::default(),
             drone_train: DroneTrainConfig::default(),
             replay: ReplayConfig::default(),
+            fps: FpsConfig::default(),
         }
     }
 
@@ -334,7 +363,8 @@ impl Config {
                     .map(|k| k.name.clone())
                     .collect();
                 if section_keys.is_empty() {
-                    section_keys = vec!["sections: (top level), ppo, dqn, drone, drone_train, replay".into()];
+                    section_keys =
+                        vec!["sections: (top level), ppo, dqn, drone, drone_train, replay, fps".into()];
                 }
                 return Err(ConfigError::UnknownKey {
                     key: key.clone(),
@@ -350,6 +380,7 @@ impl Config {
             drone: DroneConfig::from_flat(flat)?,
             drone_train: DroneTrainConfig::from_flat(flat)?,
             replay: ReplayConfig::from_flat(flat)?,
+            fps: FpsConfig::from_flat(flat)?,
         };
         config.check_consistency()?;
         Ok(config)
@@ -423,6 +454,26 @@ impl Config {
     pub fn env_params(&self) -> crate::env::EnvParams {
         crate::env::EnvParams {
             drone: self.drone_params(),
+            fps: self.fps_params(),
+        }
+    }
+
+    /// The FPS levels these keys describe (`fps.difficulty` is one of its values: checked with the key).
+    pub fn fps_params(&self) -> crate::env::fps::FpsParams {
+        let f = &self.fps;
+        crate::env::fps::FpsParams {
+            frame_skip: f.frame_skip,
+            time_limit: f.time_limit,
+            difficulty: crate::env::fps::Difficulty::parse(&f.difficulty).unwrap_or_default(),
+            corridor: crate::env::fps::CorridorRewards {
+                flag: f.corridor_flag,
+                death: f.corridor_death,
+                out_of_ammo: f.corridor_out_of_ammo,
+                progress: f.corridor_progress,
+                damage: f.corridor_damage,
+                hit: f.corridor_hit,
+                ammo: f.corridor_ammo,
+            },
         }
     }
 
@@ -467,6 +518,7 @@ impl Config {
             toml::Value::Table(self.drone_train.to_table()),
         );
         top.insert("replay".into(), toml::Value::Table(self.replay.to_table()));
+        top.insert("fps".into(), toml::Value::Table(self.fps.to_table()));
         toml::to_string(&top).unwrap_or_default()
     }
 }

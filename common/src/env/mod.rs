@@ -23,6 +23,7 @@ mod acrobot;
 mod cartpole;
 mod dot_center;
 pub mod drone;
+pub mod fps;
 mod mountain_car_continuous;
 pub mod numpy_math;
 pub mod numpy_rng;

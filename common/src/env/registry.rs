@@ -5,6 +5,7 @@
 
 use super::drone::DroneError;
 use super::drone::DroneParams;
+use super::fps::{self, Fps, FpsParams, Level};
 use super::{
     Acrobot, CartPole, DotCenter, DroneCentralized, DroneDistributed, Env, MountainCarContinuous, Pendulum,
 };
@@ -16,6 +17,8 @@ use crate::spelling::closest;
 pub struct EnvParams {
     /// The drone world (`[drone]`).
     pub drone: DroneParams,
+    /// The FPS levels (`[fps]`).
+    pub fps: FpsParams,
 }
 
 /// Builds one env from its parameters; it needs a `reset` before the first `step`.
@@ -45,6 +48,9 @@ pub const ENTRIES: &[Entry] = &[
     Entry { id: MountainCarContinuous::ID, summary: "drive a car up a hill by rocking it (Gymnasium classic control)", observation: "f32 vector", action: "continuous", scene: true, build: |_| Ok(Box::new(MountainCarContinuous::new())) },
     Entry { id: DroneDistributed::ID, summary: "drones search a [drone] world for targets, one view per drone", observation: "f32 image", action: "discrete", scene: true, build: drone_distributed },
     Entry { id: DroneCentralized::ID, summary: "drones search a [drone] world for targets, one joint view and action", observation: "f32 image", action: "discrete", scene: true, build: drone_centralized },
+    Entry { id: fps::Basic::ID, summary: "FPS: strafe and shoot the one enemy across the room (ViZDoom basic; [fps])", observation: "u8 image", action: "discrete", scene: false, build: |p| Ok(Box::new(Fps::<fps::Basic>::new(&p.fps))) },
+    Entry { id: fps::DefendTheCenter::ID, summary: "FPS: turn and shoot the enemies walking in from the corners ([fps])", observation: "u8 image", action: "discrete", scene: false, build: |p| Ok(Box::new(Fps::<fps::DefendTheCenter>::new(&p.fps))) },
+    Entry { id: fps::DeadlyCorridor::ID, summary: "FPS: reach the flag past enemies that shoot back ([fps], fps.difficulty)", observation: "u8 image", action: "discrete", scene: false, build: |p| Ok(Box::new(Fps::<fps::DeadlyCorridor>::new(&p.fps))) },
     Entry { id: DotCenter::ID, summary: "test env: move a dot to the centre of a 36x36 frame (u8 pixels)", observation: "u8 image", action: "discrete", scene: false, build: |_| Ok(Box::new(DotCenter::new())) },
 ];
 

@@ -1,0 +1,313 @@
+//! Drawing one frame: one ray per column for the walls, then the sprites behind a per-column depth
+//! buffer.
+//!
+//! A [`View`] is one resolution (the agent's 160x100, the person's 320x200); it keeps the cosine and
+//! sine of every column's angle and its buffers, so a frame costs one [`cast`] per column and the
+//! pixels, with no trigonometry per column and no allocation. The frame is filled row by row with the
+//! floor and ceiling shades, then each wall slice is copied from its texture column with a 16.16
+//! fixed-point step, then the sprites are drawn far to near where they are nearer than the wall.
+//! The same code draws grey (`u8`) and RGB (`[u8; 3]`) pixels: only the [`Look`] differs.
+
+use super::map::Map;
+use super::raycast::{FOV, PLANE_HEIGHT, PLANE_WIDTH, cast, slice_height};
+use super::texture::{Look, SHADES, SIZE, SpriteKind};
+
+/// Where the eye is and where it looks (radians; 0 is east, increasing clockwise on the map, since y
+/// points south).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Eye {
+    pub x: f32,
+    pub y: f32,
+    pub angle: f32,
+}
+
+/// A thing to draw at a point on the floor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sprite {
+    pub x: f32,
+    pub y: f32,
+    pub kind: SpriteKind,
+}
+
+/// One resolution's tables and buffers.
+#[derive(Debug, Clone)]
+pub struct View {
+    width: usize,
+    height: usize,
+    /// Pixels per plane unit: `width / 320`.
+    scale: f32,
+    /// Cosine and sine of each column's angle from the view direction ([`super::raycast::column_angle`]).
+    ray_cos: Vec<f32>,
+    ray_sin: Vec<f32>,
+    /// The corrected wall distance of each column in the last frame.
+    depth: Vec<f32>,
+    /// The floor or ceiling shade of each row.
+    row_shade: Vec<usize>,
+    /// Sprites of the frame being drawn: (distance ahead, index), nearest last.
+    order: Vec<(f32, usize)>,
+}
+
+impl View {
+    /// The agent's view: the seed's observation, (100, 160, 1).
+    pub const AGENT: (usize, usize) = (160, 100);
+    /// The person's view: the seed's projection plane.
+    pub const PERSON: (usize, usize) = (PLANE_WIDTH, PLANE_HEIGHT);
+
+    /// A view `width x height` pixels, of the plane's aspect ratio (320:200).
+    pub fn new((width, height): (usize, usize)) -> View {
+        assert_eq!(
+            width * PLANE_HEIGHT,
+            height * PLANE_WIDTH,
+            "a view has the plane's 320:200 shape"
+        );
+        let (ray_cos, ray_sin) = (0..width)
+            .map(|c| {
+                let b = super::raycast::column_angle(c, width);
+                (b.cos(), b.sin())
+            })
+            .unzip();
+        let half = height as f32 / 2.0;
+        let row_shade = (0..height)
+            .map(|r| {
+                let off = ((r as f32 + 0.5 - half).abs() / half).min(1.0);
+                (off * (SHADES - 1) as f32) as usize
+            })
+            .collect();
+        View {
+            width,
+            height,
+            scale: width as f32 / PLANE_WIDTH as f32,
+            ray_cos,
+            ray_sin,
+            depth: vec![0.0; width],
+            row_shade,
+            order: Vec::new(),
+        }
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// The corrected wall distance of each column of the last frame drawn.
+    pub fn depth(&self) -> &[f32] {
+        &self.depth
+    }
+
+    /// The rows `[y0, y1)` a slice of projected height `h` pixels covers, and the 16.16 texture row of
+    /// `y0` and the step per row. Rows are in the slice when their centre is; the slice is centred on
+    /// the horizon (the eye is at half the wall height).
+    #[inline]
+    fn slice_rows(&self, h: f32) -> (usize, usize, u32, u32) {
+        let top = self.height as f32 / 2.0 - h / 2.0;
+        let y0 = (top - 0.5).ceil().max(0.0) as usize;
+        let y1 = ((top + h - 0.5).ceil().max(0.0) as usize).min(self.height);
+        let step = SIZE as f32 / h;
+        let v0 = (y0 as f32 + 0.5 - top) * step;
+        (y0, y1, (v0 * 65536.0) as u32, (step * 65536.0) as u32)
+    }
+
+    /// Draw the frame seen from `eye` into `out` (row-major, `width * height` pixels).
+    pub fn draw<P: Copy>(&mut self, look: &Look<P>, map: &Map, eye: Eye, sprites: &[Sprite], out: &mut [P]) {
+        let (w, half) = (self.width, self.height / 2);
+        assert_eq!(out.len(), w * self.height, "the frame has the view's size");
+        for (r, row) in out.chunks_exact_mut(w).enumerate() {
+            let shade = self.row_shade[r];
+            row.fill(if r < half {
+                look.ceiling[shade]
+            } else {
+                look.floor[shade]
+            });
+        }
+        let (sa, ca) = eye.angle.sin_cos();
+        for c in 0..w {
+            let (rc, rs) = (self.ray_cos[c], self.ray_sin[c]);
+            let (dx, dy) = (ca * rc - sa * rs, sa * rc + ca * rs);
+            let hit = cast(map, eye.x, eye.y, dx, dy);
+            // The fishbowl correction: the distance perpendicular to the view plane.
+            let distance = (hit.distance * rc).max(1.0);
+            self.depth[c] = distance;
+            let (y0, y1, mut v, step) = self.slice_rows(slice_height(distance) * self.scale);
+            let texels = look.wall_column(hit.texture, hit.vertical, hit.u);
+            for px in out[y0 * w + c..]
+                .iter_mut()
+                .step_by(w)
+                .take(y1.saturating_sub(y0))
+            {
+                *px = texels[(v >> 16) as usize & (SIZE - 1)];
+                v = v.wrapping_add(step);
+            }
+        }
+        self.draw_sprites(look, eye, sprites, out);
+    }
+
+    fn draw_sprites<P: Copy>(&mut self, look: &Look<P>, eye: Eye, sprites: &[Sprite], out: &mut [P]) {
+        let (sa, ca) = eye.angle.sin_cos();
+        self.order.clear();
+        for (i, s) in sprites.iter().enumerate() {
+            let ahead = (s.x - eye.x) * ca + (s.y - eye.y) * sa;
+            if ahead > 1.0 {
+                self.order.push((ahead, i));
+            }
+        }
+        self.order
+            .sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let w = self.width;
+        for k in 0..self.order.len() {
+            let (ahead, i) = self.order[k];
+            let s = sprites[i];
+            let right = -(s.x - eye.x) * sa + (s.y - eye.y) * ca;
+            let beta = right.atan2(ahead);
+            if beta.abs() > FOV {
+                continue;
+            }
+            // Continuous screen x of the centre (column c spans [c, c + 1)), and the sprite's size: a
+            // 64-unit box, as high as a wall slice at its distance.
+            let centre = (beta + FOV / 2.0) / FOV * w as f32;
+            let size = slice_height(ahead) * self.scale;
+            let left = centre - size / 2.0;
+            let c0 = (left - 0.5).ceil().max(0.0) as usize;
+            let c1 = ((left + size - 0.5).ceil().max(0.0) as usize).min(w);
+            let (y0, y1, v0, step) = self.slice_rows(size);
+            for c in c0..c1 {
+                if self.depth[c] <= ahead {
+                    continue;
+                }
+                let u = (((c as f32 + 0.5 - left) / size * SIZE as f32) as usize).min(SIZE - 1);
+                let (texels, mask) = look.sprite_column(s.kind, u);
+                let mut v = v0;
+                for px in out[y0 * w + c..]
+                    .iter_mut()
+                    .step_by(w)
+                    .take(y1.saturating_sub(y0))
+                {
+                    let t = (v >> 16) as usize & (SIZE - 1);
+                    if mask[t] {
+                        *px = texels[t];
+                    }
+                    v = v.wrapping_add(step);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::texture::luma;
+    use super::*;
+
+    /// A 12 x 7 room with a pillar, seen from near its west wall looking a little north of east.
+    fn scene() -> (Map, Eye, Vec<Sprite>) {
+        let mut map = Map::room(12, 7, 1);
+        map.set(6, 2, 2);
+        map.set(9, 4, 3);
+        map.set(11, 3, 4);
+        let eye = Eye {
+            x: 100.0,
+            y: 230.0,
+            angle: -0.15,
+        };
+        let sprites = vec![
+            Sprite {
+                x: 420.0,
+                y: 250.0,
+                kind: SpriteKind::Enemy,
+            },
+            Sprite {
+                x: 300.0,
+                y: 120.0,
+                kind: SpriteKind::Flag,
+            },
+        ];
+        (map, eye, sprites)
+    }
+
+    #[test]
+    fn a_flat_wall_straight_ahead_has_equal_slices_of_the_formula_s_height() {
+        // Facing a wall 128 units away square on: every column's corrected distance is 128 (the
+        // fishbowl correction), so every slice is 64 / 128 * 277 = 138.5 plane units, 69.25 pixels at
+        // 160x100: the rows whose centres y + 0.5 lie in [50 - 34.625, 50 + 34.625), i.e. 15..=84.
+        let map = Map::room(12, 12, 1);
+        let eye = Eye {
+            x: 64.0 * 6.0,
+            y: 64.0 + 128.0,
+            angle: -std::f32::consts::FRAC_PI_2,
+        };
+        let mut view = View::new(View::AGENT);
+        let mut frame = vec![0u8; 160 * 100];
+        view.draw(&Look::gray(), &map, eye, &[], &mut frame);
+        for &d in view.depth() {
+            assert!((d - 128.0).abs() < 1e-3, "{d}");
+        }
+        for c in 0..160 {
+            let (y0, y1, _, _) = view.slice_rows(slice_height(view.depth[c]) * view.scale);
+            assert_eq!((y0, y1), (15, 85), "column {c}");
+            // And the frame shows it: the wall's texels from row 15 to 84, floor and ceiling around.
+            assert_ne!(frame[14 * 160 + c], frame[15 * 160 + c]);
+        }
+        // Without the correction the edges would be further: 128 / cos(29.8 degrees) = 147.5.
+        let raw = 128.0 / view.ray_cos[0];
+        assert!((raw - 147.5).abs() < 0.2, "{raw}");
+    }
+
+    #[test]
+    fn the_agent_s_view_is_the_person_s_view_downscaled() {
+        // The 320x200 RGB frame through luma, averaged 2x2, against the 160x100 grey frame drawn
+        // directly: they differ only where an edge (a slice end, a sprite's outline, a texel boundary)
+        // falls inside a 2x2 block, or a texel the 160-column view skips. Tolerance: mean absolute
+        // difference below 4 grey levels (of 255), and 95% of the pixels within 24 (measured: 3.1 and
+        // 96.6%).
+        let (map, eye, sprites) = scene();
+        let mut person = View::new(View::PERSON);
+        let mut rgb = vec![[0u8; 3]; 320 * 200];
+        person.draw(&Look::rgb(), &map, eye, &sprites, &mut rgb);
+        let mut agent = View::new(View::AGENT);
+        let mut gray = vec![0u8; 160 * 100];
+        agent.draw(&Look::gray(), &map, eye, &sprites, &mut gray);
+        let (mut sum, mut close) = (0u64, 0usize);
+        for r in 0..100 {
+            for c in 0..160 {
+                let at = |dr: usize, dc: usize| luma(rgb[(2 * r + dr) * 320 + 2 * c + dc]) as u32;
+                let down = (at(0, 0) + at(0, 1) + at(1, 0) + at(1, 1) + 2) / 4;
+                let d = (down as i32 - gray[r * 160 + c] as i32).unsigned_abs();
+                sum += d as u64;
+                close += (d <= 24) as usize;
+            }
+        }
+        let mean = sum as f64 / 16000.0;
+        assert!(mean < 4.0, "mean difference {mean}");
+        assert!(close as f64 / 16000.0 > 0.95, "{close} of 16000 within 24");
+        // The sprites are there: the enemy's and the flag's colours appear.
+        assert!(rgb.iter().any(|&p| p[0] > 200 && p[1] > 160 && p[2] < 120));
+    }
+
+    #[test]
+    fn a_sprite_behind_a_wall_is_hidden_by_the_depth_buffer() {
+        let map = Map::parse(&["#######", "#.....#", "#..2..#", "#.....#", "#######"]);
+        let eye = Eye {
+            x: 3.5 * 64.0,
+            y: 3.5 * 64.0,
+            angle: -std::f32::consts::FRAC_PI_2,
+        };
+        let behind = [Sprite {
+            x: 3.5 * 64.0,
+            y: 1.5 * 64.0,
+            kind: SpriteKind::Flag,
+        }];
+        let mut view = View::new(View::AGENT);
+        let (mut a, mut b) = (vec![0u8; 16000], vec![0u8; 16000]);
+        view.draw(&Look::gray(), &map, eye, &[], &mut a);
+        view.draw(&Look::gray(), &map, eye, &behind, &mut b);
+        assert_eq!(a, b);
+        let mut open = map.clone();
+        open.set(3, 2, 0);
+        view.draw(&Look::gray(), &open, eye, &[], &mut a);
+        view.draw(&Look::gray(), &open, eye, &behind, &mut b);
+        assert_ne!(a, b);
+    }
+}
