@@ -1,5 +1,7 @@
 //! `hive env list` and `hive env trace`: look at the environments, and print a step-by-step trace
 //! that can be diffed against Gymnasium (`tests/fixtures/trace_vs_gym.py` does exactly that).
+//! `hive env bench` ([`crate::env_bench`]) and `hive env render` ([`crate::env_render`]) measure and
+//! show one env.
 //!
 //! Trace format: one JSON object per line, first the reset `{"t":0,"obs":[...]}`, then per step
 //! `{"t":1,"action":...,"obs":[...],"reward":...,"terminated":false,"truncated":false}`. Floats are
@@ -31,6 +33,39 @@ pub enum EnvCommand {
         #[arg(long, default_value = "", allow_hyphen_values = true)]
         actions: String,
     },
+    /// Step ENV with random actions on one core for a while; print steps (and, for pixel envs,
+    /// rendered frames) per second.
+    Bench {
+        /// Environment id (see `hive env list`).
+        env: String,
+        /// Seconds to step.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Config overrides for the env's section, e.g. `--set fps.frame_skip=4` (repeatable).
+        #[arg(long = "set")]
+        sets: Vec<String>,
+        /// Print one JSON line (`env`, `steps_per_s`, `frames_per_s` for pixel envs).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write what a person sees of an FPS level after reset(seed) (and --steps scripted steps) as a PNG.
+    Render {
+        /// An FPS level id, e.g. Fps-DeadlyCorridor-v0.
+        env: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Steps of the level's scripted policy before the picture.
+        #[arg(long, default_value_t = 0)]
+        steps: usize,
+        /// Config overrides, e.g. `--set fps.difficulty=easy` (repeatable).
+        #[arg(long = "set")]
+        sets: Vec<String>,
+        /// The PNG to write.
+        #[arg(long, default_value = "frame.png")]
+        out: std::path::PathBuf,
+    },
 }
 
 /// What can go wrong in `hive env`.
@@ -44,6 +79,8 @@ pub enum EnvCmdError {
         expected: String,
     },
     Io(io::Error),
+    /// `bench` or `render` could not build or draw the env (the message says why).
+    Failed(String),
 }
 
 impl std::fmt::Display for EnvCmdError {
@@ -62,6 +99,7 @@ impl std::fmt::Display for EnvCmdError {
                 )
             }
             EnvCmdError::Io(e) => write!(f, "writing the output: {e}"),
+            EnvCmdError::Failed(message) => write!(f, "{message}"),
         }
     }
 }
@@ -81,6 +119,43 @@ pub fn run(cmd: &EnvCommand) -> Result<(), EnvCmdError> {
     match cmd {
         EnvCommand::List => list(&mut out)?,
         EnvCommand::Trace { env, seed, actions } => trace(env, *seed, actions, &mut out)?,
+        EnvCommand::Bench {
+            env,
+            seconds,
+            seed,
+            sets,
+            json,
+        } => {
+            let b = crate::env_bench::bench(env, *seconds, *seed, sets).map_err(EnvCmdError::Failed)?;
+            if *json {
+                writeln!(out, "{}", b.json())?;
+            } else {
+                let frames = if b.pixels {
+                    " (one rendered frame each)"
+                } else {
+                    ""
+                };
+                writeln!(
+                    out,
+                    "{}: {:.0} steps/s{frames}, {} steps and {} episodes in {:.2} s on one core",
+                    b.env,
+                    b.steps_per_s(),
+                    b.steps,
+                    b.episodes,
+                    b.seconds
+                )?;
+            }
+        }
+        EnvCommand::Render {
+            env,
+            seed,
+            steps,
+            sets,
+            out: path,
+        } => {
+            crate::env_render::render(env, *seed, *steps, sets, path).map_err(EnvCmdError::Failed)?;
+            writeln!(out, "wrote {}", path.display())?;
+        }
     }
     out.flush()?;
     Ok(())

@@ -4,7 +4,8 @@
 //!   learner and actor roles of a multi-process run.
 //! - [`in_process`]: actor threads plugged into the learner's feeds, for `hive train` in one process.
 //! - [`config_cmd`]: `hive config show|keys`.
-//! - [`env_cmd`]: `hive env list|trace`.
+//! - [`env_cmd`]: `hive env list|trace|bench|render`; [`env_bench`]: one env's speed on one core;
+//!   [`env_render`]: an FPS level's person view as a PNG.
 //! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
 //! - [`render`]: scenes rasterised into PNG frames and animated GIFs.
 //! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
@@ -22,7 +23,9 @@
 pub mod bench;
 pub mod config_cmd;
 pub mod drone_cmd;
+pub mod env_bench;
 pub mod env_cmd;
+pub mod env_render;
 pub mod eval;
 pub mod in_process;
 pub mod plot;

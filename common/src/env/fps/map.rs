@@ -16,8 +16,9 @@ pub struct Map {
 }
 
 impl Map {
-    /// A map from rows of text: `.` (or any of `PEF`, markers a level reads itself) is floor, a digit
-    /// `1`-`4` a wall with that texture, `#` a wall with texture 1. Rows must be equally long.
+    /// A map from rows of text: `.` is floor, a digit `1`-`4` a wall with that texture, `#` a wall with
+    /// texture 1. Rows must be equally long; the border is made wall where the rows leave it open, so
+    /// a ray or a step never leaves the grid.
     pub fn parse(rows: &[&str]) -> Map {
         let width = rows.first().map_or(0, |r| r.len());
         assert!(
@@ -33,24 +34,36 @@ impl Map {
                 _ => 0,
             })
             .collect();
-        Map {
+        let mut map = Map {
             width,
             height: rows.len(),
             cells,
+        };
+        for r in 0..map.height {
+            for c in 0..map.width {
+                if (r == 0 || c == 0 || r + 1 == map.height || c + 1 == map.width)
+                    && map.wall(c as i32, r as i32) == 0
+                {
+                    map.set(c, r, 1);
+                }
+            }
         }
+        map
     }
 
     /// A `width x height` room: walls of `texture` all around, empty inside.
     pub fn room(width: usize, height: usize, texture: u8) -> Map {
-        let mut cells = vec![0; width * height];
-        for r in 0..height {
-            for c in 0..width {
-                if r == 0 || c == 0 || r + 1 == height || c + 1 == width {
-                    cells[r * width + c] = texture;
-                }
+        let mut map = Map {
+            width,
+            height,
+            cells: vec![texture; width * height],
+        };
+        for r in 1..height.saturating_sub(1) {
+            for c in 1..width.saturating_sub(1) {
+                map.set(c, r, 0);
             }
         }
-        Map { width, height, cells }
+        map
     }
 
     pub fn width(&self) -> usize {
@@ -61,7 +74,12 @@ impl Map {
         self.height
     }
 
-    /// Set cell `(c, r)` (inside the grid) to `texture` (0: floor).
+    /// The cells row by row (what [`super::raycast::cast`] walks).
+    pub fn cells(&self) -> &[u8] {
+        &self.cells
+    }
+
+    /// Set cell `(c, r)` (inside the grid) to `texture` (0: floor; the levels keep the border wall).
     pub fn set(&mut self, c: usize, r: usize, texture: u8) {
         self.cells[r * self.width + c] = texture;
     }
@@ -78,7 +96,8 @@ impl Map {
     /// Whether the point `(x, y)` is inside a wall.
     #[inline]
     pub fn solid(&self, x: f32, y: f32) -> bool {
-        self.wall((x / CELL).floor() as i32, (y / CELL).floor() as i32) != 0
+        // `as` truncates towards 0: negative coordinates are outside, hence wall, anyway.
+        x < 0.0 || y < 0.0 || self.wall((x / CELL) as i32, (y / CELL) as i32) != 0
     }
 
     /// Whether a disc of `radius` at `(x, y)` touches a wall (checked at its bounding box's corners,

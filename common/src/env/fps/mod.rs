@@ -36,6 +36,43 @@ pub use level::{Fps, Level};
 /// The registered FPS ids.
 pub const IDS: &[&str] = &[Basic::ID, DefendTheCenter::ID, DeadlyCorridor::ID];
 
+/// What a level offers beyond [`Env`](super::Env), for the tools that show it or play it by script
+/// (`hive env render`, evaluation of the scripted policy): the registry builds the same [`Fps`] as an
+/// `Env`; this reaches it with its level's extras.
+pub trait Game: super::Env {
+    /// The person's view of the current state: 320x200 RGB, row-major, 3 bytes a pixel.
+    fn person_view(&mut self, rgb: &mut [u8]);
+    /// The scripted policy's action in the current state.
+    fn scripted_action(&self) -> usize;
+    /// The episode's counters so far.
+    fn stats(&self) -> world::Stats;
+}
+
+impl<L: Level> Game for Fps<L> {
+    fn person_view(&mut self, rgb: &mut [u8]) {
+        Fps::person_view(self, rgb)
+    }
+    fn scripted_action(&self) -> usize {
+        Fps::scripted_action(self)
+    }
+    fn stats(&self) -> world::Stats {
+        Fps::stats(self)
+    }
+}
+
+/// The level `id` with its extras, if `id` is one of [`IDS`].
+pub fn game(id: &str, params: &FpsParams) -> Option<Box<dyn Game>> {
+    let games: [(&str, fn(&FpsParams) -> Box<dyn Game>); 3] = [
+        (Basic::ID, |p| Box::new(Fps::<Basic>::new(p))),
+        (DefendTheCenter::ID, |p| Box::new(Fps::<DefendTheCenter>::new(p))),
+        (DeadlyCorridor::ID, |p| Box::new(Fps::<DeadlyCorridor>::new(p))),
+    ];
+    games
+        .iter()
+        .find(|(i, _)| *i == id)
+        .map(|(_, build)| build(params))
+}
+
 /// The values of `fps.difficulty`.
 pub const DIFFICULTIES: &[&str] = &["easy", "medium", "hard"];
 

@@ -24,6 +24,7 @@ pub const PLANE_HEIGHT: usize = 200;
 pub const PLANE_DISTANCE: f32 = 277.0;
 /// Wall height, world units; the eye is at half of it (the seed: player height 32).
 pub const WALL_HEIGHT: f32 = CELL;
+const INV_CELL: f32 = 1.0 / CELL;
 /// Rays give up after this many cell boundaries (no map of a level is that large).
 const MAX_STEPS: usize = 256;
 
@@ -54,47 +55,65 @@ pub struct Hit {
     pub vertical: bool,
 }
 
-/// The first wall a ray from `(x, y)` along the unit vector `(dx, dy)` meets.
+/// The first wall a ray from `(x, y)` (inside the map) along the unit vector `(dx, dy)` meets.
+///
+/// This runs once per column of every frame, so it avoids what a plain x86-64 build makes slow: the
+/// floors are `as` truncations (the coordinates are non-negative inside the map), there are two
+/// divisions, and the cell is followed as an index into the grid (whose border is all wall, so a ray
+/// stops before it could leave).
 pub fn cast(map: &Map, x: f32, y: f32, dx: f32, dy: f32) -> Hit {
-    let (mut c, mut r) = ((x / CELL).floor() as i32, (y / CELL).floor() as i32);
-    let (step_c, step_r) = (if dx > 0.0 { 1 } else { -1 }, if dy > 0.0 { 1 } else { -1 });
-    let delta_x = if dx != 0.0 { CELL / dx.abs() } else { f32::INFINITY };
-    let delta_y = if dy != 0.0 { CELL / dy.abs() } else { f32::INFINITY };
-    // Distance along the ray to the first vertical (x) and horizontal (y) grid line.
+    let (c, r) = ((x * INV_CELL) as i32, (y * INV_CELL) as i32);
+    let (inv_dx, inv_dy) = (1.0 / dx, 1.0 / dy);
+    let width = map.width() as isize;
+    let (step_x, step_y) = (
+        if dx > 0.0 { 1 } else { -1 },
+        if dy > 0.0 { width } else { -width },
+    );
+    // Distance along the ray between two vertical (x) or horizontal (y) grid lines, and to the first
+    // of each (infinite along an axis the ray is parallel to: 1 / 0 is infinite).
+    let (delta_x, delta_y) = (CELL * inv_dx.abs(), CELL * inv_dy.abs());
     let mut next_x = if dx > 0.0 {
-        ((c + 1) as f32 * CELL - x) / dx
+        ((c + 1) as f32 * CELL - x) * inv_dx
     } else if dx < 0.0 {
-        (c as f32 * CELL - x) / dx
+        (c as f32 * CELL - x) * inv_dx
     } else {
         f32::INFINITY
     };
     let mut next_y = if dy > 0.0 {
-        ((r + 1) as f32 * CELL - y) / dy
+        ((r + 1) as f32 * CELL - y) * inv_dy
     } else if dy < 0.0 {
-        (r as f32 * CELL - y) / dy
+        (r as f32 * CELL - y) * inv_dy
     } else {
         f32::INFINITY
     };
+    let cells = map.cells();
+    let mut at = r as isize * width + c as isize;
     for _ in 0..MAX_STEPS {
         let (distance, vertical) = if next_x < next_y {
-            c += step_c;
+            at += step_x;
             let d = next_x;
             next_x += delta_x;
             (d, true)
         } else {
-            r += step_r;
+            at += step_y;
             let d = next_y;
             next_y += delta_y;
             (d, false)
         };
-        let texture = map.wall(c, r);
+        let texture = usize::try_from(at)
+            .ok()
+            .and_then(|i| cells.get(i))
+            .copied()
+            .unwrap_or(1);
         if texture != 0 {
             let along = if vertical {
                 y + distance * dy
             } else {
                 x + distance * dx
             };
-            let mut u = (along - (along / CELL).floor() * CELL) as u32 & 63;
+            // Within the map `along` is non-negative: its position within the cell is the texture
+            // column.
+            let mut u = (along.max(0.0) as u32) & 63;
             // Seen from the other side the texture would be mirrored: flip it so it reads left to right.
             if (vertical && dx < 0.0) || (!vertical && dy > 0.0) {
                 u = 63 - u;

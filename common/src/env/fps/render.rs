@@ -36,6 +36,8 @@ pub struct View {
     height: usize,
     /// Pixels per plane unit: `width / 320`.
     scale: f32,
+    /// Texture rows per pixel of a slice per unit of distance: `SIZE / (WALL_HEIGHT * 277 * scale)`.
+    texel_per_distance: f32,
     /// Cosine and sine of each column's angle from the view direction ([`super::raycast::column_angle`]).
     ray_cos: Vec<f32>,
     ray_sin: Vec<f32>,
@@ -77,6 +79,7 @@ impl View {
             width,
             height,
             scale: width as f32 / PLANE_WIDTH as f32,
+            texel_per_distance: SIZE as f32 / (slice_height(1.0) * width as f32 / PLANE_WIDTH as f32),
             ray_cos,
             ray_sin,
             depth: vec![0.0; width],
@@ -99,14 +102,14 @@ impl View {
     }
 
     /// The rows `[y0, y1)` a slice of projected height `h` pixels covers, and the 16.16 texture row of
-    /// `y0` and the step per row. Rows are in the slice when their centre is; the slice is centred on
-    /// the horizon (the eye is at half the wall height).
+    /// `y0` and the step per row (`step = SIZE / h`, which the caller has without a division). Rows
+    /// are in the slice when their centre is; the slice is centred on the horizon (the eye is at half
+    /// the wall height).
     #[inline]
-    fn slice_rows(&self, h: f32) -> (usize, usize, u32, u32) {
+    fn slice_rows(&self, h: f32, step: f32) -> (usize, usize, u32, u32) {
         let top = self.height as f32 / 2.0 - h / 2.0;
-        let y0 = (top - 0.5).ceil().max(0.0) as usize;
-        let y1 = ((top + h - 0.5).ceil().max(0.0) as usize).min(self.height);
-        let step = SIZE as f32 / h;
+        let y0 = ceil_at_least_0(top - 0.5);
+        let y1 = ceil_at_least_0(top + h - 0.5).min(self.height);
         let v0 = (y0 as f32 + 0.5 - top) * step;
         (y0, y1, (v0 * 65536.0) as u32, (step * 65536.0) as u32)
     }
@@ -131,14 +134,18 @@ impl View {
             // The fishbowl correction: the distance perpendicular to the view plane.
             let distance = (hit.distance * rc).max(1.0);
             self.depth[c] = distance;
-            let (y0, y1, mut v, step) = self.slice_rows(slice_height(distance) * self.scale);
+            // 64 / distance * 277 plane units (the seed's formula, `slice_height`) in pixels; the texture
+            // step SIZE / h is then a product.
+            let (h, step) = (
+                slice_height(distance) * self.scale,
+                distance * self.texel_per_distance,
+            );
+            let (y0, y1, mut v, step) = self.slice_rows(h, step);
             let texels = look.wall_column(hit.texture, hit.vertical, hit.u);
-            for px in out[y0 * w + c..]
-                .iter_mut()
-                .step_by(w)
-                .take(y1.saturating_sub(y0))
-            {
-                *px = texels[(v >> 16) as usize & (SIZE - 1)];
+            // Down the column, one texel copy per pixel (the frame is 16 kB: the strided stores stay in
+            // the L1 cache).
+            for row in out[y0 * w..y1.max(y0) * w].chunks_exact_mut(w) {
+                row[c] = texels[(v >> 16) as usize & (SIZE - 1)];
                 v = v.wrapping_add(step);
             }
         }
@@ -170,9 +177,9 @@ impl View {
             let centre = (beta + FOV / 2.0) / FOV * w as f32;
             let size = slice_height(ahead) * self.scale;
             let left = centre - size / 2.0;
-            let c0 = (left - 0.5).ceil().max(0.0) as usize;
-            let c1 = ((left + size - 0.5).ceil().max(0.0) as usize).min(w);
-            let (y0, y1, v0, step) = self.slice_rows(size);
+            let c0 = ceil_at_least_0(left - 0.5);
+            let c1 = ceil_at_least_0(left + size - 0.5).min(w);
+            let (y0, y1, v0, step) = self.slice_rows(size, SIZE as f32 / size);
             for c in c0..c1 {
                 if self.depth[c] <= ahead {
                     continue;
@@ -194,6 +201,17 @@ impl View {
             }
         }
     }
+}
+
+/// `max(ceil(x), 0)` as an index, without a call to `ceilf` (a plain x86-64 build has no rounding
+/// instruction); large values saturate.
+#[inline]
+fn ceil_at_least_0(x: f32) -> usize {
+    if x <= 0.0 {
+        return 0;
+    }
+    let t = x as usize;
+    if (t as f32) < x { t + 1 } else { t }
 }
 
 #[cfg(test)]
@@ -245,7 +263,8 @@ mod tests {
             assert!((d - 128.0).abs() < 1e-3, "{d}");
         }
         for c in 0..160 {
-            let (y0, y1, _, _) = view.slice_rows(slice_height(view.depth[c]) * view.scale);
+            let h = slice_height(view.depth[c]) * view.scale;
+            let (y0, y1, _, _) = view.slice_rows(h, SIZE as f32 / h);
             assert_eq!((y0, y1), (15, 85), "column {c}");
             // And the frame shows it: the wall's texels from row 15 to 84, floor and ceiling around.
             assert_ne!(frame[14 * 160 + c], frame[15 * 160 + c]);

@@ -115,18 +115,24 @@ impl Look<[u8; 3]> {
 impl<P: Copy> Look<P> {
     /// Column `u` of wall texture `texture` (`1..=TEXTURES`), top to bottom.
     #[inline]
-    pub fn wall_column(&self, texture: u8, dark: bool, u: u32) -> &[P] {
+    pub fn wall_column(&self, texture: u8, dark: bool, u: u32) -> &[P; SIZE] {
         let t = (texture as usize).clamp(1, TEXTURES) - 1;
-        let at = ((t * 2 + dark as usize) * SIZE + u as usize) * SIZE;
-        &self.walls[at..at + SIZE]
+        let at = ((t * 2 + dark as usize) * SIZE + (u as usize & (SIZE - 1))) * SIZE;
+        column(&self.walls, at)
     }
 
     /// Column `u` of a sprite and its mask, top to bottom.
     #[inline]
-    pub fn sprite_column(&self, kind: SpriteKind, u: usize) -> (&[P], &[bool]) {
-        let at = (kind.index() * SIZE + u) * SIZE;
-        (&self.sprites[at..at + SIZE], &self.mask[at..at + SIZE])
+    pub fn sprite_column(&self, kind: SpriteKind, u: usize) -> (&[P; SIZE], &[bool; SIZE]) {
+        let at = (kind.index() * SIZE + (u & (SIZE - 1))) * SIZE;
+        (column(&self.sprites, at), column(&self.mask, at))
     }
+}
+
+/// The `SIZE` texels from `at` (a column: the look's vectors are whole columns).
+#[inline]
+fn column<T>(texels: &[T], at: usize) -> &[T; SIZE] {
+    texels[at..at + SIZE].try_into().expect("the slice is SIZE long")
 }
 
 fn scale([r, g, b]: [u8; 3], by: u32) -> [u8; 3] {
