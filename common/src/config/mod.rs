@@ -618,6 +618,33 @@ mod tests {
     }
 
     #[test]
+    fn fps_keys_reach_the_levels_and_a_wrong_one_names_the_allowed_values() {
+        let c = from_str(
+            "[fps]\nframe_skip = 4\ndifficulty = \"easy\"\ncorridor_hit = 0\n",
+            "f.toml",
+            &["fps.time_limit=50".into()],
+        )
+        .unwrap();
+        let p = c.env_params().fps;
+        assert_eq!((p.frame_skip, p.time_limit), (4, 50));
+        assert_eq!(p.difficulty, crate::env::fps::Difficulty::Easy);
+        assert_eq!((p.corridor.hit, p.corridor.flag), (0.0, 1000.0));
+        assert_eq!(
+            Config::defaults().fps_params(),
+            crate::env::fps::FpsParams::default()
+        );
+        let e = from_str("[fps]\ndifficulty = \"extreme\"\n", "f.toml", &[]).unwrap_err();
+        assert!(
+            e.to_string().contains("fps.difficulty") && e.to_string().contains("easy, medium, hard"),
+            "{e}"
+        );
+        let e = from_str("[fps]\nframe_skip = 0\n", "f.toml", &[]).unwrap_err();
+        assert!(e.to_string().contains("fps.frame_skip"), "{e}");
+        let e = from_str("[fps]\nframeskip = 2\n", "f.toml", &[]).unwrap_err();
+        assert!(e.to_string().contains("did you mean `fps.frame_skip`"), "{e}");
+    }
+
+    #[test]
     fn drone_keys_are_checked_together() {
         let c = from_str(
             "[drone]\ndrones = 2\ntargets = 3\npeaks = [0.4, 0.8]\n",

@@ -144,9 +144,11 @@ impl View {
             let texels = look.wall_column(hit.texture, hit.vertical, hit.u);
             // Down the column, one texel copy per pixel (the frame is 16 kB: the strided stores stay in
             // the L1 cache).
-            for row in out[y0 * w..y1.max(y0) * w].chunks_exact_mut(w) {
-                row[c] = texels[(v >> 16) as usize & (SIZE - 1)];
-                v = v.wrapping_add(step);
+            if y1 > y0 {
+                for px in out[y0 * w + c..=(y1 - 1) * w + c].iter_mut().step_by(w) {
+                    *px = texels[(v >> 16) as usize & (SIZE - 1)];
+                    v = v.wrapping_add(step);
+                }
             }
         }
         self.draw_sprites(look, eye, sprites, out);
@@ -207,11 +209,10 @@ impl View {
 /// instruction); large values saturate.
 #[inline]
 fn ceil_at_least_0(x: f32) -> usize {
-    if x <= 0.0 {
-        return 0;
-    }
+    // Branch-free: this runs a few times per column.
+    let x = x.max(0.0);
     let t = x as usize;
-    if (t as f32) < x { t + 1 } else { t }
+    t + ((t as f32) < x) as usize
 }
 
 #[cfg(test)]
