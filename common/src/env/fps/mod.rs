@@ -62,7 +62,8 @@ impl<L: Level> Game for Fps<L> {
 
 /// The level `id` with its extras, if `id` is one of [`IDS`].
 pub fn game(id: &str, params: &FpsParams) -> Option<Box<dyn Game>> {
-    let games: [(&str, fn(&FpsParams) -> Box<dyn Game>); 3] = [
+    type Build = fn(&FpsParams) -> Box<dyn Game>;
+    let games: [(&str, Build); 3] = [
         (Basic::ID, |p| Box::new(Fps::<Basic>::new(p))),
         (DefendTheCenter::ID, |p| Box::new(Fps::<DefendTheCenter>::new(p))),
         (DeadlyCorridor::ID, |p| Box::new(Fps::<DeadlyCorridor>::new(p))),

@@ -28,7 +28,7 @@ fn turn_towards(bearing: f32, left: usize, right: usize) -> usize {
     if bearing < 0.0 { left } else { right }
 }
 
-fn nearest<'a>(w: &'a World, seen: impl Fn(&Enemy) -> bool) -> Option<&'a Enemy> {
+fn nearest(w: &World, seen: impl Fn(&Enemy) -> bool) -> Option<&Enemy> {
     w.enemies
         .iter()
         .filter(|e| e.alive && seen(e))

@@ -159,8 +159,8 @@ fn wall_texel(texture: u8, u: usize, v: usize) -> [u8; 3] {
     match texture {
         1 => {
             let row = v / 16;
-            let shift = if row % 2 == 0 { 0 } else { 16 };
-            if v % 16 == 0 || (u + shift) % 32 == 0 {
+            let shift = if row.is_multiple_of(2) { 0 } else { 16 };
+            if v.is_multiple_of(16) || (u + shift).is_multiple_of(32) {
                 [60, 60, 64]
             } else {
                 add(
@@ -171,7 +171,7 @@ fn wall_texel(texture: u8, u: usize, v: usize) -> [u8; 3] {
         }
         2 => {
             let row = v / 8;
-            let shift = if row % 2 == 0 { 0 } else { 8 };
+            let shift = if row.is_multiple_of(2) { 0 } else { 8 };
             if v % 8 == 7 || (u + shift) % 16 == 15 {
                 [150, 146, 140]
             } else {
@@ -179,7 +179,7 @@ fn wall_texel(texture: u8, u: usize, v: usize) -> [u8; 3] {
             }
         }
         3 => {
-            if u % 16 == 0 {
+            if u.is_multiple_of(16) {
                 [58, 38, 20]
             } else {
                 let grain = ((v as i32 * 3 + (u as i32 % 16) * 7) % 11) - 5;
