@@ -16,8 +16,8 @@ pub mod ports;
 pub mod resources;
 
 pub use layout::{
-    Column, ColumnKind, DType, LayoutError, ObsFormat, OwnedRollout, PpoColumnsMut, RolloutHeader,
-    RolloutLayout, RolloutView, RolloutWriter, TransitionColumnsMut,
+    Column, ColumnKind, DType, EpisodeRecord, LayoutError, ObsFormat, OwnedRollout, PpoColumnsMut,
+    RolloutHeader, RolloutLayout, RolloutView, RolloutWriter, TransitionColumnsMut,
 };
 pub use messages::{Ack, ControlKind, ControlMsg, WeightsHeader};
 pub use names::{RunId, ServiceNames};

@@ -58,6 +58,11 @@ pub enum LayoutError {
         expected: DType,
         found: DType,
     },
+    /// The `index`-th record of the [`ColumnKind::Episodes`] column is not an episode of the batch.
+    BadEpisode {
+        index: usize,
+        what: &'static str,
+    },
 }
 
 impl std::fmt::Display for LayoutError {
@@ -125,6 +130,10 @@ impl std::fmt::Display for LayoutError {
             } => {
                 write!(f, "rollout: column {kind:?} is {found:?}, expected {expected:?}")
             }
+            BadEpisode { index, what } => write!(
+                f,
+                "rollout: episode record {index}: {what} (expected [row, return, length >= 1, success 0/1/NaN])"
+            ),
         }
     }
 }

@@ -7,10 +7,11 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// `b"HVRL"` read as a little-endian `u32`: first word of every rollout header.
 pub const ROLLOUT_MAGIC: u32 = u32::from_le_bytes(*b"HVRL");
-/// Bumped whenever [`RolloutHeader`] or the column semantics change.
-pub const ROLLOUT_LAYOUT_VERSION: u32 = 1;
+/// Bumped whenever [`RolloutHeader`] or the column semantics change (2: a 16-column table and
+/// [`ColumnKind::Episodes`]).
+pub const ROLLOUT_LAYOUT_VERSION: u32 = 2;
 /// Size of the column table in the header.
-pub const MAX_COLUMNS: usize = 12;
+pub const MAX_COLUMNS: usize = 16;
 /// Every column starts on a cache line, so two columns never share one and `f32`/`u32` casts are aligned.
 pub const COLUMN_ALIGN: usize = 64;
 
@@ -50,10 +51,39 @@ pub enum ColumnKind {
     /// DQN transitions, `f32`, one per row: the absolute TD error the actor computed for the transition
     /// with its local weights (Ape-X initial priorities); see [`RolloutLayout::with_priorities`].
     Priorities = 14,
+    /// `f64`, one row of [`EPISODE_ROW_LEN`] per episode that ended in the batch, in the order of
+    /// their rows: `[row, return, length, success]` ([`EpisodeRecord`]). The actor's `VecEnv` counts
+    /// them from the env's own (`f64`) rewards, so the learner reports episodes without rebuilding
+    /// them from the reward column; `rows` = episodes used.
+    Episodes = 15,
+}
+
+/// Values per row of the [`ColumnKind::Episodes`] column.
+pub const EPISODE_ROW_LEN: usize = 4;
+
+/// One finished episode as a batch carries it ([`ColumnKind::Episodes`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeRecord {
+    /// The row (`t * n_envs + k`) of the step the episode ended in.
+    pub row: u32,
+    /// The undiscounted sum of the env's rewards (before any normalisation).
+    pub ret: f64,
+    /// Steps of the episode.
+    pub len: u64,
+    /// Whether the episode met its env's success condition, for envs that have one (the drone world).
+    pub success: Option<bool>,
+}
+
+impl EpisodeRecord {
+    /// The row of values the column stores (`success`: 1, 0, or NaN for none).
+    pub fn to_row(&self) -> [f64; EPISODE_ROW_LEN] {
+        let success = self.success.map_or(f64::NAN, |s| if s { 1.0 } else { 0.0 });
+        [self.row as f64, self.ret, self.len as f64, success]
+    }
 }
 
 impl ColumnKind {
-    pub const ALL: [ColumnKind; 14] = [
+    pub const ALL: [ColumnKind; 15] = [
         ColumnKind::Obs,
         ColumnKind::Actions,
         ColumnKind::Rewards,
@@ -68,6 +98,7 @@ impl ColumnKind {
         ColumnKind::ObsStats,
         ColumnKind::ActorState,
         ColumnKind::Priorities,
+        ColumnKind::Episodes,
     ];
 
     pub fn from_u32(v: u32) -> Option<Self> {
@@ -145,7 +176,7 @@ impl Column {
 /// The user header of every rollout sample.
 #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hive.RolloutHeader.v1")]
+#[type_name("hive.RolloutHeader.v2")]
 pub struct RolloutHeader {
     pub magic: u32,
     pub layout_version: u32,
@@ -274,6 +305,13 @@ impl RolloutLayout {
     pub fn with_priorities(self) -> Self {
         let n = self.n_steps as usize * self.n_envs as usize;
         self.push(ColumnKind::Priorities, DType::F32, n, 1, n)
+    }
+
+    /// The same layout with room for an [`ColumnKind::Episodes`] row per step of every env (at most
+    /// one episode ends per env step); a batch starts with none used.
+    pub fn with_episodes(self) -> Self {
+        let n = self.n_steps as usize * self.n_envs as usize;
+        self.push(ColumnKind::Episodes, DType::F64, n, EPISODE_ROW_LEN, 0)
     }
 
     /// Bytes to loan for one message of this layout.

@@ -4,8 +4,8 @@
 
 use super::error::LayoutError;
 use super::schema::{
-    Column, ColumnKind, DType, MAX_COLUMNS, OBS_COLUMNS, ROLLOUT_LAYOUT_VERSION, ROLLOUT_MAGIC,
-    RolloutHeader, RolloutLayout, find,
+    Column, ColumnKind, DType, EPISODE_ROW_LEN, EpisodeRecord, MAX_COLUMNS, OBS_COLUMNS,
+    ROLLOUT_LAYOUT_VERSION, ROLLOUT_MAGIC, RolloutHeader, RolloutLayout, find,
 };
 use crate::env::{Obs, ObsDtype, ObsElem};
 use crate::normalize::RunningMeanStd;
@@ -152,6 +152,61 @@ impl<'a> RolloutView<'a> {
     }
 }
 
+/// The largest episode length an `f64` holds exactly.
+const MAX_EPISODE_LEN: f64 = (1u64 << 53) as f64;
+
+impl<'a> RolloutView<'a> {
+    /// The episodes that ended in the batch ([`ColumnKind::Episodes`]), in row order; empty when the
+    /// layout has no such column. Each record is checked, as it came from another process: its row
+    /// inside the batch and after the previous record's, a finite return, a whole length of at least
+    /// 1 and a success flag of 0, 1 or none.
+    pub fn episodes(&self) -> Result<Vec<EpisodeRecord>, LayoutError> {
+        if self.column(ColumnKind::Episodes).is_none() {
+            return Ok(Vec::new());
+        }
+        let (b, c) = self.bytes(ColumnKind::Episodes, DType::F64)?;
+        if c.row_len as usize != EPISODE_ROW_LEN {
+            return Err(LayoutError::BadLength {
+                what: "episode record (values per row)",
+                expected: EPISODE_ROW_LEN as u64,
+                found: c.row_len as u64,
+            });
+        }
+        let rows = self.header.n_steps as u64 * self.header.n_envs as u64;
+        let mut out = Vec::with_capacity(c.rows as usize);
+        for (index, r) in b.chunks_exact(8 * EPISODE_ROW_LEN).enumerate() {
+            let v: [f64; EPISODE_ROW_LEN] =
+                std::array::from_fn(|i| f64::from_le_bytes(r[8 * i..8 * i + 8].try_into().unwrap_or([0; 8])));
+            let bad = |what: &'static str| LayoutError::BadEpisode { index, what };
+            let after = out.last().map_or(-1.0, |e: &EpisodeRecord| e.row as f64);
+            if !(v[0].fract() == 0.0 && v[0] > after && v[0] < rows as f64) {
+                return Err(bad(
+                    "its row is not a row of the batch after the previous episode's",
+                ));
+            }
+            if !v[1].is_finite() {
+                return Err(bad("its return is not finite"));
+            }
+            if !(v[2].fract() == 0.0 && v[2] >= 1.0 && v[2] <= MAX_EPISODE_LEN) {
+                return Err(bad("its length is not a whole number of steps of at least 1"));
+            }
+            let success = match v[3] {
+                x if x.is_nan() => None,
+                0.0 => Some(false),
+                1.0 => Some(true),
+                _ => return Err(bad("its success flag is neither 0, 1 nor NaN")),
+            };
+            out.push(EpisodeRecord {
+                row: v[0] as u32,
+                ret: v[1],
+                len: v[2] as u64,
+                success,
+            });
+        }
+        Ok(out)
+    }
+}
+
 /// A validated column's bytes as `T` (`f32` or `u8`: [`ObsElem`] is sealed to those two).
 fn cast<T: ObsElem>(b: &[u8]) -> &[T] {
     // SAFETY: callers pass validated, 4-aligned, in-bounds column bytes; every bit pattern is a valid
@@ -246,7 +301,7 @@ mod tests {
             validate(&h, n).unwrap_err(),
             LayoutError::BadVersion {
                 what: "rollout",
-                expected: 1,
+                expected: ROLLOUT_LAYOUT_VERSION,
                 found: 99
             }
         );
@@ -288,6 +343,66 @@ mod tests {
             validate(&h, n),
             Err(LayoutError::ColumnOutOfBounds { .. })
         ));
+    }
+
+    #[test]
+    fn episodes_written_are_read_back_and_foreign_ones_are_refused() {
+        let l = layout().with_episodes();
+        let mut r = OwnedRollout::new(&l);
+        assert!(r.view().unwrap().episodes().unwrap().is_empty());
+        let first = EpisodeRecord {
+            row: 4,
+            ret: -123.25,
+            len: 200,
+            success: None,
+        };
+        let second = EpisodeRecord {
+            row: 23,
+            ret: 1.0,
+            len: 1,
+            success: Some(true),
+        };
+        {
+            let mut w = r.writer(&l);
+            w.push_episode(&first).unwrap();
+            w.push_episode(&second).unwrap();
+        }
+        assert_eq!(r.view().unwrap().episodes().unwrap(), vec![first, second]);
+
+        // A record another process wrote badly: each field is checked.
+        let bad_value = |value_index: usize, value: f64| {
+            let mut r = OwnedRollout::new(&l);
+            r.writer(&l).push_episode(&first).unwrap();
+            let (header, payload) = r.payload_mut();
+            let at = header.columns[find(header, ColumnKind::Episodes).unwrap()].offset as usize;
+            payload[at + 8 * value_index..at + 8 * value_index + 8].copy_from_slice(&value.to_le_bytes());
+            r.view().unwrap().episodes().unwrap_err()
+        };
+        for (i, v) in [
+            (0, 24.0),
+            (0, 2.5),
+            (1, f64::INFINITY),
+            (2, 0.0),
+            (2, 1.5),
+            (3, 2.0),
+        ] {
+            assert!(
+                matches!(bad_value(i, v), LayoutError::BadEpisode { index: 0, .. }),
+                "value {i} = {v} was accepted"
+            );
+        }
+        // Full: at most one episode per row.
+        let mut r = OwnedRollout::new(&l);
+        let mut w = r.writer(&l);
+        for row in 0..24 {
+            w.push_episode(&EpisodeRecord { row, ..first }).unwrap();
+        }
+        assert!(matches!(
+            w.push_episode(&first),
+            Err(LayoutError::RowsOverCapacity { .. })
+        ));
+        w.clear_episodes();
+        assert!(r.view().unwrap().episodes().unwrap().is_empty());
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! the same format in ordinary memory for the in-process transport.
 
 use super::error::LayoutError;
-use super::schema::{ColumnKind, DType, RolloutHeader, RolloutLayout, find};
+use super::schema::{ColumnKind, DType, EPISODE_ROW_LEN, EpisodeRecord, RolloutHeader, RolloutLayout, find};
 use super::view::RolloutView;
 use crate::env::ObsElem;
 use crate::normalize::RunningMeanStd;
@@ -106,6 +106,40 @@ impl<'a> RolloutWriter<'a> {
         self.payload[room.start..room.start + state.len()].copy_from_slice(state);
         self.set_rows(ColumnKind::ActorState, state.len());
         Ok(())
+    }
+
+    /// Appends one finished episode to the [`ColumnKind::Episodes`] column (the layout must have one,
+    /// see [`RolloutLayout::with_episodes`]); refused when the batch's room is used up, which an actor
+    /// that records at most one episode per env step never meets.
+    pub fn push_episode(&mut self, e: &EpisodeRecord) -> Result<(), LayoutError> {
+        let i = find(self.header, ColumnKind::Episodes).ok_or(LayoutError::MissingColumn {
+            kind: ColumnKind::Episodes,
+        })?;
+        let (used, capacity) = (self.header.columns[i].rows, self.header.columns[i].capacity_rows);
+        if used >= capacity {
+            return Err(LayoutError::RowsOverCapacity {
+                kind: ColumnKind::Episodes,
+                rows: used + 1,
+                capacity,
+            });
+        }
+        let r = self.range(ColumnKind::Episodes, DType::F64);
+        let at = r.start + used as usize * EPISODE_ROW_LEN * 8;
+        for (o, v) in self.payload[at..at + EPISODE_ROW_LEN * 8]
+            .chunks_exact_mut(8)
+            .zip(e.to_row())
+        {
+            o.copy_from_slice(&v.to_le_bytes());
+        }
+        self.header.columns[i].rows = used + 1;
+        Ok(())
+    }
+
+    /// Forget the episodes recorded so far (a reused buffer starts its batch with none).
+    pub fn clear_episodes(&mut self) {
+        if find(self.header, ColumnKind::Episodes).is_some() {
+            self.set_rows(ColumnKind::Episodes, 0);
+        }
     }
 
     pub fn u8_mut(&mut self, kind: ColumnKind) -> &mut [u8] {
@@ -288,7 +322,7 @@ impl OwnedRollout {
         }
     }
 
-    fn payload_mut(&mut self) -> (&mut RolloutHeader, &mut [u8]) {
+    pub(super) fn payload_mut(&mut self) -> (&mut RolloutHeader, &mut [u8]) {
         // SAFETY: u64 storage reinterpreted as bytes; length within the allocation.
         let b = unsafe { std::slice::from_raw_parts_mut(self.words.as_mut_ptr().cast::<u8>(), self.bytes) };
         (&mut self.header, b)
