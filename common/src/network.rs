@@ -3,7 +3,7 @@
 
 use crate::config::Config;
 use crate::env::drone::{Runner, View};
-use crate::env::{Obs, ObsDtype, Space, make};
+use crate::env::{Env, Obs, ObsDtype, Space, registry};
 use crate::nn::{Activation, ActorCritic, ActorCriticWorkspace, NnError, Padding, PolicyHead, Shape, Spec};
 
 /// A config's network: what [`network_for`] builds.
@@ -23,6 +23,12 @@ pub fn network_for(cfg: &Config) -> Result<Network, String> {
     }
 }
 
+/// The env a config trains on, built with its parameters (`[drone]`, ...): an env's shapes may depend
+/// on them, so the network is sized from this one, not from the registry's default.
+fn env_of(cfg: &Config) -> Result<Box<dyn Env>, String> {
+    registry::make(&cfg.run.env, &cfg.env_params()).map_err(|e| e.to_string())
+}
+
 /// A config's activation name as the network library's enum.
 pub fn activation(name: &str) -> Activation {
     match name {
@@ -35,7 +41,7 @@ pub fn activation(name: &str) -> Activation {
 /// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
 /// means (plus a learned log-std) for a Box.
 pub fn actor_critic(cfg: &Config) -> Result<ActorCritic, String> {
-    let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
+    let env = env_of(cfg)?;
     let head = match env.action_space() {
         Space::Discrete(n) => PolicyHead::Categorical { actions: n },
         Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
@@ -111,7 +117,7 @@ pub fn q_network(cfg: &Config) -> Result<(Spec, usize), String> {
     if View::of_env(&cfg.run.env).is_some() {
         return drone_cnn(cfg);
     }
-    let env = make(&cfg.run.env).map_err(|e| e.to_string())?;
+    let env = env_of(cfg)?;
     if env.obs_dtype() == ObsDtype::U8 {
         // The replay and the DQN actor store f32 rows; u8 frames through them are still to come.
         return Err(format!(
