@@ -15,7 +15,7 @@ use hive_common::env::drone::{Row, Runner, View};
 use hive_common::env::{UnknownEnv, VecEnv};
 use hive_common::network::q_network;
 use hive_common::nn::{Spec, Workspace, categorical};
-use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::shm::{DType, EpisodeRecord, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
 use crate::ActorError;
@@ -46,6 +46,8 @@ pub struct DqnActor {
     /// Ape-X: the discount of the |TD error| each transition carries as its initial priority (None: the
     /// batches have no priorities column).
     priority_gamma: Option<f32>,
+    /// The episodes finished in the batch being written (reused).
+    episodes: Vec<EpisodeRecord>,
 }
 
 impl DqnActor {
@@ -103,6 +105,7 @@ impl DqnActor {
             n_actions,
             state: Vec::new(),
             priority_gamma: None,
+            episodes: Vec::new(),
         }
     }
 
@@ -173,12 +176,13 @@ impl DqnActor {
         } else {
             layout
         };
-        layout.with_actor_state(state.len())
+        layout.with_actor_state(state.len()).with_episodes()
     }
 
     /// Take `steps` vector steps (`steps * K` transitions, at most the layout's room) and write them
     /// into `w`, a layout from [`Self::layout`]. `epsilon(i)` is the exploration rate for the i-th
     /// vector step of this call; 1.0 means uniformly random (SB3 does that before learning starts).
+    /// The episodes the registry envs finished go into the batch's `Episodes` column.
     ///
     /// With priorities, Q(s') of a step's row is Q(s) of the next step's, which the action choice
     /// computes anyway: the only extra forward passes are one per batch (the last step's next
@@ -206,6 +210,7 @@ impl DqnActor {
             q_now,
             n_actions,
             priority_gamma,
+            episodes,
             ..
         } = self;
         let na = *n_actions;
@@ -286,6 +291,7 @@ impl DqnActor {
                             }
                         }
                     }
+                    crate::note_episodes(envs, rows.start, episodes);
                 }
                 Envs::Drone(runner) => {
                     let mut failed = None;
@@ -346,6 +352,7 @@ impl DqnActor {
                 }
             }
         }
+        crate::write_episodes(&mut self.episodes, w)?;
         let mut state = std::mem::take(&mut self.state);
         let sent = crate::write_state(&mut state, |out| self.save_state(out), w);
         self.state = state;

@@ -24,8 +24,9 @@ pub mod ppo_process;
 pub mod random_policy;
 pub mod transport;
 
-use hive_common::env::VecStepError;
+use hive_common::env::{VecEnv, VecStepError};
 use hive_common::nn::NnError;
+use hive_common::shm::{EpisodeRecord, RolloutWriter};
 
 /// Why an actor could not step: a network shape mismatch or an action the env refused.
 #[derive(Debug)]
@@ -36,6 +37,9 @@ pub enum ActorError {
     Drone(String),
     /// The actor's state did not fit the room its batch layout has for it.
     State(String),
+    /// The batch had no room for the episodes that ended in it (a layout without
+    /// `RolloutLayout::with_episodes`).
+    Episodes(String),
 }
 
 /// What an actor of a resumed run starts from, out of the run's checkpoint.
@@ -54,12 +58,40 @@ pub struct Resume<'a> {
 pub(crate) fn write_state(
     buf: &mut Vec<u8>,
     save: impl FnOnce(&mut Vec<u8>),
-    w: &mut hive_common::shm::RolloutWriter<'_>,
+    w: &mut RolloutWriter<'_>,
 ) -> Result<(), ActorError> {
     buf.clear();
     save(buf);
     w.set_actor_state(buf)
         .map_err(|e| ActorError::State(e.to_string()))
+}
+
+/// Note the episodes `envs` finished in its last step, whose first row in the batch is `row`: one
+/// record per env that ended one (the `VecEnv` lists them in env order), with the env's own return.
+pub(crate) fn note_episodes(envs: &VecEnv, row: usize, out: &mut Vec<EpisodeRecord>) {
+    let ended = (0..envs.num_envs()).filter(|&e| envs.terminated()[e] || envs.truncated()[e]);
+    for (e, ep) in ended.zip(envs.finished_episodes()) {
+        out.push(EpisodeRecord {
+            row: (row + e) as u32,
+            ret: ep.ret,
+            len: ep.len as u64,
+            success: None,
+        });
+    }
+}
+
+/// Put the batch's episodes (noted while it was written) into its `Episodes` column, replacing any a
+/// reused buffer still held, and forget them.
+pub(crate) fn write_episodes(
+    episodes: &mut Vec<EpisodeRecord>,
+    w: &mut RolloutWriter<'_>,
+) -> Result<(), ActorError> {
+    w.clear_episodes();
+    for e in episodes.drain(..) {
+        w.push_episode(&e)
+            .map_err(|e| ActorError::Episodes(e.to_string()))?;
+    }
+    Ok(())
 }
 
 impl std::fmt::Display for ActorError {
@@ -69,6 +101,7 @@ impl std::fmt::Display for ActorError {
             ActorError::Step(e) => write!(f, "actor step: {e}"),
             ActorError::Drone(e) => write!(f, "actor drone step: {e}"),
             ActorError::State(e) => write!(f, "actor state: {e}"),
+            ActorError::Episodes(e) => write!(f, "actor episodes: {e}"),
         }
     }
 }

@@ -4,8 +4,9 @@
 //!
 //! The actor writes what it saw and did: normalised observations (when the run normalises them), the
 //! actions as sampled, their log-probabilities, V(s), raw rewards and the episode-end flags, the true
-//! final observation of every truncated episode and the observation after the last step. Reward
-//! processing, bootstrap values and GAE are the learner's.
+//! final observation of every truncated episode, the observation after the last step, and every
+//! episode its envs finished (their own return and length). Reward processing, bootstrap values and
+//! GAE are the learner's.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -17,7 +18,7 @@ use hive_common::network::forward;
 use hive_common::nn::{ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
 use hive_common::seed::actor_seed;
-use hive_common::shm::{ColumnKind, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::shm::{ColumnKind, EpisodeRecord, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
 use crate::{ActorError, Resume};
@@ -40,6 +41,8 @@ pub struct PpoActor {
     logp: Vec<f32>,
     /// The state sent with each rollout, encoded into this buffer (reused: no allocation per rollout).
     state: Vec<u8>,
+    /// The episodes finished in the rollout being written (reused).
+    episodes: Vec<EpisodeRecord>,
 }
 
 impl PpoActor {
@@ -75,6 +78,7 @@ impl PpoActor {
             discrete_actions: vec![0; num_envs],
             logp: vec![0.0; num_envs],
             state: Vec::new(),
+            episodes: Vec::new(),
         };
         actor.observe_current();
         Ok(actor)
@@ -153,7 +157,7 @@ impl PpoActor {
             Some(_) => layout.with_obs_stats(self.net.obs_size()),
             None => layout,
         };
-        layout.with_actor_state(state.len())
+        layout.with_actor_state(state.len()).with_episodes()
     }
 
     /// Copy the envs' `f32` observations into `self.obs`, updating and applying normalisation (a pixel
@@ -259,6 +263,7 @@ impl PpoActor {
                     n_final += 1;
                 }
             }
+            crate::note_episodes(&self.envs, row, &mut self.episodes);
             self.observe_current();
         }
         c.bootstrap_obs[..k * d].copy_from_slice(Self::current(&self.obs, &self.envs));
@@ -267,6 +272,7 @@ impl PpoActor {
         if let Some(stats) = &self.obs_stats {
             w.set_obs_stats(stats);
         }
+        crate::write_episodes(&mut self.episodes, w)?;
         let mut state = std::mem::take(&mut self.state);
         let sent = crate::write_state(&mut state, |out| self.save_state(out), w);
         self.state = state;

@@ -29,7 +29,7 @@ use crate::driver::{self, Transitions};
 use crate::eval::EvalOptions;
 use crate::memory::Memory;
 use crate::replay::{Batch, Transition};
-use crate::report::{EpisodeTracker, Outcome, UpdateReport};
+use crate::report::{EpisodeTracker, Outcome, UpdateReport, batch_episodes};
 
 /// The Q-network for a config (see [`hive_common::network::q_network`]) and the number of actions.
 pub fn network(cfg: &Config) -> Result<(Spec, usize), LearnError> {
@@ -75,7 +75,9 @@ struct Dqn<'a> {
     /// Each actor's exploration rate by env step, for the reports.
     explore: Vec<Box<dyn Fn(u64) -> f64>>,
     tracker: EpisodeTracker,
-    streams: EpisodeStreams,
+    /// The episodes the batches of the collection under way carried.
+    finished: Vec<EpisodeStats>,
+    intake: Intake,
     /// The state each actor sent with its newest batch, for the checkpoints (empty: none yet).
     actor_states: Vec<Vec<u8>>,
     lag: Lag,
@@ -137,7 +139,7 @@ impl<'a> Dqn<'a> {
             Some(c) => EpisodeTracker::resumed(c, threshold)?,
             None => EpisodeTracker::new(threshold),
         };
-        let mut streams = EpisodeStreams::new(actors, k, cfg.replay.actor_priorities());
+        let intake = Intake::new(actors, k, cfg.replay.actor_priorities());
         let mut actor_states: Vec<Vec<u8>> = vec![Vec::new(); actors];
         let (mut env_steps, mut updates, mut version) = (0u64, 0u64, 1u64);
         let mut last_target_update = 0u64;
@@ -155,10 +157,11 @@ impl<'a> Dqn<'a> {
                 &mut replay,
             )?;
             for (a, state) in actor_states.iter_mut().enumerate() {
-                // An actor that continues from its saved state continues its episodes here too.
+                // Until its first batch arrives, an actor's state is the one it continues from (its
+                // running episodes included: a checkpoint's `actor.<i>.stream` from before the batches
+                // carried their episodes held the same ones, and is not needed).
                 if let Some(part) = c.actor(a as u32)
                     && actor_state_fits(cfg, &part.state)
-                    && streams.restore(a, &part.stream)
                 {
                     *state = part.state.clone();
                 }
@@ -186,7 +189,8 @@ impl<'a> Dqn<'a> {
             td,
             explore,
             tracker,
-            streams,
+            finished: Vec::new(),
+            intake,
             actor_states,
             lag: Lag::default(),
             env_steps,
@@ -236,9 +240,9 @@ impl<'a> Dqn<'a> {
         if self.replay.is_prioritized() {
             scalars.push(("replay/max_priority", self.replay.max_priority()));
         }
-        if self.streams.actor_priorities {
+        if self.intake.actor_priorities {
             // NaN (an empty cell) for a round whose transitions an earlier round reported
-            let p = self.streams.take_initial_priority().unwrap_or(f64::NAN);
+            let p = self.intake.take_initial_priority().unwrap_or(f64::NAN);
             scalars.push(("replay/initial_priority", p));
         }
         (self.rollout_s, self.learn_s) = (0.0, 0.0);
@@ -254,7 +258,7 @@ impl Algorithm for Dqn<'_> {
         if self.env_steps >= total {
             return None;
         }
-        self.streams.finished.clear();
+        self.finished.clear();
         (self.rows, self.ingest_s) = (0, 0.0);
         Some((self.train_every - self.since_train).min(total - self.env_steps))
     }
@@ -264,8 +268,10 @@ impl Algorithm for Dqn<'_> {
         let t = Instant::now();
         self.lag
             .add(self.version.saturating_sub(view.header().policy_version));
+        // its episodes first: a batch with a bad record puts nothing into the replay
+        batch_episodes(view, &mut self.finished)?;
         self.rows += self
-            .streams
+            .intake
             .ingest(view, &mut self.replay, self.n_actions, self.spec.input_size())?;
         let a = view.header().actor_id as usize; // checked by the ingest
         if let Some(state) = view
@@ -287,7 +293,7 @@ impl Algorithm for Dqn<'_> {
         self.env_steps += self.rows as u64;
         self.since_train += self.rows as u64;
         let env_steps = self.env_steps;
-        self.tracker.record(&self.streams.finished, env_steps);
+        self.tracker.record(&self.finished, env_steps);
         // The online net does not change while a batch is collected, so the n target updates SB3 makes
         // in it (one per `target_update_interval` env steps) are one update now: a hard copy (tau = 1)
         // once, Polyak's n steps towards the same weights as one of 1 - (1 - tau)^n.
@@ -380,7 +386,7 @@ impl Algorithm for Dqn<'_> {
     }
 
     fn checkpoint(&self) -> Result<Checkpoint, CheckpointError> {
-        let run = (&self.streams, self.actor_states.as_slice(), &self.tracker);
+        let run = (self.actor_states.as_slice(), &self.tracker);
         checkpoint(
             self.cfg,
             &self.network,
@@ -408,7 +414,7 @@ impl Algorithm for Dqn<'_> {
             target_params: Some(self.target),
             rng: Some(self.rng),
             replay: replay_bytes.transpose().map_err(LearnError::Checkpoint)?,
-            actors: self.streams.parts(&self.actor_states),
+            actors: actor_parts(&self.actor_states),
             lr: None,
         })
     }
@@ -416,7 +422,7 @@ impl Algorithm for Dqn<'_> {
 
 /// The learner's state after `updates` rounds, as a checkpoint: online and target weights, Adam, the
 /// sampling generator, the replay when `dqn.checkpoint_replay` says so, and of the run so far every
-/// actor's part and the episode tracker.
+/// actor's state and the episode tracker.
 #[allow(clippy::too_many_arguments)]
 fn checkpoint(
     cfg: &Config,
@@ -426,14 +432,14 @@ fn checkpoint(
     adam: &Adam,
     rng: &ChaCha8Rng,
     replay: &Memory,
-    (streams, actor_states, tracker): (&EpisodeStreams, &[Vec<u8>], &EpisodeTracker),
+    (actor_states, tracker): (&[Vec<u8>], &EpisodeTracker),
     env_steps: u64,
     updates: u64,
 ) -> Result<Checkpoint, CheckpointError> {
     let mut c = learner_checkpoint(
         cfg, network, params, target, adam, rng, replay, env_steps, updates,
     )?;
-    c.actors = streams.parts(actor_states);
+    c.actors = actor_parts(actor_states);
     c.tracker = Some(tracker.to_bytes());
     Ok(c)
 }
@@ -534,15 +540,11 @@ impl Lag {
     }
 }
 
-/// The running episode of every env of every actor, followed through the batches' reward and flag
-/// columns (the learner sees no other episode record). A new incarnation of an actor (restarted by
-/// the supervisor) starts its envs' episodes afresh.
-struct EpisodeStreams {
-    incarnation: Vec<u64>,
-    ret: Vec<Vec<f64>>,
-    len: Vec<Vec<usize>>,
-    /// The episodes that finished in the batches ingested since the caller cleared it.
-    finished: Vec<EpisodeStats>,
+/// What the learner keeps to take in batches: the run's shape and, with actor priorities, their
+/// bookkeeping for the reports. (The episodes come in the batches: [`batch_episodes`].)
+struct Intake {
+    actors: usize,
+    num_envs: usize,
     /// Batches carry each transition's |TD error| from its actor (Ape-X initial priorities).
     actor_priorities: bool,
     /// Sum and count of the initial priorities given since the last [`Self::take_initial_priority`].
@@ -560,42 +562,23 @@ fn actor_state_fits(cfg: &Config, state: &[u8]) -> bool {
     !state.is_empty() && hive_common::actor_state::dqn_state_fits(cfg, state)
 }
 
-impl EpisodeStreams {
-    /// Every actor's checkpoint part: the state it sent with its newest batch and its envs' running
-    /// episodes here.
-    fn parts(&self, states: &[Vec<u8>]) -> Vec<ActorPart> {
-        (0..self.ret.len())
-            .map(|a| {
-                let mut stream = Vec::new();
-                hive_common::state::append(&(&self.ret[a], &self.len[a]), &mut stream);
-                ActorPart {
-                    id: a as u32,
-                    state: states[a].clone(),
-                    stream,
-                }
-            })
-            .collect()
-    }
+/// Every actor's checkpoint part: the state it sent with its newest batch (its envs' running episodes
+/// included, so the learner keeps no stream of its own).
+fn actor_parts(states: &[Vec<u8>]) -> Vec<ActorPart> {
+    (0..states.len())
+        .map(|a| ActorPart {
+            id: a as u32,
+            state: states[a].clone(),
+            stream: Vec::new(),
+        })
+        .collect()
+}
 
-    /// Continue actor `a`'s episodes from its saved stream; false (nothing changed) if it does not fit.
-    fn restore(&mut self, a: usize, stream: &[u8]) -> bool {
-        let Ok((ret, len)) = hive_common::state::read::<(Vec<f64>, Vec<usize>)>("a DQN actor stream", stream)
-        else {
-            return false;
-        };
-        if ret.len() != self.ret[a].len() || len.len() != self.len[a].len() {
-            return false;
-        }
-        (self.ret[a], self.len[a], self.incarnation[a]) = (ret, len, 0);
-        true
-    }
-
-    fn new(actors: usize, num_envs: usize, actor_priorities: bool) -> EpisodeStreams {
-        EpisodeStreams {
-            incarnation: vec![0; actors],
-            ret: vec![vec![0.0; num_envs]; actors],
-            len: vec![vec![0; num_envs]; actors],
-            finished: Vec::new(),
+impl Intake {
+    fn new(actors: usize, num_envs: usize, actor_priorities: bool) -> Intake {
+        Intake {
+            actors,
+            num_envs,
             actor_priorities,
             priority_sum: 0.0,
             priority_n: 0,
@@ -610,8 +593,8 @@ impl EpisodeStreams {
         (n > 0).then(|| sum / n as f64)
     }
 
-    /// Check a batch against the run (another process wrote it), push its transitions into the replay
-    /// in row order and follow its episodes; returns the number of transitions.
+    /// Check a batch against the run (another process wrote it) and push its transitions into the
+    /// replay in row order; returns the number of transitions.
     fn ingest(
         &mut self,
         view: &RolloutView<'_>,
@@ -623,10 +606,10 @@ impl EpisodeStreams {
         let a = h.actor_id as usize;
         let bad = |m: String| LearnError::Rollout(a, m);
         let col = |e: hive_common::shm::LayoutError| bad(e.to_string());
-        if a >= self.ret.len() {
-            return Err(bad(format!("actor id {a}, expected 0..{}", self.ret.len())));
+        if a >= self.actors {
+            return Err(bad(format!("actor id {a}, expected 0..{}", self.actors)));
         }
-        let k = self.ret[a].len();
+        let k = self.num_envs;
         let (steps, n_envs) = (h.n_steps as usize, h.n_envs as usize);
         let n = steps * n_envs;
         let obs = view.f32s(ColumnKind::Obs).map_err(col)?;
@@ -676,11 +659,6 @@ impl EpisodeStreams {
         {
             return Err(bad(format!("action {x}, expected an integer in 0..{n_actions}")));
         }
-        if h.incarnation != self.incarnation[a] {
-            self.incarnation[a] = h.incarnation;
-            self.ret[a].fill(0.0);
-            self.len[a].fill(0);
-        }
         for i in 0..n {
             let t = Transition {
                 obs: &obs[i * d..(i + 1) * d],
@@ -697,16 +675,6 @@ impl EpisodeStreams {
                 None => replay.push(t),
             }
             self.priority_n += u64::from(priorities.is_some());
-            let e = i % k;
-            self.ret[a][e] += rewards[i] as f64;
-            self.len[a][e] += 1;
-            if terminated[i] != 0 || truncated[i] != 0 {
-                self.finished.push(EpisodeStats {
-                    ret: self.ret[a][e],
-                    len: self.len[a][e],
-                });
-                (self.ret[a][e], self.len[a][e]) = (0.0, 0);
-            }
         }
         Ok(n)
     }
@@ -829,7 +797,7 @@ mod tests {
     use super::*;
     use hive_common::config::ReplayConfig;
     use hive_common::nn::Activation;
-    use hive_common::shm::{DType, ObsFormat, OwnedRollout, RolloutLayout};
+    use hive_common::shm::{DType, EpisodeRecord, ObsFormat, OwnedRollout, RolloutLayout};
 
     fn check(double: bool, huber: bool) {
         let spec = Spec::mlp(3, &[6], 2, Activation::Relu).unwrap();
@@ -907,12 +875,13 @@ mod tests {
         assert_eq!(lag.report(), (1.0, 1.0, 1.0));
     }
 
-    fn batch(actions: &[f32], truncated_at: usize) -> OwnedRollout {
+    /// A batch of 2 envs whose episode truncated at row `truncated_at` carries `episodes`.
+    fn batch_with(actions: &[f32], truncated_at: usize, episodes: &[EpisodeRecord]) -> OwnedRollout {
         let obs = ObsFormat {
             len: 2,
             dtype: DType::F32,
         };
-        let layout = RolloutLayout::transitions(actions.len() / 2, 2, obs, 1);
+        let layout = RolloutLayout::transitions(actions.len() / 2, 2, obs, 1).with_episodes();
         let mut r = OwnedRollout::new(&layout);
         {
             let mut w = r.writer(&layout);
@@ -921,32 +890,97 @@ mod tests {
             c.actions.copy_from_slice(actions);
             c.rewards.fill(1.0);
             c.truncated[truncated_at] = 1;
+            for e in episodes {
+                w.push_episode(e).unwrap();
+            }
         }
         r
     }
 
+    fn batch(actions: &[f32], truncated_at: usize) -> OwnedRollout {
+        batch_with(actions, truncated_at, &[])
+    }
+
     #[test]
-    fn ingest_follows_each_envs_episodes_and_refuses_foreign_actions() {
-        let mut streams = EpisodeStreams::new(1, 2, false);
+    fn ingest_takes_the_batchs_episodes_and_refuses_foreign_actions() {
+        let mut intake = Intake::new(1, 2, false);
         let mut replay = Memory::uniform(100, 2);
-        // 3 steps x 2 envs, env 1's episode truncated at step 2 (row 5).
-        let r = batch(&[0.0, 1.0, 1.0, 0.0, 0.0, 1.0], 5);
-        let rows = streams.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap();
+        // 3 steps x 2 envs, env 1's episode (of 7 steps, begun in an earlier batch) truncated at step 2
+        // (row 5).
+        let ended = EpisodeRecord {
+            row: 5,
+            ret: 7.0,
+            len: 7,
+            success: None,
+        };
+        let r = batch_with(&[0.0, 1.0, 1.0, 0.0, 0.0, 1.0], 5, &[ended]);
+        let rows = intake.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap();
         assert_eq!((rows, replay.len()), (6, 6));
-        assert_eq!(streams.finished, vec![EpisodeStats { ret: 3.0, len: 3 }]);
-        assert_eq!(
-            (streams.ret[0][0], streams.len[0][0]),
-            (3.0, 3),
-            "env 0 still running"
-        );
+        let mut finished = Vec::new();
+        batch_episodes(&r.view().unwrap(), &mut finished).unwrap();
+        assert_eq!(finished, vec![EpisodeStats { ret: 7.0, len: 7 }]);
 
         let r = batch(&[0.0, 2.0], 0);
-        let e = streams.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap_err();
+        let e = intake.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap_err();
         assert!(e.to_string().contains("expected an integer in 0..2"), "{e}");
         let r = batch(&[0.0, 1.0], 0);
-        let e = streams.ingest(&r.view().unwrap(), &mut replay, 2, 3).unwrap_err();
+        let e = intake.ingest(&r.view().unwrap(), &mut replay, 2, 3).unwrap_err();
         assert!(e.to_string().contains("does not fit this run"), "{e}");
         assert_eq!(replay.len(), 6, "refused batches add nothing");
+    }
+
+    /// Through the learner's ingest, as batches from actor processes arrive: the episodes a batch
+    /// carries are the run's, and a forged record is refused, named, with nothing taken from its batch.
+    #[test]
+    fn a_batch_with_a_forged_episode_record_is_refused_naming_the_record() {
+        let mut cfg = Config::defaults();
+        (cfg.run.env, cfg.run.num_envs) = ("CartPole-v1".into(), 2);
+        let mut dqn = Dqn::new(&cfg, 1, None).unwrap();
+        let obs = ObsFormat {
+            len: 4,
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::transitions(3, 2, obs, 1).with_episodes();
+        let carrying = |e: EpisodeRecord| {
+            let mut r = OwnedRollout::new(&layout);
+            let mut w = r.writer(&layout);
+            w.transitions_mut().truncated[5] = 1;
+            w.push_episode(&e).unwrap();
+            r
+        };
+        let ended = EpisodeRecord {
+            row: 5,
+            ret: 7.0,
+            len: 7,
+            success: None,
+        };
+        dqn.next_collection();
+        dqn.ingest(0, &carrying(ended).view().unwrap()).unwrap();
+        assert_eq!(dqn.finished, vec![EpisodeStats { ret: 7.0, len: 7 }]);
+        assert_eq!(dqn.replay.len(), 6);
+        let forged = [
+            (
+                EpisodeRecord {
+                    ret: f64::NAN,
+                    ..ended
+                },
+                "episode record 0: its return is not finite",
+            ),
+            (
+                EpisodeRecord { row: 4, ..ended },
+                "episode record 0: its row 4 ends no episode",
+            ),
+            (EpisodeRecord { len: 0, ..ended }, "episode record 0: its length"),
+        ];
+        for (record, why) in forged {
+            let e = dqn.ingest(0, &carrying(record).view().unwrap()).unwrap_err();
+            assert!(
+                matches!(&e, LearnError::Rollout(0, m) if m.contains(why)),
+                "{record:?}: {e}"
+            );
+        }
+        assert_eq!(dqn.finished.len(), 1, "no episode taken from a refused batch");
+        assert_eq!(dqn.replay.len(), 6, "no transition taken from a refused batch");
     }
 
     #[test]
@@ -957,14 +991,14 @@ mod tests {
 
     #[test]
     fn a_batch_without_the_priorities_the_config_expects_is_refused() {
-        let mut streams = EpisodeStreams::new(1, 2, true);
+        let mut intake = Intake::new(1, 2, true);
         let c = ReplayConfig {
             kind: "prioritized".into(),
             ..ReplayConfig::default()
         };
         let mut replay = Memory::new(&c, 100, 2);
         let r = batch(&[0.0, 1.0], 0);
-        let e = streams.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap_err();
+        let e = intake.ingest(&r.view().unwrap(), &mut replay, 2, 2).unwrap_err();
         assert!(e.to_string().contains("initial_priority"), "{e}");
         assert!(replay.is_empty());
     }

@@ -23,6 +23,7 @@ use hive_common::nn::{
 use hive_common::normalize::RewardScaler;
 use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, RolloutView};
+use hive_common::state::StateError;
 
 use crate::LearnError;
 use crate::algorithm::{Algorithm, Context, Learned, Update};
@@ -31,7 +32,7 @@ use crate::driver::{self, Rollouts};
 use crate::eval::EvalOptions;
 use crate::feed::RolloutFeed;
 use crate::gae::{GaeInput, gae};
-use crate::report::{EpisodeTracker, Outcome, UpdateReport};
+use crate::report::{EpisodeTracker, Outcome, UpdateReport, batch_episodes};
 use crate::schedule::linear_decay;
 use crate::vtrace::vtrace;
 
@@ -77,7 +78,7 @@ struct Ppo<'a> {
     updates: u64,
     num_updates: u64,
     env_steps: u64,
-    /// What the learner keeps per actor: its envs' running episodes and reward normaliser.
+    /// What the learner keeps per actor: its reward normaliser.
     streams: Vec<ActorStream>,
     /// The state each actor sent with its newest rollout taken, for the checkpoints (empty: none yet).
     actor_states: Vec<Vec<u8>>,
@@ -215,7 +216,7 @@ impl Algorithm for Ppo<'_> {
     }
 
     /// 1. A rollout, all from the current weights in sync mode, into the batch in slot order
-    ///    (deterministic): rewards, episode statistics, bootstrap values, GAE.
+    ///    (deterministic): rewards, the episodes it carries, bootstrap values, GAE.
     fn ingest(&mut self, slot: usize, view: &RolloutView<'_>) -> Result<(), LearnError> {
         let t = Instant::now();
         let (p, n_actors) = (&self.cfg.ppo, self.n_actors);
@@ -442,14 +443,10 @@ fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
         .iter()
         .zip(states)
         .enumerate()
-        .map(|(a, (stream, state))| {
-            let mut bytes = Vec::new();
-            hive_common::state::append(stream, &mut bytes);
-            ActorPart {
-                id: a as u32,
-                state: state.clone(),
-                stream: bytes,
-            }
+        .map(|(a, (stream, state))| ActorPart {
+            id: a as u32,
+            state: state.clone(),
+            stream: stream.to_bytes(),
         })
         .collect()
 }
@@ -525,28 +522,56 @@ pub fn evaluate_ppo(
     crate::eval::evaluate_ppo_with(cfg, net, params, obs_stats, &opts, &mut |_| {})
 }
 
-/// What the learner keeps for each actor between its rollouts: the running return and length of each
-/// of its envs' episodes (episode statistics come from raw rewards) and, with `norm_reward`, the
-/// discounted-return statistics VecNormalize scales rewards by.
-#[derive(bincode::Encode, bincode::Decode)]
+/// What the learner keeps for each actor between its rollouts: with `norm_reward`, the
+/// discounted-return statistics VecNormalize scales rewards by. Episode statistics are not kept here:
+/// the actor's `VecEnv` counts them and every rollout carries them ([`batch_episodes`]).
 pub struct ActorStream {
-    ret: Vec<f64>,
-    len: Vec<usize>,
-    done: Vec<bool>,
+    num_envs: usize,
     scaler: Option<RewardScaler>,
-    /// The actor process incarnation these episodes belong to: a restarted actor starts new ones.
+    /// The actor process incarnation the scaler's discounted returns belong to: a restarted actor's
+    /// envs start new episodes.
     incarnation: u64,
 }
+
+/// First word of an actor stream in a checkpoint. A stream written before the rollouts carried their
+/// episodes began with its env count (a `u64` far below this), then the learner's running episodes.
+const STREAM_TAG: u64 = u64::from_le_bytes(*b"HVstrm02");
+
+/// The encoding of an actor stream before the rollouts carried their episodes: running returns,
+/// lengths and end flags per env, the reward scaler, the incarnation.
+type StreamBefore = (Vec<f64>, Vec<usize>, Vec<bool>, Option<RewardScaler>, u64);
 
 impl ActorStream {
     pub fn new(num_envs: usize, p: &PpoConfig) -> ActorStream {
         ActorStream {
-            ret: vec![0.0; num_envs],
-            len: vec![0; num_envs],
-            done: vec![false; num_envs],
+            num_envs,
             scaler: p.norm_reward.then(|| RewardScaler::new(num_envs, p.gamma)),
             incarnation: 0,
         }
+    }
+
+    /// The stream as a checkpoint keeps it: [`STREAM_TAG`], the reward scaler, the incarnation.
+    fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        hive_common::state::append(&(STREAM_TAG, &self.scaler, self.incarnation), &mut out);
+        out
+    }
+
+    /// The reward scaler of a stream [`Self::to_bytes`] wrote, or of one written before the rollouts
+    /// carried their episodes: its running episodes are dropped, as the actor's saved `VecEnv` holds
+    /// the same ones and continues them.
+    fn saved_scaler(bytes: &[u8]) -> Result<Option<RewardScaler>, StateError> {
+        let into = "an actor stream";
+        let (tag, _) = hive_common::state::read_prefix::<u64>(into, bytes)?;
+        if tag == STREAM_TAG {
+            let (_, scaler, _): (u64, Option<RewardScaler>, u64) = hive_common::state::read(into, bytes)?;
+            return Ok(scaler);
+        }
+        let (_, _, _, scaler, _): StreamBefore = hive_common::state::read(
+            "an actor stream of a checkpoint before episodes came in the rollout",
+            bytes,
+        )?;
+        Ok(scaler)
     }
 
     /// The stream a checkpoint saved for this actor, if the actor itself will continue from its saved
@@ -556,19 +581,24 @@ impl ActorStream {
         if part.state.is_empty() || !hive_common::actor_state::ppo_state_fits(cfg, part.id, &part.state) {
             return None;
         }
-        let mut saved: ActorStream = hive_common::state::read("an actor stream", &part.stream).ok()?;
-        let same_shape = saved.ret.len() == self.ret.len() && saved.scaler.is_some() == self.scaler.is_some();
-        saved.incarnation = 0;
-        same_shape.then_some(saved)
+        let scaler = Self::saved_scaler(&part.stream).ok()?;
+        let same_shape = match (&scaler, &self.scaler) {
+            (Some(saved), Some(_)) => saved.returns.len() == self.num_envs,
+            (None, None) => true,
+            _ => false,
+        };
+        same_shape.then_some(ActorStream {
+            num_envs: self.num_envs,
+            scaler,
+            incarnation: 0,
+        })
     }
 
     /// A rollout from another incarnation of the actor (restarted after a crash): its envs began new
-    /// episodes, so the killed one's partial episodes and discounted returns end here, unrecorded.
+    /// episodes, so the killed one's discounted returns end here.
     fn follow(&mut self, incarnation: u64) {
         if incarnation != self.incarnation {
             self.incarnation = incarnation;
-            self.ret.fill(0.0);
-            self.len.fill(0);
             if let Some(s) = &mut self.scaler {
                 s.returns.fill(0.0);
             }
@@ -592,6 +622,8 @@ pub struct UpdateBatch {
     /// V-trace: log π(a|x) − log μ(a|x) per row, and discrete actions as indices.
     log_rhos: Vec<f32>,
     discrete: Vec<usize>,
+    /// Per env of the step being scaled: whether its episode ended (norm_reward).
+    done: Vec<bool>,
     finished: Vec<EpisodeStats>,
 }
 
@@ -610,6 +642,7 @@ impl UpdateBatch {
             truncated_values: vec![0.0; rows],
             log_rhos: vec![0.0; rows],
             discrete: vec![0; rows],
+            done: Vec::new(),
             finished: Vec::new(),
         }
     }
@@ -617,7 +650,7 @@ impl UpdateBatch {
     /// Copy one actor's rollout into rows `at..`, turn its raw rewards into training rewards, value its
     /// truncated episodes' final observations and its bootstrap observations with `params`, and run
     /// GAE — or, with `vtrace`, value every observation with `params` and run V-trace. Returns the
-    /// episodes that finished in it.
+    /// episodes that finished in it (as it carries them).
     #[allow(clippy::too_many_arguments)]
     pub fn ingest(
         &mut self,
@@ -637,7 +670,7 @@ impl UpdateBatch {
         view.check_obs(dtype).map_err(bad)?;
         let obs = view.observations(ColumnKind::Obs, dtype).map_err(bad)?;
         let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
-        if k != stream.ret.len()
+        if k != stream.num_envs
             || obs.len() != n * d
             || actions.len() != n * a_len
             || at + n > self.values.len()
@@ -649,7 +682,7 @@ impl UpdateBatch {
                      this run ({} envs, {d} obs and {a_len} action values per step)",
                     obs.len(),
                     actions.len(),
-                    stream.ret.len()
+                    stream.num_envs
                 ),
             ));
         }
@@ -666,26 +699,24 @@ impl UpdateBatch {
         let terminated = view.u8s(ColumnKind::Terminated).map_err(bad)?;
         let truncated = view.u8s(ColumnKind::Truncated).map_err(bad)?;
 
-        // Rewards as trained on: the constant reward_scale, then (norm_reward) division by the running
-        // std of the discounted return. Episode statistics come from the raw rewards.
         self.finished.clear();
+        batch_episodes(view, &mut self.finished)?;
+        // Rewards as trained on: the constant reward_scale, then (norm_reward) division by the running
+        // std of the discounted return.
+        self.done.resize(k, false);
         for t in 0..steps {
-            for e in 0..k {
-                let i = t * k + e;
-                stream.ret[e] += raw[i] as f64;
-                stream.len[e] += 1;
-                self.rewards[at + i] = raw[i] * p.reward_scale as f32;
-                stream.done[e] = terminated[i] != 0 || truncated[i] != 0;
-                if stream.done[e] {
-                    self.finished.push(EpisodeStats {
-                        ret: stream.ret[e],
-                        len: stream.len[e],
-                    });
-                    (stream.ret[e], stream.len[e]) = (0.0, 0);
-                }
+            let step = at + t * k..at + (t + 1) * k;
+            for (r, &x) in self.rewards[step.clone()]
+                .iter_mut()
+                .zip(&raw[t * k..(t + 1) * k])
+            {
+                *r = x * p.reward_scale as f32;
             }
             if let Some(scaler) = &mut stream.scaler {
-                scaler.scale(&mut self.rewards[at + t * k..at + (t + 1) * k], &stream.done);
+                for (e, d) in self.done.iter_mut().enumerate() {
+                    *d = terminated[t * k + e] != 0 || truncated[t * k + e] != 0;
+                }
+                scaler.scale(&mut self.rewards[step], &self.done);
             }
         }
 
@@ -1216,6 +1247,107 @@ mod tests {
             match ingest(batch, other, &mut ws) {
                 Err(LearnError::Rollout(_, why)) => assert!(why.contains("column Obs is"), "{why}"),
                 other => panic!("a rollout of the other dtype was taken: {other:?}"),
+            }
+        }
+    }
+
+    /// A checkpoint's actor stream gives back its reward scaler, whether this version wrote it or one
+    /// from before the rollouts carried their episodes (whose running episodes the actor's own saved
+    /// envs hold); a damaged one is refused, not decoded into something else.
+    #[test]
+    fn a_stream_written_before_episodes_came_in_the_rollout_still_gives_its_reward_scaler() {
+        let p = PpoConfig {
+            norm_reward: true,
+            ..PpoConfig::default()
+        };
+        let mut stream = ActorStream::new(3, &p);
+        let scaler = stream.scaler.as_mut().unwrap();
+        scaler.returns = vec![1.5, -2.0, 0.25];
+        scaler.stats.update(&[0.5, 3.0]);
+        let mut before = Vec::new();
+        let old: StreamBefore = (vec![4.0; 3], vec![4; 3], vec![false; 3], stream.scaler.clone(), 2);
+        hive_common::state::append(&old, &mut before);
+        let want = stream.scaler.as_ref().unwrap();
+        for bytes in [stream.to_bytes(), before.clone()] {
+            let got = ActorStream::saved_scaler(&bytes).unwrap().unwrap();
+            assert_eq!((&got.returns, &got.stats), (&want.returns, &want.stats));
+        }
+        assert!(ActorStream::saved_scaler(&before[..before.len() - 1]).is_err());
+        assert!(ActorStream::saved_scaler(&[]).is_err());
+        let without = ActorStream::new(3, &PpoConfig::default()).to_bytes();
+        assert!(ActorStream::saved_scaler(&without).unwrap().is_none());
+    }
+
+    /// The learner's ingest takes a rollout's episodes as the actor recorded them, and refuses a rollout
+    /// from another process whose record is forged, naming the record.
+    #[test]
+    fn a_rollout_with_a_forged_episode_record_is_refused_naming_the_record() {
+        use hive_common::shm::{DType, EpisodeRecord, ObsFormat, OwnedRollout, RolloutLayout};
+        let (steps, k, d) = (3, 2, 4);
+        let net = ActorCritic::mlp(
+            d,
+            &[5],
+            Activation::Tanh,
+            PolicyHead::Categorical { actions: 2 },
+            false,
+        )
+        .unwrap();
+        let (params, p) = (net.init(1), PpoConfig::default());
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let obs = ObsFormat {
+            len: d,
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::ppo(steps, k, obs, 1).with_episodes();
+        let carrying = |records: &[EpisodeRecord]| {
+            let mut r = OwnedRollout::new(&layout);
+            let mut w = r.writer(&layout);
+            w.ppo_mut().terminated[3] = 1;
+            for e in records {
+                w.push_episode(e).unwrap();
+            }
+            r
+        };
+        let ended = EpisodeRecord {
+            row: 3,
+            ret: 12.0,
+            len: 12,
+            success: None,
+        };
+        let mut batch = UpdateBatch::new(steps * k, d, ObsDtype::F32, 1);
+        let mut ingest = |r: &OwnedRollout| {
+            let mut stream = ActorStream::new(k, &p);
+            let view = r.view().unwrap();
+            batch
+                .ingest(0, &view, &mut stream, &net, &params, &mut ws, &p)
+                .map(|e| e.to_vec())
+        };
+        assert_eq!(
+            ingest(&carrying(&[ended])).unwrap(),
+            vec![EpisodeStats { ret: 12.0, len: 12 }]
+        );
+        assert!(ingest(&carrying(&[])).unwrap().is_empty());
+        for (records, why) in [
+            (
+                vec![EpisodeRecord { row: 1, ..ended }],
+                "episode record 0: its row 1 ends no episode",
+            ),
+            (
+                vec![ended, EpisodeRecord { row: 4, ..ended }],
+                "episode record 1: its row 4 ends no episode",
+            ),
+            (
+                vec![EpisodeRecord {
+                    success: Some(true),
+                    ret: f64::INFINITY,
+                    ..ended
+                }],
+                "episode record 0: its return is not finite",
+            ),
+        ] {
+            match ingest(&carrying(&records)) {
+                Err(LearnError::Rollout(0, m)) => assert!(m.contains(why), "{m}"),
+                other => panic!("{records:?} was taken: {other:?}"),
             }
         }
     }

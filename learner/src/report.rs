@@ -8,7 +8,9 @@ use hive_common::config::Config;
 use hive_common::env::EpisodeStats;
 use hive_common::nn::Adam;
 use hive_common::normalize::RunningMeanStd;
+use hive_common::shm::{ColumnKind, RolloutView};
 
+use crate::LearnError;
 use crate::checkpoint::{AdamState, Checkpoint, NetworkId, rng_bytes};
 
 /// One update's metrics, under CleanRL's TensorBoard names.
@@ -144,6 +146,36 @@ impl EpisodeTracker {
         out.push(("charts/episodic_length", self.mean_length().unwrap_or(f64::NAN)));
         out.push(("charts/episodes", self.episodes as f64));
     }
+}
+
+/// Append the episodes that ended in a batch to `out`: its `Episodes` column, which the actor's
+/// `VecEnv` counted from the env's own rewards, is the only episode record the learner has. Another
+/// process wrote it: the view checks each record, and here each must sit on a row whose terminated or
+/// truncated flag is set; a batch with a bad record adds none.
+pub fn batch_episodes(view: &RolloutView<'_>, out: &mut Vec<EpisodeStats>) -> Result<(), LearnError> {
+    let actor = view.header().actor_id as usize;
+    let bad = |why: String| LearnError::Rollout(actor, why);
+    let episodes = view.episodes().map_err(|e| bad(e.to_string()))?;
+    if episodes.is_empty() {
+        return Ok(());
+    }
+    let flag = |kind| view.u8s(kind).map_err(|e| bad(e.to_string()));
+    let (terminated, truncated) = (flag(ColumnKind::Terminated)?, flag(ColumnKind::Truncated)?);
+    let set = |flags: &[u8], row: usize| flags.get(row).is_some_and(|&f| f != 0);
+    for (i, e) in episodes.iter().enumerate() {
+        let row = e.row as usize;
+        if !(set(terminated, row) || set(truncated, row)) {
+            return Err(bad(format!(
+                "rollout: episode record {i}: its row {row} ends no episode (neither terminated nor truncated)"
+            )));
+        }
+    }
+    out.extend(episodes.iter().map(|e| EpisodeStats {
+        ret: e.ret,
+        // at most 2^53 (checked by the view)
+        len: usize::try_from(e.len).unwrap_or(usize::MAX),
+    }));
+    Ok(())
 }
 
 // Here, not in `checkpoint`, so that the run's outcome points to the checkpoint record and never the
