@@ -32,7 +32,7 @@
 //! | `tracker`    | the last 100 training episodes and the threshold crossing (optional) |
 //! | `lr`         | f64, PPO's learning rate as the KL-adaptive schedule left it (optional) |
 //! | `actor.<i>.state` | actor i's own state as it sent it with the newest batch the learner took from it (`hive_actor`'s `save_state`: envs, generators, normaliser) (optional) |
-//! | `actor.<i>.stream` | the learner's state of actor i's stream: its envs' running episodes and reward scaler (PPO; optional) |
+//! | `actor.<i>.stream` | the learner's state of actor i's stream: PPO's reward scaler and the actor incarnation it follows (optional). The running episodes are in `actor.<i>.state`; a stream written before the rollouts carried their episodes also held them, and is still read (its episodes dropped) |
 //!
 //! The actor sections are what lets a resume continue every actor's episodes exactly instead of
 //! starting new ones; they are consistent with the learner's state because every batch carries its
