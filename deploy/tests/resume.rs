@@ -278,7 +278,8 @@ fn a_stopped_and_resumed_dqn_run_ends_exactly_as_the_uninterrupted_one() {
     assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
     let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
     assert_eq!(ckpt.actors.len(), 1);
-    assert!(!ckpt.actors[0].state.is_empty() && !ckpt.actors[0].stream.is_empty());
+    // The actor's state holds its envs' running episodes: DQN's learner keeps no stream of its own.
+    assert!(!ckpt.actors[0].state.is_empty() && ckpt.actors[0].stream.is_empty());
     let resumed =
         in_process::train_dqn(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {}).unwrap();
     assert_eq!(resumed.updates, whole.updates);
@@ -288,5 +289,6 @@ fn a_stopped_and_resumed_dqn_run_ends_exactly_as_the_uninterrupted_one() {
     );
     assert_eq!(resumed.target_params, whole.target_params);
     assert_eq!(resumed.eval_returns, whole.eval_returns);
+    assert_eq!(resumed.tracker, whole.tracker, "the episodes went another way");
     let _ = std::fs::remove_dir_all(&dir);
 }
