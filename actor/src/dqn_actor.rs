@@ -15,10 +15,11 @@ use hive_common::env::drone::{Row, Runner, View};
 use hive_common::env::{UnknownEnv, VecEnv};
 use hive_common::network::q_network;
 use hive_common::nn::{Spec, Workspace, categorical};
+use hive_common::seed::actor_seed;
 use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
-use crate::ActorError;
+use crate::{ActorError, Resume};
 
 /// What an actor steps.
 enum Envs {
@@ -121,15 +122,19 @@ impl DqnActor {
         self.priority_gamma.is_some()
     }
 
-    /// The actor a run's checkpoint continues: [`Self::for_config`] seeded as a new actor would be,
-    /// then, if `saved` is given and fits (the same envs or drone world), exactly where it was. The
-    /// second value says why a saved state was not used.
+    /// Actor `id` (its `incarnation`) of a run, resumed from `resume` or not: [`Self::for_config`]
+    /// seeded as a new actor would be, then, for the first incarnation of a resumed run's actor whose
+    /// saved state fits (the same envs or drone world), exactly where it was. One rule for actor
+    /// threads and processes; the second value says why a saved state was not used.
     pub fn for_run(
         cfg: &Config,
-        seed: u64,
-        saved: Option<&[u8]>,
+        id: u32,
+        incarnation: u64,
+        resume: Resume<'_>,
     ) -> Result<(DqnActor, Option<StateError>), String> {
+        let seed = actor_seed(cfg.run.seed, id, incarnation, resume.updates);
         let mut actor = Self::for_config(cfg, seed)?;
+        let saved = resume.state.filter(|_| incarnation == 0);
         let refused = saved.and_then(|s| actor.load_state(s).err());
         Ok((actor, refused))
     }

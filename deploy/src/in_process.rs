@@ -1,7 +1,7 @@
-//! Actor and learner in one process: PPO's actors (`hive_actor`) run their loop
-//! ([`ppo_process::collect_loop`], the same as an actor process's) on threads over the channel
-//! transport (`hive_common::transport::channels`), the learner reads them through
-//! `hive_learner::feed::ThreadFeed`; DQN's actor runs on the thread of
+//! Actor and learner in one process: the actors (`hive_actor`) run their loop (the same as an actor
+//! process's: [`ppo_process::collect_loop`], [`dqn_process::collect_loop`]) on threads over the
+//! channel transport (`hive_common::transport::channels`; DQN's in lockstep, SB3's pacing), the
+//! learner reads them through `hive_learner::feed::ThreadFeed` and
 //! `hive_learner::dqn_feed::ThreadTransitions`. Composing them here keeps the learner independent of
 //! the actor crate. `hive train` in one process trains through here.
 
@@ -11,21 +11,20 @@ use hive_actor::Resume;
 use hive_actor::dqn_actor::DqnActor;
 use hive_actor::exploration::Exploration;
 use hive_actor::ppo_actor::PpoActor;
-use hive_actor::ppo_process;
+use hive_actor::{dqn_process, ppo_process};
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::exploration::round_steps;
 use hive_common::nn::ActorCritic;
-use hive_common::seed::actor_seed;
 use hive_common::transport::BatchSink;
 use hive_common::transport::channels::{self, ChannelSink};
 use hive_learner::checkpoint::{Checkpoint, Saver};
-use hive_learner::dqn_feed::{ThreadTransitions, TransitionActor};
+use hive_learner::dqn_feed::ThreadTransitions;
 use hive_learner::feed::ThreadFeed;
 use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo};
 
-/// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO with
-/// `cfg.run.actors` actor threads, DQN with one, the drone DQN with its own loop.
+/// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO and DQN with
+/// `cfg.run.actors` actor threads, the drone DQN with its own loop.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
     match Algorithm::of(cfg).map_err(|e| LearnError::Unsupported(e.to_string()))? {
         Algorithm::DroneDqn => drone::train(cfg, on_update),
@@ -72,8 +71,10 @@ fn run_ppo_actor(cfg: &Config, actor: &mut PpoActor, mut sink: ChannelSink) {
     }
 }
 
-/// DQN with one actor thread (SB3's loop: collect `train_freq` env steps, train), otherwise as
-/// [`train_ppo`].
+/// DQN with `cfg.run.actors` actor threads in lockstep (SB3's loop: collect `train_freq` env steps,
+/// shared out among the actors, then train), otherwise as [`train_ppo`]. Each actor is seeded and
+/// explores as the actor process of its id would; the learner ingests their batches in actor order,
+/// so the same seed gives the same run.
 pub fn train_dqn(
     cfg: &Config,
     resume: Option<&Checkpoint>,
@@ -81,14 +82,30 @@ pub fn train_dqn(
     stop: &dyn Fn() -> bool,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
-    let max_steps = round_steps(cfg);
-    let actor = dqn_actor(cfg, max_steps, resume)?;
+    // a round's vector steps, shared out: room for the largest share
+    let max_steps = round_steps(cfg).div_ceil(cfg.run.actors.max(1));
+    let actors = dqn_actors(cfg, resume)?;
+    let layouts: Vec<_> = actors.iter().map(|a| a.layout(max_steps)).collect();
+    let (source, sinks) = channels::lockstep(&layouts);
     crossbeam::scope(|scope| {
-        let mut feed = ThreadTransitions::spawn(scope, actor, cfg.run.num_envs, max_steps, stop);
+        for (mut actor, sink) in actors.into_iter().zip(sinks) {
+            scope.spawn(move |_| run_dqn_actor(cfg, &mut actor, sink));
+        }
+        let mut feed = ThreadTransitions::new(source, cfg.run.actors, cfg.run.num_envs, max_steps, stop);
         dqn::train_on(cfg, &mut feed, resume, saver, on_update)
-        // dropping the feed closes the job channel: the actor thread ends
+        // dropping the feed closes the transport: the actor threads end
     })
     .map_err(|_| LearnError::ActorPanicked)?
+}
+
+/// One DQN actor thread: the actor process's loop over a lockstep channel sink, exploring as the
+/// actor process of its id would; otherwise as [`run_ppo_actor`].
+fn run_dqn_actor(cfg: &Config, actor: &mut DqnActor, mut sink: ChannelSink) {
+    let explore = Exploration::for_actor(cfg, sink.actor_id() as usize, cfg.run.actors);
+    match dqn_process::collect_loop(cfg, actor, &explore, &mut sink, &|| false) {
+        Ok(()) => drop(sink.goodbye(Duration::ZERO)),
+        Err(e) => sink.fail(e),
+    }
 }
 
 /// The PPO actors of a run, each owning K envs (seeded `seed + 1000 a + i`). In a run resumed from
@@ -109,29 +126,18 @@ pub fn ppo_actors(
         .collect()
 }
 
-/// The DQN actor of an in-process run, with room for `max_steps` vector steps per batch: actor 0 of 1,
-/// exploring by the run's schedule at the env step the learner says each batch starts at.
-pub fn dqn_actor(
-    cfg: &Config,
-    max_steps: usize,
-    resume: Option<&Checkpoint>,
-) -> Result<TransitionActor<'static>, LearnError> {
-    let r = resume_of(resume, 0);
-    let seed = actor_seed(cfg.run.seed, 0, 0, r.updates);
-    let (mut actor, refused) = DqnActor::for_run(cfg, seed, r.state).map_err(LearnError::Unsupported)?;
-    if let Some(e) = refused {
-        eprintln!("hive: actor 0: {e}; its envs start new episodes");
-    }
-    let explore = Exploration::for_actor(cfg, 0, 1);
-    let k = cfg.run.num_envs as u64;
-    Ok(TransitionActor {
-        layout: actor.layout(max_steps),
-        collect: Box::new(move |params, steps, env_steps, w| {
-            actor
-                .collect(params, steps, explore.over_batch(env_steps, k), w)
-                .map_err(|e| e.to_string())
-        }),
-    })
+/// The DQN actors of a run, as [`ppo_actors`] (see [`DqnActor::for_run`]).
+pub fn dqn_actors(cfg: &Config, resume: Option<&Checkpoint>) -> Result<Vec<DqnActor>, LearnError> {
+    (0..cfg.run.actors)
+        .map(|a| {
+            let (actor, refused) =
+                DqnActor::for_run(cfg, a as u32, 0, resume_of(resume, a)).map_err(LearnError::Unsupported)?;
+            if let Some(e) = refused {
+                eprintln!("hive: actor {a}: {e}; its envs start new episodes");
+            }
+            Ok(actor)
+        })
+        .collect()
 }
 
 /// What a checkpoint holds for actor `a` of a resumed run.

@@ -1,24 +1,20 @@
-//! Where DQN's transitions come from: an actor thread in this process, or actor processes over shared
-//! memory (the thread's body, the actor, is plugged in by `hive_deploy::in_process` as a
-//! [`TransitionActor`]). Both hand the learner the same thing — batches of transitions in the transitions layout
-//! ([`RolloutView`]), each stamped with the weights version it was collected with — so the update loop
-//! in `dqn.rs` is one piece of code.
+//! Where DQN's transitions come from: actor threads in this process over lockstep channels
+//! ([`ThreadTransitions`]), or actor processes over shared memory ([`ShmTransitions`]). The actors run
+//! one loop either way (`hive_actor::dqn_process::collect_loop`), and both feeds hand the learner the
+//! same thing — batches of transitions in the transitions layout ([`RolloutView`]), each stamped with
+//! the weights version it was collected with — so the update loop in `dqn.rs` is one piece of code.
 //!
-//! The difference is who sets the pace. The actor thread collects exactly the steps the learner asks
-//! for, with the newest weights (the in-process run is SB3's loop: collect `train_freq`, train). Actor
+//! The difference is who sets the pace. Actor threads collect exactly the steps the learner asks for,
+//! with the newest weights (the in-process run is SB3's loop: collect `train_freq`, train). Actor
 //! processes never wait for training: they send whatever they collected while they have credits, and
 //! pick up new weights every `dqn.actor_refresh_steps`, so their batches lag behind by some versions.
 
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crossbeam::channel;
-
-use hive_common::shm::{OwnedRollout, RolloutLayout, RolloutView, RolloutWriter};
-
-use hive_common::shm::TransportError;
+use hive_common::shm::{RolloutView, TransportError};
+use hive_common::transport::channels::{ChannelBatch, ChannelSource};
 use hive_common::transport::shm::RolloutSource;
-use hive_common::transport::{BatchSource, Received};
+use hive_common::transport::{BatchSource, Received, Request};
 
 use crate::LearnError;
 
@@ -29,9 +25,9 @@ pub trait TransitionFeed {
     /// Make `params` the newest weights, as `version` (above every earlier one).
     fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError>;
     /// Hand the next batches to `ingest`, one call each (at least one batch). The run is at
-    /// `env_steps`, and the learner needs `want` more env steps before its next training round: an
-    /// actor thread collects that many (rounded up to whole vector steps) in one batch; from actor
-    /// processes it is every batch that has arrived.
+    /// `env_steps`, and the learner needs `want` more env steps before its next training round: actor
+    /// threads collect that many (rounded up to whole vector steps) in one batch each, ingested in
+    /// actor order; from actor processes it is every batch that has arrived.
     fn next(
         &mut self,
         env_steps: u64,
@@ -40,99 +36,69 @@ pub trait TransitionFeed {
     ) -> Result<(), LearnError>;
     /// Batches lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
-    /// Actors alive now, as far as the learner can tell (a thread: alive while the run goes on).
+    /// Actors alive now, as far as the learner can tell (threads: alive while the run goes on).
     fn actors_alive(&self) -> usize {
         self.actors()
     }
 }
 
-/// What the learner sends the actor thread.
-struct Job {
-    params: Arc<Vec<f32>>,
-    version: u64,
-    steps: usize,
-    env_steps: u64,
-    buffer: Box<OwnedRollout>,
-}
-
-/// Fill one batch with `steps` vector steps on the given weights, the run being at env step
-/// `env_steps` when it starts (the header is stamped by the feed); an error ends the actor.
-pub type CollectTransitions<'env> =
-    Box<dyn FnMut(&[f32], usize, u64, &mut RolloutWriter<'_>) -> Result<(), String> + Send + 'env>;
-
-/// What the actor thread runs: the layout of its batches (room for the feed's `max_steps`) and the
-/// body that fills one.
-pub struct TransitionActor<'env> {
-    pub layout: RolloutLayout,
-    pub collect: CollectTransitions<'env>,
-}
-
-/// One actor thread with `num_envs` envs writing into ordinary memory in the shared-memory layout; the
-/// buffer goes to the thread and comes back.
+/// Actor threads in lockstep over channels (spawned by the composer `hive_deploy::in_process`, so the
+/// learner does not depend on the actor crate): each [`TransitionFeed::next`] asks every actor for its
+/// share of the steps wanted, from the run's env step, with the newest weights, and ingests the
+/// batches in actor order, so a run with any number of actor threads is reproducible. The buffers go
+/// to the actors and come back, so no transition is copied.
 pub struct ThreadTransitions<'a> {
-    jobs: channel::Sender<Job>,
-    done: channel::Receiver<Result<Box<OwnedRollout>, String>>,
-    buffer: Option<Box<OwnedRollout>>,
-    params: Arc<Vec<f32>>,
-    version: u64,
+    source: ChannelSource,
+    actors: usize,
     num_envs: usize,
+    /// Vector steps an actor's batch has room for.
     max_steps: usize,
-    /// Checked before each batch: a signal ends the run between rounds.
+    /// Checked once before each collection: a signal ends the run between rounds.
     stop: &'a dyn Fn() -> bool,
+    got: Vec<Option<ChannelBatch>>,
 }
 
 impl<'a> ThreadTransitions<'a> {
-    /// Start the thread of `actor` (`num_envs` rows per vector step, room for `max_steps` vector steps
-    /// per batch) in `scope`; it ends when the feed is dropped.
-    pub fn spawn<'env>(
-        scope: &crossbeam::thread::Scope<'env>,
-        actor: TransitionActor<'env>,
+    /// A feed over the learner's end of [`lockstep`](hive_common::transport::channels::lockstep) with `actors` actors of `num_envs` rows
+    /// per vector step and room for `max_steps` vector steps per batch.
+    pub fn new(
+        source: ChannelSource,
+        actors: usize,
         num_envs: usize,
         max_steps: usize,
         stop: &'a dyn Fn() -> bool,
     ) -> ThreadTransitions<'a> {
-        let TransitionActor { layout, mut collect } = actor;
-        let buffer = Some(Box::new(OwnedRollout::new(&layout)));
-        let (jobs, job_rx) = channel::bounded::<Job>(1);
-        let (done_tx, done) = channel::bounded(1);
-        scope.spawn(move |_| {
-            let mut seq = 0;
-            while let Ok(mut job) = job_rx.recv() {
-                let mut w = job.buffer.writer(&layout);
-                let h = w.header_mut();
-                (h.actor_id, h.seq, h.policy_version) = (0, seq, job.version);
-                seq += 1;
-                let result = collect(&job.params, job.steps, job.env_steps, &mut w).map(|_| job.buffer);
-                let failed = result.is_err();
-                if done_tx.send(result).is_err() || failed {
-                    break;
-                }
-            }
-        });
         ThreadTransitions {
-            jobs,
-            done,
-            buffer,
-            params: Arc::new(Vec::new()),
-            version: 0,
-            num_envs,
-            max_steps,
+            source,
+            actors: actors.max(1),
+            num_envs: num_envs.max(1),
+            max_steps: max_steps.max(1),
             stop,
+            got: Vec::new(),
         }
+    }
+
+    /// Vector steps of actor `a` out of `total`: an even share, the first `total % actors` one more.
+    fn share(&self, a: usize, total: usize) -> usize {
+        (total / self.actors + usize::from(a < total % self.actors)).min(self.max_steps)
     }
 }
 
 impl TransitionFeed for ThreadTransitions<'_> {
     fn actors(&self) -> usize {
-        1
+        self.actors
     }
 
     fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError> {
-        self.params = Arc::new(params.to_vec());
-        self.version = version;
-        Ok(())
+        // threads of one process share one network: no spec hash to check
+        self.source
+            .publish_weights_as(params, 0, version)
+            .map(|_| ())
+            .map_err(|e| LearnError::Transport(e.to_string()))
     }
 
+    /// `want` rounded up to whole vector steps (at least one), shared out among the actors; the
+    /// actors step side by side, so each starts at `env_steps`.
     fn next(
         &mut self,
         env_steps: u64,
@@ -142,27 +108,48 @@ impl TransitionFeed for ThreadTransitions<'_> {
         if (self.stop)() {
             return Err(LearnError::Stopped);
         }
-        let steps = (want as usize).div_ceil(self.num_envs).clamp(1, self.max_steps);
-        let buffer = self.buffer.take().ok_or(LearnError::ActorGone(0))?;
-        let job = Job {
-            params: self.params.clone(),
-            version: self.version,
-            steps,
-            env_steps,
-            buffer,
-        };
-        self.jobs.send(job).map_err(|_| LearnError::ActorGone(0))?;
-        let buffer = self
-            .done
-            .recv()
-            .map_err(|_| LearnError::ActorPanicked)?
-            .map_err(|e| LearnError::Actor(0, e))?;
-        let result = buffer
-            .view()
-            .map_err(|e| LearnError::Rollout(0, e.to_string()))
-            .and_then(|v| ingest(&v));
-        self.buffer = Some(buffer);
-        result
+        let transport = |e: TransportError| LearnError::Transport(e.to_string());
+        let total = (want as usize).div_ceil(self.num_envs).max(1);
+        let mut asked = 0;
+        for a in 0..self.actors {
+            let steps = self.share(a, total);
+            if steps > 0 {
+                let r = Request {
+                    steps,
+                    at_step: env_steps,
+                };
+                self.source.request(a, r).map_err(transport)?;
+                asked += 1;
+            }
+        }
+        self.got.clear();
+        self.got.resize_with(self.actors, || None);
+        // A thread is never lost and reports its failure: wait as long as it takes (the stop is
+        // checked between collections only, so a run stops after whole rounds).
+        while asked > 0 {
+            let Some(b) = self
+                .source
+                .recv(Duration::from_millis(100), &|| false)
+                .map_err(transport)?
+            else {
+                continue;
+            };
+            let a = b.actor_id() as usize;
+            match self.got.get_mut(a) {
+                Some(slot @ None) => {
+                    *slot = Some(b);
+                    asked -= 1;
+                }
+                _ => return Err(LearnError::Rollout(a, "a batch nobody asked for".into())),
+            }
+        }
+        // Dropping a batch hands its buffer back to its actor.
+        for (a, b) in self.got.drain(..).enumerate() {
+            if let Some(b) = b {
+                ingest(&b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?)?;
+            }
+        }
+        Ok(())
     }
 
     fn lost_and_stale(&self) -> (u64, u64) {

@@ -5,6 +5,10 @@
 //! (that is the credit), so a rollout is written once and never copied. Weights are published once
 //! per version as an `Arc` every actor reads in place.
 //!
+//! In lockstep ([`lockstep`]) the learner sets the pace: each actor waits for a [`Request`] (how many
+//! vector steps, from which run step) besides its credit, so every batch is what the learner asked
+//! for (in-process DQN, SB3's collect-then-train loop).
+//!
 //! A thread loses nothing and has no heartbeat; an actor that ends without saying goodbye (its thread
 //! failed or panicked) is reported to the learner, whose next [`BatchSource::recv`] fails with it.
 
@@ -13,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam::channel::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 
-use super::{ActorStats, BatchSink, BatchSource, Goodbye, Loaned, Received, TransportStats};
+use super::{ActorStats, BatchSink, BatchSource, Goodbye, Loaned, Received, Request, TransportStats};
 use crate::shm::{
     LayoutError, OwnedRollout, RolloutLayout, RolloutView, RolloutWriter, TransportError, now_ns,
 };
@@ -60,10 +64,26 @@ pub fn connect(
     credits: usize,
     max_policy_lag: Option<u64>,
 ) -> (ChannelSource, Vec<ChannelSink>) {
+    open(layouts, credits, max_policy_lag, false)
+}
+
+/// The two ends in lockstep: one buffer per actor, and an actor loans it only once the learner
+/// asked for its next batch ([`ChannelSource::request`]; the loan carries the [`Request`]).
+pub fn lockstep(layouts: &[RolloutLayout]) -> (ChannelSource, Vec<ChannelSink>) {
+    open(layouts, 1, None, true)
+}
+
+fn open(
+    layouts: &[RolloutLayout],
+    credits: usize,
+    max_policy_lag: Option<u64>,
+    lockstep: bool,
+) -> (ChannelSource, Vec<ChannelSink>) {
     let shared = Arc::new(Shared::default());
     let (up_tx, up) = channel::unbounded();
     let credits = credits.max(1);
     let mut returns = Vec::new();
+    let mut requests = Vec::new();
     let sinks = layouts
         .iter()
         .enumerate()
@@ -74,12 +94,18 @@ pub fn connect(
                 let _ = tx.send(Box::new(OwnedRollout::new(layout)));
             }
             returns.push(tx);
+            let orders = lockstep.then(|| {
+                let (tx, rx) = channel::bounded(1);
+                requests.push(tx);
+                rx
+            });
             ChannelSink {
                 actor_id: a as u32,
                 layout: Arc::new(layout.clone()),
                 up: up_tx.clone(),
                 credits: rx,
                 credits_total: credits as u64,
+                requests: orders,
                 shared: shared.clone(),
                 newest: None,
                 sent: 0,
@@ -90,6 +116,7 @@ pub fn connect(
     let source = ChannelSource {
         up,
         returns,
+        requests,
         shared,
         max_policy_lag,
         stats: (0..layouts.len())
@@ -109,6 +136,8 @@ pub struct ChannelSource {
     up: Receiver<Up>,
     /// Per actor: where its buffers go back to.
     returns: Vec<Sender<Box<OwnedRollout>>>,
+    /// Lockstep: per actor, where its next batch's request goes (empty otherwise).
+    requests: Vec<Sender<Request>>,
     shared: Arc<Shared>,
     max_policy_lag: Option<u64>,
     stats: Vec<ActorStats>,
@@ -204,6 +233,23 @@ impl ChannelSource {
             policy_version: h.policy_version,
         };
         Ok((!stale).then_some(batch)) // a dropped batch returns its credit right here
+    }
+
+    /// Lockstep: ask actor `actor` for its next batch. An actor that is gone takes no request; the next
+    /// [`BatchSource::recv`] says why it went.
+    pub fn request(&mut self, actor: usize, r: Request) -> Result<(), TransportError> {
+        let to = self.requests.get(actor).ok_or_else(|| {
+            TransportError(format!(
+                "request to actor {actor}: {}",
+                if self.requests.is_empty() {
+                    "the transport is not in lockstep".to_string()
+                } else {
+                    format!("expected 0..{}", self.requests.len())
+                }
+            ))
+        })?;
+        let _ = to.send(r);
+        Ok(())
     }
 
     fn note_gone(&mut self, a: u32) {
@@ -304,6 +350,8 @@ pub struct ChannelSink {
     /// This actor's free buffers (its credits).
     credits: Receiver<Box<OwnedRollout>>,
     credits_total: u64,
+    /// Lockstep: the learner's requests, one per batch.
+    requests: Option<Receiver<Request>>,
     shared: Arc<Shared>,
     newest: Option<(u64, Arc<Vec<f32>>)>,
     sent: u64,
@@ -314,11 +362,16 @@ pub struct ChannelSink {
 pub struct ChannelLoan {
     buffer: Box<OwnedRollout>,
     layout: Arc<RolloutLayout>,
+    request: Option<Request>,
 }
 
 impl Loaned for ChannelLoan {
     fn writer(&mut self) -> RolloutWriter<'_> {
         self.buffer.writer(&self.layout)
+    }
+
+    fn request(&self) -> Option<Request> {
+        self.request
     }
 }
 
@@ -336,25 +389,38 @@ impl ChannelSink {
     fn closed(&self) -> bool {
         self.shared.lock().closed
     }
+
+    /// The next message on `rx`; `None` when `stop()` turns true, the learner closed the transport or
+    /// the channel's other end is gone.
+    fn next_of<T>(&self, rx: &Receiver<T>, stop: &dyn Fn() -> bool) -> Option<T> {
+        loop {
+            match rx.recv_timeout(POLL) {
+                Ok(m) => return Some(m),
+                Err(RecvTimeoutError::Disconnected) => return None,
+                Err(RecvTimeoutError::Timeout) if stop() || self.closed() => return None,
+                Err(RecvTimeoutError::Timeout) => {}
+            }
+        }
+    }
 }
 
 impl BatchSink for ChannelSink {
     type Loan = ChannelLoan;
 
+    /// Lockstep: also waits for the learner's request, which the loan carries.
     fn loan(&mut self, stop: &dyn Fn() -> bool) -> Result<Option<ChannelLoan>, TransportError> {
-        loop {
-            match self.credits.recv_timeout(POLL) {
-                Ok(buffer) => {
-                    return Ok(Some(ChannelLoan {
-                        buffer,
-                        layout: self.layout.clone(),
-                    }));
-                }
-                Err(RecvTimeoutError::Disconnected) => return Ok(None),
-                Err(RecvTimeoutError::Timeout) if stop() || self.closed() => return Ok(None),
-                Err(RecvTimeoutError::Timeout) => {}
-            }
-        }
+        let request = match &self.requests {
+            Some(rx) => match self.next_of(rx, stop) {
+                Some(r) => Some(r),
+                None => return Ok(None),
+            },
+            None => None,
+        };
+        Ok(self.next_of(&self.credits, stop).map(|buffer| ChannelLoan {
+            buffer,
+            layout: self.layout.clone(),
+            request,
+        }))
     }
 
     fn send(&mut self, mut r: ChannelLoan, policy_version: u64) -> Result<(), TransportError> {

@@ -7,6 +7,8 @@
 //!   or is alive.
 //! - [`BatchSink`] is the actor's end: loan a batch buffer ([`Loaned`]), send it, read the newest
 //!   weights, heartbeat, say goodbye.
+//! - A lockstep learner (in-process DQN, SB3's pacing) also says with each credit what to collect
+//!   ([`Request`]); actors that run free (every other case) get none and choose for themselves.
 //!
 //! Two implementations: [`shm`] (iceoryx2 between processes) and [`channels`] (crossbeam channels
 //! between threads of one process). The learner's feeds and the actor loops are written once over the
@@ -58,6 +60,19 @@ pub trait BatchSource {
 /// One loaned batch buffer: fill it through its writer, then [`BatchSink::send`] it.
 pub trait Loaned {
     fn writer(&mut self) -> RolloutWriter<'_>;
+    /// What the learner asked this batch to hold, when it sets the pace (lockstep); `None`: the actor
+    /// runs free and decides.
+    fn request(&self) -> Option<Request> {
+        None
+    }
+}
+
+/// A lockstep learner's order for one batch: `steps` vector steps, the first at the run's env step
+/// `at_step` (where the actor stands on the exploration schedule).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Request {
+    pub steps: usize,
+    pub at_step: u64,
 }
 
 /// The actor's end of a transport.
