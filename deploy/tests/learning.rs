@@ -28,6 +28,21 @@ fn run(cfg: &Config) -> (Vec<Vec<(&'static str, f64)>>, hive_learner::Outcome) {
     (updates, outcome)
 }
 
+/// The scalars bit for bit, NaN included (an empty episode window is NaN in both).
+fn bits(u: &[Vec<(&str, f64)>]) -> Vec<Vec<u64>> {
+    u.iter()
+        .map(|r| r.iter().map(|(_, v)| v.to_bits()).collect())
+        .collect()
+}
+
+/// The best mean of the last 100 training episodes over a run's updates.
+fn peak_return(updates: &[Vec<(&str, f64)>]) -> f64 {
+    updates
+        .iter()
+        .flat_map(|u| u.iter().filter(|(k, _)| *k == "charts/episodic_return"))
+        .fold(f64::MIN, |m, (_, v)| m.max(*v))
+}
+
 #[test]
 fn ppo_cartpole_reaches_mean_200_within_30k_steps() {
     let cfg = config("cartpole-ppo.toml", &["total_steps=30000", "eval_episodes=0"]);
@@ -54,12 +69,6 @@ fn same_config_and_seed_give_identical_metrics() {
         let (a, oa) = run(&cfg);
         let (b, ob) = run(&cfg);
         assert!(!a.is_empty(), "{file}: no updates");
-        // Bit-identical, NaN included (an empty episode window is NaN in both).
-        let bits = |u: &Vec<Vec<(&str, f64)>>| -> Vec<Vec<u64>> {
-            u.iter()
-                .map(|r| r.iter().map(|(_, v)| v.to_bits()).collect())
-                .collect()
-        };
         assert_eq!(bits(&a), bits(&b), "{file}: metrics differ between two runs");
         assert_eq!(oa.final_params, ob.final_params, "{file}: final weights differ");
         assert_eq!(oa.eval_returns, ob.eval_returns, "{file}: evaluation differs");
@@ -122,4 +131,35 @@ fn async_ppo_runs_on_actor_threads() {
         let lag = u.iter().find(|(k, _)| *k == "charts/policy_lag_max").unwrap().1;
         assert!(lag <= 2.0, "a rollout {lag} versions old was trained on");
     }
+}
+
+/// DQN with two actor threads in lockstep (each collects half of every round's steps, the learner
+/// ingests them in actor order): the same seed gives the same run, bit for bit, and it learns. The
+/// threshold is the one of two actor processes (`tests/tests/train_processes.rs`): the best mean-100
+/// training return, as this config's greedy policy at exactly 50k steps swings from seed to seed.
+#[test]
+fn two_dqn_actor_threads_are_reproducible_and_learn() {
+    let short = ["total_steps=4096", "eval_episodes=2", "dqn.learning_starts=500"];
+    let cfg = config("cartpole-dqn.toml", &[&short[..], &["actors=2"]].concat());
+    let (a, oa) = run(&cfg);
+    let (b, ob) = run(&cfg);
+    assert!(!a.is_empty(), "no updates");
+    assert_eq!(bits(&a), bits(&b), "metrics differ between two runs");
+    assert_eq!(oa.final_params, ob.final_params, "final weights differ");
+    assert_eq!(oa.target_params, ob.target_params, "target networks differ");
+    assert_eq!(oa.eval_returns, ob.eval_returns, "evaluation differs");
+    assert_eq!(oa.actors.len(), 2, "both actors' parts");
+    let one = run(&config("cartpole-dqn.toml", &short)).1;
+    assert_ne!(
+        one.final_params, oa.final_params,
+        "the second actor has no effect"
+    );
+
+    let (updates, outcome) = run(&config("cartpole-dqn.toml", &["eval_episodes=0", "actors=2"]));
+    assert_eq!(outcome.env_steps, 50_000);
+    let peak = peak_return(&updates);
+    assert!(
+        peak >= 100.0,
+        "best mean-100 training return {peak}: it did not learn"
+    );
 }

@@ -256,7 +256,8 @@ fn a_stopped_and_resumed_run_ends_exactly_as_the_uninterrupted_one() {
 }
 
 /// DQN too: with the replay in the checkpoint, a stopped and resumed run ends with exactly the
-/// uninterrupted run's weights (the actor's envs and exploration generator continue).
+/// uninterrupted run's weights (every actor's envs and exploration generator continue): with one
+/// actor thread, and with two in lockstep (Ape-X's per-actor rates, so the two explore apart).
 #[test]
 fn a_stopped_and_resumed_dqn_run_ends_exactly_as_the_uninterrupted_one() {
     let sets = [
@@ -266,27 +267,42 @@ fn a_stopped_and_resumed_dqn_run_ends_exactly_as_the_uninterrupted_one() {
         "eval_episodes=2",
         "total_steps=4096",
     ];
-    let cfg = dqn_config(&sets);
-    let whole = in_process::train(&cfg, &mut |_| {}).unwrap();
-    let dir = tmp("dqn-exact");
-    let calls = Cell::new(0);
-    let stop = || {
-        calls.set(calls.get() + 1);
-        calls.get() > 6
-    };
-    let stopped = in_process::train_dqn(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
-    assert!(matches!(stopped, Err(LearnError::Stopped)), "{stopped:?}");
-    let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
-    assert_eq!(ckpt.actors.len(), 1);
-    assert!(!ckpt.actors[0].state.is_empty() && !ckpt.actors[0].stream.is_empty());
-    let resumed =
-        in_process::train_dqn(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {}).unwrap();
-    assert_eq!(resumed.updates, whole.updates);
-    assert!(
-        resumed.final_params == whole.final_params,
-        "the weights went another way"
-    );
-    assert_eq!(resumed.target_params, whole.target_params);
-    assert_eq!(resumed.eval_returns, whole.eval_returns);
-    let _ = std::fs::remove_dir_all(&dir);
+    let variants: [&[&str]; 2] = [&[], &["actors=2", "dqn.apex_eps=true"]];
+    for extra in variants {
+        let cfg = dqn_config(&[&sets[..], extra].concat());
+        let whole = in_process::train(&cfg, &mut |_| {}).unwrap();
+        let dir = tmp("dqn-exact");
+        let calls = Cell::new(0);
+        let stop = || {
+            calls.set(calls.get() + 1);
+            calls.get() > 6
+        };
+        let stopped = in_process::train_dqn(&cfg, None, &mut Saver::new(&dir, 0.0), &stop, &mut |_| {});
+        assert!(
+            matches!(stopped, Err(LearnError::Stopped)),
+            "{extra:?}: {stopped:?}"
+        );
+        let ckpt = checkpoint::read(&checkpoint::latest(&dir).unwrap()).unwrap();
+        assert!(
+            ckpt.updates > 0 && ckpt.updates < whole.updates,
+            "{extra:?}: stopped mid-run"
+        );
+        assert_eq!(ckpt.actors.len(), cfg.run.actors, "{extra:?}: every actor's part");
+        assert!(
+            ckpt.actors
+                .iter()
+                .all(|a| !a.state.is_empty() && !a.stream.is_empty()),
+            "{extra:?}"
+        );
+        let resumed =
+            in_process::train_dqn(&cfg, Some(&ckpt), &mut Saver::disabled(), &|| false, &mut |_| {}).unwrap();
+        assert_eq!(resumed.updates, whole.updates, "{extra:?}");
+        assert!(
+            resumed.final_params == whole.final_params,
+            "{extra:?}: the weights went another way"
+        );
+        assert_eq!(resumed.target_params, whole.target_params, "{extra:?}");
+        assert_eq!(resumed.eval_returns, whole.eval_returns, "{extra:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

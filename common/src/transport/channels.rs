@@ -571,6 +571,32 @@ mod tests {
     }
 
     #[test]
+    fn in_lockstep_an_actor_loans_only_what_the_learner_asked_for() {
+        let (mut source, mut sinks) = lockstep(&[layout(), layout()]);
+        let none = &|| true; // give up at the first poll instead of waiting
+        assert!(
+            sinks[0].loan(none).unwrap().is_none(),
+            "a credit alone is no loan"
+        );
+        let asked = Request {
+            steps: 5,
+            at_step: 300,
+        };
+        source.request(1, asked).unwrap();
+        let r = sinks[1].loan(NEVER).unwrap().expect("asked");
+        assert_eq!(r.request(), Some(asked));
+        sinks[1].send(r, 1).unwrap();
+        let b = source
+            .recv(Duration::from_secs(5), NEVER)
+            .unwrap()
+            .expect("the batch");
+        assert_eq!(b.actor_id(), 1);
+        assert!(source.request(2, asked).is_err(), "no actor 2");
+        let (mut free, _sinks) = connect(&[layout()], 1, None);
+        assert!(free.request(0, asked).is_err(), "not in lockstep");
+    }
+
+    #[test]
     fn closing_the_learner_end_releases_waiting_actors() {
         let (source, mut sinks) = connect(&[layout()], 1, None);
         let sink = &mut sinks[0];
