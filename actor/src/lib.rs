@@ -1,11 +1,13 @@
 //! The actor: steps K envs, runs batched inference on the newest weights, fills rollouts.
 //!
 //! - [`ppo_actor`]: sample from the policy, record log-probs and values, bootstrap truncations.
-//! - [`ppo_process`]: `hive train-actor`, a PPO actor process over the shared-memory sink.
+//! - [`ppo_process`]: `hive train-actor`, a PPO actor process over the shared-memory sink; its loop
+//!   also runs actor threads.
 //! - [`dqn_actor`]: epsilon-greedy on the Q-network, record transitions; [`exploration`]: the epsilon
 //!   an actor acts with and where on the run's schedule it stands.
 //! - [`dqn_process`]: `hive train-actor` for DQN: transitions over the shared-memory sink, weights
-//!   refreshed every M steps, never waiting for training.
+//!   refreshed every M steps, never waiting for training; its loop also runs actor threads in
+//!   lockstep (what the learner asks for, on the newest weights).
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSink`]): credits, heartbeats, weights,
 //!   goodbye.
 //! - [`bench`]: `hive actor` for the bench (random policy over the sink).

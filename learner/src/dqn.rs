@@ -1,8 +1,8 @@
 //! Deep Q-Networks (Mnih et al. 2015) with double-DQN targets (van Hasselt et al. 2016), read top to
 //! bottom like CleanRL's `dqn.py`.
 //!
-//! Transitions arrive in batches from a [`TransitionFeed`] (an actor thread stepping epsilon-greedily
-//! with the newest weights, or actor processes over shared memory); the learner pushes them into the
+//! Transitions arrive in batches from a [`TransitionFeed`] (actor threads stepping epsilon-greedily
+//! with the newest weights in lockstep, or actor processes over shared memory); the learner pushes them into the
 //! replay and, once `learning_starts` steps are in, takes `gradient_steps` minibatch steps on the TD
 //! loss per `train_freq` env steps received, copying the online network into the target network every
 //! `target_update_interval` env steps (Polyak with `tau`, a hard copy at tau = 1), and publishes the
@@ -36,7 +36,7 @@ pub fn network(cfg: &Config) -> Result<(Spec, usize), LearnError> {
     hive_common::network::q_network(cfg).map_err(LearnError::Unsupported)
 }
 
-/// The DQN loop over any transition feed (an actor thread, composed by `hive_deploy::in_process`, or
+/// The DQN loop over any transition feed (actor threads, composed by `hive_deploy::in_process`, or
 /// actor processes).
 /// With `resume`, the online and target weights, Adam, the sampling generator, the counters and (if
 /// the checkpoint holds it) the replay continue from the checkpoint; a replay not saved with it

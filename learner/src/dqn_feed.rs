@@ -59,8 +59,9 @@ pub struct ThreadTransitions<'a> {
 }
 
 impl<'a> ThreadTransitions<'a> {
-    /// A feed over the learner's end of [`lockstep`](hive_common::transport::channels::lockstep) with `actors` actors of `num_envs` rows
-    /// per vector step and room for `max_steps` vector steps per batch.
+    /// A feed over the learner's end of
+    /// [`channels::lockstep`](hive_common::transport::channels::lockstep) with `actors` actors of
+    /// `num_envs` rows per vector step and room for `max_steps` vector steps per batch.
     pub fn new(
         source: ChannelSource,
         actors: usize,

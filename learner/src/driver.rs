@@ -176,7 +176,7 @@ impl FeedStats for Rollouts<'_> {
     }
 }
 
-/// A [`TransitionFeed`] (DQN's actor thread or processes) as a [`Feed`]: its batches have no slots
+/// A [`TransitionFeed`] (DQN's actor threads or processes) as a [`Feed`]: its batches have no slots
 /// (each goes into the replay), so all are slot 0.
 pub struct Transitions<'f>(pub &'f mut dyn TransitionFeed);
 

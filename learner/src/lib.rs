@@ -5,8 +5,8 @@
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
-//! - [`dqn_feed`]: where DQN's transitions come from: an actor thread, or actor processes over shared
-//!   memory that never wait for training.
+//! - [`dqn_feed`]: where DQN's transitions come from: actor threads in lockstep, or actor processes
+//!   over shared memory that never wait for training.
 //!
 //!   The feeds carry the transport only: what runs on an actor thread is plugged in by
 //!   `hive_deploy::in_process`, which composes actor and learner in one process. This crate depends on
