@@ -17,9 +17,11 @@
 //! - [`progress`]: progress bars on a terminal, plain periodic lines elsewhere.
 //! - [`run_dir`]: where a run's files go.
 //! - [`sweep`]: `hive sweep` — the thesis's iterative adaptive hyper-parameter search over `hive train` runs.
+//! - [`cmaes_cmd`]: `hive cmaes` — CMA-ES on a test function, the check against pycma.
 //! - [`drone_cmd`]: `hive drone-eval` — success rates of drone models, generalisation grids, look-ahead.
 
 pub mod bench;
+pub mod cmaes_cmd;
 pub mod config_cmd;
 pub mod drone_cmd;
 pub mod env_cmd;

@@ -78,6 +78,9 @@ enum Command {
     Sweep(hive_deploy::sweep::SweepArgs),
     /// Test a drone model: `hive drone-eval RUN_DIR --drones 1,2,3,4 --targets 1,2,3,4 --lookahead 1,2,3`.
     DroneEval(hive_deploy::drone_cmd::DroneEvalArgs),
+    /// CMA-ES on a test function: `hive cmaes rosenbrock --dim 10 --seed 3 --json` (sphere, rosenbrock,
+    /// rastrigin, ellipsoid; `--ipop` restarts with a doubled population).
+    Cmaes(hive_deploy::cmaes_cmd::CmaesArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
     /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
@@ -149,6 +152,7 @@ fn main() -> ExitCode {
         Command::Env(cmd) => hive_deploy::env_cmd::run(&cmd).map_err(|e| e.to_string()),
         Command::Sweep(args) => hive_deploy::sweep::run(&args).map(|t| print!("{t}")),
         Command::DroneEval(args) => hive_deploy::drone_cmd::run(&args).map(|t| print!("{t}")),
+        Command::Cmaes(args) => hive_deploy::cmaes_cmd::run(&args).map(|line| println!("{line}")),
         Command::Plot(args) => hive_deploy::plot::plot(&args)
             .map(|report| println!("{report}"))
             .map_err(|e| e.to_string()),

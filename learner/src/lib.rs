@@ -4,6 +4,8 @@
 //!   (collect, ingest, update, report, publish, checkpoint / stop) and the feeds it runs on.
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
+//! - [`cmaes`]: CMA-ES (ask / tell over a flat parameter vector, IPOP restarts, exact resume) and the
+//!   test functions of `hive cmaes`.
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
 //! - [`dqn_feed`]: where DQN's transitions come from: an actor thread, or actor processes over shared
 //!   memory that never wait for training.
@@ -34,6 +36,7 @@
 pub mod algorithm;
 pub mod bench;
 pub mod checkpoint;
+pub mod cmaes;
 pub mod dqn;
 pub mod dqn_feed;
 pub mod driver;

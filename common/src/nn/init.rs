@@ -129,7 +129,7 @@ pub(crate) fn uniform<R: Rng + ?Sized>(rng: &mut R) -> f64 {
 }
 
 /// A standard normal draw (Box–Muller; one of the pair is discarded, which keeps the code stateless).
-pub(crate) fn normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+pub fn normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     let u1 = 1.0 - uniform(rng); // (0, 1]: ln is finite
     let u2 = uniform(rng);
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()

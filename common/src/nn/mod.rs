@@ -170,6 +170,6 @@ mod tests;
 pub use actor_critic::{ActorCritic, ActorCriticWorkspace, PolicyHead};
 pub use adam::{Adam, clip_grad_norm, polyak};
 pub use error::NnError;
-pub use init::Gains;
+pub use init::{Gains, normal};
 pub use spec::{Activation, Layer, LayerInfo, Padding, Shape, Spec, SpecBuilder};
 pub use workspace::Workspace;
