@@ -6,7 +6,8 @@
 //! Ask / tell over a flat parameter vector, minimising: [`CmaEs::ask`] draws λ candidates, the caller
 //! evaluates them anywhere (a loop, actor processes), [`CmaEs::tell`] takes their fitnesses in the same
 //! order. Seeded with ChaCha8; [`CmaEs::save`] / [`CmaEs::load`] keep the whole state, an asked but
-//! untold generation included, so a resumed run continues bit for bit.
+//! untold generation included, so a resumed run continues bit for bit. The termination criteria are in
+//! `stop.rs`; the test functions of `hive cmaes` and [`minimize`], a run to a target, in `functions.rs`.
 //!
 //! The covariance is a full n×n matrix: O(n²) memory, O(n³) per eigendecomposition; meant for up to a
 //! few thousand parameters.
@@ -16,6 +17,12 @@ use hive_common::state::{self, StateError};
 use nalgebra::{DMatrix, SymmetricEigen};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+
+mod functions;
+mod stop;
+
+pub use functions::{Function, Minimized, minimize};
+pub use stop::Stop;
 
 /// The default population size: λ = 4 + ⌊3 ln n⌋.
 pub fn default_lambda(n: usize) -> usize {
@@ -111,40 +118,6 @@ pub struct Settings {
     /// weights), as pycma does by default; off, the tutorial's positive weights alone.
     pub active: bool,
     pub seed: u64,
-}
-
-/// A termination criterion, named as pycma names it (its default tolerances).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Stop {
-    /// The fitness range of this generation and of the last 10 + ⌈30n/λ⌉ generations' bests < 1e-11.
-    TolFun,
-    /// Every σ √C_ii and σ p_c,i below 1e-11 σ0.
-    TolX,
-    /// No progress of the best nor the median fitness (Hansen's IPOP on BBOB): over the last
-    /// max(120 + 30n/λ, 0.2 g) generations, the median of the newest 30% not below that of the oldest.
-    TolStagnation,
-    /// The condition number of C above 1e14.
-    TolConditionCov,
-    /// Adding 0.1 σ along a principal axis leaves the mean unchanged (the axis cycles per generation).
-    NoEffectAxis,
-    /// Adding 0.2 σ √C_ii to a coordinate of the mean leaves it unchanged.
-    NoEffectCoord,
-    /// The best and the ⌊0.75 λ⌋-th fitness were equal in more than one generation in a row.
-    TolFlatFitness,
-}
-
-impl Stop {
-    pub fn name(self) -> &'static str {
-        match self {
-            Stop::TolFun => "tolfun",
-            Stop::TolX => "tolx",
-            Stop::TolStagnation => "tolstagnation",
-            Stop::TolConditionCov => "tolconditioncov",
-            Stop::NoEffectAxis => "noeffectaxis",
-            Stop::NoEffectCoord => "noeffectcoord",
-            Stop::TolFlatFitness => "tolflatfitness",
-        }
-    }
 }
 
 /// What a [`CmaEs::tell`] led to.
@@ -479,59 +452,6 @@ impl CmaEs {
         })
     }
 
-    /// The first termination criterion that holds after a generation with these sorted fitnesses.
-    fn stop(&self, sorted: &[f64]) -> Option<Stop> {
-        let (p, s) = (&self.p, &self.s);
-        let n = p.n;
-        let lam = s.lambda as f64;
-        let tol_fun = 1e-11;
-        let fun_window = 10 + (30.0 * n as f64 / lam).ceil() as usize;
-        if s.history.len() >= fun_window && sorted[sorted.len() - 1] - sorted[0] < tol_fun {
-            let bests = s.history[s.history.len() - fun_window..].iter().map(|h| h[0]);
-            let (lo, hi) = bests.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), f| {
-                (lo.min(f), hi.max(f))
-            });
-            if hi - lo < tol_fun {
-                return Some(Stop::TolFun);
-            }
-        }
-        let tol_x = 1e-11 * s.settings.sigma0;
-        if (0..n).all(|i| s.sigma * s.c[i * n + i].sqrt() < tol_x && s.sigma * s.p_c[i].abs() < tol_x) {
-            return Some(Stop::TolX);
-        }
-        let g = s.generation as usize;
-        let window = ((120.0 + 30.0 * n as f64 / lam).ceil() as usize)
-            .max(g.div_ceil(5))
-            .min(HISTORY);
-        if g >= window && s.history.len() >= window {
-            let part = (3 * window).div_ceil(10);
-            let recent = &s.history[s.history.len() - part..];
-            let old = &s.history[s.history.len() - window..s.history.len() - window + part];
-            let worse =
-                |j: usize| median_of(recent.iter().map(|h| h[j])) >= median_of(old.iter().map(|h| h[j]));
-            if worse(0) && worse(1) {
-                return Some(Stop::TolStagnation);
-            }
-        }
-        let (d_min, d_max) =
-            s.d.iter()
-                .fold((f64::INFINITY, 0.0f64), |(lo, hi), &d| (lo.min(d), hi.max(d)));
-        if d_max > 1e7 * d_min {
-            return Some(Stop::TolConditionCov);
-        }
-        let axis = g % n;
-        if (0..n).all(|r| s.mean[r] == s.mean[r] + 0.1 * s.sigma * s.d[axis] * s.b[r * n + axis]) {
-            return Some(Stop::NoEffectAxis);
-        }
-        if (0..n).any(|i| s.mean[i] == s.mean[i] + 0.2 * s.sigma * s.c[i * n + i].sqrt()) {
-            return Some(Stop::NoEffectCoord);
-        }
-        if s.flat > 1 {
-            return Some(Stop::TolFlatFitness);
-        }
-        None
-    }
-
     /// The whole state (generator, distribution, paths, counters, histories, an untold generation).
     pub fn save(&self) -> Vec<u8> {
         let mut out = state::chacha_bytes(&self.rng).to_vec();
@@ -582,13 +502,6 @@ fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
-fn median_of(values: impl Iterator<Item = f64>) -> f64 {
-    let mut v: Vec<f64> = values.collect();
-    v.sort_by(f64::total_cmp);
-    let k = v.len();
-    (v[(k - 1) / 2] + v[k / 2]) / 2.0
-}
-
 /// C = B D² Bᵀ by nalgebra's symmetric eigendecomposition. An eigenvalue that rounding made
 /// non-positive is raised to 1e-14 of the largest (the condition tolconditioncov stops at).
 fn decompose(n: usize, c: &[f64], b: &mut [f64], d: &mut [f64]) {
@@ -599,120 +512,6 @@ fn decompose(n: usize, c: &[f64], b: &mut [f64], d: &mut [f64]) {
         for r in 0..n {
             b[r * n + i] = eig.eigenvectors[(r, i)];
         }
-    }
-}
-
-/// A run to a target: [`minimize`]'s result.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Minimized {
-    pub evaluations: u64,
-    pub best_f: f64,
-    pub best_x: Vec<f64>,
-    /// The best fitness reached the target.
-    pub converged: bool,
-    pub restarts: u32,
-    /// Why a run without IPOP ended before the target or the budget.
-    pub stopped: Option<Stop>,
-}
-
-/// Ask, evaluate `f` on each candidate, tell, until the best fitness is at most `target`, the
-/// evaluations reach `max_evals` (checked per generation, so the last one may pass it by less than λ),
-/// or a termination criterion ends a run without IPOP.
-pub fn minimize(
-    es: &mut CmaEs,
-    f: impl Fn(&[f64]) -> f64,
-    target: f64,
-    max_evals: u64,
-) -> Result<Minimized, CmaError> {
-    let mut stopped = None;
-    while es.best().1 > target && es.evaluations() < max_evals {
-        let fitness: Vec<f64> = es.ask().iter().map(|x| f(x)).collect();
-        if let Told::Stopped(why) = es.tell(&fitness)? {
-            stopped = Some(why);
-            break;
-        }
-    }
-    let (best_x, best_f) = es.best();
-    Ok(Minimized {
-        evaluations: es.evaluations(),
-        best_f,
-        best_x: best_x.to_vec(),
-        converged: best_f <= target,
-        restarts: es.restarts(),
-        stopped,
-    })
-}
-
-/// The test functions of `hive cmaes`, as pycma's `cma.ff` defines them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Function {
-    /// Σ x_i².
-    Sphere,
-    /// Σ 100 (x_{i+1} − x_i²)² + (1 − x_i)² (`ff.rosen`), minimum 0 at (1, …, 1).
-    Rosenbrock,
-    /// 10 n + Σ x_i² − 10 cos(2π x_i).
-    Rastrigin,
-    /// Σ 10^(6 i/(n−1)) x_i² (`ff.elli`: condition 1e6).
-    Ellipsoid,
-}
-
-impl Function {
-    pub const ALL: [Function; 4] = [
-        Function::Sphere,
-        Function::Rosenbrock,
-        Function::Rastrigin,
-        Function::Ellipsoid,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Function::Sphere => "sphere",
-            Function::Rosenbrock => "rosenbrock",
-            Function::Rastrigin => "rastrigin",
-            Function::Ellipsoid => "ellipsoid",
-        }
-    }
-
-    /// The function of this name; an unknown one names the allowed ones.
-    pub fn parse(name: &str) -> Result<Function, String> {
-        Function::ALL
-            .into_iter()
-            .find(|f| f.name() == name)
-            .ok_or_else(|| {
-                let names: Vec<&str> = Function::ALL.iter().map(|f| f.name()).collect();
-                format!("unknown function `{name}`: one of {}", names.join(", "))
-            })
-    }
-
-    pub fn eval(self, x: &[f64]) -> f64 {
-        let n = x.len();
-        match self {
-            Function::Sphere => x.iter().map(|v| v * v).sum(),
-            Function::Rosenbrock => x
-                .windows(2)
-                .map(|w| 100.0 * (w[1] - w[0] * w[0]).powi(2) + (1.0 - w[0]).powi(2))
-                .sum(),
-            Function::Rastrigin => {
-                10.0 * n as f64
-                    + x.iter()
-                        .map(|v| v * v - 10.0 * (std::f64::consts::TAU * v).cos())
-                        .sum::<f64>()
-            }
-            Function::Ellipsoid => x
-                .iter()
-                .enumerate()
-                .map(|(i, v)| {
-                    let e = if n > 1 { i as f64 / (n - 1) as f64 } else { 0.0 };
-                    1e6f64.powf(e) * v * v
-                })
-                .sum(),
-        }
-    }
-
-    /// The start of `hive cmaes`: 0.5 in every coordinate, Rosenbrock's 0 (its optimum is at 1).
-    pub fn x0(self, n: usize) -> Vec<f64> {
-        let v = if self == Function::Rosenbrock { 0.0 } else { 0.5 };
-        vec![v; n]
     }
 }
 

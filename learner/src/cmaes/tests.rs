@@ -90,16 +90,26 @@ fn constants_for_ten_dimensions_are_the_tutorials() {
 
 #[test]
 fn converges_on_ten_dimensional_sphere_ellipsoid_and_rosenbrock() {
-    // Budgets about 1.5x the evaluations these seeds take (deterministic: fixed seeds).
+    // Budgets about 1.5x the evaluations these seeds take (1110-1260, 5290-5420, 5890-6740 without
+    // active CMA; fewer with it): deterministic, fixed seeds.
     for (f, budget) in [
-        (Function::Sphere, 2_500),
-        (Function::Ellipsoid, 10_000),
+        (Function::Sphere, 2_000),
+        (Function::Ellipsoid, 8_000),
         (Function::Rosenbrock, 10_000),
     ] {
         for seed in 1..=3 {
             let r = run(f, 10, seed, false, budget);
             assert!(r.converged, "{} seed {seed}: {r:?}", f.name());
             assert!(f.eval(&r.best_x) <= 1e-8 && r.best_f == f.eval(&r.best_x));
+            let active = run_with(
+                Settings {
+                    active: true,
+                    ..settings(f, 10, seed, false)
+                },
+                f,
+                budget,
+            );
+            assert!(active.converged, "{} active, seed {seed}: {active:?}", f.name());
         }
     }
 }
