@@ -68,7 +68,9 @@ impl DqnActor {
         let (q, n_actions) = q_network(cfg)?;
         let actor = match View::of_env(&cfg.run.env) {
             None => {
-                Self::new(&cfg.run.env, cfg.run.num_envs, seed, q, n_actions).map_err(|e| e.to_string())?
+                let envs = VecEnv::with_params(&cfg.run.env, &cfg.env_params(), cfg.run.num_envs, seed)
+                    .map_err(|e| e.to_string())?;
+                Self::over(Envs::Registry(envs), cfg.run.num_envs, seed, q, n_actions)
             }
             Some(view) => {
                 let mut runner = Runner::new(&cfg.drone_params(), view).map_err(|e| e.to_string())?;

@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 
 use hive_common::actor_state::{PpoState, ppo_into};
 use hive_common::config::Config;
-use hive_common::env::{Obs, ObsDtype, ObsElem, Space, UnknownEnv, VecEnv};
+use hive_common::env::{EnvError, Obs, ObsDtype, ObsElem, Space, UnknownEnv, VecEnv};
 use hive_common::network::forward;
 use hive_common::nn::{ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
@@ -52,7 +52,17 @@ impl PpoActor {
         net: ActorCritic,
         norm_obs: bool,
     ) -> Result<PpoActor, UnknownEnv> {
-        let envs = VecEnv::new(env_id, num_envs, seed)?;
+        Ok(Self::over(
+            VecEnv::new(env_id, num_envs, seed)?,
+            seed,
+            net,
+            norm_obs,
+        ))
+    }
+
+    /// [`Self::new`] on envs built by the caller (with a config's parameters: [`Self::for_run`]).
+    pub fn over(envs: VecEnv, seed: u64, net: ActorCritic, norm_obs: bool) -> PpoActor {
+        let num_envs = envs.num_envs();
         let obs_dim = net.obs_size();
         let bounds = match envs.action_space() {
             Space::Box { low, high, .. } => Some((low.clone(), high.clone())),
@@ -77,7 +87,7 @@ impl PpoActor {
             state: Vec::new(),
         };
         actor.observe_current();
-        Ok(actor)
+        actor
     }
 
     /// Actor `id` (incarnation `incarnation`) of the run `cfg` configures. In a resumed run the first
@@ -91,9 +101,10 @@ impl PpoActor {
         id: u32,
         incarnation: u64,
         resume: Resume<'_>,
-    ) -> Result<(PpoActor, Option<StateError>), UnknownEnv> {
+    ) -> Result<(PpoActor, Option<StateError>), EnvError> {
         let seed = actor_seed(cfg.run.seed, id, incarnation, resume.updates);
-        let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net, cfg.ppo.norm_obs)?;
+        let envs = VecEnv::with_params(&cfg.run.env, &cfg.env_params(), cfg.run.num_envs, seed)?;
+        let mut actor = PpoActor::over(envs, seed, net, cfg.ppo.norm_obs);
         let mut refused = None;
         if incarnation == 0
             && let Some(state) = resume.state

@@ -117,7 +117,7 @@ pub fn read<T: bincode::Decode<()>>(into: &str, bytes: &[u8]) -> Result<T, State
 
 #[cfg(test)]
 mod tests {
-    use crate::env::{DRONE_ENV_IDS, ENV_IDS, Space, VecEnv};
+    use crate::env::{CONTROL_ENV_IDS, DRONE_ENV_IDS, ENV_IDS, Space, VecEnv};
 
     /// Random but reproducible actions for any of the registry's action spaces.
     fn actions(space: &Space, k: usize, t: usize) -> (Vec<usize>, Vec<f32>) {
@@ -158,7 +158,7 @@ mod tests {
 
     #[test]
     fn a_loaded_state_continues_every_env_exactly_and_keeps_its_length() {
-        for id in ENV_IDS.iter().chain(DRONE_ENV_IDS) {
+        for id in ENV_IDS.iter().chain(DRONE_ENV_IDS).chain(CONTROL_ENV_IDS) {
             let mut a = VecEnv::new(id, 3, 11).unwrap();
             let mut len = None;
             // Across many steps and auto-resets the encoding keeps one length (actors reserve it).

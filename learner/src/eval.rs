@@ -12,8 +12,8 @@ use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::Config;
 use hive_common::env::drone::View;
-use hive_common::env::{Space, make, registry};
-use hive_common::eval::{EvalResult, EvalStep, Greedy, evaluate_env, evaluate_observed};
+use hive_common::env::{Space, registry};
+use hive_common::eval::{EvalResult, EvalStep, Greedy, evaluate_env};
 use hive_common::network::{actor_critic, drone_cnn, q_network};
 use hive_common::nn::{ActorCritic, ActorCriticWorkspace, Spec, Workspace, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
@@ -56,8 +56,7 @@ pub fn evaluate_ppo_with(
     let mut ws = ActorCriticWorkspace::new(net);
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let stochastic = opts.stochastic;
-    let env = &cfg.run.env;
-    let result = match make(env)?.action_space() {
+    let result = match env_of(cfg)?.action_space() {
         Space::Box { low, high, .. } => {
             let log_std = net.log_std(params);
             let mut f = |obs: &[f32], out: &mut [f32]| {
@@ -71,14 +70,14 @@ pub fn evaluate_ppo_with(
                     }
                 }
             };
-            evaluate_observed(
-                env,
+            evaluate_env(
+                env_of(cfg)?,
                 opts.episodes,
                 opts.seed,
                 obs_stats,
                 Greedy::Continuous(&mut f),
                 observer,
-            )?
+            )
         }
         _ => {
             let (n, mut best) = (net.head().size(), [0usize]);
@@ -93,14 +92,14 @@ pub fn evaluate_ppo_with(
                 };
                 if chosen.is_ok() { best[0] } else { 0 }
             };
-            evaluate_observed(
-                env,
+            evaluate_env(
+                env_of(cfg)?,
                 opts.episodes,
                 opts.seed,
                 obs_stats,
                 Greedy::Discrete(&mut f),
                 observer,
-            )?
+            )
         }
     };
     Ok(result)
@@ -132,14 +131,14 @@ pub fn evaluate_dqn_with(
             _ => 0,
         }
     };
-    Ok(evaluate_observed(
-        &cfg.run.env,
+    Ok(evaluate_env(
+        env_of(cfg)?,
         opts.episodes,
         opts.seed,
         None,
         Greedy::Discrete(&mut f),
         observer,
-    )?)
+    ))
 }
 
 /// Evaluate a checkpoint's weights (and observation normaliser) with the network `cfg` builds
@@ -174,8 +173,7 @@ pub fn evaluate_drone_with(
     observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, LearnError> {
     let (spec, _) = drone_cnn(cfg).map_err(LearnError::Unsupported)?;
-    let env = registry::make(&cfg.run.env, &cfg.env_params())
-        .map_err(|e| LearnError::Unsupported(e.to_string()))?;
+    let env = env_of(cfg)?;
     let mut ws = Workspace::new(&spec);
     let mut best = [0usize];
     let n = spec.output_size();
@@ -191,4 +189,9 @@ pub fn evaluate_drone_with(
         Greedy::Discrete(&mut f),
         observer,
     ))
+}
+
+/// The env a config evaluates on, built with its parameters (`[drone]`, `[double_pendulum]`, ...).
+fn env_of(cfg: &Config) -> Result<Box<dyn hive_common::env::Env>, LearnError> {
+    registry::make(&cfg.run.env, &cfg.env_params()).map_err(|e| LearnError::Unsupported(e.to_string()))
 }

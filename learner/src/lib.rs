@@ -103,6 +103,15 @@ impl From<UnknownEnv> for LearnError {
     }
 }
 
+impl From<hive_common::env::EnvError> for LearnError {
+    fn from(e: hive_common::env::EnvError) -> Self {
+        match e {
+            hive_common::env::EnvError::Unknown(e) => LearnError::Env(e),
+            invalid => LearnError::Unsupported(invalid.to_string()),
+        }
+    }
+}
+
 impl From<NnError> for LearnError {
     fn from(e: NnError) -> Self {
         LearnError::Network(e)

@@ -185,6 +185,7 @@ const EPS_PROFILES: &[&str] = &["linear", "fast", "slow"];
 const REPLAY_KINDS: &[&str] = &["uniform", "prioritized", "bucketed", "prioritized_bucketed"];
 const PRIORITY_SOURCES: &[&str] = &["td", "maxq"];
 const INITIAL_PRIORITIES: &[&str] = &["actor", "max"];
+const PENDULUM_TASKS: &[&str] = crate::env::cart_double_pendulum::Task::NAMES;
 
 config_section! {
     /// The drone world of `env = "Drone-v0"` (distributed view) or `"DroneCentralized-v0"` (centralized).
@@ -279,6 +280,59 @@ config_section! {
     }
 }
 
+config_section! {
+    /// The cart double pendulum of `env = "CartDoublePendulum-v0"`: task, physics, reward coefficients
+    /// and domain randomisation (see `common/src/env/cart_double_pendulum.rs` for the equations).
+    pub struct DoublePendulumConfig in "double_pendulum" {
+        /// balance (start near upright, end when a link falls) or swing_up (start hanging down).
+        task: String = "balance".into(), Check::OneOf(PENDULUM_TASKS);
+        /// Mass of the cart, kg.
+        cart_mass: f64 = 1.0, Check::AboveRange(0.0, 1e9);
+        /// Masses of the two links (uniform rods), kg.
+        link_masses: Vec<f64> = vec![0.25, 0.25], Check::Any;
+        /// Lengths of the two links, m.
+        link_lengths: Vec<f64> = vec![0.5, 0.5], Check::Any;
+        /// Gravity, m/s^2.
+        gravity: f64 = 9.81, Check::Range(0.0, 1e3);
+        /// Viscous friction of the cart on the rail, N s/m.
+        cart_friction: f64 = 0.1, Check::Range(0.0, 1e6);
+        /// Viscous damping of the two joints (cart-link 1, link 1-link 2), N m s/rad.
+        joint_damping: Vec<f64> = vec![0.005, 0.005], Check::Any;
+        /// Force on the cart for an action of 1 (actions are clipped to [-1, 1]), N.
+        force_scale: f64 = 20.0, Check::AboveRange(0.0, 1e6);
+        /// Half length of the rail: the episode terminates when the cart leaves it, m.
+        x_limit: f64 = 2.4, Check::AboveRange(0.0, 1e6);
+        /// balance: a link further than this from upright terminates the episode, rad.
+        fall_angle: f64 = 0.6, Check::AboveRange(0.0, 3.15);
+        /// Every start angle and velocity is perturbed uniformly within +-this.
+        init_noise: f64 = 0.05, Check::Range(0.0, 10.0);
+        /// Control steps (60 Hz) per episode before truncation.
+        episode_steps: usize = 500, Check::Range(1.0, 1e9);
+        /// Reward per link of up_weight * cos(angle from upright).
+        up_weight: f64 = 1.0, Check::Range(-1e6, 1e6);
+        /// Penalty on the cart's squared velocity.
+        cart_vel_weight: f64 = 0.01, Check::Range(0.0, 1e6);
+        /// Penalty on the links' squared angular velocities.
+        ang_vel_weight: f64 = 0.005, Check::Range(0.0, 1e6);
+        /// Penalty on the squared action.
+        action_weight: f64 = 0.001, Check::Range(0.0, 1e6);
+        /// Penalty on the squared change of the action since the last step (smooth motion).
+        jerk_weight: f64 = 0.01, Check::Range(0.0, 1e6);
+        /// Added to the reward of a terminal step (the cart off the rail, or a link fallen in balance).
+        termination_reward: f64 = -10.0, Check::Range(-1e9, 1e9);
+        /// Domain randomisation: draw masses, lengths, friction and sensor noise per episode.
+        randomize: bool = false, Check::Any;
+        /// Randomisation: range of the factor every mass is scaled by.
+        mass_range: Vec<f64> = vec![0.8, 1.2], Check::Any;
+        /// Randomisation: range of the factor every link length is scaled by.
+        length_range: Vec<f64> = vec![0.9, 1.1], Check::Any;
+        /// Randomisation: range of the factor the friction and damping are scaled by.
+        friction_range: Vec<f64> = vec![0.5, 1.5], Check::Any;
+        /// Randomisation: the observation noise's standard deviation is drawn from [0, this].
+        sensor_noise: f64 = 0.0, Check::Range(0.0, 1e3);
+    }
+}
+
 impl ReplayConfig {
     /// Whether actors send each transition's |TD error| as its initial priority (Ape-X): prioritized
     /// replay with TD priorities and `initial_priority = "actor"`.
@@ -296,6 +350,7 @@ pub struct Config {
     pub drone: DroneConfig,
     pub drone_train: DroneTrainConfig,
     pub replay: ReplayConfig,
+    pub double_pendulum: DoublePendulumConfig,
 }
 
 /// Every key of every section, in the order `hive config keys` prints them.
@@ -306,6 +361,7 @@ pub fn all_keys() -> Vec<KeyDoc> {
     keys.extend(DroneConfig::keys());
     keys.extend(DroneTrainConfig::keys());
     keys.extend(ReplayConfig::keys());
+    keys.extend(DoublePendulumConfig::keys());
     keys
 }
 
@@ -319,6 +375,7 @@ impl Config {
             drone: DroneConfig::default(),
             drone_train: DroneTrainConfig::default(),
             replay: ReplayConfig::default(),
+            double_pendulum: DoublePendulumConfig::default(),
         }
     }
 
@@ -334,7 +391,9 @@ impl Config {
                     .map(|k| k.name.clone())
                     .collect();
                 if section_keys.is_empty() {
-                    section_keys = vec!["sections: (top level), ppo, dqn, drone, drone_train, replay".into()];
+                    section_keys = vec![
+                        "sections: (top level), ppo, dqn, drone, drone_train, replay, double_pendulum".into(),
+                    ];
                 }
                 return Err(ConfigError::UnknownKey {
                     key: key.clone(),
@@ -350,6 +409,7 @@ impl Config {
             drone: DroneConfig::from_flat(flat)?,
             drone_train: DroneTrainConfig::from_flat(flat)?,
             replay: ReplayConfig::from_flat(flat)?,
+            double_pendulum: DoublePendulumConfig::from_flat(flat)?,
         };
         config.check_consistency()?;
         Ok(config)
@@ -392,6 +452,7 @@ impl Config {
             }
         }
         self.check_drone()?;
+        self.double_pendulum_params()?;
         Ok(())
     }
 
@@ -423,7 +484,64 @@ impl Config {
     pub fn env_params(&self) -> crate::env::EnvParams {
         crate::env::EnvParams {
             drone: self.drone_params(),
+            // checked when the config was made (`check_consistency`)
+            double_pendulum: self.double_pendulum_params().unwrap_or_default(),
         }
+    }
+
+    /// The cart double pendulum these keys describe; a list of the wrong length or a value out of
+    /// range is refused naming its key.
+    pub fn double_pendulum_params(&self) -> Result<crate::env::DoublePendulumParams, ConfigError> {
+        use crate::env::cart_double_pendulum::{Physics, Task};
+        let d = &self.double_pendulum;
+        let pair = |key: &str, v: &[f64]| -> Result<[f64; 2], ConfigError> {
+            match v {
+                [a, b] if a.is_finite() && b.is_finite() && *a >= 0.0 && *b >= 0.0 => Ok([*a, *b]),
+                _ => Err(ConfigError::Invalid {
+                    key: format!("double_pendulum.{key}"),
+                    message: format!("{v:?}: expected two finite, non-negative numbers"),
+                }),
+            }
+        };
+        let p = crate::env::DoublePendulumParams {
+            task: Task::parse(&d.task).unwrap_or(Task::Balance),
+            physics: Physics {
+                cart_mass: d.cart_mass,
+                masses: pair("link_masses", &d.link_masses)?,
+                lengths: pair("link_lengths", &d.link_lengths)?,
+                gravity: d.gravity,
+                cart_friction: d.cart_friction,
+                joint_damping: pair("joint_damping", &d.joint_damping)?,
+            },
+            force_scale: d.force_scale,
+            x_limit: d.x_limit,
+            fall_angle: d.fall_angle,
+            init_noise: d.init_noise,
+            episode_steps: d.episode_steps,
+            up_weight: d.up_weight,
+            cart_vel_weight: d.cart_vel_weight,
+            ang_vel_weight: d.ang_vel_weight,
+            action_weight: d.action_weight,
+            jerk_weight: d.jerk_weight,
+            termination_reward: d.termination_reward,
+            randomize: d.randomize,
+            mass_range: pair("mass_range", &d.mass_range)?,
+            length_range: pair("length_range", &d.length_range)?,
+            friction_range: pair("friction_range", &d.friction_range)?,
+            sensor_noise: d.sensor_noise,
+        };
+        p.check().map_err(|(field, message)| {
+            let key = match field {
+                "masses" => "link_masses",
+                "lengths" => "link_lengths",
+                f => f,
+            };
+            ConfigError::Invalid {
+                key: format!("double_pendulum.{key}"),
+                message,
+            }
+        })?;
+        Ok(p)
     }
 
     /// The drone world these keys describe.
@@ -554,6 +672,33 @@ mod tests {
         assert!(e.to_string().contains("one of ppo, dqn"), "{e}");
         let e = from_str("[ppo]\nlearning_rate = 0\n", "c.toml", &[]).unwrap_err();
         assert!(matches!(e, ConfigError::OutOfRange { .. }), "{e}");
+    }
+
+    #[test]
+    fn the_double_pendulum_section_reaches_the_env_and_bad_values_name_their_key() {
+        let c = from_str(
+            "env = \"CartDoublePendulum-v0\"\n[double_pendulum]\ntask = \"swing_up\"\nlink_masses = [0.3, 0.1]\n",
+            "c.toml",
+            &[],
+        )
+        .unwrap();
+        let p = c.env_params().double_pendulum;
+        assert_eq!(p.task, crate::env::cart_double_pendulum::Task::SwingUp);
+        assert_eq!(p.physics.masses, [0.3, 0.1]);
+        for (doc, key) in [
+            ("link_masses = [0.3]", "double_pendulum.link_masses"),
+            ("link_lengths = [0.0, 0.5]", "double_pendulum.link_lengths"),
+            ("mass_range = [1.2, 0.8]", "double_pendulum.mass_range"),
+            ("task = \"hover\"", "double_pendulum.task"),
+        ] {
+            let e = from_str(&format!("[double_pendulum]\n{doc}\n"), "c.toml", &[]).unwrap_err();
+            assert!(e.to_string().contains(key), "{doc}: {e}");
+        }
+        let e = from_str("[double_pendulum]\ntask = \"hover\"\n", "c.toml", &[]).unwrap_err();
+        assert!(
+            e.to_string().contains("swing_up"),
+            "names the allowed values: {e}"
+        );
     }
 
     #[test]

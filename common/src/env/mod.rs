@@ -20,6 +20,7 @@
 //! table in `registry.rs` (id, summary, observation and action kinds, whether it draws, constructor).
 
 mod acrobot;
+pub mod cart_double_pendulum;
 mod cartpole;
 mod dot_center;
 pub mod drone;
@@ -34,6 +35,7 @@ mod space;
 mod vec_env;
 
 pub use acrobot::Acrobot;
+pub use cart_double_pendulum::{CartDoublePendulum, DoublePendulumParams};
 pub use cartpole::CartPole;
 pub use dot_center::DotCenter;
 pub use drone::{Centralized as DroneCentralized, Distributed as DroneDistributed, DroneParams};
@@ -120,6 +122,10 @@ pub trait Env: Send {
 /// The Gymnasium ids of the registry, in its order (each has a Gymnasium fixture; the drone ids,
 /// which Gymnasium does not have, are in [`DRONE_ENV_IDS`]). A test checks both are registered.
 pub const ENV_IDS: &[&str] = &[CartPole::ID, Acrobot::ID, Pendulum::ID, MountainCarContinuous::ID];
+
+/// Hive's own control envs (no Gymnasium counterpart; their parameters are their config section's,
+/// here `[double_pendulum]`).
+pub const CONTROL_ENV_IDS: &[&str] = &[CartDoublePendulum::ID];
 
 /// The drone views of the registry (their world is the config's `[drone]` section).
 pub const DRONE_ENV_IDS: &[&str] = &[DroneDistributed::ID, DroneCentralized::ID];

@@ -6,7 +6,8 @@
 use super::drone::DroneError;
 use super::drone::DroneParams;
 use super::{
-    Acrobot, CartPole, DotCenter, DroneCentralized, DroneDistributed, Env, MountainCarContinuous, Pendulum,
+    Acrobot, CartDoublePendulum, CartPole, DotCenter, DoublePendulumParams, DroneCentralized,
+    DroneDistributed, Env, MountainCarContinuous, Pendulum,
 };
 use crate::spelling::closest;
 
@@ -16,6 +17,8 @@ use crate::spelling::closest;
 pub struct EnvParams {
     /// The drone world (`[drone]`).
     pub drone: DroneParams,
+    /// The cart double pendulum (`[double_pendulum]`).
+    pub double_pendulum: DoublePendulumParams,
 }
 
 /// Builds one env from its parameters; it needs a `reset` before the first `step`.
@@ -43,10 +46,21 @@ pub const ENTRIES: &[Entry] = &[
     Entry { id: Acrobot::ID, summary: "swing a two-link chain above a line (Gymnasium classic control)", observation: "f32 vector", action: "discrete", scene: true, build: |_| Ok(Box::new(Acrobot::new())) },
     Entry { id: Pendulum::ID, summary: "swing a pendulum up and hold it (Gymnasium classic control)", observation: "f32 vector", action: "continuous", scene: true, build: |_| Ok(Box::new(Pendulum::new())) },
     Entry { id: MountainCarContinuous::ID, summary: "drive a car up a hill by rocking it (Gymnasium classic control)", observation: "f32 vector", action: "continuous", scene: true, build: |_| Ok(Box::new(MountainCarContinuous::new())) },
+    Entry { id: CartDoublePendulum::ID, summary: "balance or swing up two links on a cart, [double_pendulum] (RK4, 120 Hz physics, 60 Hz control)", observation: "f32 vector", action: "continuous", scene: true, build: cart_double_pendulum },
     Entry { id: DroneDistributed::ID, summary: "drones search a [drone] world for targets, one view per drone", observation: "f32 image", action: "discrete", scene: true, build: drone_distributed },
     Entry { id: DroneCentralized::ID, summary: "drones search a [drone] world for targets, one joint view and action", observation: "f32 image", action: "discrete", scene: true, build: drone_centralized },
     Entry { id: DotCenter::ID, summary: "test env: move a dot to the centre of a 36x36 frame (u8 pixels)", observation: "u8 image", action: "discrete", scene: false, build: |_| Ok(Box::new(DotCenter::new())) },
 ];
+
+fn cart_double_pendulum(p: &EnvParams) -> Result<Box<dyn Env>, EnvError> {
+    p.double_pendulum
+        .check()
+        .map_err(|(field, message)| EnvError::Invalid {
+            id: CartDoublePendulum::ID,
+            message: format!("double_pendulum.{field} = {message}"),
+        })?;
+    Ok(Box::new(CartDoublePendulum::new(p.double_pendulum.clone())))
+}
 
 fn drone_distributed(p: &EnvParams) -> Result<Box<dyn Env>, EnvError> {
     let env = DroneDistributed::new(p.drone.clone()).map_err(|e| EnvError::drone(DroneDistributed::ID, e))?;
@@ -184,7 +198,8 @@ mod tests {
         seen.sort_unstable();
         seen.dedup();
         assert_eq!(seen.len(), ENTRIES.len(), "an id is registered twice");
-        for id in crate::env::ENV_IDS.iter().chain(crate::env::DRONE_ENV_IDS) {
+        let listed = crate::env::ENV_IDS.iter().chain(crate::env::DRONE_ENV_IDS);
+        for id in listed.chain(crate::env::CONTROL_ENV_IDS) {
             assert!(entry(id).is_some(), "{id} is not registered");
         }
     }

@@ -14,6 +14,7 @@
 //! an earlier version dispatched on the concrete env types and measured no faster (the bench
 //! `cargo bench -p hive-common --bench envs` showed the two within noise for all four envs).
 
+use super::registry::{self, EnvError, EnvParams};
 use super::{Action, ActionError, Env, Obs, ObsDtype, ObsElem, Space, UnknownEnv, make};
 use crate::state::{self, StateError};
 
@@ -231,11 +232,25 @@ pub struct VecEnv {
 }
 
 impl VecEnv {
-    /// `k` envs of `id`; env `i` is reset with seed `seed + i` (wrapping).
+    /// `k` envs of `id` with the registry's default parameters; env `i` is reset with seed `seed + i`
+    /// (wrapping).
     pub fn new(id: &str, k: usize, seed: u64) -> Result<VecEnv, UnknownEnv> {
         let meta = Meta::of(make(id)?.as_ref());
         let envs = (0..k).map(|_| make(id)).collect::<Result<Vec<_>, _>>()?;
         Ok(Self::assemble(meta, envs, seed))
+    }
+
+    /// [`Self::new`] with the envs built from `params` (a config's `Config::env_params`), as the
+    /// actors of a run build them.
+    pub fn with_params(id: &str, params: &EnvParams, k: usize, seed: u64) -> Result<VecEnv, EnvError> {
+        let envs = (0..k)
+            .map(|_| registry::make(id, params))
+            .collect::<Result<Vec<_>, _>>()?;
+        if envs.is_empty() {
+            // no env to read the spaces from: the registry's default one describes them
+            return Ok(Self::new(id, 0, seed)?);
+        }
+        Ok(Self::from_envs(envs, seed))
     }
 
     /// Any envs (of one id and one space; the first one's are used). Panics if `envs` is empty.
