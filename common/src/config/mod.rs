@@ -675,6 +675,20 @@ mod tests {
     }
 
     #[test]
+    fn every_shipped_config_loads() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                load(&path, &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 10, "only {n} configs in {}", dir.display());
+    }
+
+    #[test]
     fn the_double_pendulum_section_reaches_the_env_and_bad_values_name_their_key() {
         let c = from_str(
             "env = \"CartDoublePendulum-v0\"\n[double_pendulum]\ntask = \"swing_up\"\nlink_masses = [0.3, 0.1]\n",
