@@ -15,10 +15,11 @@ use hive_common::env::drone::{Row, Runner, View};
 use hive_common::env::{UnknownEnv, VecEnv};
 use hive_common::network::q_network;
 use hive_common::nn::{Spec, Workspace, categorical};
-use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::seed::actor_seed;
+use hive_common::shm::{DType, EpisodeRecord, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
-use crate::ActorError;
+use crate::{ActorError, Resume};
 
 /// What an actor steps.
 enum Envs {
@@ -46,6 +47,8 @@ pub struct DqnActor {
     /// Ape-X: the discount of the |TD error| each transition carries as its initial priority (None: the
     /// batches have no priorities column).
     priority_gamma: Option<f32>,
+    /// The episodes finished in the batch being written (reused).
+    episodes: Vec<EpisodeRecord>,
 }
 
 impl DqnActor {
@@ -105,6 +108,7 @@ impl DqnActor {
             n_actions,
             state: Vec::new(),
             priority_gamma: None,
+            episodes: Vec::new(),
         }
     }
 
@@ -123,15 +127,19 @@ impl DqnActor {
         self.priority_gamma.is_some()
     }
 
-    /// The actor a run's checkpoint continues: [`Self::for_config`] seeded as a new actor would be,
-    /// then, if `saved` is given and fits (the same envs or drone world), exactly where it was. The
-    /// second value says why a saved state was not used.
+    /// Actor `id` (its `incarnation`) of a run, resumed from `resume` or not: [`Self::for_config`]
+    /// seeded as a new actor would be, then, for the first incarnation of a resumed run's actor whose
+    /// saved state fits (the same envs or drone world), exactly where it was. One rule for actor
+    /// threads and processes; the second value says why a saved state was not used.
     pub fn for_run(
         cfg: &Config,
-        seed: u64,
-        saved: Option<&[u8]>,
+        id: u32,
+        incarnation: u64,
+        resume: Resume<'_>,
     ) -> Result<(DqnActor, Option<StateError>), String> {
+        let seed = actor_seed(cfg.run.seed, id, incarnation, resume.updates);
         let mut actor = Self::for_config(cfg, seed)?;
+        let saved = resume.state.filter(|_| incarnation == 0);
         let refused = saved.and_then(|s| actor.load_state(s).err());
         Ok((actor, refused))
     }
@@ -175,12 +183,13 @@ impl DqnActor {
         } else {
             layout
         };
-        layout.with_actor_state(state.len())
+        layout.with_actor_state(state.len()).with_episodes()
     }
 
     /// Take `steps` vector steps (`steps * K` transitions, at most the layout's room) and write them
     /// into `w`, a layout from [`Self::layout`]. `epsilon(i)` is the exploration rate for the i-th
     /// vector step of this call; 1.0 means uniformly random (SB3 does that before learning starts).
+    /// The episodes the registry envs finished go into the batch's `Episodes` column.
     ///
     /// With priorities, Q(s') of a step's row is Q(s) of the next step's, which the action choice
     /// computes anyway: the only extra forward passes are one per batch (the last step's next
@@ -208,6 +217,7 @@ impl DqnActor {
             q_now,
             n_actions,
             priority_gamma,
+            episodes,
             ..
         } = self;
         let na = *n_actions;
@@ -288,6 +298,7 @@ impl DqnActor {
                             }
                         }
                     }
+                    crate::note_episodes(envs, rows.start, episodes);
                 }
                 Envs::Drone(runner) => {
                     let mut failed = None;
@@ -348,6 +359,7 @@ impl DqnActor {
                 }
             }
         }
+        crate::write_episodes(&mut self.episodes, w)?;
         let mut state = std::mem::take(&mut self.state);
         let sent = crate::write_state(&mut state, |out| self.save_state(out), w);
         self.state = state;
