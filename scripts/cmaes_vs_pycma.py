@@ -11,8 +11,8 @@ not get there within the budget counts as infinitely many. Rastrigin: IPOP resta
 per restart, from the same x0 and sigma0) until 1e-8 or the budget; the success rate. x0 = 0.5 in every
 coordinate (Rosenbrock: 0), sigma0 = 0.5.
 
-Both run twice: with positive recombination weights only (Hive's default, pycma's CMA_active=False)
-and with active CMA (negative weights for the worse half: `hive cmaes --active`, pycma's default). pycma's
+Both run twice: with positive recombination weights only (`hive cmaes --weights positive`, pycma's CMA_active=False)
+and with active CMA (negative weights for the worse half: both defaults). pycma's
 ask/tell loop is
 written out here so both sides stop on the same rule; its own termination criteria end a run (and, with
 IPOP, start the next).
@@ -46,7 +46,7 @@ def seeds(text):
 
 def hive(function, dim, seed, ipop, target, budget, active):
     cmd = [HIVE, "cmaes", function, "--dim", str(dim), "--seed", str(seed), "--target", str(target),
-           "--max-evals", str(budget), "--json"] + (["--ipop"] if ipop else []) + (["--active"] if active else [])
+           "--max-evals", str(budget), "--json"] + (["--ipop"] if ipop else []) + ["--weights", "active" if active else "positive"]
     out = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
     return out["evaluations"], out["converged"]
 
@@ -105,8 +105,8 @@ def main():
 
     n = len(args.seeds)
     print()
-    print(f"| {args.dim}-D, seeds {args.seeds[0]}-{args.seeds[-1]} | Hive | pycma CMA_active=False | Hive / pycma | "
-          "Hive --active | pycma (default: active) | Hive / pycma |")
+    print(f"| {args.dim}-D, seeds {args.seeds[0]}-{args.seeds[-1]} | Hive --weights positive | pycma CMA_active=False | Hive / pycma | "
+          "Hive (default: active) | pycma (default: active) | Hive / pycma |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for function, r in rows:
         h, p, ha, a = r["hive"], r["pycma_passive"], r["hive_active"], r["pycma"]

@@ -22,9 +22,10 @@ pub struct CmaesArgs {
     /// IPOP: restart with the population doubled when a run stops, until the target or the budget.
     #[arg(long)]
     pub ipop: bool,
-    /// Active CMA (negative weights for the worse half, pycma's default); off: positive weights only.
-    #[arg(long)]
-    pub active: bool,
+    /// Recombination weights: `active` (negative weights for the worse half too: active CMA, pycma's
+    /// default) or `positive` (the μ best only, pycma's `CMA_active=False`).
+    #[arg(long, default_value = "active", value_parser = ["active", "positive"])]
+    pub weights: String,
     /// Print one JSON line (function, dim, seed, evaluations, best_f, converged, restarts, stopped).
     #[arg(long)]
     pub json: bool,
@@ -39,7 +40,7 @@ pub fn run(args: &CmaesArgs) -> Result<String, String> {
         sigma0: 0.5,
         lambda: None,
         ipop: args.ipop,
-        active: args.active,
+        active: args.weights == "active",
         seed: args.seed,
     })
     .map_err(|e| e.to_string())?;
