@@ -38,6 +38,17 @@ impl RunningMeanStd {
         self.count += n;
     }
 
+    /// The inverse of [`Self::normalize`]: `clip(z, -clip, clip) * sqrt(var + 1e-8) + mean`, in place
+    /// (skrl's `RunningStandardScaler(inverse=True)`, for values predicted in normalised units).
+    pub fn denormalize(&self, rows: &mut [f32], clip: f64) {
+        let dim = self.mean.len();
+        for (i, x) in rows.iter_mut().enumerate() {
+            let d = i % dim;
+            let v = (*x as f64).clamp(-clip, clip) * (self.var[d] + 1e-8).sqrt() + self.mean[d];
+            *x = v as f32;
+        }
+    }
+
     /// `clip((x - mean) / sqrt(var + 1e-8), -clip, clip)`, in place.
     pub fn normalize(&self, rows: &mut [f32], clip: f64) {
         let dim = self.mean.len();
@@ -101,6 +112,22 @@ mod tests {
         let var = data.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / 100.0;
         assert!((rms.mean[0] - mean).abs() < 1e-4, "{} vs {mean}", rms.mean[0]);
         assert!((rms.var[0] - var).abs() < 1e-3, "{} vs {var}", rms.var[0]);
+    }
+
+    #[test]
+    fn denormalize_inverts_normalize_inside_the_clip() {
+        let mut rms = RunningMeanStd::new(1);
+        rms.update(&[3.0, 7.0, 11.0]);
+        let raw = [5.0f32, 9.0, -1.0, 2.0];
+        let mut x = raw;
+        rms.normalize(&mut x, 5.0);
+        rms.denormalize(&mut x, 5.0);
+        for (a, b) in x.iter().zip(raw) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+        let mut far = [100.0f32];
+        rms.denormalize(&mut far, 5.0); // clipped to 5 standard deviations first
+        assert!((far[0] as f64 - (rms.mean[0] + 5.0 * (rms.var[0] + 1e-8).sqrt())).abs() < 1e-4);
     }
 
     #[test]

@@ -96,6 +96,11 @@ struct Ppo<'a> {
     tracker: EpisodeTracker,
     /// Actor 0's observation statistics as of its newest rollout (norm_obs).
     obs_norm: Option<RunningMeanStd>,
+    /// `norm_value`: the running statistics of the value targets (skrl's value_preprocessor), and
+    /// the batch's values and returns in their standardised units, which the loss fits.
+    value_norm: Option<RunningMeanStd>,
+    values_n: Vec<f32>,
+    returns_n: Vec<f32>,
     /// Policy lag (min, max, sum) and ingest seconds of this update's rollouts.
     lag: (u64, u64, u64),
     ingest_s: f64,
@@ -188,6 +193,13 @@ impl<'a> Ppo<'a> {
             indices: (0..batch_size).collect(),
             tracker,
             obs_norm: resume.and_then(|c| c.obs_norm.clone()),
+            value_norm: p.norm_value.then(|| {
+                resume
+                    .and_then(|c| c.value_norm.clone())
+                    .unwrap_or_else(|| RunningMeanStd::new(1))
+            }),
+            values_n: Vec::new(),
+            returns_n: Vec::new(),
             lag: (u64::MAX, 0, 0),
             ingest_s: 0.0,
         })
@@ -247,9 +259,14 @@ impl Algorithm for Ppo<'_> {
             self.actor_states[a].extend_from_slice(state);
         }
         let at = slot * self.cfg.run.num_envs * p.n_steps;
-        let finished = self
-            .batch
-            .ingest(at, view, stream, self.net, &self.params, &mut self.ws, p)?;
+        let finished = self.batch.ingest(
+            at,
+            view,
+            stream,
+            (self.net, &self.params, self.value_norm.as_ref()),
+            &mut self.ws,
+            p,
+        )?;
         self.tracker
             .record(finished, self.env_steps + self.batch_size as u64);
         self.ingest_s += t.elapsed().as_secs_f64();
@@ -262,7 +279,24 @@ impl Algorithm for Ppo<'_> {
         self.env_steps += self.batch_size as u64;
         let rollout_s = ctx.collect_s - self.ingest_s;
         let t_learn = Instant::now();
+        // 2. norm_value (skrl's value_preprocessor): fold the batch's values, then its returns, into
+        // the running statistics, and fit the value head to both in those standardised units.
+        if let Some(s) = &mut self.value_norm {
+            for (out, raw) in [
+                (&mut self.values_n, &self.batch.values),
+                (&mut self.returns_n, &self.batch.returns),
+            ] {
+                s.update(raw);
+                out.clear();
+                out.extend_from_slice(raw);
+                s.normalize(out, VALUE_CLIP);
+            }
+        }
         let batch = &self.batch;
+        let (fit_values, fit_returns) = match self.value_norm {
+            Some(_) => (&self.values_n, &self.returns_n),
+            None => (&batch.values, &batch.returns),
+        };
         let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
             batch.obs.as_obs(),
             &batch.actions,
@@ -288,8 +322,8 @@ impl Algorithm for Ppo<'_> {
                     b_actions,
                     b_logprobs,
                     b_advantages,
-                    b_returns,
-                    b_values,
+                    fit_returns,
+                    fit_values,
                 );
                 if p.norm_adv {
                     self.minibatch.normalize_advantages();
@@ -405,7 +439,7 @@ impl Algorithm for Ppo<'_> {
             &self.params,
             &self.adam,
             &self.rng,
-            self.obs_norm.clone(),
+            (self.obs_norm.clone(), self.value_norm.clone()),
             run,
             self.env_steps,
             self.updates,
@@ -452,7 +486,7 @@ fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
 }
 
 /// The learner's state after `updates` updates, as a checkpoint: weights, Adam, the shuffling
-/// generator, the observation normaliser and the reward scaler (actor 0's, which every actor of a
+/// generator, the observation normaliser, the value targets' statistics and the reward scaler (actor 0's, which every actor of a
 /// resumed run starts from).
 #[allow(clippy::too_many_arguments)]
 fn checkpoint(
@@ -461,13 +495,13 @@ fn checkpoint(
     params: &[f32],
     adam: &Adam,
     rng: &ChaCha8Rng,
-    obs_norm: Option<RunningMeanStd>,
+    (obs_norm, value_norm): (Option<RunningMeanStd>, Option<RunningMeanStd>),
     (streams, actor_states, tracker, lr): (&[ActorStream], &[Vec<u8>], &EpisodeTracker, f64),
     env_steps: u64,
     updates: u64,
 ) -> Checkpoint {
     let mut c = Checkpoint::of_learner(cfg, network, params, adam, rng, env_steps, updates);
-    c.obs_norm = obs_norm;
+    (c.obs_norm, c.value_norm) = (obs_norm, value_norm);
     c.actors = actor_parts(streams, actor_states);
     (c.tracker, c.lr) = (Some(tracker.to_bytes()), Some(lr));
     c.reward_norm = streams[0].scaler.as_ref().map(|s| s.stats.clone());
@@ -619,6 +653,8 @@ pub struct UpdateBatch {
     pub returns: Vec<f32>,
     rewards: Vec<f32>,
     truncated_values: Vec<f32>,
+    /// V(observation after the rollout's last step) of each env, for the bootstrap.
+    last_values: Vec<f32>,
     /// V-trace: log π(a|x) − log μ(a|x) per row, and discrete actions as indices.
     log_rhos: Vec<f32>,
     discrete: Vec<usize>,
@@ -640,6 +676,7 @@ impl UpdateBatch {
             returns: vec![0.0; rows],
             rewards: vec![0.0; rows],
             truncated_values: vec![0.0; rows],
+            last_values: Vec::new(),
             log_rhos: vec![0.0; rows],
             discrete: vec![0; rows],
             done: Vec::new(),
@@ -657,8 +694,7 @@ impl UpdateBatch {
         at: usize,
         view: &RolloutView<'_>,
         stream: &mut ActorStream,
-        net: &ActorCritic,
-        params: &[f32],
+        (net, params, value_norm): (&ActorCritic, &[f32], Option<&RunningMeanStd>),
         ws: &mut ActorCriticWorkspace,
         p: &PpoConfig,
     ) -> Result<&[EpisodeStats], LearnError> {
@@ -762,6 +798,15 @@ impl UpdateBatch {
         }
         let bootstrap = view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?;
         let (_, last_values) = forward(ws, net, params, bootstrap, k)?;
+        self.last_values.clear();
+        self.last_values.extend_from_slice(last_values);
+        // norm_value: the network predicts values in the targets' standardised units; GAE (and
+        // V-trace) work on returns, so every value goes back to them first.
+        if let Some(s) = value_norm {
+            s.denormalize(&mut self.values[rows.clone()], VALUE_CLIP);
+            s.denormalize(&mut self.truncated_values[rows.clone()], VALUE_CLIP);
+            s.denormalize(&mut self.last_values, VALUE_CLIP);
+        }
         let input = GaeInput {
             num_envs: k,
             rewards: &self.rewards[rows.clone()],
@@ -769,7 +814,7 @@ impl UpdateBatch {
             terminated,
             truncated,
             truncated_values: &self.truncated_values[rows.clone()],
-            last_values,
+            last_values: &self.last_values,
             gamma: p.gamma as f32,
             lambda: p.gae_lambda as f32,
         };
@@ -792,6 +837,9 @@ impl UpdateBatch {
         Ok(&self.finished)
     }
 }
+
+/// skrl's `RunningStandardScaler` clip: standardised values stay within ±5.
+const VALUE_CLIP: f64 = 5.0;
 
 /// One minibatch gathered out of the update's batch.
 pub struct Minibatch {
@@ -1220,7 +1268,7 @@ mod tests {
         let ingest = |batch: &mut UpdateBatch, r: &OwnedRollout, ws: &mut ActorCriticWorkspace| {
             let mut stream = ActorStream::new(k, &p);
             batch
-                .ingest(0, &r.view().unwrap(), &mut stream, &net, &params, ws, &p)
+                .ingest(0, &r.view().unwrap(), &mut stream, (&net, &params, None), ws, &p)
                 .map(|_| ())
         };
         let mut u8_batch = UpdateBatch::new(steps * k, d, ObsDtype::U8, 1);
@@ -1319,7 +1367,7 @@ mod tests {
             let mut stream = ActorStream::new(k, &p);
             let view = r.view().unwrap();
             batch
-                .ingest(0, &view, &mut stream, &net, &params, &mut ws, &p)
+                .ingest(0, &view, &mut stream, (&net, &params, None), &mut ws, &p)
                 .map(|e| e.to_vec())
         };
         assert_eq!(

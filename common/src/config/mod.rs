@@ -105,6 +105,8 @@ config_section! {
         norm_obs: bool = false, Check::Any;
         /// Scale rewards by a running std of the discounted return (Gymnasium NormalizeReward).
         norm_reward: bool = false, Check::Any;
+        /// Value targets in running-standardised units (skrl's value_preprocessor): the value head predicts (V - mean) / std of the returns so far, clipped to +-5; GAE uses the de-standardised values.
+        norm_value: bool = false, Check::Any;
         /// Constant reward multiplier applied before anything else (skrl's reward scale; 1 = off).
         reward_scale: f64 = 1.0, Check::AboveRange(0.0, MAX);
         /// skrl KLAdaptiveLR: halve/double the learning rate when KL leaves [kl/2, 2 kl].

@@ -27,6 +27,7 @@
 //! | `target`     | `num_params` × f32, DQN's target network (optional)               |
 //! | `obs_norm`   | u64 dim, f64 count, dim × f64 mean, dim × f64 var (optional)       |
 //! | `reward_norm`| the same, for the reward scaler's return statistics (optional)    |
+//! | `value_norm` | the same, for the value targets' statistics (PPO `norm_value`, optional) |
 //! | `rng.<name>` | raw bytes the caller supplies, e.g. [`rng_bytes`] (optional)      |
 //! | `replay`     | raw bytes of the replay buffer (optional)                         |
 //! | `tracker`    | the last 100 training episodes and the threshold crossing (optional) |

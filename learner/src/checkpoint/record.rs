@@ -57,6 +57,8 @@ pub struct Checkpoint {
     /// The reward scaler's running statistics of the discounted return (PPO `norm_reward`); training
     /// only, evaluation does not use it.
     pub reward_norm: Option<RunningMeanStd>,
+    /// The value targets' running statistics (PPO `norm_value`); training only.
+    pub value_norm: Option<RunningMeanStd>,
     /// Named generator states, as raw bytes the caller encodes (see [`rng_bytes`]).
     pub rngs: Vec<(String, Vec<u8>)>,
     /// The replay buffer, encoded by the caller.
@@ -102,6 +104,7 @@ impl Checkpoint {
             target: None,
             obs_norm: None,
             reward_norm: None,
+            value_norm: None,
             rngs: Vec::new(),
             replay: None,
             actors: Vec::new(),
@@ -282,6 +285,9 @@ pub fn encode(ckpt: &Checkpoint) -> Vec<u8> {
     if let Some(s) = &ckpt.reward_norm {
         sections.push(("reward_norm".into(), stats_bytes(s)));
     }
+    if let Some(s) = &ckpt.value_norm {
+        sections.push(("value_norm".into(), stats_bytes(s)));
+    }
     for (name, bytes) in &ckpt.rngs {
         sections.push((format!("rng.{name}"), bytes.clone()));
     }
@@ -373,6 +379,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
     };
     let obs_norm = stats("obs_norm")?;
     let reward_norm = stats("reward_norm")?;
+    let value_norm = stats("value_norm")?;
     let rngs = sections
         .iter()
         .filter_map(|(name, d)| name.strip_prefix("rng.").map(|n| (n.to_string(), d.to_vec())))
@@ -390,6 +397,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
         target,
         obs_norm,
         reward_norm,
+        value_norm,
         rngs,
         replay: find("replay").map(<[u8]>::to_vec),
         actors: actor_parts(&sections).map_err(malformed)?,

@@ -46,7 +46,9 @@ pub(super) fn full(cfg: &Config, net: &NetworkId) -> Checkpoint {
     c.obs_norm = Some(stats);
     let mut returns = RunningMeanStd::new(1);
     returns.update(&[3.0, 4.5]);
-    c.reward_norm = Some(returns);
+    c.reward_norm = Some(returns.clone());
+    returns.update(&[-1.0]);
+    c.value_norm = Some(returns);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let _: u64 = rng.random();
     c.rngs.push(("learner".into(), rng_bytes(&rng)));
