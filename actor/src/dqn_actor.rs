@@ -4,18 +4,20 @@
 //!
 //! It steps either K envs of the registry or, for a drone env (`Drone-v0`, `DroneCentralized-v0`), one
 //! drone world built from the config's `[drone]` section, whose every acting drone is a row of the
-//! batch (one shared network, every drone's transition into the learner's replay).
+//! batch (one shared network, every drone's transition into the learner's replay). A drone actor
+//! also records each episode that ends in the batch's episodes column (team return, steps, whether
+//! the success condition held at some step): the learner's success rate comes from those records.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use hive_common::actor_state::DqnState;
+use hive_common::actor_state::{DqnState, DroneEpisode, drone_envs};
 use hive_common::config::Config;
 use hive_common::env::drone::{Row, Runner, View};
 use hive_common::env::{UnknownEnv, VecEnv};
 use hive_common::network::q_network;
 use hive_common::nn::{Spec, Workspace, categorical};
-use hive_common::shm::{DType, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::shm::{DType, EpisodeRecord, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
 use crate::ActorError;
@@ -24,8 +26,9 @@ use crate::ActorError;
 enum Envs {
     /// K envs of the registry.
     Registry(VecEnv),
-    /// One drone world; its rows per step are the batch's "envs".
-    Drone(Runner),
+    /// One drone world; its rows per step are the batch's "envs". The episode under way is counted
+    /// here, as the world does not keep its return.
+    Drone(Runner, DroneEpisode),
 }
 
 /// K envs (or one drone world) and the Q-network's spec.
@@ -61,8 +64,8 @@ impl DqnActor {
     }
 
     /// The actor a config runs, seeded `seed`: [`Self::new`] on `num_envs` envs of the registry, or for a
-    /// drone env its world from `[drone]` with [`q_network`]'s CNN; there `num_envs` must be the rows of
-    /// one env step (as `hive_learner::drone::as_transitions` sets it). With prioritized replay and
+    /// drone env its world from `[drone]` with [`q_network`]'s CNN (`num_envs` does not apply: a batch
+    /// has a row per acting drone). With prioritized replay and
     /// `replay.initial_priority = "actor"` it sends priorities ([`Self::with_priorities`]).
     pub fn for_config(cfg: &Config, seed: u64) -> Result<DqnActor, String> {
         let (q, n_actions) = q_network(cfg)?;
@@ -73,14 +76,9 @@ impl DqnActor {
             Some(view) => {
                 let mut runner = Runner::new(&cfg.drone_params(), view).map_err(|e| e.to_string())?;
                 let rows = runner.rows_per_step();
-                if cfg.run.num_envs != rows {
-                    return Err(format!(
-                        "num_envs = {} for a drone world whose env step makes {rows} transitions: expected {rows}",
-                        cfg.run.num_envs
-                    ));
-                }
                 runner.reset(Some(seed));
-                Self::over(Envs::Drone(runner), rows, seed, q, n_actions)
+                let envs = Envs::Drone(runner, DroneEpisode::default());
+                Self::over(envs, rows, seed, q, n_actions)
             }
         };
         Ok(if cfg.replay.actor_priorities() {
@@ -140,7 +138,10 @@ impl DqnActor {
         state::append_bytes(
             |out| match &self.envs {
                 Envs::Registry(v) => v.save_state(out),
-                Envs::Drone(r) => r.save_state(out),
+                Envs::Drone(r, episode) => {
+                    state::append_bytes(|out| r.save_state(out), out);
+                    state::append(episode, out);
+                }
             },
             out,
         );
@@ -153,7 +154,11 @@ impl DqnActor {
         let saved = DqnState::decode(bytes)?;
         match &mut self.envs {
             Envs::Registry(v) => v.load_state(saved.envs)?,
-            Envs::Drone(r) => r.load_state(saved.envs)?,
+            Envs::Drone(r, episode) => {
+                let (world, running) = drone_envs(saved.envs)?;
+                r.load_state(world)?;
+                *episode = running;
+            }
         }
         self.rng = state::chacha_from_bytes(&saved.rng);
         Ok(())
@@ -172,6 +177,10 @@ impl DqnActor {
             layout.with_priorities()
         } else {
             layout
+        };
+        let layout = match self.envs {
+            Envs::Drone(..) => layout.with_episodes(),
+            Envs::Registry(_) => layout,
         };
         layout.with_actor_state(state.len())
     }
@@ -195,6 +204,8 @@ impl DqnActor {
         let k = self.rows;
         let d = self.q.input_size();
         w.set_steps(steps);
+        // The episodes that end in this batch, recorded after its columns are written.
+        let mut ended: Vec<EpisodeRecord> = Vec::new();
         let c = w.transitions_mut();
         let Self {
             envs,
@@ -287,7 +298,7 @@ impl DqnActor {
                         }
                     }
                 }
-                Envs::Drone(runner) => {
+                Envs::Drone(runner, episode) => {
                     let mut failed = None;
                     let priorities = &mut *c.priorities;
                     let start = rows.start;
@@ -312,12 +323,15 @@ impl DqnActor {
                             row += 1;
                         }
                     };
-                    let (_, step) = runner
+                    let (team, step) = runner
                         .step(&mut pick, &mut sink)
                         .map_err(|e| ActorError::Drone(e.to_string()))?;
                     if let Some(e) = failed {
                         return Err(e);
                     }
+                    episode.ret += team;
+                    episode.len += 1;
+                    episode.success |= step.success;
                     // Drone episodes are truncated, never terminated; a new one starts at once.
                     c.terminated[rows.clone()].fill(0);
                     c.truncated[rows.clone()].fill(u8::from(step.truncated));
@@ -330,6 +344,13 @@ impl DqnActor {
                         }
                     }
                     if step.truncated {
+                        ended.push(EpisodeRecord {
+                            row: rows.start as u32,
+                            ret: episode.ret,
+                            len: episode.len,
+                            success: Some(episode.success),
+                        });
+                        *episode = DroneEpisode::default();
                         runner.reset(None);
                     }
                 }
@@ -344,6 +365,13 @@ impl DqnActor {
                     let next = g * max(&q_now[e * na..(e + 1) * na]);
                     c.priorities[row] = td(c.priorities[row], c.rewards[row], next);
                 }
+            }
+        }
+        if matches!(envs, Envs::Drone(..)) {
+            // A reused buffer still holds the last batch's records.
+            w.clear_episodes();
+            for e in &ended {
+                w.push_episode(e).map_err(|e| ActorError::State(e.to_string()))?;
             }
         }
         let mut state = std::mem::take(&mut self.state);

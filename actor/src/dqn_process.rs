@@ -26,7 +26,8 @@ pub fn run(
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
     let seed = actor_seed(cfg.run.seed, sink.actor_id, sink.incarnation, resume.updates);
-    let k = cfg.run.num_envs;
+    // Env steps per vector step: K envs, or 1 for a drone world (however many of its drones act).
+    let k = hive_common::exploration::env_steps_per_vector_step(cfg);
     let explore = Exploration::for_actor(cfg, sink.actor_id as usize, cfg.run.actors);
     // The first incarnation of a resumed run's actor continues from its saved state, if it fits.
     let saved = resume.state.filter(|_| sink.incarnation == 0);

@@ -3,7 +3,7 @@
 //! scheduled rate (it computes it from the config, see `hive_common::exploration`).
 
 use hive_common::config::Config;
-use hive_common::exploration::{round_steps, schedule};
+use hive_common::exploration::{env_steps_per_vector_step, learning_starts, round_steps, schedule};
 
 /// The exploration of actor `actor` of `actors`: its rate at every env step of the run.
 pub struct Exploration {
@@ -31,14 +31,15 @@ impl Exploration {
 
 /// The run's env step, at the earliest, at which the learner publishes weights `version`: version 1
 /// before any step, then one more after each round, and rounds of `train_freq` steps (rounded up to
-/// whole vector steps, as the learner counts them: [`round_steps`]) train from `learning_starts` on. An
+/// whole vector steps, as the learner counts them: [`round_steps`]) train from `learning_starts` on
+/// (a drone run's from its first step: [`learning_starts`]). An
 /// actor process places itself on the epsilon schedule with it, so a restarted actor does not explore
 /// as at the start.
 pub fn steps_at_version(cfg: &Config, version: u64) -> u64 {
-    let train_every = (round_steps(cfg) * cfg.run.num_envs) as u64;
+    let train_every = (round_steps(cfg) * env_steps_per_vector_step(cfg)) as u64;
     match version {
         0 | 1 => 0,
-        v => cfg.dqn.learning_starts.next_multiple_of(train_every) + (v - 2) * train_every,
+        v => learning_starts(cfg).next_multiple_of(train_every) + (v - 2) * train_every,
     }
 }
 

@@ -87,6 +87,21 @@ impl<'a> DqnState<'a> {
     }
 }
 
+/// The episode a drone actor is in the middle of: it counts the team's return, the steps and whether
+/// the success condition held at any step, and records the episode in its batch when it ends.
+#[derive(Debug, Clone, Copy, Default, PartialEq, bincode::Encode, bincode::Decode)]
+pub struct DroneEpisode {
+    pub ret: f64,
+    pub len: u64,
+    pub success: bool,
+}
+
+/// A drone actor's part of [`DqnState::envs`]: its world's bytes, then its running episode.
+pub fn drone_envs(bytes: &[u8]) -> Result<(&[u8], DroneEpisode), StateError> {
+    let (world, rest) = state::split_bytes(DQN_INTO, bytes)?;
+    Ok((world, state::read(DQN_INTO, rest)?))
+}
+
 /// Whether a DQN actor of the run `cfg` configures would continue from `bytes`: [`DqnState::decode`]
 /// and the envs' (or the drone world's) own check, on envs built as the actor builds them.
 pub fn dqn_state_fits(cfg: &Config, bytes: &[u8]) -> bool {
@@ -98,11 +113,8 @@ pub fn dqn_state_fits(cfg: &Config, bytes: &[u8]) -> bool {
             VecEnv::new(&cfg.run.env, cfg.run.num_envs, 0).is_ok_and(|mut v| v.load_state(s.envs).is_ok())
         }
         Some(view) => Runner::new(&cfg.drone_params(), view).is_ok_and(|mut r| {
-            // The actor refuses a drone run whose num_envs is not the rows of one world step.
-            r.rows_per_step() == cfg.run.num_envs && {
-                r.reset(Some(0));
-                r.load_state(s.envs).is_ok()
-            }
+            r.reset(Some(0));
+            drone_envs(s.envs).is_ok_and(|(world, _)| r.load_state(world).is_ok())
         }),
     }
 }

@@ -100,9 +100,8 @@ pub fn apex_epsilon(base: f64, actor: usize, actors: usize) -> f64 {
 
 /// The exploration rate of actor `actor` of `actors` at the run's env step `step`: 1 (uniformly
 /// random, as SB3) until `learning_starts`, then the epsilon schedule over the run — or, with
-/// `dqn.apex_eps`, Ape-X's fixed rate for this actor. A drone env (run as transitions, see
-/// `hive_learner::drone::as_transitions`) follows the thesis's `drone_train.eps_profile` instead, from 1
-/// to `eps_final` over the steps after the pre-training ones.
+/// `dqn.apex_eps`, Ape-X's fixed rate for this actor. A drone run follows the thesis's profile
+/// instead ([`drone_epsilon`]; its pre-training set is the learner's, so there is no random start).
 pub fn schedule(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) -> f64 + Send + 'static {
     let q = &cfg.dqn;
     let shape = EpsShape::parse(&q.eps_schedule).unwrap_or(EpsShape::Linear);
@@ -111,28 +110,74 @@ pub fn schedule(cfg: &Config, actor: usize, actors: usize) -> impl Fn(u64) -> f6
         q.exploration_final_eps,
         q.exploration_fraction,
     );
-    let (starts, total) = (q.learning_starts, cfg.run.total_steps);
+    let (starts, total) = (learning_starts(cfg), cfg.run.total_steps);
     let apex = q.apex_eps.then(|| apex_epsilon(q.apex_eps_base, actor, actors));
-    let drone = View::of_env(&cfg.run.env).is_some().then(|| {
-        let profile = EpsProfile::parse(&cfg.drone_train.eps_profile).unwrap_or(EpsProfile::Linear);
-        (profile, cfg.drone_train.eps_final)
-    });
+    let drone = is_drone(cfg).then(|| DroneEpsilon::of(cfg));
     move |step| match (apex, drone) {
         _ if step < starts => 1.0,
         (Some(e), _) => e,
-        (None, Some((profile, last))) => profile.epsilon(
-            last,
-            (step - starts) as f64 / total.saturating_sub(starts).max(1) as f64,
-        ),
+        (None, Some(d)) => d.at(step),
         (None, None) => epsilon(shape, eps0, eps1, frac, step as f64 / total as f64),
     }
+}
+
+/// The drone run's exploration at its env step `step` (steps of the world, counted from the first
+/// training episode): `drone_train.eps_profile` from 1 to `eps_final`, one rate per training episode,
+/// as the thesis anneals it (episode `e` of `train_episodes` is at progress `e / (train_episodes - 1)`).
+pub fn drone_epsilon(cfg: &Config, step: u64) -> f64 {
+    DroneEpsilon::of(cfg).at(step)
+}
+
+/// What [`drone_epsilon`] reads from the config, taken once.
+#[derive(Debug, Clone, Copy)]
+struct DroneEpsilon {
+    profile: EpsProfile,
+    last: f64,
+    episode_steps: u64,
+    episodes: usize,
+}
+
+impl DroneEpsilon {
+    fn of(cfg: &Config) -> DroneEpsilon {
+        DroneEpsilon {
+            profile: EpsProfile::parse(&cfg.drone_train.eps_profile).unwrap_or(EpsProfile::Linear),
+            last: cfg.drone_train.eps_final,
+            episode_steps: cfg.drone.episode_steps.max(1) as u64,
+            episodes: cfg.drone_train.train_episodes,
+        }
+    }
+
+    fn at(self, step: u64) -> f64 {
+        let episode = step / self.episode_steps;
+        let progress = episode as f64 / (self.episodes.max(2) - 1) as f64;
+        self.profile.epsilon(self.last, progress)
+    }
+}
+
+/// Whether `cfg` runs the drone world (a drone view): its DQN counts env steps of the world.
+fn is_drone(cfg: &Config) -> bool {
+    View::of_env(&cfg.run.env).is_some()
+}
+
+/// The env steps one vector step of a DQN actor counts: one per env of its `num_envs`, but one for a
+/// drone world, whose acting drones (the batch's rows) step together in one env step.
+pub fn env_steps_per_vector_step(cfg: &Config) -> usize {
+    if is_drone(cfg) { 1 } else { cfg.run.num_envs }
+}
+
+/// The env steps of uniformly random actions before epsilon follows its schedule: `learning_starts`,
+/// none for a drone run (its random-policy pre-training set is the learner's, not the actors').
+pub fn learning_starts(cfg: &Config) -> u64 {
+    if is_drone(cfg) { 0 } else { cfg.dqn.learning_starts }
 }
 
 /// Vector steps of one actor per DQN round of gradient steps: `train_freq` counts env steps (all envs
 /// together, as SB3 does), rounded up to whole vector steps. The learner trains by it; an actor places
 /// itself on the schedule by it (see `hive_actor::exploration::steps_at_version`).
 pub fn round_steps(cfg: &Config) -> usize {
-    (cfg.dqn.train_freq as usize).div_ceil(cfg.run.num_envs).max(1)
+    (cfg.dqn.train_freq as usize)
+        .div_ceil(env_steps_per_vector_step(cfg))
+        .max(1)
 }
 
 #[cfg(test)]
@@ -168,6 +213,26 @@ mod tests {
         );
         assert_eq!(EpsProfile::parse("slow"), Some(EpsProfile::Slow));
         assert_eq!(EpsProfile::parse("steep"), None);
+    }
+
+    #[test]
+    fn a_drone_run_anneals_once_per_training_episode_from_its_first_step() {
+        let mut cfg = Config::defaults();
+        cfg.run.env = "Drone-v0".into();
+        (cfg.drone.episode_steps, cfg.drone_train.train_episodes) = (10, 5);
+        (cfg.drone_train.eps_final, cfg.dqn.learning_starts) = (0.2, 1000);
+        let eps = schedule(&cfg, 0, 1);
+        assert_eq!(eps(0), 1.0, "the first training episode");
+        assert_eq!(eps(9), 1.0, "one rate for the whole episode");
+        assert!((eps(20) - 0.6).abs() < 1e-12, "half-way: {}", eps(20));
+        assert!((eps(40) - 0.2).abs() < 1e-12, "the last episode at eps_final");
+        assert_eq!(eps(40), drone_epsilon(&cfg, 49));
+        assert_eq!((env_steps_per_vector_step(&cfg), learning_starts(&cfg)), (1, 0));
+        cfg.run.env = "CartPole-v1".into();
+        assert_eq!(
+            (env_steps_per_vector_step(&cfg), learning_starts(&cfg)),
+            (8, 1000)
+        );
     }
 
     #[test]

@@ -14,21 +14,23 @@ use hive_actor::ppo_actor::PpoActor;
 use hive_actor::ppo_process;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
-use hive_common::exploration::round_steps;
+use hive_common::exploration::{env_steps_per_vector_step, round_steps};
 use hive_common::nn::ActorCritic;
 use hive_common::seed::actor_seed;
 use hive_common::transport::BatchSink;
 use hive_common::transport::channels::{self, ChannelSink};
 use hive_learner::checkpoint::{Checkpoint, Saver};
-use hive_learner::dqn_feed::{ThreadTransitions, TransitionActor};
+use hive_learner::dqn_feed::{ThreadTransitions, TransitionActor, TransitionFeed};
 use hive_learner::feed::ThreadFeed;
 use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo};
 
 /// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO with
-/// `cfg.run.actors` actor threads, DQN with one, the drone DQN with its own loop.
+/// `cfg.run.actors` actor threads, DQN and the drone DQN with one.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
     match Algorithm::of(cfg).map_err(|e| LearnError::Unsupported(e.to_string()))? {
-        Algorithm::DroneDqn => drone::train(cfg, on_update),
+        Algorithm::DroneDqn => {
+            train_drone(cfg, None, &mut Saver::disabled(), &|| false, on_update).map(|t| t.outcome)
+        }
         Algorithm::Dqn => train_dqn(cfg, None, &mut Saver::disabled(), &|| false, on_update),
         Algorithm::Ppo => train_ppo(cfg, None, &mut Saver::disabled(), &|| false, on_update),
     }
@@ -81,11 +83,39 @@ pub fn train_dqn(
     stop: &dyn Fn() -> bool,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
+    over_dqn_actor(cfg, resume, stop, &mut |feed| {
+        dqn::train_on(cfg, feed, resume, saver, on_update)
+    })
+}
+
+/// The drone DQN over one actor thread stepping the drone world, as [`train_dqn`]; ends with the
+/// drone test (success rate) of the final (or best validated) weights.
+pub fn train_drone(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    stop: &dyn Fn() -> bool,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<drone::TrainedDrone, LearnError> {
+    over_dqn_actor(cfg, resume, stop, &mut |feed| {
+        drone::train_on(cfg, feed, resume, saver, on_update)
+    })
+}
+
+/// Run `learn` over the feed of one DQN actor thread (lockstep with the learner); the thread ends
+/// when it returns.
+fn over_dqn_actor<T>(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    stop: &dyn Fn() -> bool,
+    learn: &mut dyn FnMut(&mut dyn TransitionFeed) -> Result<T, LearnError>,
+) -> Result<T, LearnError> {
     let max_steps = round_steps(cfg);
     let actor = dqn_actor(cfg, max_steps, resume)?;
+    let width = env_steps_per_vector_step(cfg);
     crossbeam::scope(|scope| {
-        let mut feed = ThreadTransitions::spawn(scope, actor, cfg.run.num_envs, max_steps, stop);
-        dqn::train_on(cfg, &mut feed, resume, saver, on_update)
+        let mut feed = ThreadTransitions::spawn(scope, actor, width, max_steps, stop);
+        learn(&mut feed)
         // dropping the feed closes the job channel: the actor thread ends
     })
     .map_err(|_| LearnError::ActorPanicked)?
@@ -123,7 +153,7 @@ pub fn dqn_actor(
         eprintln!("hive: actor 0: {e}; its envs start new episodes");
     }
     let explore = Exploration::for_actor(cfg, 0, 1);
-    let k = cfg.run.num_envs as u64;
+    let k = env_steps_per_vector_step(cfg) as u64;
     Ok(TransitionActor {
         layout: actor.layout(max_steps),
         collect: Box::new(move |params, steps, env_steps, w| {

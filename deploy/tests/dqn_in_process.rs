@@ -104,7 +104,6 @@ fn actor_priorities_are_the_td_errors_of_the_learners_loss() {
     (cfg.drone.grid, cfg.drone.drones, cfg.drone.targets) = (4, 2, 2);
     (cfg.drone.simultaneous, cfg.drone.episode_steps) = (true, 3);
     (cfg.replay.kind, cfg.dqn.gamma) = ("prioritized".into(), gamma as f64);
-    let mut cfg = hive_learner::drone::as_transitions(&cfg).unwrap();
     let actor = DqnActor::for_config(&cfg, 9).unwrap();
     assert!(
         actor.sends_priorities(),

@@ -16,7 +16,7 @@ use std::time::Instant;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use hive_common::config::Config;
+use hive_common::config::{Config, DqnConfig};
 use hive_common::env::{EpisodeStats, make};
 use hive_common::exploration::{round_steps, schedule};
 use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
@@ -64,14 +64,10 @@ struct Dqn<'a> {
     params: Vec<f32>,
     target: Vec<f32>,
     adam: Adam,
-    grads: Vec<f32>,
     replay: Memory,
-    /// One sampled minibatch and its importance weights (prioritized replay).
-    minibatch: Batch,
-    weights: Vec<f32>,
     /// The sampling generator.
     rng: ChaCha8Rng,
-    td: TdLoss,
+    step: TdStep,
     /// Each actor's exploration rate by env step, for the reports.
     explore: Vec<Box<dyn Fn(u64) -> f64>>,
     tracker: EpisodeTracker,
@@ -119,7 +115,6 @@ impl<'a> Dqn<'a> {
         };
         let mut target = params.clone();
         let mut adam = Adam::new(params.len(), q.adam_eps as f32);
-        let grads = vec![0.0f32; params.len()];
         // `[replay]` picks the variant; uniform draws exactly as `Replay` does (same rng calls, same rows).
         if cfg.replay.priority == "maxq" && cfg.replay.kind.starts_with("prioritized") {
             return Err(LearnError::Unsupported(
@@ -128,7 +123,7 @@ impl<'a> Dqn<'a> {
         }
         let mut replay = Memory::new(&cfg.replay, q.buffer_size, obs_dim);
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
-        let td = TdLoss::new(&spec, q.batch_size, q.gamma as f32, q.double, q.loss == "huber");
+        let step = TdStep::new(&spec, q, q.gamma as f32);
         let explore = (0..actors)
             .map(|a| Box::new(schedule(cfg, a, actors)) as Box<dyn Fn(u64) -> f64>)
             .collect();
@@ -178,12 +173,9 @@ impl<'a> Dqn<'a> {
             params,
             target,
             adam,
-            grads,
             replay,
-            minibatch: Batch::default(),
-            weights: Vec::new(),
             rng,
-            td,
+            step,
             explore,
             tracker,
             streams,
@@ -288,19 +280,13 @@ impl Algorithm for Dqn<'_> {
         self.since_train += self.rows as u64;
         let env_steps = self.env_steps;
         self.tracker.record(&self.streams.finished, env_steps);
-        // The online net does not change while a batch is collected, so the n target updates SB3 makes
-        // in it (one per `target_update_interval` env steps) are one update now: a hard copy (tau = 1)
-        // once, Polyak's n steps towards the same weights as one of 1 - (1 - tau)^n.
-        let interval = q.target_update_interval.max(1);
-        let updates_due = env_steps / interval - self.last_target_update / interval;
-        if updates_due > 0 {
-            polyak(
-                &mut self.target,
-                &self.params,
-                combined_tau(q.tau, updates_due) as f32,
-            )?;
-            self.last_target_update = env_steps - env_steps % interval;
-        }
+        self.last_target_update = update_target(
+            q,
+            &mut self.target,
+            &self.params,
+            self.last_target_update,
+            env_steps,
+        )?;
         // Rounds due: one per `train_every` steps received, and one for the last, shorter stretch.
         let mut rounds = self.since_train / self.train_every;
         self.since_train %= self.train_every;
@@ -320,32 +306,19 @@ impl Algorithm for Dqn<'_> {
         let mut report = None;
         for round in 0..rounds {
             let t_learn = Instant::now();
-            let bs = q.batch_size;
             for _ in 0..q.gradient_steps {
                 let beta = cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / total as f64);
-                let (batch, weights) = (&mut self.minibatch, &mut self.weights);
-                self.replay
-                    .sample(bs, beta.min(1.0), &mut self.rng, batch, weights);
-                self.grads.fill(0.0);
-                let w: &[f32] = if self.replay.is_prioritized() {
-                    weights
-                } else {
-                    &[]
-                };
-                let (loss, q_sa) = self.td.weighted_loss_and_grad(
+                let (loss, q_sa) = self.step.run(
+                    q,
                     &self.spec,
-                    &self.params,
-                    &self.target,
-                    batch,
-                    w,
-                    &mut self.grads,
+                    (&mut self.params, &self.target),
+                    &mut self.adam,
+                    &mut self.replay,
+                    &mut self.rng,
+                    beta,
                 )?;
-                self.replay.update_td(&batch.indices, self.td.td_errors());
                 (self.td_loss, self.q_mean, self.n_losses) =
                     (self.td_loss + loss, self.q_mean + q_sa, self.n_losses + 1);
-                clip_grad_norm(&mut self.grads, q.max_grad_norm as f32);
-                self.adam
-                    .step(&mut self.params, &self.grads, q.learning_rate as f32)?;
             }
             self.updates += 1;
             self.learn_s += t_learn.elapsed().as_secs_f64();
@@ -501,7 +474,7 @@ pub(crate) fn restore(
 /// Policy lag (learner version minus the batch's version) of the batches ingested before a round.
 /// When one ingest brings enough steps for several rounds, they all report its batches.
 #[derive(Debug, Default)]
-struct Lag {
+pub(crate) struct Lag {
     min: u64,
     max: u64,
     sum: u64,
@@ -511,7 +484,7 @@ struct Lag {
 }
 
 impl Lag {
-    fn add(&mut self, lag: u64) {
+    pub(crate) fn add(&mut self, lag: u64) {
         if self.reported || self.n == 0 {
             *self = Lag {
                 min: lag,
@@ -524,7 +497,7 @@ impl Lag {
     }
 
     /// (min, mean, max) of the window; NaN before the first batch.
-    fn report(&mut self) -> (f64, f64, f64) {
+    pub(crate) fn report(&mut self) -> (f64, f64, f64) {
         self.reported = true;
         if self.n == 0 {
             return (f64::NAN, f64::NAN, f64::NAN);
@@ -548,6 +521,26 @@ struct EpisodeStreams {
     /// Sum and count of the initial priorities given since the last [`Self::take_initial_priority`].
     priority_sum: f64,
     priority_n: u64,
+}
+
+/// The target updates due from env step `last` to `env_steps` (one per `target_update_interval`), as
+/// one; returns the env step they are made up to. The online net does not change while a batch is
+/// collected, so the n target updates SB3 makes in it are one update now: a hard copy (tau = 1) once,
+/// Polyak's n steps towards the same weights as one of 1 - (1 - tau)^n.
+pub(crate) fn update_target(
+    q: &DqnConfig,
+    target: &mut [f32],
+    params: &[f32],
+    last: u64,
+    env_steps: u64,
+) -> Result<u64, LearnError> {
+    let interval = q.target_update_interval.max(1);
+    let updates_due = env_steps / interval - last / interval;
+    if updates_due == 0 {
+        return Ok(last);
+    }
+    polyak(target, params, combined_tau(q.tau, updates_due) as f32)?;
+    Ok(env_steps - env_steps % interval)
 }
 
 /// The one Polyak step that equals `n` steps of `tau` towards the same (unchanging) online weights.
@@ -724,6 +717,55 @@ pub fn evaluate_dqn(
         ..EvalOptions::final_eval(cfg)
     };
     crate::eval::evaluate_dqn_with(cfg, spec, params, &opts, &mut |_| {})
+}
+
+/// One gradient step of DQN on a minibatch of the replay, with the buffers it reuses: what every DQN
+/// learner (this loop and the drone's, `crate::drone`) trains with.
+pub(crate) struct TdStep {
+    td: TdLoss,
+    /// One sampled minibatch and its importance weights (prioritized replay).
+    minibatch: Batch,
+    weights: Vec<f32>,
+    grads: Vec<f32>,
+}
+
+impl TdStep {
+    /// The step for `spec` under `q`, bootstrapping with `discount` (γ, or γ^n for n-step returns).
+    pub(crate) fn new(spec: &Spec, q: &DqnConfig, discount: f32) -> TdStep {
+        TdStep {
+            td: TdLoss::new(spec, q.batch_size, discount, q.double, q.loss == "huber"),
+            minibatch: Batch::default(),
+            weights: Vec::new(),
+            grads: vec![0.0; spec.num_params()],
+        }
+    }
+
+    /// Sample `batch_size` transitions (prioritized replay: importance-weighted at `beta`, capped at
+    /// 1), give the replay their TD errors, and take one clipped Adam step of the online network
+    /// (`nets`: online, target) on their loss. Returns the loss and the mean Q(s, a).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn run(
+        &mut self,
+        q: &DqnConfig,
+        spec: &Spec,
+        (params, target): (&mut [f32], &[f32]),
+        adam: &mut Adam,
+        replay: &mut Memory,
+        rng: &mut ChaCha8Rng,
+        beta: f64,
+    ) -> Result<(f64, f64), LearnError> {
+        let (batch, weights) = (&mut self.minibatch, &mut self.weights);
+        replay.sample(q.batch_size, beta.min(1.0), rng, batch, weights);
+        self.grads.fill(0.0);
+        let w: &[f32] = if replay.is_prioritized() { weights } else { &[] };
+        let (loss, q_sa) = self
+            .td
+            .weighted_loss_and_grad(spec, params, target, batch, w, &mut self.grads)?;
+        replay.update_td(&batch.indices, self.td.td_errors());
+        clip_grad_norm(&mut self.grads, q.max_grad_norm as f32);
+        adam.step(params, &self.grads, q.learning_rate as f32)?;
+        Ok((loss, q_sa))
+    }
 }
 
 /// The TD loss of DQN and its gradient, with the buffers it reuses.

@@ -19,15 +19,13 @@ pub(super) fn describe(cfg: &Config, algorithm: Algorithm) -> String {
     }
 }
 
-/// The env steps the progress display counts to: `total_steps`, but for an episode budget in one
-/// process (the drone trainer) its training episodes' steps (what its updates report; pre-training is
-/// not counted). Over processes the drone's config is already in transitions.
+/// The env steps the progress display counts to: `total_steps`, but for an episode budget (the drone
+/// DQN, in one process or over processes) its training episodes' steps of the world (what its updates
+/// report; the pre-training set is the learner's and not counted).
 pub(super) fn progress_total(cfg: &Config, algorithm: Algorithm) -> u64 {
     match algorithm.budget() {
-        Budget::Episodes if cfg.run.transport == "threads" => {
-            cfg.drone_train.train_episodes as u64 * cfg.drone.episode_steps as u64
-        }
-        Budget::Episodes | Budget::EnvSteps => cfg.run.total_steps,
+        Budget::Episodes => cfg.drone_train.train_episodes as u64 * cfg.drone.episode_steps as u64,
+        Budget::EnvSteps => cfg.run.total_steps,
     }
 }
 

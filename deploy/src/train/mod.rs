@@ -87,13 +87,6 @@ fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
     )
     .map_err(|e| e.to_string())?;
     let algorithm = Algorithm::of(&cfg).map_err(|e| e.to_string())?;
-    if hive_learner::drone::is_drone_env(&ckpt.env) && cfg.run.transport == "processes" {
-        return Err(format!(
-            "--resume continues drone runs in one process only; {} is from a run over actor processes \
-             (resume it with --set transport=threads, or start it again)",
-            path.display()
-        ));
-    }
     hive_learner::network::id_for(&cfg)
         .and_then(|net| ckpt.check_network(&net))
         .map_err(|e| e.at(&path).to_string())?;
@@ -147,7 +140,7 @@ fn start(
         resume.map(|r| r.1),
         &mut |cfg, resume, saver, on_update| match algorithm {
             Algorithm::DroneDqn => {
-                let t = hive_learner::drone::train_from(cfg, resume, saver, stop, on_update)?;
+                let t = crate::in_process::train_drone(cfg, resume, saver, stop, on_update)?;
                 drone_test = Some((t.eval, t.outcome.final_params.clone()));
                 Ok(t.outcome)
             }

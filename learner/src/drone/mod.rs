@@ -5,31 +5,31 @@
 //! - [`runner`] (in `hive_common`, as the actor processes step it too): steps a `DroneSwarm` in the
 //!   distributed or centralized view and hands out transitions.
 //! - [`pretrain`]: the random-policy pre-training set, stored to and reloaded from disk.
-//! - [`train()`]: the training loop (`hive train` runs it for `env = "Drone-v0"` / `"DroneCentralized-v0"`
-//!   with `algo = "dqn"`); it reads `[dqn]` for the learning rate, batch, gamma, target interval,
-//!   train_freq, gradient_steps, buffer, loss and clip, `[drone]` for the world, `[drone_train]` for the
-//!   episode budget, epsilon profile and network, `[replay]` for the replay variant.
+//! - [`train_on`]: the drone DQN as an [`crate::algorithm::Algorithm`] over any transition feed
+//!   (`hive train` runs it for `env = "Drone-v0"` / `"DroneCentralized-v0"` with `algo = "dqn"`, over
+//!   an actor thread or actor processes); it reads `[dqn]` for the learning rate, batch, gamma, target
+//!   interval, train_freq, gradient_steps, buffer, loss and clip, `[drone]` for the world,
+//!   `[drone_train]` for the episode budget, epsilon profile, n-step returns, validation and network,
+//!   `[replay]` for the replay variant.
 //! - [`eval`]: success rate and mean reward per step of a model (or of the look-ahead heuristic) over test
 //!   episodes, on any world (a distributed model runs with any number of drones and targets).
 //! - [`lookahead`]: the exhaustive look-ahead baseline.
 //! - [`nstep`]: n-step returns into the replay (`drone_train.n_step`).
 //!
-//! It is a loop of its own, not [`crate::dqn::train`], because the thesis's budget is episodes with a
-//! schedule per episode, a pre-training set and (simultaneous mode) several transitions per env step; the
-//! TD loss, optimizer and target update are the DQN ones ([`crate::dqn::TdLoss`], `Adam`, `polyak`).
+//! It is an algorithm of its own, not [`crate::dqn`]'s, because the thesis's budget is episodes with a
+//! schedule per episode, a pre-training set, n-step returns and (simultaneous mode) several
+//! transitions per env step; the TD step, optimizer, target update and checkpoint sections are DQN's.
 
 pub mod eval;
 pub mod lookahead;
 pub mod nstep;
 pub mod pretrain;
-mod processes;
 mod train;
 
 pub use eval::{DroneEval, Policy, evaluate, evaluate_params};
 pub use hive_common::env::drone::runner;
-pub use processes::as_transitions;
 pub use runner::{Runner, View};
-pub use train::{TrainedDrone, train, train_from, train_with_eval};
+pub use train::{TrainedDrone, train_on};
 
 use hive_common::config::Config;
 use hive_common::env::{DroneCentralized, DroneDistributed};
@@ -52,6 +52,12 @@ pub fn view_of(cfg: &Config) -> Result<View, LearnError> {
             DroneCentralized::ID
         ))
     })
+}
+
+/// Transitions (rows of a batch) per env step of the world `cfg` describes: every drone's with
+/// simultaneous moves, else the mover's.
+pub fn rows_per_step(cfg: &Config) -> Result<usize, LearnError> {
+    Ok(Runner::new(&cfg.drone_params(), view_of(cfg)?)?.rows_per_step())
 }
 
 /// The network a config trains (see [`hive_common::network::drone_cnn`]): 3 input channels and 5

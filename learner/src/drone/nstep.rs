@@ -7,9 +7,11 @@
 //!
 //! One *stream* per row of a step (one in turn mode: the team's sequence of movers; N with simultaneous
 //! moves: each drone's own). A stream's transitions must chain (`next_obs` of one is `obs` of the next).
-//! Drone episodes only truncate: at the end of an episode [`NStep::clear`] drops the last n − 1 steps,
-//! whose return would be cut short and need another discount; a *terminated* transition (classic
-//! envs) flushes every held step with its shorter return and no bootstrap.
+//! Drone episodes only truncate: at the end of an episode [`NStep::end`] drops a stream's last n − 1
+//! steps, whose return would be cut short and need another discount; a *terminated* transition
+//! (classic envs) flushes every held step with its shorter return and no bootstrap. The learner keeps
+//! one set of streams per actor, and a checkpoint holds each actor's ([`NStep::save`]), so a resumed
+//! run's streams go on where they were.
 
 use crate::replay::Transition;
 
@@ -91,6 +93,50 @@ impl NStep {
     pub fn clear(&mut self) {
         self.held.fill(0);
         self.head.fill(0);
+    }
+
+    /// End of stream `k`'s episode: drop its held steps.
+    pub fn end(&mut self, k: usize) {
+        (self.held[k], self.head[k]) = (0, 0);
+    }
+
+    /// Append what streams `streams` hold (oldest first), for a checkpoint.
+    pub fn save(&self, streams: std::ops::Range<usize>, out: &mut Vec<u8>) {
+        let (n, d) = (self.n, self.row_len);
+        let mut held: Vec<(Vec<f32>, Vec<usize>, Vec<f32>)> = Vec::new();
+        for k in streams {
+            let slots = (0..self.held[k]).map(|i| k * n + (self.head[k] + i) % n);
+            let (mut obs, mut actions, mut rewards) = (Vec::new(), Vec::new(), Vec::new());
+            for slot in slots {
+                obs.extend_from_slice(&self.obs[slot * d..(slot + 1) * d]);
+                actions.push(self.actions[slot]);
+                rewards.push(self.rewards[slot]);
+            }
+            held.push((obs, actions, rewards));
+        }
+        hive_common::state::append(&held, out);
+    }
+
+    /// Put back what [`Self::save`] wrote for `streams`; false (nothing changed) if it does not fit.
+    pub fn load(&mut self, streams: std::ops::Range<usize>, bytes: &[u8]) -> bool {
+        type Held = Vec<(Vec<f32>, Vec<usize>, Vec<f32>)>;
+        let Ok(held) = hive_common::state::read::<Held>("the n-step streams", bytes) else {
+            return false;
+        };
+        let (n, d) = (self.n, self.row_len);
+        let fits = |(obs, actions, rewards): &(Vec<f32>, Vec<usize>, Vec<f32>)| {
+            actions.len() < n && rewards.len() == actions.len() && obs.len() == actions.len() * d
+        };
+        if held.len() != streams.len() || !held.iter().all(fits) || streams.end > self.held.len() {
+            return false;
+        }
+        for (k, (obs, actions, rewards)) in streams.zip(held) {
+            (self.head[k], self.held[k]) = (0, actions.len());
+            self.obs[k * n * d..(k * n + actions.len()) * d].copy_from_slice(&obs);
+            self.actions[k * n..k * n + actions.len()].copy_from_slice(&actions);
+            self.rewards[k * n..k * n + actions.len()].copy_from_slice(&rewards);
+        }
+        true
     }
 }
 
@@ -175,5 +221,36 @@ mod tests {
         }
         assert_eq!(got, vec![(0.0, 3.0, 2.0), (10.0, 12.0, 12.0)]);
         assert!(NStep::new(0, 0.9, 1, 1).is_err());
+    }
+
+    #[test]
+    fn saved_streams_go_on_as_the_ones_never_saved() {
+        let mut a = NStep::new(3, 0.5, 1, 2).unwrap();
+        let rewards = [1.0, 2.0, 4.0, 8.0, 16.0];
+        run(&mut a, &rewards[..4], false); // stream 0 holds two steps, its ring wrapped once
+        let mut bytes = Vec::new();
+        a.save(0..2, &mut bytes);
+        let mut b = NStep::new(3, 0.5, 1, 2).unwrap();
+        assert!(b.load(0..2, &bytes));
+        let (o, no) = ([4.0], [5.0]);
+        let t = || Transition {
+            obs: &o,
+            action: 4,
+            reward: 16.0,
+            next_obs: &no,
+            terminated: false,
+        };
+        let (mut ga, mut gb) = (Vec::new(), Vec::new());
+        a.push(0, t(), &mut |t| ga.push((t.obs[0], t.reward, t.next_obs[0])));
+        b.push(0, t(), &mut |t| gb.push((t.obs[0], t.reward, t.next_obs[0])));
+        assert_eq!(ga, gb);
+        assert_eq!(ga, vec![(2.0, 4.0 + 4.0 + 4.0, 5.0)]);
+        assert!(!b.load(0..1, &bytes), "another number of streams");
+        b.end(0);
+        assert_eq!(
+            run(&mut b, &[1.0], false),
+            vec![],
+            "an ended stream starts afresh"
+        );
     }
 }

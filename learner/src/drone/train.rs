@@ -1,25 +1,47 @@
-//! The training loop: pre-training set into the replay, then epsilon-greedy episodes, training every
-//! `train_freq` env steps, the target network copied every `target_update_interval` env steps.
+//! The drone DQN as an [`Algorithm`], run by the one driver over any transition feed (the actor
+//! thread in one process, actor processes over shared memory): the same learner either way.
+//!
+//! 1. Before the first collection the pre-training set ([`pretrain::load_or_generate`]) goes into the
+//!    replay, through the n-step returns; the actors never make it.
+//! 2. The actors step the drone world epsilon-greedily (the thesis's profile per training episode,
+//!    `hive_common::exploration::drone_epsilon`) and send every acting drone's transition as a row, and
+//!    each finished episode as a record (team return, steps, success).
+//! 3. Each batch goes into the replay through [`NStep`], one stream per actor and row, cut at the
+//!    episode ends the batch's flags mark.
+//! 4. Every `train_freq` env steps of the world, `gradient_steps` steps of DQN's TD loss
+//!    ([`crate::dqn::TdStep`]); the target network every `target_update_interval` env steps.
+//! 5. Per finished episode: the success window; every `replay.maxq_interval_episodes` the thesis's
+//!    max-Q priority sweep, every `drone_train.validate_every` a validation of the current weights
+//!    (the best is kept), every 10 a report.
+//!
+//! The budget is `drone_train.train_episodes` episodes of `drone.episode_steps` env steps of the world
+//! (each `rows` transitions: every drone's with simultaneous moves, else the mover's).
 
-use std::time::Instant;
+use std::collections::VecDeque;
 
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::Config;
-use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical, clip_grad_norm, polyak};
+use hive_common::env::EpisodeStats;
+use hive_common::env::drone::DroneParams;
+use hive_common::exploration::drone_epsilon;
+use hive_common::nn::{Adam, Gains, Spec, Workspace, categorical};
+use hive_common::shm::{ColumnKind, EpisodeRecord, RolloutView};
 
 use super::eval::{DroneEval, Policy, evaluate};
 use super::nstep::NStep;
-use super::runner::{Row, Runner};
+use super::runner::{Runner, View};
 use super::{network_for, pretrain, view_of};
 use crate::LearnError;
+use crate::algorithm::{Algorithm, Context, Learned, Update};
 use crate::checkpoint::{ActorPart, Checkpoint, CheckpointError, NetworkId, Saver};
-use crate::dqn::TdLoss;
+use crate::dqn::{Lag, TdStep, learner_checkpoint, restore, update_target};
+use crate::dqn_feed::TransitionFeed;
+use crate::driver::{self, Transitions};
 use crate::memory::Memory;
-use crate::replay::{Batch, Transition};
-use crate::report::{Outcome, UpdateReport};
-use hive_common::exploration::EpsProfile;
+use crate::replay::Transition;
+use crate::report::{EpisodeTracker, Outcome, UpdateReport};
 
 /// A trained drone model and its test.
 #[derive(Debug, Clone)]
@@ -29,336 +51,598 @@ pub struct TrainedDrone {
     pub eval: DroneEval,
 }
 
-/// Train as `cfg` says (the [`crate::train`] entry); the evaluation's returns are in the outcome.
-pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
-    train_with_eval(cfg, on_update).map(|t| t.outcome)
-}
-
-/// Train, then test greedily on `drone_train.eval_episodes` episodes of the same world.
-pub fn train_with_eval(
+/// Train as `cfg` says over `feed`, continuing from `resume` if given, with checkpoints through
+/// `saver`; then test the final weights (the best validated ones with `drone_train.validate_every`)
+/// greedily on `drone_train.eval_episodes` episodes of the same world. A checkpoint holds the networks,
+/// Adam, the generator, every actor's state (its world) and n-step streams, the episode record and,
+/// with `dqn.checkpoint_replay`, the replay; resumed from one with the replay, a run ends exactly as
+/// the uninterrupted one (without it, the replay starts again from the pre-training set).
+pub fn train_on(
     cfg: &Config,
-    on_update: &mut dyn FnMut(&UpdateReport),
-) -> Result<TrainedDrone, LearnError> {
-    train_from(cfg, None, &mut Saver::disabled(), &|| false, on_update)
-}
-
-/// What the loop keeps about its episodes besides the networks: the last 100 returns and successes,
-/// when success first held for 100 episodes, the losses since the last report, the best validation.
-type Record = (
-    Vec<f64>,
-    Vec<bool>,
-    Option<u64>,
-    (f64, f64, u64),
-    Option<(f64, f64, Vec<f32>)>,
-);
-
-/// [`train_with_eval`], continuing from `resume` if given, with checkpoints through `saver` between
-/// episodes; when `stop()` turns true (a signal) the run saves a checkpoint at the end of the last
-/// finished episode and ends with [`LearnError::Stopped`]. A checkpoint holds the networks, Adam, the
-/// generator, the world (as actor 0's state), the episode record and, with `dqn.checkpoint_replay`, the
-/// replay; resumed from one with the replay, a run ends exactly as the uninterrupted one (without it,
-/// the replay starts again from the pre-training set).
-pub fn train_from(
-    cfg: &Config,
+    feed: &mut dyn TransitionFeed,
     resume: Option<&Checkpoint>,
     saver: &mut Saver,
-    stop: &dyn Fn() -> bool,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<TrainedDrone, LearnError> {
-    let q = &cfg.dqn;
-    let dt = &cfg.drone_train;
-    let params_world = cfg.drone_params();
-    let view = view_of(cfg)?;
-    let spec = network_for(cfg)?;
-    let mut runner = Runner::new(&params_world, view)?;
-    let d = runner.row_len();
-    let n_actions = runner.num_actions();
-    let profile = EpsProfile::parse(&dt.eps_profile).unwrap_or(EpsProfile::Linear);
-    let steps_per_episode = params_world.episode_steps as u64;
-    let total = dt.train_episodes as u64 * steps_per_episode;
+    let mut finished = None;
+    let drone = Drone::new(cfg, feed.actors().max(1), resume, &mut finished)?;
+    let mut outcome = driver::run(cfg, drone, &mut Transitions(feed), saver, on_update)?;
+    let Finished { spec, eval, record } =
+        finished.ok_or_else(|| LearnError::Unsupported("the drone run ended without its test".into()))?;
+    // The drone's record (with its success window), so a run extended from the final checkpoint goes on.
+    outcome.tracker = Some(record);
+    Ok(TrainedDrone { outcome, spec, eval })
+}
 
-    let mut params = spec.init(cfg.run.seed, Gains::VALUE);
-    let mut target = params.clone();
-    let mut adam = Adam::new(params.len(), q.adam_eps as f32);
-    let mut grads = vec![0.0f32; params.len()];
-    let mut memory = Memory::new(&cfg.replay, q.buffer_size, d);
-    // One n-step stream per row of a step (the team's movers in turn; each drone when simultaneous).
-    let mut nstep =
-        NStep::new(dt.n_step, q.gamma as f32, d, runner.rows_per_step()).map_err(LearnError::Unsupported)?;
-    let mut td = TdLoss::new(&spec, q.batch_size, nstep.discount(), q.double, q.loss == "huber");
-    let mut batch = Batch::default();
-    let mut weights = Vec::new();
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
-    let mut act_ws = Workspace::new(&spec);
-    let mut sweep_ws = Workspace::new(&spec);
-    let start = Instant::now();
+/// What [`Algorithm::finish`] hands back besides the [`Learned`] state.
+struct Finished {
+    spec: Spec,
+    eval: DroneEval,
+    /// The encoded [`Record`].
+    record: Vec<u8>,
+}
 
-    // The pre-training set, from its own seed so that it does not depend on the training seed's envs.
-    let set = pretrain::load_or_generate(
-        &params_world,
-        view,
-        dt.pretrain_episodes,
-        cfg.run.seed.wrapping_add(7_000_000),
-        &dt.pretrain_file,
-    )
-    .map_err(LearnError::Unsupported)?;
-    // The set is whole episodes in order, `rows` transitions per env step.
-    let rows = runner.rows_per_step();
-    let per_episode = params_world.episode_steps * rows;
-    for i in 0..set.len() {
-        if i % per_episode == 0 {
-            nstep.clear();
-        }
-        nstep.push(i % rows, set.get(i), &mut |t| memory.push(t));
+/// The run's episodes and losses as a checkpoint keeps them: the last 100 episodes (returns in the
+/// tracker, successes here), the losses since the last report and the best validated weights.
+#[derive(Debug, Clone, Default, bincode::Encode, bincode::Decode)]
+struct Record {
+    tracker: EpisodeTracker,
+    successes: VecDeque<bool>,
+    losses: (f64, f64, u64),
+    /// (success rate, mean reward per step, weights) of the best validation so far: DQN's last
+    /// snapshot can be a bad one, but short checks are noisy too (docs/drone-swarm.md).
+    best: Option<(f64, f64, Vec<f32>)>,
+}
+
+impl Record {
+    /// The share of the last 100 episodes that succeeded (NaN before the first).
+    fn success_rate(&self) -> f64 {
+        self.successes.iter().filter(|&&s| s).count() as f64 / self.successes.len() as f64
     }
-    nstep.clear();
-    drop(set);
 
-    let mut env_steps = 0u64;
-    let mut update = 0u64;
-    let (mut recent_returns, mut recent_success) = (Vec::<f64>::new(), Vec::<bool>::new());
-    let mut first_at = None;
-    let (mut loss_sum, mut q_sum, mut n_grad) = (0.0f64, 0.0f64, 0usize);
-    let mut greedy = vec![0usize; params_world.drones.max(1)];
-    // The best validated network so far (with drone_train.validate_every > 0): DQN's last snapshot can be
-    // a bad one, but short checks are noisy too (docs/drone-swarm.md has one case each way).
-    let mut best: Option<(f64, f64, Vec<f32>)> = None;
-    runner.reset(Some(cfg.run.seed));
-    let mut first_ep = 0;
-    let network = NetworkId::drone_q_network(&spec);
-    if let Some(c) = resume {
-        let (p, t) = (&mut params, &mut target);
-        crate::dqn::restore(c, cfg, &network, p, t, &mut adam, &mut rng, &mut memory)?;
-        let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
-        let world = c
-            .actor(0)
-            .filter(|a| !a.state.is_empty())
-            .ok_or_else(|| bad("it has no drone world state".into()))?;
-        runner.load_state(&world.state).map_err(|e| bad(e.to_string()))?;
-        let record: Record = hive_common::state::read(
-            "the drone trainer's record",
-            c.tracker.as_deref().unwrap_or_default(),
+    /// Fold in one finished episode at `env_steps`; success held for 100 episodes (95% of them) marks
+    /// the run's `first_step_mean100_at`.
+    fn add(&mut self, e: &EpisodeRecord, env_steps: u64) {
+        let stats = EpisodeStats {
+            ret: e.ret,
+            len: e.len as usize,
+        };
+        self.tracker.record(&[stats], env_steps);
+        if self.successes.len() == 100 {
+            self.successes.pop_front();
+        }
+        self.successes.push_back(e.success.unwrap_or(false));
+        if self.tracker.first_step_mean100_at.is_none()
+            && self.successes.len() == 100
+            && self.success_rate() >= 0.95
+        {
+            self.tracker.first_step_mean100_at = Some(env_steps);
+        }
+    }
+}
+
+/// The drone DQN's learner: DQN's networks, Adam and TD step, the thesis's replay variants and
+/// n-step streams, and the episode-driven schedule (sweeps, validations, reports).
+struct Drone<'a> {
+    cfg: &'a Config,
+    network: NetworkId,
+    world: DroneParams,
+    view: View,
+    spec: Spec,
+    n_actions: usize,
+    /// Values per row, and rows (transitions) per env step of the world.
+    d: usize,
+    rows: usize,
+    params: Vec<f32>,
+    target: Vec<f32>,
+    adam: Adam,
+    replay: Memory,
+    rng: ChaCha8Rng,
+    step: TdStep,
+    /// One stream per actor and row: actor a's row r is stream `a * rows + r`.
+    nstep: NStep,
+    sweep_ws: Workspace,
+    /// Per actor: the incarnation its streams belong to, and the state it sent with its newest batch.
+    incarnation: Vec<u64>,
+    actor_states: Vec<Vec<u8>>,
+    record: Record,
+    lag: Lag,
+    /// Env steps of the world so far, and the budget's.
+    env_steps: u64,
+    total: u64,
+    /// Rounds of gradient steps done; weights version (1 at the start, one more per round).
+    updates: u64,
+    version: u64,
+    since_train: u64,
+    last_target_update: u64,
+    /// The collection under way: env steps and finished episodes ingested.
+    steps_in: u64,
+    ended: Vec<EpisodeRecord>,
+    /// Where [`Algorithm::finish`] leaves the test and the record.
+    finished: &'a mut Option<Finished>,
+}
+
+impl<'a> Drone<'a> {
+    /// The learner for `actors` actors, fresh or continuing from `resume`, its replay holding the
+    /// pre-training set (or the checkpoint's replay).
+    fn new(
+        cfg: &'a Config,
+        actors: usize,
+        resume: Option<&Checkpoint>,
+        finished: &'a mut Option<Finished>,
+    ) -> Result<Drone<'a>, LearnError> {
+        let (q, dt) = (&cfg.dqn, &cfg.drone_train);
+        let world = cfg.drone_params();
+        let view = view_of(cfg)?;
+        let spec = network_for(cfg)?;
+        let runner = Runner::new(&world, view)?;
+        let (d, rows, n_actions) = (runner.row_len(), runner.rows_per_step(), runner.num_actions());
+        let mut params = spec.init(cfg.run.seed, Gains::VALUE);
+        let mut target = params.clone();
+        let mut adam = Adam::new(params.len(), q.adam_eps as f32);
+        let mut replay = Memory::new(&cfg.replay, q.buffer_size, d);
+        let mut nstep =
+            NStep::new(dt.n_step, q.gamma as f32, d, actors * rows).map_err(LearnError::Unsupported)?;
+        let step = TdStep::new(&spec, q, nstep.discount());
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed.wrapping_add(0x9e37_79b9));
+
+        // The pre-training set, from its own seed so that it does not depend on the training seed's
+        // envs: whole episodes in order, `rows` transitions per env step.
+        let set = pretrain::load_or_generate(
+            &world,
+            view,
+            dt.pretrain_episodes,
+            cfg.run.seed.wrapping_add(7_000_000),
+            &dt.pretrain_file,
         )
-        .map_err(|e| bad(e.to_string()))?;
-        (recent_returns, recent_success, first_at, best) = (record.0, record.1, record.2, record.4);
-        (loss_sum, q_sum, n_grad) = (record.3.0, record.3.1, record.3.2 as usize);
-        (env_steps, update) = (c.env_steps, c.updates);
-        first_ep = (env_steps / steps_per_episode) as usize;
-    }
-    // The state after the episodes so far, as a checkpoint (see [`train_from`]).
-    let snapshot = |params: &[f32],
-                    target: &[f32],
-                    adam: &Adam,
-                    rng: &ChaCha8Rng,
-                    memory: &Memory,
-                    runner: &Runner,
-                    record: &Record,
-                    env_steps: u64,
-                    update: u64|
-     -> Result<Checkpoint, CheckpointError> {
-        let mut c = crate::dqn::learner_checkpoint(
-            cfg, &network, params, target, adam, rng, memory, env_steps, update,
-        )?;
-        let mut state = Vec::new();
-        runner.save_state(&mut state);
-        c.actors = vec![ActorPart {
-            id: 0,
-            state,
-            stream: Vec::new(),
-        }];
-        let mut bytes = Vec::new();
-        hive_common::state::append(record, &mut bytes);
-        c.tracker = Some(bytes);
-        Ok(c)
-    };
-    for ep in first_ep..dt.train_episodes {
-        if stop() {
-            let record = (
-                recent_returns,
-                recent_success,
-                first_at,
-                (loss_sum, q_sum, n_grad as u64),
-                best,
-            );
-            saver
-                .save(|| {
-                    snapshot(
-                        &params, &target, &adam, &rng, &memory, &runner, &record, env_steps, update,
-                    )
-                })
-                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
-            return Err(LearnError::Stopped);
-        }
-        let progress = ep as f64 / (dt.train_episodes.max(2) - 1) as f64;
-        let eps = profile.epsilon(dt.eps_final, progress);
-        if memory.uses_maxq() && ep % cfg.replay.maxq_interval_episodes == 0 {
-            let mut argmax = |rows: &[f32], out: &mut [usize]| {
-                let n = out.len();
-                match sweep_ws.forward(&spec, &params, rows, n) {
-                    Ok(qv) => {
-                        let _ = categorical::argmax(qv, n_actions, out);
-                    }
-                    Err(_) => out.fill(0),
-                }
-            };
-            memory.refresh_maxq(d, 256, &mut argmax);
-        }
-        let (mut ep_return, mut ep_success) = (0.0f64, false);
-        loop {
-            let mut choose = |_: &_, rows: &[f32], n: usize, out: &mut [usize]| {
-                if let Ok(qv) = act_ws.forward(&spec, &params, rows, n) {
-                    let _ = categorical::argmax(qv, n_actions, &mut greedy[..n]);
-                }
-                for k in 0..n {
-                    out[k] = if rng.random::<f64>() < eps {
-                        rng.random_range(0..n_actions)
-                    } else {
-                        greedy[k]
-                    };
-                }
-            };
-            // The runner hands out a step's rows in order: the k-th is stream k.
-            let mut k = 0;
-            let mut sink = |r: Row<'_>| {
-                let t = Transition {
-                    obs: r.obs,
-                    action: r.action,
-                    reward: r.reward,
-                    next_obs: r.next_obs,
-                    terminated: false,
-                };
-                nstep.push(k, t, &mut |t| memory.push(t));
-                k += 1;
-            };
-            let (team, step) = runner.step(&mut choose, &mut sink)?;
-            ep_return += team;
-            ep_success |= step.success;
-            env_steps += 1;
-
-            if env_steps.is_multiple_of(q.train_freq) && memory.len() >= q.batch_size {
-                let beta =
-                    cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / total.max(1) as f64);
-                for _ in 0..q.gradient_steps {
-                    memory.sample(q.batch_size, beta.min(1.0), &mut rng, &mut batch, &mut weights);
-                    grads.fill(0.0);
-                    let w: &[f32] = if memory.is_prioritized() { &weights } else { &[] };
-                    let (loss, q_sa) =
-                        td.weighted_loss_and_grad(&spec, &params, &target, &batch, w, &mut grads)?;
-                    memory.update_td(&batch.indices, td.td_errors());
-                    clip_grad_norm(&mut grads, q.max_grad_norm as f32);
-                    adam.step(&mut params, &grads, q.learning_rate as f32)?;
-                    loss_sum += loss;
-                    q_sum += q_sa;
-                    n_grad += 1;
-                }
+        .map_err(LearnError::Unsupported)?;
+        let per_episode = world.episode_steps * rows;
+        for i in 0..set.len() {
+            if i % per_episode == 0 {
+                nstep.clear();
             }
-            if env_steps.is_multiple_of(q.target_update_interval) {
-                polyak(&mut target, &params, q.tau as f32)?;
-            }
-            if step.truncated {
-                break;
-            }
+            nstep.push(i % rows, set.get(i), &mut |t| replay.push(t));
         }
-        runner.reset(None);
         nstep.clear();
-        if dt.validate_every > 0 && (ep + 1) % dt.validate_every == 0 {
-            let v = evaluate(
-                &params_world,
-                view,
-                Policy::Greedy(&spec, &params),
-                dt.validate_episodes,
-                cfg.run.seed + 200_000 + ep as u64,
+        drop(set);
+
+        let network = NetworkId::drone_q_network(&spec);
+        let mut record = Record::default();
+        let mut actor_states = vec![Vec::new(); actors];
+        let (mut env_steps, mut updates) = (0, 0);
+        if let Some(c) = resume {
+            restore(
+                c,
+                cfg,
+                &network,
+                &mut params,
+                &mut target,
+                &mut adam,
+                &mut rng,
+                &mut replay,
             )?;
-            let key = (v.success_rate, v.mean_reward_per_step);
-            if best.as_ref().is_none_or(|b| key >= (b.0, b.1)) {
-                best = Some((key.0, key.1, params.clone()));
+            let bad = |what: String| LearnError::Checkpoint(format!("cannot resume from it: {what}"));
+            if c.actors.iter().all(|a| a.state.is_empty()) {
+                return Err(bad("it has no drone world state".into()));
+            }
+            record = hive_common::state::read(
+                "the drone trainer's record",
+                c.tracker.as_deref().unwrap_or_default(),
+            )
+            .map_err(|e| bad(e.to_string()))?;
+            for (a, state) in actor_states.iter_mut().enumerate() {
+                // An actor that continues its world continues its n-step streams here too.
+                if let Some(part) = c.actor(a as u32)
+                    && hive_common::actor_state::dqn_state_fits(cfg, &part.state)
+                    && nstep.load(a * rows..(a + 1) * rows, &part.stream)
+                {
+                    *state = part.state.clone();
+                }
+            }
+            (env_steps, updates) = (c.env_steps, c.updates);
+        }
+        let interval = q.target_update_interval.max(1);
+        let mut drone = Drone {
+            cfg,
+            network,
+            world,
+            view,
+            spec: spec.clone(),
+            n_actions,
+            d,
+            rows,
+            params,
+            target,
+            adam,
+            replay,
+            rng,
+            step,
+            nstep,
+            sweep_ws: Workspace::new(&spec),
+            incarnation: vec![0; actors],
+            actor_states,
+            record,
+            lag: Lag::default(),
+            env_steps,
+            total: dt.train_episodes as u64 * cfg.drone.episode_steps as u64,
+            updates,
+            version: updates + 1,
+            since_train: 0,
+            last_target_update: env_steps - env_steps % interval,
+            steps_in: 0,
+            ended: Vec::new(),
+            finished,
+        };
+        if resume.is_none() {
+            drone.sweep_maxq(); // before the first training episode, as before every maxq interval
+        }
+        Ok(drone)
+    }
+
+    /// The thesis's max-Q sweep of the replay's priorities with the current weights (prioritized by
+    /// `maxq` only).
+    fn sweep_maxq(&mut self) {
+        let Drone {
+            spec,
+            params,
+            sweep_ws,
+            n_actions,
+            ..
+        } = self;
+        let mut argmax = |rows: &[f32], out: &mut [usize]| {
+            let n = out.len();
+            match sweep_ws.forward(spec, params, rows, n) {
+                Ok(qv) => {
+                    let _ = categorical::argmax(qv, *n_actions, out);
+                }
+                Err(_) => out.fill(0),
+            }
+        };
+        self.replay.refresh_maxq(self.d, 256, &mut argmax);
+    }
+
+    /// Actor `a`'s checkpoint parts: the state of its newest batch and its n-step streams.
+    fn parts(&self) -> Vec<ActorPart> {
+        (0..self.actor_states.len())
+            .map(|a| {
+                let mut stream = Vec::new();
+                self.nstep.save(a * self.rows..(a + 1) * self.rows, &mut stream);
+                ActorPart {
+                    id: a as u32,
+                    state: self.actor_states[a].clone(),
+                    stream,
+                }
+            })
+            .collect()
+    }
+
+    /// The finished episodes of this collection into the record, with what is due at their ends:
+    /// sweeps and validations; returns whether a report is due (every 10 episodes).
+    fn episodes_ended(&mut self) -> Result<bool, LearnError> {
+        let (cfg, dt) = (self.cfg, &self.cfg.drone_train);
+        let mut report = false;
+        for e in std::mem::take(&mut self.ended) {
+            self.record.add(&e, self.env_steps);
+            let done = self.record.tracker.episodes;
+            report |= done.is_multiple_of(10);
+            if dt.validate_every > 0 && done.is_multiple_of(dt.validate_every as u64) {
+                let v = evaluate(
+                    &self.world,
+                    self.view,
+                    Policy::Greedy(&self.spec, &self.params),
+                    dt.validate_episodes,
+                    cfg.run.seed + 200_000 + done - 1,
+                )?;
+                let key = (v.success_rate, v.mean_reward_per_step);
+                if self.record.best.as_ref().is_none_or(|b| key >= (b.0, b.1)) {
+                    self.record.best = Some((key.0, key.1, self.params.clone()));
+                }
+            }
+            if self.replay.uses_maxq() && done.is_multiple_of(cfg.replay.maxq_interval_episodes as u64) {
+                self.sweep_maxq();
             }
         }
-        recent_returns.push(ep_return);
-        recent_success.push(ep_success);
-        if recent_returns.len() > 100 {
-            recent_returns.remove(0);
-            recent_success.remove(0);
+        Ok(report)
+    }
+
+    /// The report: losses since the last one, exploration, the last 100 episodes' success and reward
+    /// per step, policy lag and losses on the way, speed (the driver adds the episode columns).
+    fn report(&mut self, ctx: &Context<'_>) -> Vec<(&'static str, f64)> {
+        let (loss, q, n) = std::mem::take(&mut self.record.losses);
+        let n = n.max(1) as f64;
+        let per_step = self.cfg.drone.episode_steps as f64;
+        let mean_reward = self.record.tracker.mean_return().unwrap_or(f64::NAN) / per_step;
+        let (lost, stale) = ctx.feed.lost_and_stale();
+        let (_, lag, _) = self.lag.report();
+        vec![
+            ("losses/td_loss", loss / n),
+            ("losses/q_values", q / n),
+            (
+                "charts/epsilon",
+                drone_epsilon(self.cfg, self.env_steps.saturating_sub(1)),
+            ),
+            ("charts/mean_reward_per_step_100", mean_reward),
+            ("charts/success_rate_100", self.record.success_rate()),
+            ("charts/policy_lag", lag),
+            ("charts/lost_batches", lost as f64),
+            ("charts/stale_batches", stale as f64),
+            ("charts/actors_alive", ctx.feed.actors_alive() as f64),
+            (
+                "charts/SPS",
+                ctx.clock.steps_per_s(self.env_steps, ctx.clock.wall_s()),
+            ),
+        ]
+    }
+
+    /// Check a batch against the run (another process wrote it) and push its transitions through the
+    /// n-step streams into the replay in row order; its episodes are kept for the update.
+    fn take(&mut self, view: &RolloutView<'_>) -> Result<(), LearnError> {
+        let h = view.header();
+        let a = h.actor_id as usize;
+        let bad = |m: String| LearnError::Rollout(a, m);
+        let col = |e: hive_common::shm::LayoutError| bad(e.to_string());
+        if a >= self.incarnation.len() {
+            return Err(bad(format!(
+                "actor id {a}, expected 0..{}",
+                self.incarnation.len()
+            )));
         }
-        let mean100 = recent_returns.iter().sum::<f64>() / recent_returns.len() as f64;
-        let success100 = recent_success.iter().filter(|&&s| s).count() as f64 / recent_success.len() as f64;
-        if first_at.is_none() && recent_success.len() == 100 && success100 >= 0.95 {
-            first_at = Some(env_steps);
+        let (steps, width, d) = (h.n_steps as usize, h.n_envs as usize, self.d);
+        let n = steps * width;
+        let obs = view.f32s(ColumnKind::Obs).map_err(col)?;
+        let next_obs = view.f32s(ColumnKind::NextObs).map_err(col)?;
+        let actions = view.f32s(ColumnKind::Actions).map_err(col)?;
+        let rewards = view.f32s(ColumnKind::Rewards).map_err(col)?;
+        let truncated = view.u8s(ColumnKind::Truncated).map_err(col)?;
+        if width != self.rows
+            || obs.len() != n * d
+            || next_obs.len() != n * d
+            || [actions.len(), rewards.len(), truncated.len()] != [n; 3]
+        {
+            return Err(bad(format!(
+                "a batch of {steps} steps x {width} rows with {} obs, {} next obs, {} actions, {} rewards \
+                 does not fit this drone run ({} rows per env step, {d} values per row)",
+                obs.len(),
+                next_obs.len(),
+                actions.len(),
+                rewards.len(),
+                self.rows
+            )));
         }
-        // One report per 10 episodes (and the last): metrics.csv stays small.
-        if (ep + 1) % 10 == 0 || ep + 1 == dt.train_episodes {
-            update += 1;
-            let wall_s = start.elapsed().as_secs_f64();
-            let n = n_grad.max(1) as f64;
-            on_update(&UpdateReport {
-                update,
-                env_steps,
-                total_steps: total,
-                wall_s,
-                mean100: Some(mean100),
-                scalars: vec![
-                    ("losses/td_loss", loss_sum / n),
-                    ("losses/q_values", q_sum / n),
-                    ("charts/epsilon", eps),
-                    ("charts/episodic_return", ep_return),
-                    (
-                        "charts/mean_reward_per_step_100",
-                        mean100 / steps_per_episode as f64,
-                    ),
-                    ("charts/success_rate_100", success100),
-                    ("charts/SPS", env_steps as f64 / wall_s.max(1e-9)),
-                ],
+        let na = self.n_actions as f32;
+        if let Some(x) = actions
+            .iter()
+            .find(|&&x| !(x >= 0.0 && x < na && x.fract() == 0.0))
+        {
+            return Err(bad(format!("action {x}, expected an integer in 0..{na}")));
+        }
+        // Ape-X initial priorities are the actor's one-step TD errors: they fit one-step returns only
+        // (n-step transitions enter at the largest priority so far).
+        let priorities = match self.cfg.replay.actor_priorities() && self.cfg.drone_train.n_step == 1 {
+            true => Some(view.f32s(ColumnKind::Priorities).map_err(col)?),
+            false => None,
+        };
+        if let Some(p) = priorities
+            && (p.len() != n || p.iter().any(|x| !(x.is_finite() && *x >= 0.0)))
+        {
+            return Err(bad(format!(
+                "{} priorities for {n} transitions, expected one finite |TD error| >= 0 each",
+                p.len()
+            )));
+        }
+        let episodes = view.episodes().map_err(col)?;
+        let streams = a * self.rows..(a + 1) * self.rows;
+        if h.incarnation != self.incarnation[a] {
+            // A restarted actor starts new episodes.
+            self.incarnation[a] = h.incarnation;
+            streams.clone().for_each(|k| self.nstep.end(k));
+        }
+        let replay = &mut self.replay;
+        for i in 0..n {
+            let t = Transition {
+                obs: &obs[i * d..(i + 1) * d],
+                action: actions[i] as usize,
+                reward: rewards[i],
+                next_obs: &next_obs[i * d..(i + 1) * d],
+                terminated: false, // drone episodes only truncate
+            };
+            let k = streams.start + i % self.rows;
+            self.nstep.push(k, t, &mut |t| match priorities {
+                Some(p) => replay.push_with_td(t, p[i]),
+                None => replay.push(t),
             });
-            (loss_sum, q_sum, n_grad) = (0.0, 0.0, 0);
+            if truncated[i] != 0 {
+                self.nstep.end(k);
+            }
         }
-        if saver.due() {
-            let record = (
-                recent_returns.clone(),
-                recent_success.clone(),
-                first_at,
-                (loss_sum, q_sum, n_grad as u64),
-                best.clone(),
-            );
-            saver
-                .save(|| {
-                    snapshot(
-                        &params, &target, &adam, &rng, &memory, &runner, &record, env_steps, update,
-                    )
-                })
-                .map_err(|e| LearnError::Checkpoint(e.to_string()))?;
+        self.ended.extend(episodes);
+        self.steps_in += steps as u64;
+        if let Some(state) = view.actor_state().map_err(col)? {
+            self.actor_states[a].clear();
+            self.actor_states[a].extend_from_slice(state);
         }
+        Ok(())
     }
-    if let Some((_, _, p)) = best {
-        params = p;
+}
+
+impl Algorithm for Drone<'_> {
+    /// The env steps up to the next round of gradient steps (or the budget's end).
+    fn next_collection(&mut self) -> Option<u64> {
+        if self.env_steps >= self.total {
+            return None;
+        }
+        self.steps_in = 0;
+        let train_every = self.cfg.dqn.train_freq.max(1);
+        Some((train_every - self.since_train).min(self.total - self.env_steps))
     }
-    let wall_s = start.elapsed().as_secs_f64();
-    let eval = evaluate(
-        &params_world,
-        view,
-        Policy::Greedy(&spec, &params),
-        dt.eval_episodes,
-        cfg.run.seed + 100_000,
-    )?;
-    Ok(TrainedDrone {
-        outcome: Outcome {
+
+    fn ingest(&mut self, _slot: usize, view: &RolloutView<'_>) -> Result<(), LearnError> {
+        self.lag
+            .add(self.version.saturating_sub(view.header().policy_version));
+        self.take(view)
+    }
+
+    fn update(&mut self, ctx: &Context<'_>) -> Result<Update, LearnError> {
+        let cfg = self.cfg;
+        let q = &cfg.dqn;
+        self.env_steps += self.steps_in;
+        self.since_train += self.steps_in;
+        let env_steps = self.env_steps;
+        self.last_target_update = update_target(
+            q,
+            &mut self.target,
+            &self.params,
+            self.last_target_update,
             env_steps,
-            wall_s,
-            steps_per_s: env_steps as f64 / wall_s.max(1e-9),
-            first_step_mean100_at: first_at,
+        )?;
+        // A round per `train_freq` env steps, and one for the last, shorter stretch.
+        let train_every = q.train_freq.max(1);
+        let mut rounds = self.since_train / train_every;
+        self.since_train %= train_every;
+        if env_steps >= self.total && self.since_train > 0 {
+            (rounds, self.since_train) = (rounds + 1, 0);
+        }
+        if self.replay.len() < q.batch_size {
+            rounds = 0; // too few transitions to sample yet (a pre-training set smaller than a batch)
+        }
+        for _ in 0..rounds {
+            for _ in 0..q.gradient_steps {
+                let beta =
+                    cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / self.total as f64);
+                let (loss, q_sa) = self.step.run(
+                    q,
+                    &self.spec,
+                    (&mut self.params, &self.target),
+                    &mut self.adam,
+                    &mut self.replay,
+                    &mut self.rng,
+                    beta,
+                )?;
+                let (l, v, n) = &mut self.record.losses;
+                (*l, *v, *n) = (*l + loss, *v + q_sa, *n + 1);
+            }
+            self.updates += 1;
+        }
+        if rounds > 0 && env_steps < self.total {
+            self.version += 1; // the driver publishes it
+        }
+        let report = self.episodes_ended()? || env_steps >= self.total;
+        Ok(Update {
+            trained: rounds > 0,
+            report: report.then(|| self.report(ctx)),
+        })
+    }
+
+    fn weights(&self) -> (&[f32], u64) {
+        (&self.params, self.version)
+    }
+
+    fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn tracker(&self) -> &EpisodeTracker {
+        &self.record.tracker
+    }
+
+    fn checkpoint(&self) -> Result<Checkpoint, CheckpointError> {
+        let mut c = learner_checkpoint(
+            self.cfg,
+            &self.network,
+            &self.params,
+            &self.target,
+            &self.adam,
+            &self.rng,
+            &self.replay,
+            self.env_steps,
+            self.updates,
+        )?;
+        c.actors = self.parts();
+        let mut record = Vec::new();
+        hive_common::state::append(&self.record, &mut record);
+        c.tracker = Some(record);
+        Ok(c)
+    }
+
+    /// The test of the final weights, or of the best validated ones.
+    fn finish(self) -> Result<Learned, LearnError> {
+        let (cfg, dt) = (self.cfg, &self.cfg.drone_train);
+        let actors = self.parts();
+        let Drone {
+            spec,
+            mut params,
+            mut record,
+            world,
+            view,
+            adam,
+            target,
+            rng,
+            replay,
+            finished,
+            ..
+        } = self;
+        if let Some((_, _, best)) = record.best.take() {
+            params = best;
+        }
+        let eval = evaluate(
+            &world,
+            view,
+            Policy::Greedy(&spec, &params),
+            dt.eval_episodes,
+            cfg.run.seed + 100_000,
+        )?;
+        let replay_bytes = cfg.dqn.checkpoint_replay.then(|| replay.to_bytes());
+        let mut bytes = Vec::new();
+        hive_common::state::append(&record, &mut bytes);
+        let learned = Learned {
             eval_returns: eval.returns.clone(),
-            eval_lengths: vec![params_world.episode_steps; eval.returns.len()],
-            final_params: params,
+            eval_lengths: vec![world.episode_steps; eval.returns.len()],
+            params,
             obs_stats: None,
-            updates: update,
             adam: Some(adam),
             target_params: Some(target),
             rng: Some(rng),
-            replay: None,
-            actors: Vec::new(),
-            tracker: None,
+            replay: replay_bytes.transpose().map_err(LearnError::Checkpoint)?,
+            actors,
             lr: None,
-        },
-        spec,
-        eval,
-    })
+        };
+        *finished = Some(Finished {
+            spec,
+            eval,
+            record: bytes,
+        });
+        Ok(learned)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_budget_is_the_training_episodes_in_env_steps_of_the_world() {
+        let mut cfg = Config::defaults();
+        (cfg.run.algo, cfg.run.env) = ("dqn".into(), "Drone-v0".into());
+        (cfg.drone.grid, cfg.drone.drones, cfg.drone.targets) = (6, 3, 2);
+        (cfg.drone.simultaneous, cfg.drone.episode_steps) = (true, 50);
+        (cfg.drone_train.pretrain_episodes, cfg.drone_train.train_episodes) = (2, 8);
+        let mut finished = None;
+        let d = Drone::new(&cfg, 2, None, &mut finished).unwrap();
+        assert_eq!(
+            d.total,
+            8 * 50,
+            "num_envs does not apply, nor the pre-training episodes"
+        );
+        assert_eq!(d.rows, 3, "a row per drone moving at once");
+        assert_eq!(
+            d.replay.len(),
+            2 * 50 * 3,
+            "the pre-training set is in the replay"
+        );
+        assert_eq!(d.actor_states.len(), 2);
+    }
 }

@@ -5,9 +5,9 @@
 //! *received*, publishing weights after every round; actor processes never wait for training (only
 //! for credits) and pick up the newest weights every `dqn.actor_refresh_steps` of their env steps.
 //!
-//! The drone DQN runs the same loop and actor: both roles read the run's config as
-//! [`hive_learner::drone::as_transitions`] turns it into transitions (its world from `[drone]`, the
-//! thesis CNN, every drone's transition a row), and the learner ends with the drone test (success rate).
+//! The drone DQN runs the same actor (its world from `[drone]`, the thesis CNN, every acting drone's
+//! transition a row, its episodes recorded in the batch) and its own algorithm over the same feed
+//! ([`hive_learner::drone::train_on`]), ending with the drone test (success rate).
 
 use std::time::Duration;
 
@@ -35,8 +35,7 @@ fn qos(cfg: &Config) -> Qos {
 
 /// The shared memory a run plans to map and what it is, for the `/dev/shm` check before anything is
 /// created.
-pub(super) fn planned_shm(cfg: &Config, algorithm: Algorithm) -> Result<(u64, String), String> {
-    let cfg = &as_run(cfg.clone(), algorithm)?;
+pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
     let (spec, _) = hive_common::network::q_network(cfg)?;
     let n_params = spec.num_params();
     let actor = DqnActor::for_config(cfg, 0)?;
@@ -49,18 +48,9 @@ pub(super) fn planned_shm(cfg: &Config, algorithm: Algorithm) -> Result<(u64, St
     Ok((qos(cfg).planned_bytes(payload, n_params), what))
 }
 
-/// The config as both roles run it: the drone DQN's budget in transitions, plain DQN's as it is.
-fn as_run(cfg: Config, algorithm: Algorithm) -> Result<Config, String> {
-    match algorithm {
-        Algorithm::DroneDqn => hive_learner::drone::as_transitions(&cfg).map_err(|e| e.to_string()),
-        Algorithm::Dqn | Algorithm::Ppo => Ok(cfg),
-    }
-}
-
 /// The learner process: replay, training, weights, evaluation, summary line (with `lost_batches` and
 /// `stale_batches`) and final checkpoint, as the in-process run writes them.
 pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) -> Result<(), String> {
-    let cfg = as_run(cfg, algorithm)?;
     let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
     let (spec, _) = hive_common::network::q_network(&cfg)?;
     let source = RolloutSource::create(SourceConfig {
@@ -73,29 +63,33 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
     let stop = &crate::signals::stop_requested;
     let mut feed = ShmTransitions::new(source, spec.spec_hash(), Duration::from_secs(60), stop);
     let resume = a.checkpoint()?;
-    let mut trained = None;
+    let mut drone_test = None;
     let mut summary = train_in(
         &cfg,
         algorithm,
         &a.run_dir,
         a.quiet,
         resume.as_ref(),
-        &mut |cfg, resume, saver, on_update| {
-            let outcome = hive_learner::dqn::train_on(cfg, &mut feed, resume, saver, on_update)?;
-            trained = Some(outcome.final_params.clone());
-            Ok(outcome)
+        &mut |cfg, resume, saver, on_update| match algorithm {
+            Algorithm::DroneDqn => {
+                let t = hive_learner::drone::train_on(cfg, &mut feed, resume, saver, on_update)?;
+                drone_test = Some((t.eval, t.outcome.final_params.clone()));
+                Ok(t.outcome)
+            }
+            Algorithm::Dqn | Algorithm::Ppo => {
+                hive_learner::dqn::train_on(cfg, &mut feed, resume, saver, on_update)
+            }
         },
     )?;
     let stats = feed.source().stats(false);
     summary["lost_batches"] = stats.lost().into();
     summary["stale_batches"] = stats.stale().into();
-    if let (Algorithm::DroneDqn, Some(params)) = (algorithm, trained) {
-        // env_steps counts transitions here; the drone world's own steps are that / rows.
-        let rows = cfg.run.num_envs as u64;
-        summary["transitions"] = summary["env_steps"].clone();
-        summary["drone_env_steps"] = (summary["env_steps"].as_u64().unwrap_or(0) / rows).into();
-        let eval = hive_learner::drone::evaluate_params(&cfg, &spec, &params, cfg.drone_train.eval_episodes)
-            .map_err(|e| e.to_string())?;
+    if let Some((eval, params)) = drone_test {
+        // env_steps counts steps of the drone world, each a transition per acting drone.
+        let rows = hive_learner::drone::rows_per_step(&cfg).map_err(|e| e.to_string())? as u64;
+        let steps = summary["env_steps"].as_u64().unwrap_or(0);
+        summary["drone_env_steps"] = steps.into();
+        summary["transitions"] = (steps * rows).into();
         summary::add_drone_test(&mut summary, &a.run_dir, &eval, &params)?;
     }
     summary::save(&summary, &a.run_dir)?;
@@ -105,8 +99,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
 
 /// One actor process: epsilon-greedy (the run's schedule, or Ape-X's rate for this actor) on the
 /// newest weights it picked up, transitions straight into loaned samples.
-pub(super) fn actor(a: &ActorRoleArgs, cfg: Config, algorithm: Algorithm) -> Result<(), String> {
-    let cfg = as_run(cfg, algorithm)?;
+pub(super) fn actor(a: &ActorRoleArgs, cfg: Config) -> Result<(), String> {
     let (spec, _) = hive_common::network::q_network(&cfg)?;
     let sink = SinkConfig {
         run: RunId::new(&a.run).map_err(|e| e.to_string())?,

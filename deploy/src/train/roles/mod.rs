@@ -76,7 +76,7 @@ fn run_config(dir: &Path) -> Result<(Config, Algorithm), String> {
 pub(super) fn planned_shm(cfg: &Config, algorithm: Algorithm) -> Result<(u64, String), String> {
     match algorithm {
         Algorithm::Ppo => ppo::planned_shm(cfg),
-        Algorithm::Dqn | Algorithm::DroneDqn => dqn::planned_shm(cfg, algorithm),
+        Algorithm::Dqn | Algorithm::DroneDqn => dqn::planned_shm(cfg),
     }
 }
 
@@ -98,7 +98,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
         crate::roles::prologue()?;
         match run_config(&a.run_dir)? {
             (cfg, Algorithm::Ppo) => ppo::actor(a, &cfg),
-            (cfg, algorithm @ (Algorithm::Dqn | Algorithm::DroneDqn)) => dqn::actor(a, cfg, algorithm),
+            (cfg, Algorithm::Dqn | Algorithm::DroneDqn) => dqn::actor(a, cfg),
         }
     })();
     actor_exit(a.id, res)
