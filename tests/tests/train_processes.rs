@@ -638,8 +638,10 @@ fn normalised_observations_train_the_same_over_processes_as_threads() {
 
 /// Issue 5's scale run in small: the drone swarm config (4 drones moving at once on 8×8 here) over two
 /// DQN actor processes. Every drone's transition reaches the learner's replay (4 rows per env step),
-/// nothing is lost, the budget is the drone config's episodes, epsilon follows the drone profile to
-/// eps_final, and the run ends with the drone test.
+/// nothing is lost, the budget is the drone config's training episodes (the pre-training set is the
+/// learner's), epsilon follows the drone profile to eps_final, the episodes and their success come
+/// from the actors' records, and the run ends with the drone test. n-step returns, the max-Q sweep
+/// and validations run over processes as in one process.
 #[test]
 fn drone_swarm_trains_over_two_actor_processes() {
     let _serial = serial();
@@ -654,6 +656,12 @@ fn drone_swarm_trains_over_two_actor_processes() {
         "drone_train.train_episodes=16",
         "drone_train.eval_episodes=5",
         "dqn.buffer_size=5000",
+        "drone_train.n_step=2",
+        "drone_train.validate_every=8",
+        "drone_train.validate_episodes=2",
+        "replay.kind=prioritized",
+        "replay.priority=maxq",
+        "replay.maxq_interval_episodes=4",
     ];
     let mut args = vec![config("drone-swarm-16.toml"), "--actors".into(), "2".into()];
     for s in sets {
@@ -671,9 +679,9 @@ fn drone_swarm_trains_over_two_actor_processes() {
         "{s}"
     );
     assert_eq!(s["lost_batches"], 0, "{s}");
-    // (4 + 16) episodes x 50 steps, 4 transitions (one per drone) each.
+    // 16 training episodes x 50 steps, 4 transitions (one per drone) each.
     let steps = s["drone_env_steps"].as_u64().unwrap();
-    assert!(steps >= 20 * 50, "{s}");
+    assert!(steps >= 16 * 50, "{s}");
     assert_eq!(s["transitions"].as_u64(), Some(4 * steps), "{s}");
     assert!((0.0..=1.0).contains(&s["success_rate"].as_f64().unwrap()), "{s}");
     assert!(std::path::Path::new(&format!("{dir}/model.f32")).is_file());
@@ -689,5 +697,9 @@ fn drone_swarm_trains_over_two_actor_processes() {
     );
     assert!(column(&dir, "charts/episodic_length").iter().all(|&l| l == 50.0));
     assert!(column(&dir, "charts/lost_batches").iter().all(|&x| x == 0.0));
+    let episodes = column(&dir, "charts/episodes");
+    assert!(*episodes.last().unwrap() >= 16.0, "{episodes:?}");
+    let success = column(&dir, "charts/success_rate_100");
+    assert!(!success.is_empty() && success.iter().all(|x| (0.0..=1.0).contains(x)), "{success:?}");
     assert!(t.elapsed() < Duration::from_secs(60), "took {:?}", t.elapsed());
 }
