@@ -25,8 +25,9 @@ pub enum Algorithm {
 pub enum Budget {
     /// `total_steps` env steps.
     EnvSteps,
-    /// `drone_train.pretrain_episodes` + `drone_train.train_episodes` episodes of `drone.episode_steps`
-    /// each; `total_steps` only sizes the progress display.
+    /// `drone_train.train_episodes` episodes of `drone.episode_steps` env steps of the world each
+    /// (the `drone_train.pretrain_episodes` before them are the learner's pre-training set);
+    /// `total_steps` does not apply.
     Episodes,
 }
 

@@ -411,7 +411,7 @@ fn checkpoint(
     Ok(c)
 }
 
-/// What every DQN learner (this loop and the drone trainer's) checkpoints: [`Checkpoint::of_learner`],
+/// What every DQN learner (this one and the drone's, `crate::drone`) checkpoints: [`Checkpoint::of_learner`],
 /// the target network and, with `dqn.checkpoint_replay`, the replay. [`restore`] puts it back.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn learner_checkpoint(

@@ -28,7 +28,7 @@
 //! - [`bench`]: `hive learner` for the bench (consume batches, publish weights, report).
 //! - [`latency`]: a fixed-size latency histogram (p50 / p99 without storing samples).
 //!
-//! The training loops (`ppo::train_on`, `dqn::train_on`) take a feed; `hive_deploy::in_process::train`
+//! The training entries (`ppo::train_on`, `dqn::train_on`, `drone::train_on`) take a feed; `hive_deploy::in_process::train`
 //! picks the algorithm a config names and composes it with actor threads.
 
 pub mod algorithm;

@@ -700,6 +700,9 @@ fn drone_swarm_trains_over_two_actor_processes() {
     let episodes = column(&dir, "charts/episodes");
     assert!(*episodes.last().unwrap() >= 16.0, "{episodes:?}");
     let success = column(&dir, "charts/success_rate_100");
-    assert!(!success.is_empty() && success.iter().all(|x| (0.0..=1.0).contains(x)), "{success:?}");
+    assert!(
+        !success.is_empty() && success.iter().all(|x| (0.0..=1.0).contains(x)),
+        "{success:?}"
+    );
     assert!(t.elapsed() < Duration::from_secs(60), "took {:?}", t.elapsed());
 }

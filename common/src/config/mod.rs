@@ -232,7 +232,7 @@ config_section! {
     /// The drone DQN's budget in episodes (the thesis's 500 random + 1000 training episodes), its
     /// epsilon profile over the training episodes and its network. For drone envs `total_steps` is unused.
     pub struct DroneTrainConfig in "drone_train" {
-        /// Random-policy episodes loaded into the replay before training.
+        /// Random-policy episodes the learner loads into the replay before training (the actors never make them).
         pretrain_episodes: usize = 500, Check::Range(0.0, 1e9);
         /// Store the pre-training set here and reload it when it matches; empty: keep it in memory only.
         pretrain_file: String = String::new(), Check::Any;
@@ -250,7 +250,7 @@ config_section! {
         validate_every: usize = 0, Check::Range(0.0, 1e9);
         /// Validation episodes per check.
         validate_episodes: usize = 30, Check::Range(1.0, 1e7);
-        /// n-step returns: the replay gets the discounted sum of the next n rewards and bootstraps with gamma^n (1 = one-step DQN). In-process drone training only.
+        /// n-step returns: the replay gets the discounted sum of the next n rewards and bootstraps with gamma^n (1 = one-step DQN). Computed by the learner, one stream per actor and drone, in one process and over actor processes.
         n_step: usize = 1, Check::Range(1.0, 1000.0);
     }
 }
@@ -274,7 +274,7 @@ config_section! {
         maxq_boost: f64 = 1.0, Check::Range(0.0, 1e6);
         /// Bucketed: share of each minibatch from the positive, zero and negative reward buffers.
         bucket_ratios: Vec<f64> = vec![0.25, 0.5, 0.25], Check::Any;
-        /// Prioritized by td, in the DQN loop (actor thread or processes): a new transition's priority is the |TD error| its actor computed with its local weights (actor, Ape-X) or the largest priority so far (max, Schaul et al.). The in-process drone trainer always uses max.
+        /// Prioritized by td, in the DQN loop (actor thread or processes): a new transition's priority is the |TD error| its actor computed with its local weights (actor, Ape-X) or the largest priority so far (max, Schaul et al.). The drone DQN uses the actor's with n_step = 1, else max (an actor's one-step TD error does not fit an n-step transition).
         initial_priority: String = "actor".into(), Check::OneOf(INITIAL_PRIORITIES);
     }
 }

@@ -33,7 +33,7 @@ pub(super) fn progress_total(cfg: &Config, algorithm: Algorithm) -> u64 {
 /// checkpoint already holds them all).
 pub(super) fn resume_total(cfg: &Config, algorithm: Algorithm) -> (u64, &'static str) {
     match algorithm.budget() {
-        // The drone trainer's budget is its training episodes (`drone_train.train_episodes`).
+        // The drone DQN's budget is its training episodes (`drone_train.train_episodes`).
         Budget::Episodes => (
             progress_total(cfg, algorithm),
             "drone_train.train_episodes x drone.episode_steps",

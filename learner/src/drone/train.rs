@@ -66,7 +66,15 @@ pub fn train_on(
 ) -> Result<TrainedDrone, LearnError> {
     let mut finished = None;
     let drone = Drone::new(cfg, feed.actors().max(1), resume, &mut finished)?;
-    let mut outcome = driver::run(cfg, drone, &mut Transitions(feed), saver, on_update)?;
+    // The reports count towards the drone's budget, not `total_steps` (which does not apply).
+    let total = drone.total;
+    let mut report = |r: &UpdateReport| {
+        on_update(&UpdateReport {
+            total_steps: total,
+            ..r.clone()
+        })
+    };
+    let mut outcome = driver::run(cfg, drone, &mut Transitions(feed), saver, &mut report)?;
     let Finished { spec, eval, record } =
         finished.ok_or_else(|| LearnError::Unsupported("the drone run ended without its test".into()))?;
     // The drone's record (with its success window), so a run extended from the final checkpoint goes on.

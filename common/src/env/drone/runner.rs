@@ -6,9 +6,9 @@
 //! - distributed, simultaneous: one row per drone, each with its own next observation;
 //! - centralized: one row, the global state, with a joint action in 0..5^N.
 //!
-//! It lives next to the world because both sides of a run step it: the in-process drone trainer, its
-//! pre-training set and tests (`hive_learner::drone`), and the DQN actor processes
-//! (`hive_actor::dqn_actor`).
+//! It lives next to the world because both sides of a run step it: the learner's pre-training set,
+//! validations and tests (`hive_learner::drone`), and the DQN actor, on a thread or in an actor
+//! process (`hive_actor::dqn_actor`).
 
 use super::{
     Centralized as DroneCentralized, DroneError, DroneParams, DroneSwarm, NUM_ACTIONS, SwarmStep,
