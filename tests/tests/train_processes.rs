@@ -377,6 +377,54 @@ fn column(dir: &str, name: &str) -> Vec<f64> {
         .collect()
 }
 
+/// A drone run over actor processes continues from its checkpoint: extended from its final checkpoint
+/// with more training episodes, the learner goes on from its step, replay, n-step streams and episode
+/// record, the actors from their worlds, and the run ends with the drone test.
+#[test]
+fn a_drone_run_over_processes_resumes_from_its_checkpoint() {
+    let _serial = serial();
+    let dir = tmp("drone-resume");
+    let sets = [
+        "drone.grid=5",
+        "drone.episode_steps=20",
+        "drone_train.pretrain_episodes=3",
+        "drone_train.train_episodes=5",
+        "drone_train.eval_episodes=3",
+        "drone_train.n_step=2",
+        "dqn.checkpoint_replay=true",
+        "dqn.actor_batch_steps=8",
+        "dqn.actor_refresh_steps=8",
+    ];
+    let mut args = vec![config("drone-single.toml"), "--actors".into(), "2".into()];
+    for s in sets {
+        args.extend(["--set".into(), s.into()]);
+    }
+    args.extend(["-q".into(), "--run-dir".into(), dir.clone()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = train(&args).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let first = last_json(&out.stdout).expect("summary line");
+    let saved = first["env_steps"].as_u64().unwrap();
+    assert!(saved >= 5 * 20, "{first}");
+    let before = *column(&dir, "charts/episodes").last().unwrap();
+
+    // Actor processes run ahead by the batches in flight: extend past what the first run took.
+    let episodes = saved / 20 + 4;
+    let more = format!("drone_train.train_episodes={episodes}");
+    let out = train(&["--resume", &dir, "--set", &more, "-q"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("summary line");
+    assert_eq!(s["resumed_from_step"], saved, "{s}");
+    assert!(s["drone_env_steps"].as_u64().unwrap() >= episodes * 20, "{s}");
+    assert!((0.0..=1.0).contains(&s["success_rate"].as_f64().unwrap()), "{s}");
+    assert_eq!(s["lost_batches"], 0, "{s}");
+    let counted = column(&dir, "charts/episodes");
+    assert!(
+        counted.windows(2).all(|w| w[0] <= w[1]) && *counted.last().unwrap() > before,
+        "the episode count goes on from {before}: {counted:?}"
+    );
+}
+
 /// Async PPO: actors never wait for new weights, so rollouts arrive one version behind while the
 /// learner trains; V-trace corrects them and the run still solves CartPole. With max_policy_lag = 0
 /// the lagged rollouts are dropped (counted stale), never trained on.
@@ -697,8 +745,12 @@ fn drone_swarm_trains_over_two_actor_processes() {
     );
     assert!(column(&dir, "charts/episodic_length").iter().all(|&l| l == 50.0));
     assert!(column(&dir, "charts/lost_batches").iter().all(|&x| x == 0.0));
+    // Each actor's episode under way at the end is not counted (at most one per actor).
     let episodes = column(&dir, "charts/episodes");
-    assert!(*episodes.last().unwrap() >= 16.0, "{episodes:?}");
+    assert!(
+        *episodes.last().unwrap() >= (steps / 50 - 2) as f64,
+        "{episodes:?}"
+    );
     let success = column(&dir, "charts/success_rate_100");
     assert!(
         !success.is_empty() && success.iter().all(|x| (0.0..=1.0).contains(x)),
