@@ -4,12 +4,14 @@
 //!
 //! It steps either K envs of the registry or, for a drone env (`Drone-v0`, `DroneCentralized-v0`), one
 //! drone world built from the config's `[drone]` section, whose every acting drone is a row of the
-//! batch (one shared network, every drone's transition into the learner's replay).
+//! batch (one shared network, every drone's transition into the learner's replay). A drone actor
+//! also records each episode that ends in the batch's episodes column (team return, steps, whether
+//! the success condition held at some step): the learner's success rate comes from those records.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use hive_common::actor_state::DqnState;
+use hive_common::actor_state::{DqnState, DroneEpisode, drone_envs};
 use hive_common::config::Config;
 use hive_common::env::drone::{Row, Runner, View};
 use hive_common::env::{UnknownEnv, VecEnv};
@@ -25,8 +27,9 @@ use crate::{ActorError, Resume};
 enum Envs {
     /// K envs of the registry.
     Registry(VecEnv),
-    /// One drone world; its rows per step are the batch's "envs".
-    Drone(Runner),
+    /// One drone world; its rows per step are the batch's "envs". The episode under way is counted
+    /// here, as the world does not keep its return.
+    Drone(Runner, DroneEpisode),
 }
 
 /// K envs (or one drone world) and the Q-network's spec.
@@ -64,8 +67,8 @@ impl DqnActor {
     }
 
     /// The actor a config runs, seeded `seed`: [`Self::new`] on `num_envs` envs of the registry, or for a
-    /// drone env its world from `[drone]` with [`q_network`]'s CNN; there `num_envs` must be the rows of
-    /// one env step (as `hive_learner::drone::as_transitions` sets it). With prioritized replay and
+    /// drone env its world from `[drone]` with [`q_network`]'s CNN (`num_envs` does not apply: a batch
+    /// has a row per acting drone). With prioritized replay and
     /// `replay.initial_priority = "actor"` it sends priorities ([`Self::with_priorities`]).
     pub fn for_config(cfg: &Config, seed: u64) -> Result<DqnActor, String> {
         let (q, n_actions) = q_network(cfg)?;
@@ -78,14 +81,9 @@ impl DqnActor {
             Some(view) => {
                 let mut runner = Runner::new(&cfg.drone_params(), view).map_err(|e| e.to_string())?;
                 let rows = runner.rows_per_step();
-                if cfg.run.num_envs != rows {
-                    return Err(format!(
-                        "num_envs = {} for a drone world whose env step makes {rows} transitions: expected {rows}",
-                        cfg.run.num_envs
-                    ));
-                }
                 runner.reset(Some(seed));
-                Self::over(Envs::Drone(runner), rows, seed, q, n_actions)
+                let envs = Envs::Drone(runner, DroneEpisode::default());
+                Self::over(envs, rows, seed, q, n_actions)
             }
         };
         Ok(if cfg.replay.actor_priorities() {
@@ -150,7 +148,10 @@ impl DqnActor {
         state::append_bytes(
             |out| match &self.envs {
                 Envs::Registry(v) => v.save_state(out),
-                Envs::Drone(r) => r.save_state(out),
+                Envs::Drone(r, episode) => {
+                    state::append_bytes(|out| r.save_state(out), out);
+                    state::append(episode, out);
+                }
             },
             out,
         );
@@ -163,7 +164,11 @@ impl DqnActor {
         let saved = DqnState::decode(bytes)?;
         match &mut self.envs {
             Envs::Registry(v) => v.load_state(saved.envs)?,
-            Envs::Drone(r) => r.load_state(saved.envs)?,
+            Envs::Drone(r, episode) => {
+                let (world, running) = drone_envs(saved.envs)?;
+                r.load_state(world)?;
+                *episode = running;
+            }
         }
         self.rng = state::chacha_from_bytes(&saved.rng);
         Ok(())
@@ -189,7 +194,7 @@ impl DqnActor {
     /// Take `steps` vector steps (`steps * K` transitions, at most the layout's room) and write them
     /// into `w`, a layout from [`Self::layout`]. `epsilon(i)` is the exploration rate for the i-th
     /// vector step of this call; 1.0 means uniformly random (SB3 does that before learning starts).
-    /// The episodes the registry envs finished go into the batch's `Episodes` column.
+    /// The episodes the envs (or the drone world) finished go into the batch's `Episodes` column.
     ///
     /// With priorities, Q(s') of a step's row is Q(s) of the next step's, which the action choice
     /// computes anyway: the only extra forward passes are one per batch (the last step's next
@@ -300,7 +305,7 @@ impl DqnActor {
                     }
                     crate::note_episodes(envs, rows.start, episodes);
                 }
-                Envs::Drone(runner) => {
+                Envs::Drone(runner, episode) => {
                     let mut failed = None;
                     let priorities = &mut *c.priorities;
                     let start = rows.start;
@@ -325,12 +330,15 @@ impl DqnActor {
                             row += 1;
                         }
                     };
-                    let (_, step) = runner
+                    let (team, step) = runner
                         .step(&mut pick, &mut sink)
                         .map_err(|e| ActorError::Drone(e.to_string()))?;
                     if let Some(e) = failed {
                         return Err(e);
                     }
+                    episode.ret += team;
+                    episode.len += 1;
+                    episode.success |= step.success;
                     // Drone episodes are truncated, never terminated; a new one starts at once.
                     c.terminated[rows.clone()].fill(0);
                     c.truncated[rows.clone()].fill(u8::from(step.truncated));
@@ -343,6 +351,13 @@ impl DqnActor {
                         }
                     }
                     if step.truncated {
+                        episodes.push(EpisodeRecord {
+                            row: rows.start as u32,
+                            ret: episode.ret,
+                            len: episode.len,
+                            success: Some(episode.success),
+                        });
+                        *episode = DroneEpisode::default();
                         runner.reset(None);
                     }
                 }

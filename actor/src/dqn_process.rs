@@ -59,7 +59,8 @@ pub fn collect_loop<S: BatchSink>(
     sink: &mut S,
     stop: &dyn Fn() -> bool,
 ) -> Result<(), String> {
-    let k = cfg.run.num_envs as u64;
+    // Env steps per vector step: K envs, or 1 for a drone world (however many of its drones act).
+    let k = hive_common::exploration::env_steps_per_vector_step(cfg) as u64;
     let actors = cfg.run.actors.max(1) as u64;
     let (mut own_steps, mut since_refresh) = (0u64, 0u64);
     // The learner publishes its first weights before it asks for (or answers) anything.

@@ -14,20 +14,22 @@ use hive_actor::ppo_actor::PpoActor;
 use hive_actor::{dqn_process, ppo_process};
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
-use hive_common::exploration::round_steps;
+use hive_common::exploration::{env_steps_per_vector_step, round_steps};
 use hive_common::nn::ActorCritic;
 use hive_common::transport::BatchSink;
 use hive_common::transport::channels::{self, ChannelSink};
 use hive_learner::checkpoint::{Checkpoint, Saver};
-use hive_learner::dqn_feed::ThreadTransitions;
+use hive_learner::dqn_feed::{ThreadTransitions, TransitionFeed};
 use hive_learner::feed::ThreadFeed;
 use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo};
 
-/// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO and DQN with
-/// `cfg.run.actors` actor threads, the drone DQN with its own loop.
+/// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO, DQN and the
+/// drone DQN with `cfg.run.actors` actor threads.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
     match Algorithm::of(cfg).map_err(|e| LearnError::Unsupported(e.to_string()))? {
-        Algorithm::DroneDqn => drone::train(cfg, on_update),
+        Algorithm::DroneDqn => {
+            train_drone(cfg, None, &mut Saver::disabled(), &|| false, on_update).map(|t| t.outcome)
+        }
         Algorithm::Dqn => train_dqn(cfg, None, &mut Saver::disabled(), &|| false, on_update),
         Algorithm::Ppo => train_ppo(cfg, None, &mut Saver::disabled(), &|| false, on_update),
     }
@@ -82,17 +84,46 @@ pub fn train_dqn(
     stop: &dyn Fn() -> bool,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
+    over_dqn_actors(cfg, resume, stop, &mut |feed| {
+        dqn::train_on(cfg, feed, resume, saver, on_update)
+    })
+}
+
+/// The drone DQN over actor threads stepping the drone world, as [`train_dqn`]; ends with the drone
+/// test (success rate) of the final (or best validated) weights.
+pub fn train_drone(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    stop: &dyn Fn() -> bool,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<drone::TrainedDrone, LearnError> {
+    over_dqn_actors(cfg, resume, stop, &mut |feed| {
+        drone::train_on(cfg, feed, resume, saver, on_update)
+    })
+}
+
+/// Run `learn` over the feed of `cfg.run.actors` DQN actor threads in lockstep with the learner (each
+/// round's vector steps shared out among them); the threads end when it returns.
+fn over_dqn_actors<T>(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    stop: &dyn Fn() -> bool,
+    learn: &mut dyn FnMut(&mut dyn TransitionFeed) -> Result<T, LearnError>,
+) -> Result<T, LearnError> {
     // a round's vector steps, shared out: room for the largest share
     let max_steps = round_steps(cfg).div_ceil(cfg.run.actors.max(1));
     let actors = dqn_actors(cfg, resume)?;
     let layouts: Vec<_> = actors.iter().map(|a| a.layout(max_steps)).collect();
     let (source, sinks) = channels::lockstep(&layouts);
+    // Env steps per vector step: K envs, or 1 for a drone world.
+    let width = env_steps_per_vector_step(cfg);
     crossbeam::scope(|scope| {
         for (mut actor, sink) in actors.into_iter().zip(sinks) {
             scope.spawn(move |_| run_dqn_actor(cfg, &mut actor, sink));
         }
-        let mut feed = ThreadTransitions::new(source, cfg.run.actors, cfg.run.num_envs, max_steps, stop);
-        dqn::train_on(cfg, &mut feed, resume, saver, on_update)
+        let mut feed = ThreadTransitions::new(source, cfg.run.actors, width, max_steps, stop);
+        learn(&mut feed)
         // dropping the feed closes the transport: the actor threads end
     })
     .map_err(|_| LearnError::ActorPanicked)?
