@@ -4,20 +4,21 @@
 //!
 //! The actor writes what it saw and did: normalised observations (when the run normalises them), the
 //! actions as sampled, their log-probabilities, V(s), raw rewards and the episode-end flags, the true
-//! final observation of every truncated episode and the observation after the last step. Reward
-//! processing, bootstrap values and GAE are the learner's.
+//! final observation of every truncated episode, the observation after the last step, and every
+//! episode its envs finished (their own return and length). Reward processing, bootstrap values and
+//! GAE are the learner's.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use hive_common::actor_state::{PpoState, ppo_into};
 use hive_common::config::Config;
-use hive_common::env::{Obs, ObsDtype, ObsElem, Space, UnknownEnv, VecEnv};
+use hive_common::env::{EnvError, Obs, ObsDtype, ObsElem, Space, UnknownEnv, VecEnv};
 use hive_common::network::forward;
 use hive_common::nn::{ActorCritic, ActorCriticWorkspace, PolicyHead, categorical, gaussian};
 use hive_common::normalize::RunningMeanStd;
 use hive_common::seed::actor_seed;
-use hive_common::shm::{ColumnKind, ObsFormat, RolloutLayout, RolloutWriter};
+use hive_common::shm::{ColumnKind, EpisodeRecord, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
 
 use crate::{ActorError, Resume};
@@ -40,6 +41,8 @@ pub struct PpoActor {
     logp: Vec<f32>,
     /// The state sent with each rollout, encoded into this buffer (reused: no allocation per rollout).
     state: Vec<u8>,
+    /// The episodes finished in the rollout being written (reused).
+    episodes: Vec<EpisodeRecord>,
 }
 
 impl PpoActor {
@@ -52,7 +55,17 @@ impl PpoActor {
         net: ActorCritic,
         norm_obs: bool,
     ) -> Result<PpoActor, UnknownEnv> {
-        let envs = VecEnv::new(env_id, num_envs, seed)?;
+        Ok(Self::over(
+            VecEnv::new(env_id, num_envs, seed)?,
+            seed,
+            net,
+            norm_obs,
+        ))
+    }
+
+    /// [`Self::new`] on envs built by the caller (with a config's parameters: [`Self::for_run`]).
+    pub fn over(envs: VecEnv, seed: u64, net: ActorCritic, norm_obs: bool) -> PpoActor {
+        let num_envs = envs.num_envs();
         let obs_dim = net.obs_size();
         let bounds = match envs.action_space() {
             Space::Box { low, high, .. } => Some((low.clone(), high.clone())),
@@ -75,9 +88,10 @@ impl PpoActor {
             discrete_actions: vec![0; num_envs],
             logp: vec![0.0; num_envs],
             state: Vec::new(),
+            episodes: Vec::new(),
         };
         actor.observe_current();
-        Ok(actor)
+        actor
     }
 
     /// Actor `id` (incarnation `incarnation`) of the run `cfg` configures. In a resumed run the first
@@ -91,9 +105,10 @@ impl PpoActor {
         id: u32,
         incarnation: u64,
         resume: Resume<'_>,
-    ) -> Result<(PpoActor, Option<StateError>), UnknownEnv> {
+    ) -> Result<(PpoActor, Option<StateError>), EnvError> {
         let seed = actor_seed(cfg.run.seed, id, incarnation, resume.updates);
-        let mut actor = PpoActor::new(&cfg.run.env, cfg.run.num_envs, seed, net, cfg.ppo.norm_obs)?;
+        let envs = VecEnv::with_params(&cfg.run.env, &cfg.env_params(), cfg.run.num_envs, seed)?;
+        let mut actor = PpoActor::over(envs, seed, net, cfg.ppo.norm_obs);
         let mut refused = None;
         if incarnation == 0
             && let Some(state) = resume.state
@@ -153,7 +168,7 @@ impl PpoActor {
             Some(_) => layout.with_obs_stats(self.net.obs_size()),
             None => layout,
         };
-        layout.with_actor_state(state.len())
+        layout.with_actor_state(state.len()).with_episodes()
     }
 
     /// Copy the envs' `f32` observations into `self.obs`, updating and applying normalisation (a pixel
@@ -259,6 +274,7 @@ impl PpoActor {
                     n_final += 1;
                 }
             }
+            crate::note_episodes(&self.envs, row, &mut self.episodes);
             self.observe_current();
         }
         c.bootstrap_obs[..k * d].copy_from_slice(Self::current(&self.obs, &self.envs));
@@ -267,6 +283,7 @@ impl PpoActor {
         if let Some(stats) = &self.obs_stats {
             w.set_obs_stats(stats);
         }
+        crate::write_episodes(&mut self.episodes, w)?;
         let mut state = std::mem::take(&mut self.state);
         let sent = crate::write_state(&mut state, |out| self.save_state(out), w);
         self.state = state;

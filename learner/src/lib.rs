@@ -4,9 +4,11 @@
 //!   (collect, ingest, update, report, publish, checkpoint / stop) and the feeds it runs on.
 //! - [`ppo`]: PPO, one readable file, every CleanRL detail a config key.
 //! - [`dqn`]: double DQN with a target network and replay.
+//! - [`cmaes`]: CMA-ES (ask / tell over a flat parameter vector, IPOP restarts, exact resume) and the
+//!   test functions of `hive cmaes`.
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
-//! - [`dqn_feed`]: where DQN's transitions come from: an actor thread, or actor processes over shared
-//!   memory that never wait for training.
+//! - [`dqn_feed`]: where DQN's transitions come from: actor threads in lockstep, or actor processes
+//!   over shared memory that never wait for training.
 //!
 //!   The feeds carry the transport only: what runs on an actor thread is plugged in by
 //!   `hive_deploy::in_process`, which composes actor and learner in one process. This crate depends on
@@ -28,12 +30,13 @@
 //! - [`bench`]: `hive learner` for the bench (consume batches, publish weights, report).
 //! - [`latency`]: a fixed-size latency histogram (p50 / p99 without storing samples).
 //!
-//! The training loops (`ppo::train_on`, `dqn::train_on`) take a feed; `hive_deploy::in_process::train`
+//! The training entries (`ppo::train_on`, `dqn::train_on`, `drone::train_on`) take a feed; `hive_deploy::in_process::train`
 //! picks the algorithm a config names and composes it with actor threads.
 
 pub mod algorithm;
 pub mod bench;
 pub mod checkpoint;
+pub mod cmaes;
 pub mod dqn;
 pub mod dqn_feed;
 pub mod driver;
@@ -100,6 +103,15 @@ impl std::error::Error for LearnError {}
 impl From<UnknownEnv> for LearnError {
     fn from(e: UnknownEnv) -> Self {
         LearnError::Env(e)
+    }
+}
+
+impl From<hive_common::env::EnvError> for LearnError {
+    fn from(e: hive_common::env::EnvError) -> Self {
+        match e {
+            hive_common::env::EnvError::Unknown(e) => LearnError::Env(e),
+            invalid => LearnError::Unsupported(invalid.to_string()),
+        }
     }
 }
 

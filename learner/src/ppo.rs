@@ -23,6 +23,7 @@ use hive_common::nn::{
 use hive_common::normalize::RewardScaler;
 use hive_common::normalize::RunningMeanStd;
 use hive_common::shm::{ColumnKind, RolloutView};
+use hive_common::state::StateError;
 
 use crate::LearnError;
 use crate::algorithm::{Algorithm, Context, Learned, Update};
@@ -31,7 +32,7 @@ use crate::driver::{self, Rollouts};
 use crate::eval::EvalOptions;
 use crate::feed::RolloutFeed;
 use crate::gae::{GaeInput, gae};
-use crate::report::{EpisodeTracker, Outcome, UpdateReport};
+use crate::report::{EpisodeTracker, Outcome, UpdateReport, batch_episodes};
 use crate::schedule::linear_decay;
 use crate::vtrace::vtrace;
 
@@ -77,7 +78,7 @@ struct Ppo<'a> {
     updates: u64,
     num_updates: u64,
     env_steps: u64,
-    /// What the learner keeps per actor: its envs' running episodes and reward normaliser.
+    /// What the learner keeps per actor: its reward normaliser.
     streams: Vec<ActorStream>,
     /// The state each actor sent with its newest rollout taken, for the checkpoints (empty: none yet).
     actor_states: Vec<Vec<u8>>,
@@ -95,6 +96,11 @@ struct Ppo<'a> {
     tracker: EpisodeTracker,
     /// Actor 0's observation statistics as of its newest rollout (norm_obs).
     obs_norm: Option<RunningMeanStd>,
+    /// `norm_value`: the running statistics of the value targets (skrl's value_preprocessor), and
+    /// the batch's values and returns in their standardised units, which the loss fits.
+    value_norm: Option<RunningMeanStd>,
+    values_n: Vec<f32>,
+    returns_n: Vec<f32>,
     /// Policy lag (min, max, sum) and ingest seconds of this update's rollouts.
     lag: (u64, u64, u64),
     ingest_s: f64,
@@ -187,6 +193,13 @@ impl<'a> Ppo<'a> {
             indices: (0..batch_size).collect(),
             tracker,
             obs_norm: resume.and_then(|c| c.obs_norm.clone()),
+            value_norm: p.norm_value.then(|| {
+                resume
+                    .and_then(|c| c.value_norm.clone())
+                    .unwrap_or_else(|| RunningMeanStd::new(1))
+            }),
+            values_n: Vec::new(),
+            returns_n: Vec::new(),
             lag: (u64::MAX, 0, 0),
             ingest_s: 0.0,
         })
@@ -215,7 +228,7 @@ impl Algorithm for Ppo<'_> {
     }
 
     /// 1. A rollout, all from the current weights in sync mode, into the batch in slot order
-    ///    (deterministic): rewards, episode statistics, bootstrap values, GAE.
+    ///    (deterministic): rewards, the episodes it carries, bootstrap values, GAE.
     fn ingest(&mut self, slot: usize, view: &RolloutView<'_>) -> Result<(), LearnError> {
         let t = Instant::now();
         let (p, n_actors) = (&self.cfg.ppo, self.n_actors);
@@ -246,9 +259,14 @@ impl Algorithm for Ppo<'_> {
             self.actor_states[a].extend_from_slice(state);
         }
         let at = slot * self.cfg.run.num_envs * p.n_steps;
-        let finished = self
-            .batch
-            .ingest(at, view, stream, self.net, &self.params, &mut self.ws, p)?;
+        let finished = self.batch.ingest(
+            at,
+            view,
+            stream,
+            (self.net, &self.params, self.value_norm.as_ref()),
+            &mut self.ws,
+            p,
+        )?;
         self.tracker
             .record(finished, self.env_steps + self.batch_size as u64);
         self.ingest_s += t.elapsed().as_secs_f64();
@@ -261,7 +279,24 @@ impl Algorithm for Ppo<'_> {
         self.env_steps += self.batch_size as u64;
         let rollout_s = ctx.collect_s - self.ingest_s;
         let t_learn = Instant::now();
+        // 2. norm_value (skrl's value_preprocessor): fold the batch's values, then its returns, into
+        // the running statistics, and fit the value head to both in those standardised units.
+        if let Some(s) = &mut self.value_norm {
+            for (out, raw) in [
+                (&mut self.values_n, &self.batch.values),
+                (&mut self.returns_n, &self.batch.returns),
+            ] {
+                s.update(raw);
+                out.clear();
+                out.extend_from_slice(raw);
+                s.normalize(out, VALUE_CLIP);
+            }
+        }
         let batch = &self.batch;
+        let (fit_values, fit_returns) = match self.value_norm {
+            Some(_) => (&self.values_n, &self.returns_n),
+            None => (&batch.values, &batch.returns),
+        };
         let (b_obs, b_actions, b_logprobs, b_values, b_advantages, b_returns) = (
             batch.obs.as_obs(),
             &batch.actions,
@@ -287,8 +322,8 @@ impl Algorithm for Ppo<'_> {
                     b_actions,
                     b_logprobs,
                     b_advantages,
-                    b_returns,
-                    b_values,
+                    fit_returns,
+                    fit_values,
                 );
                 if p.norm_adv {
                     self.minibatch.normalize_advantages();
@@ -404,7 +439,7 @@ impl Algorithm for Ppo<'_> {
             &self.params,
             &self.adam,
             &self.rng,
-            self.obs_norm.clone(),
+            (self.obs_norm.clone(), self.value_norm.clone()),
             run,
             self.env_steps,
             self.updates,
@@ -442,20 +477,16 @@ fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
         .iter()
         .zip(states)
         .enumerate()
-        .map(|(a, (stream, state))| {
-            let mut bytes = Vec::new();
-            hive_common::state::append(stream, &mut bytes);
-            ActorPart {
-                id: a as u32,
-                state: state.clone(),
-                stream: bytes,
-            }
+        .map(|(a, (stream, state))| ActorPart {
+            id: a as u32,
+            state: state.clone(),
+            stream: stream.to_bytes(),
         })
         .collect()
 }
 
 /// The learner's state after `updates` updates, as a checkpoint: weights, Adam, the shuffling
-/// generator, the observation normaliser and the reward scaler (actor 0's, which every actor of a
+/// generator, the observation normaliser, the value targets' statistics and the reward scaler (actor 0's, which every actor of a
 /// resumed run starts from).
 #[allow(clippy::too_many_arguments)]
 fn checkpoint(
@@ -464,13 +495,13 @@ fn checkpoint(
     params: &[f32],
     adam: &Adam,
     rng: &ChaCha8Rng,
-    obs_norm: Option<RunningMeanStd>,
+    (obs_norm, value_norm): (Option<RunningMeanStd>, Option<RunningMeanStd>),
     (streams, actor_states, tracker, lr): (&[ActorStream], &[Vec<u8>], &EpisodeTracker, f64),
     env_steps: u64,
     updates: u64,
 ) -> Checkpoint {
     let mut c = Checkpoint::of_learner(cfg, network, params, adam, rng, env_steps, updates);
-    c.obs_norm = obs_norm;
+    (c.obs_norm, c.value_norm) = (obs_norm, value_norm);
     c.actors = actor_parts(streams, actor_states);
     (c.tracker, c.lr) = (Some(tracker.to_bytes()), Some(lr));
     c.reward_norm = streams[0].scaler.as_ref().map(|s| s.stats.clone());
@@ -525,28 +556,56 @@ pub fn evaluate_ppo(
     crate::eval::evaluate_ppo_with(cfg, net, params, obs_stats, &opts, &mut |_| {})
 }
 
-/// What the learner keeps for each actor between its rollouts: the running return and length of each
-/// of its envs' episodes (episode statistics come from raw rewards) and, with `norm_reward`, the
-/// discounted-return statistics VecNormalize scales rewards by.
-#[derive(bincode::Encode, bincode::Decode)]
+/// What the learner keeps for each actor between its rollouts: with `norm_reward`, the
+/// discounted-return statistics VecNormalize scales rewards by. Episode statistics are not kept here:
+/// the actor's `VecEnv` counts them and every rollout carries them ([`batch_episodes`]).
 pub struct ActorStream {
-    ret: Vec<f64>,
-    len: Vec<usize>,
-    done: Vec<bool>,
+    num_envs: usize,
     scaler: Option<RewardScaler>,
-    /// The actor process incarnation these episodes belong to: a restarted actor starts new ones.
+    /// The actor process incarnation the scaler's discounted returns belong to: a restarted actor's
+    /// envs start new episodes.
     incarnation: u64,
 }
+
+/// First word of an actor stream in a checkpoint. A stream written before the rollouts carried their
+/// episodes began with its env count (a `u64` far below this), then the learner's running episodes.
+const STREAM_TAG: u64 = u64::from_le_bytes(*b"HVstrm02");
+
+/// The encoding of an actor stream before the rollouts carried their episodes: running returns,
+/// lengths and end flags per env, the reward scaler, the incarnation.
+type StreamBefore = (Vec<f64>, Vec<usize>, Vec<bool>, Option<RewardScaler>, u64);
 
 impl ActorStream {
     pub fn new(num_envs: usize, p: &PpoConfig) -> ActorStream {
         ActorStream {
-            ret: vec![0.0; num_envs],
-            len: vec![0; num_envs],
-            done: vec![false; num_envs],
+            num_envs,
             scaler: p.norm_reward.then(|| RewardScaler::new(num_envs, p.gamma)),
             incarnation: 0,
         }
+    }
+
+    /// The stream as a checkpoint keeps it: [`STREAM_TAG`], the reward scaler, the incarnation.
+    fn to_bytes(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        hive_common::state::append(&(STREAM_TAG, &self.scaler, self.incarnation), &mut out);
+        out
+    }
+
+    /// The reward scaler of a stream [`Self::to_bytes`] wrote, or of one written before the rollouts
+    /// carried their episodes: its running episodes are dropped, as the actor's saved `VecEnv` holds
+    /// the same ones and continues them.
+    fn saved_scaler(bytes: &[u8]) -> Result<Option<RewardScaler>, StateError> {
+        let into = "an actor stream";
+        let (tag, _) = hive_common::state::read_prefix::<u64>(into, bytes)?;
+        if tag == STREAM_TAG {
+            let (_, scaler, _): (u64, Option<RewardScaler>, u64) = hive_common::state::read(into, bytes)?;
+            return Ok(scaler);
+        }
+        let (_, _, _, scaler, _): StreamBefore = hive_common::state::read(
+            "an actor stream of a checkpoint before episodes came in the rollout",
+            bytes,
+        )?;
+        Ok(scaler)
     }
 
     /// The stream a checkpoint saved for this actor, if the actor itself will continue from its saved
@@ -556,19 +615,24 @@ impl ActorStream {
         if part.state.is_empty() || !hive_common::actor_state::ppo_state_fits(cfg, part.id, &part.state) {
             return None;
         }
-        let mut saved: ActorStream = hive_common::state::read("an actor stream", &part.stream).ok()?;
-        let same_shape = saved.ret.len() == self.ret.len() && saved.scaler.is_some() == self.scaler.is_some();
-        saved.incarnation = 0;
-        same_shape.then_some(saved)
+        let scaler = Self::saved_scaler(&part.stream).ok()?;
+        let same_shape = match (&scaler, &self.scaler) {
+            (Some(saved), Some(_)) => saved.returns.len() == self.num_envs,
+            (None, None) => true,
+            _ => false,
+        };
+        same_shape.then_some(ActorStream {
+            num_envs: self.num_envs,
+            scaler,
+            incarnation: 0,
+        })
     }
 
     /// A rollout from another incarnation of the actor (restarted after a crash): its envs began new
-    /// episodes, so the killed one's partial episodes and discounted returns end here, unrecorded.
+    /// episodes, so the killed one's discounted returns end here.
     fn follow(&mut self, incarnation: u64) {
         if incarnation != self.incarnation {
             self.incarnation = incarnation;
-            self.ret.fill(0.0);
-            self.len.fill(0);
             if let Some(s) = &mut self.scaler {
                 s.returns.fill(0.0);
             }
@@ -589,9 +653,13 @@ pub struct UpdateBatch {
     pub returns: Vec<f32>,
     rewards: Vec<f32>,
     truncated_values: Vec<f32>,
+    /// V(observation after the rollout's last step) of each env, for the bootstrap.
+    last_values: Vec<f32>,
     /// V-trace: log π(a|x) − log μ(a|x) per row, and discrete actions as indices.
     log_rhos: Vec<f32>,
     discrete: Vec<usize>,
+    /// Per env of the step being scaled: whether its episode ended (norm_reward).
+    done: Vec<bool>,
     finished: Vec<EpisodeStats>,
 }
 
@@ -608,8 +676,10 @@ impl UpdateBatch {
             returns: vec![0.0; rows],
             rewards: vec![0.0; rows],
             truncated_values: vec![0.0; rows],
+            last_values: Vec::new(),
             log_rhos: vec![0.0; rows],
             discrete: vec![0; rows],
+            done: Vec::new(),
             finished: Vec::new(),
         }
     }
@@ -617,15 +687,14 @@ impl UpdateBatch {
     /// Copy one actor's rollout into rows `at..`, turn its raw rewards into training rewards, value its
     /// truncated episodes' final observations and its bootstrap observations with `params`, and run
     /// GAE — or, with `vtrace`, value every observation with `params` and run V-trace. Returns the
-    /// episodes that finished in it.
+    /// episodes that finished in it (as it carries them).
     #[allow(clippy::too_many_arguments)]
     pub fn ingest(
         &mut self,
         at: usize,
         view: &RolloutView<'_>,
         stream: &mut ActorStream,
-        net: &ActorCritic,
-        params: &[f32],
+        (net, params, value_norm): (&ActorCritic, &[f32], Option<&RunningMeanStd>),
         ws: &mut ActorCriticWorkspace,
         p: &PpoConfig,
     ) -> Result<&[EpisodeStats], LearnError> {
@@ -637,7 +706,7 @@ impl UpdateBatch {
         view.check_obs(dtype).map_err(bad)?;
         let obs = view.observations(ColumnKind::Obs, dtype).map_err(bad)?;
         let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
-        if k != stream.ret.len()
+        if k != stream.num_envs
             || obs.len() != n * d
             || actions.len() != n * a_len
             || at + n > self.values.len()
@@ -649,7 +718,7 @@ impl UpdateBatch {
                      this run ({} envs, {d} obs and {a_len} action values per step)",
                     obs.len(),
                     actions.len(),
-                    stream.ret.len()
+                    stream.num_envs
                 ),
             ));
         }
@@ -666,26 +735,24 @@ impl UpdateBatch {
         let terminated = view.u8s(ColumnKind::Terminated).map_err(bad)?;
         let truncated = view.u8s(ColumnKind::Truncated).map_err(bad)?;
 
-        // Rewards as trained on: the constant reward_scale, then (norm_reward) division by the running
-        // std of the discounted return. Episode statistics come from the raw rewards.
         self.finished.clear();
+        batch_episodes(view, &mut self.finished)?;
+        // Rewards as trained on: the constant reward_scale, then (norm_reward) division by the running
+        // std of the discounted return.
+        self.done.resize(k, false);
         for t in 0..steps {
-            for e in 0..k {
-                let i = t * k + e;
-                stream.ret[e] += raw[i] as f64;
-                stream.len[e] += 1;
-                self.rewards[at + i] = raw[i] * p.reward_scale as f32;
-                stream.done[e] = terminated[i] != 0 || truncated[i] != 0;
-                if stream.done[e] {
-                    self.finished.push(EpisodeStats {
-                        ret: stream.ret[e],
-                        len: stream.len[e],
-                    });
-                    (stream.ret[e], stream.len[e]) = (0.0, 0);
-                }
+            let step = at + t * k..at + (t + 1) * k;
+            for (r, &x) in self.rewards[step.clone()]
+                .iter_mut()
+                .zip(&raw[t * k..(t + 1) * k])
+            {
+                *r = x * p.reward_scale as f32;
             }
             if let Some(scaler) = &mut stream.scaler {
-                scaler.scale(&mut self.rewards[at + t * k..at + (t + 1) * k], &stream.done);
+                for (e, d) in self.done.iter_mut().enumerate() {
+                    *d = terminated[t * k + e] != 0 || truncated[t * k + e] != 0;
+                }
+                scaler.scale(&mut self.rewards[step], &self.done);
             }
         }
 
@@ -731,6 +798,15 @@ impl UpdateBatch {
         }
         let bootstrap = view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?;
         let (_, last_values) = forward(ws, net, params, bootstrap, k)?;
+        self.last_values.clear();
+        self.last_values.extend_from_slice(last_values);
+        // norm_value: the network predicts values in the targets' standardised units; GAE (and
+        // V-trace) work on returns, so every value goes back to them first.
+        if let Some(s) = value_norm {
+            s.denormalize(&mut self.values[rows.clone()], VALUE_CLIP);
+            s.denormalize(&mut self.truncated_values[rows.clone()], VALUE_CLIP);
+            s.denormalize(&mut self.last_values, VALUE_CLIP);
+        }
         let input = GaeInput {
             num_envs: k,
             rewards: &self.rewards[rows.clone()],
@@ -738,7 +814,7 @@ impl UpdateBatch {
             terminated,
             truncated,
             truncated_values: &self.truncated_values[rows.clone()],
-            last_values,
+            last_values: &self.last_values,
             gamma: p.gamma as f32,
             lambda: p.gae_lambda as f32,
         };
@@ -761,6 +837,9 @@ impl UpdateBatch {
         Ok(&self.finished)
     }
 }
+
+/// skrl's `RunningStandardScaler` clip: standardised values stay within ±5.
+const VALUE_CLIP: f64 = 5.0;
 
 /// One minibatch gathered out of the update's batch.
 pub struct Minibatch {
@@ -1189,7 +1268,7 @@ mod tests {
         let ingest = |batch: &mut UpdateBatch, r: &OwnedRollout, ws: &mut ActorCriticWorkspace| {
             let mut stream = ActorStream::new(k, &p);
             batch
-                .ingest(0, &r.view().unwrap(), &mut stream, &net, &params, ws, &p)
+                .ingest(0, &r.view().unwrap(), &mut stream, (&net, &params, None), ws, &p)
                 .map(|_| ())
         };
         let mut u8_batch = UpdateBatch::new(steps * k, d, ObsDtype::U8, 1);
@@ -1216,6 +1295,107 @@ mod tests {
             match ingest(batch, other, &mut ws) {
                 Err(LearnError::Rollout(_, why)) => assert!(why.contains("column Obs is"), "{why}"),
                 other => panic!("a rollout of the other dtype was taken: {other:?}"),
+            }
+        }
+    }
+
+    /// A checkpoint's actor stream gives back its reward scaler, whether this version wrote it or one
+    /// from before the rollouts carried their episodes (whose running episodes the actor's own saved
+    /// envs hold); a damaged one is refused, not decoded into something else.
+    #[test]
+    fn a_stream_written_before_episodes_came_in_the_rollout_still_gives_its_reward_scaler() {
+        let p = PpoConfig {
+            norm_reward: true,
+            ..PpoConfig::default()
+        };
+        let mut stream = ActorStream::new(3, &p);
+        let scaler = stream.scaler.as_mut().unwrap();
+        scaler.returns = vec![1.5, -2.0, 0.25];
+        scaler.stats.update(&[0.5, 3.0]);
+        let mut before = Vec::new();
+        let old: StreamBefore = (vec![4.0; 3], vec![4; 3], vec![false; 3], stream.scaler.clone(), 2);
+        hive_common::state::append(&old, &mut before);
+        let want = stream.scaler.as_ref().unwrap();
+        for bytes in [stream.to_bytes(), before.clone()] {
+            let got = ActorStream::saved_scaler(&bytes).unwrap().unwrap();
+            assert_eq!((&got.returns, &got.stats), (&want.returns, &want.stats));
+        }
+        assert!(ActorStream::saved_scaler(&before[..before.len() - 1]).is_err());
+        assert!(ActorStream::saved_scaler(&[]).is_err());
+        let without = ActorStream::new(3, &PpoConfig::default()).to_bytes();
+        assert!(ActorStream::saved_scaler(&without).unwrap().is_none());
+    }
+
+    /// The learner's ingest takes a rollout's episodes as the actor recorded them, and refuses a rollout
+    /// from another process whose record is forged, naming the record.
+    #[test]
+    fn a_rollout_with_a_forged_episode_record_is_refused_naming_the_record() {
+        use hive_common::shm::{DType, EpisodeRecord, ObsFormat, OwnedRollout, RolloutLayout};
+        let (steps, k, d) = (3, 2, 4);
+        let net = ActorCritic::mlp(
+            d,
+            &[5],
+            Activation::Tanh,
+            PolicyHead::Categorical { actions: 2 },
+            false,
+        )
+        .unwrap();
+        let (params, p) = (net.init(1), PpoConfig::default());
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let obs = ObsFormat {
+            len: d,
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::ppo(steps, k, obs, 1).with_episodes();
+        let carrying = |records: &[EpisodeRecord]| {
+            let mut r = OwnedRollout::new(&layout);
+            let mut w = r.writer(&layout);
+            w.ppo_mut().terminated[3] = 1;
+            for e in records {
+                w.push_episode(e).unwrap();
+            }
+            r
+        };
+        let ended = EpisodeRecord {
+            row: 3,
+            ret: 12.0,
+            len: 12,
+            success: None,
+        };
+        let mut batch = UpdateBatch::new(steps * k, d, ObsDtype::F32, 1);
+        let mut ingest = |r: &OwnedRollout| {
+            let mut stream = ActorStream::new(k, &p);
+            let view = r.view().unwrap();
+            batch
+                .ingest(0, &view, &mut stream, (&net, &params, None), &mut ws, &p)
+                .map(|e| e.to_vec())
+        };
+        assert_eq!(
+            ingest(&carrying(&[ended])).unwrap(),
+            vec![EpisodeStats { ret: 12.0, len: 12 }]
+        );
+        assert!(ingest(&carrying(&[])).unwrap().is_empty());
+        for (records, why) in [
+            (
+                vec![EpisodeRecord { row: 1, ..ended }],
+                "episode record 0: its row 1 ends no episode",
+            ),
+            (
+                vec![ended, EpisodeRecord { row: 4, ..ended }],
+                "episode record 1: its row 4 ends no episode",
+            ),
+            (
+                vec![EpisodeRecord {
+                    success: Some(true),
+                    ret: f64::INFINITY,
+                    ..ended
+                }],
+                "episode record 0: its return is not finite",
+            ),
+        ] {
+            match ingest(&carrying(&records)) {
+                Err(LearnError::Rollout(0, m)) => assert!(m.contains(why), "{m}"),
+                other => panic!("{records:?} was taken: {other:?}"),
             }
         }
     }
