@@ -24,6 +24,7 @@ pub mod cart_double_pendulum;
 mod cartpole;
 mod dot_center;
 pub mod drone;
+pub mod fps;
 mod mountain_car_continuous;
 pub mod numpy_math;
 pub mod numpy_rng;
