@@ -336,6 +336,8 @@ config_section! {
         init_noise: f64 = 0.05, Check::Range(0.0, 10.0);
         /// Control steps (60 Hz) per episode before truncation.
         episode_steps: usize = 500, Check::Range(1.0, 1e9);
+        /// Added to every step's reward; swing_up needs it >= 2 * up_weight, or ending the episode early pays (hanging costs -2 * up_weight a step).
+        alive_bonus: f64 = 0.0, Check::Range(-1e6, 1e6);
         /// Reward per link of up_weight * cos(angle from upright).
         up_weight: f64 = 1.0, Check::Range(-1e6, 1e6);
         /// Penalty on the cart's squared velocity.
@@ -571,6 +573,7 @@ impl Config {
             fall_angle: d.fall_angle,
             init_noise: d.init_noise,
             episode_steps: d.episode_steps,
+            alive_bonus: d.alive_bonus,
             up_weight: d.up_weight,
             cart_vel_weight: d.cart_vel_weight,
             ang_vel_weight: d.ang_vel_weight,

@@ -52,9 +52,11 @@
 //!   `θ1 = φ1`, `θ2 = φ2 − φ1` (what the robot's encoders read), plus Gaussian sensor noise when
 //!   randomised.
 //! - Action: one float in [−1, 1] (clipped), the force `F = force_scale · a`.
-//! - Reward per control step: `up_weight (cos φ1 + cos φ2) − cart_vel_weight ẋ² − ang_vel_weight
+//! - Reward per control step: `alive_bonus + up_weight (cos φ1 + cos φ2) − cart_vel_weight ẋ² − ang_vel_weight
 //!   (φ̇1² + φ̇2²) − action_weight a² − jerk_weight (a − a_prev)²`, plus `termination_reward` on a
 //!   terminal step: the upright links are rewarded, fast or jerky motion is not ("smooth motion").
+//!   Hanging costs `2 up_weight` a step, so `swing_up` needs `alive_bonus >= 2 up_weight`, or leaving
+//!   the rail at once is the best it can do (seed 000's "terminal states that teach dying early").
 //! - `balance` starts near upright (every angle and velocity uniform in ±`init_noise`) and terminates
 //!   when a link's absolute angle leaves ±`fall_angle`; `swing_up` starts hanging down (φ = π ± noise).
 //!   Both terminate when the cart leaves the rail (|x| > `x_limit`) and are truncated at
@@ -123,6 +125,9 @@ pub struct DoublePendulumParams {
     /// Half width of the uniform start perturbation of every angle (rad) and velocity.
     pub init_noise: f64,
     pub episode_steps: usize,
+    /// Added to every step's reward: with it at least `2 up_weight`, a step is never worth less than
+    /// ending the episode, which `swing_up` (hanging costs `-2 up_weight` a step) needs.
+    pub alive_bonus: f64,
     pub up_weight: f64,
     pub cart_vel_weight: f64,
     pub ang_vel_weight: f64,
@@ -155,6 +160,7 @@ impl Default for DoublePendulumParams {
             fall_angle: 0.6,
             init_noise: 0.05,
             episode_steps: 500,
+            alive_bonus: 0.0,
             up_weight: 1.0,
             cart_vel_weight: 0.01,
             ang_vel_weight: 0.005,
@@ -289,7 +295,7 @@ impl CartDoublePendulum {
         let fallen = |phi: f64| wrap(phi).abs() > p.fall_angle;
         let terminated = x.abs() > p.x_limit || (p.task == Task::Balance && (fallen(p1) || fallen(p2)));
         let jerk = a - self.last_action;
-        let mut reward = p.up_weight * (p1.cos() + p2.cos())
+        let mut reward = p.alive_bonus + p.up_weight * (p1.cos() + p2.cos())
             - p.cart_vel_weight * xd * xd
             - p.ang_vel_weight * (p1d * p1d + p2d * p2d)
             - p.action_weight * a * a
@@ -675,6 +681,21 @@ mod tests {
         assert!(
             !s.terminated && s.reward < -1.9,
             "hanging costs about -2 per step: {}",
+            s.reward
+        );
+        // With the alive bonus the swing-up config sets, hanging on is worth about 0 a step, more
+        // than ending the episode (termination_reward).
+        let mut bonus = CartDoublePendulum::new(DoublePendulumParams {
+            task: Task::SwingUp,
+            alive_bonus: 2.0,
+            ..DoublePendulumParams::default()
+        });
+        bonus.reset(Some(1), &mut obs);
+        let b = bonus.step(Action::Continuous(&[0.0]), &mut obs);
+        assert!(
+            (b.reward - (s.reward + 2.0)).abs() < 1e-12,
+            "{} vs {}",
+            b.reward,
             s.reward
         );
     }
