@@ -642,6 +642,10 @@ impl Config {
         );
         top.insert("replay".into(), toml::Value::Table(self.replay.to_table()));
         top.insert("fps".into(), toml::Value::Table(self.fps.to_table()));
+        top.insert(
+            "double_pendulum".into(),
+            toml::Value::Table(self.double_pendulum.to_table()),
+        );
         toml::to_string(&top).unwrap_or_default()
     }
 }
@@ -705,6 +709,23 @@ mod tests {
         assert_eq!(c.run.name, "default");
         let again = from_str(&c.to_toml(), "x.toml", &[]).unwrap();
         assert_eq!(c, again);
+        // Every section is written (a run's config.toml is what its actor processes and `hive eval`
+        // read back): a value off its default in each survives the round trip.
+        let sets: Vec<String> = [
+            "ppo.gamma=0.5",
+            "dqn.gamma=0.5",
+            "drone.grid=7",
+            "drone_train.eps_final=0.5",
+            "replay.alpha=0.5",
+            "fps.frame_skip=3",
+            "double_pendulum.task=\"swing_up\"",
+        ]
+        .map(String::from)
+        .to_vec();
+        let c = from_str("", "c.toml", &sets).unwrap();
+        assert_eq!(from_str(&c.to_toml(), "x.toml", &[]).unwrap(), c);
+        let sections = c.to_toml().lines().filter(|l| l.starts_with('[')).count();
+        assert_eq!(sections, 7, "{}", c.to_toml());
     }
 
     #[test]
