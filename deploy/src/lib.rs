@@ -4,6 +4,7 @@
 //!   learner and actor roles of a multi-process run.
 //! - [`in_process`]: actor threads plugged into the learner's feeds, for `hive train` in one process.
 //! - [`config_cmd`]: `hive config show|keys`.
+//! - [`doctor`]: `hive doctor` — seed 000's checklist of RL pitfalls on a short random rollout.
 //! - [`env_cmd`]: `hive env list|trace|bench|render`; [`env_bench`]: one env's speed on one core;
 //!   [`env_render`]: an FPS level's person view as a PNG.
 //! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
@@ -24,6 +25,7 @@
 pub mod bench;
 pub mod cmaes_cmd;
 pub mod config_cmd;
+pub mod doctor;
 pub mod drone_cmd;
 pub mod env_bench;
 pub mod env_cmd;

@@ -81,6 +81,9 @@ enum Command {
     /// CMA-ES on a test function: `hive cmaes rosenbrock --dim 10 --seed 3 --json` (sphere, rosenbrock,
     /// rastrigin, ellipsoid; `--ipop` restarts with a doubled population).
     Cmaes(hive_deploy::cmaes_cmd::CmaesArgs),
+    /// Check a config against seed 000's checklist of RL pitfalls on a short random rollout:
+    /// `hive doctor configs/pendulum-ppo.toml [--steps 20000] [--json]`.
+    Doctor(hive_deploy::doctor::DoctorArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
     /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
@@ -153,6 +156,7 @@ fn main() -> ExitCode {
         Command::Sweep(args) => hive_deploy::sweep::run(&args).map(|t| print!("{t}")),
         Command::DroneEval(args) => hive_deploy::drone_cmd::run(&args).map(|t| print!("{t}")),
         Command::Cmaes(args) => hive_deploy::cmaes_cmd::run(&args).map(|line| println!("{line}")),
+        Command::Doctor(args) => hive_deploy::doctor::run(&args).map(|text| print!("{text}")),
         Command::Plot(args) => hive_deploy::plot::plot(&args)
             .map(|report| println!("{report}"))
             .map_err(|e| e.to_string()),

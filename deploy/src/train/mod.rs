@@ -69,6 +69,14 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
             },
             dir.display()
         );
+        // Seed 000's checklist on a short random rollout of its own (it draws nothing the run draws).
+        match crate::doctor::rollout(&cfg, crate::doctor::TRAIN_STEPS) {
+            Ok(r) => eprintln!(
+                "{}",
+                crate::doctor::summary_line(&crate::doctor::findings(&cfg, &r))
+            ),
+            Err(e) => eprintln!("doctor: not checked ({e})"),
+        }
     }
     let summary = start(&cfg, algorithm, &dir, args.quiet, None)?;
     println!("{summary}");
