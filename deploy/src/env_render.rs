@@ -5,7 +5,8 @@
 use std::path::Path;
 
 use hive_common::config;
-use hive_common::env::fps::{self, render::View};
+use hive_common::env::fps::render::View;
+use hive_common::env::registry;
 
 use crate::render::{Frame, write_png};
 
@@ -13,10 +14,11 @@ use crate::render::{Frame, write_png};
 /// view to `out`. `sets` are config overrides (`fps.difficulty=easy`).
 pub fn render(id: &str, seed: u64, steps: usize, sets: &[String], out: &Path) -> Result<(), String> {
     let cfg = config::from_str("", "--set", sets).map_err(|e| e.to_string())?;
-    let mut game = fps::game(id, &cfg.fps_params()).ok_or_else(|| {
+    let mut env = registry::make(id, &cfg.env_params()).map_err(|e| e.to_string())?;
+    let game = env.as_game_mut().ok_or_else(|| {
         format!(
             "`hive env render` draws the FPS levels ({}), not `{id}`; `hive eval --render` draws the others",
-            fps::IDS.join(", ")
+            registry::game_ids().join(", ")
         )
     })?;
     let mut obs = vec![0u8; game.observation_space().flat_len()];

@@ -2,18 +2,26 @@
 //! episodes and print one JSON summary line; with `--render DIR`, draw the episodes as PNG frames and
 //! an animated GIF each.
 //!
+//! With `--env ID --policy random|scripted` it plays a policy that needs no checkpoint
+//! ([`crate::eval_policy`]) and prints the same line (with `policy` named and no checkpoint).
+//!
+//! On an FPS level the line also has `kills` and `ammo_used` (means per episode) and, in Deadly
+//! Corridor, `flag_reached` (the rate).
+//!
 //! With no options it repeats the training run's final evaluation: the same greedy policy, the same
 //! number of episodes and the same env seed (`seed + 100000`), so the returns are identical to the
 //! ones in the run's `summary.json`.
 
 use std::path::{Path, PathBuf};
 
+use hive_common::config;
 use hive_common::env::scene::{self, Scene};
 use hive_common::env::{Action, UnknownEnv, registry};
 use hive_common::eval::{EvalResult, EvalStep};
 use hive_learner::checkpoint;
 use hive_learner::eval::{EvalOptions, evaluate_checkpoint};
 
+use crate::eval_policy::{self, BuiltinPolicy, Counters};
 use crate::progress::Progress;
 use crate::render::{Frame, GifWriter, rasterize, write_png};
 
@@ -22,12 +30,27 @@ use crate::render::{Frame, GifWriter, rasterize, write_png};
 #[command(after_help = "Examples:
   hive eval runs/cartpole-ppo-20261215-051000          # the run's final evaluation, again
   hive eval runs/cartpole-ppo-20261215-051000/checkpoints/final.ckpt --episodes 100 --stochastic
-  hive eval runs/cartpole-ppo-20261215-051000 --episodes 1 --render frames/   # frames/episode-1.gif")]
+  hive eval runs/cartpole-ppo-20261215-051000 --episodes 1 --render frames/   # frames/episode-1.gif
+  hive eval --env Fps-Basic-v0 --policy scripted --episodes 20 --seed 1
+  hive eval --env Fps-DeadlyCorridor-v0 --policy random --episodes 20 --set fps.difficulty=easy")]
 pub struct EvalArgs {
     /// A run directory (its newest checkpoint is used) or a checkpoint file.
-    #[arg(value_name = "RUN_DIR|CHECKPOINT")]
-    pub target: PathBuf,
-    /// Episodes to run [default: the run's eval_episodes].
+    #[arg(
+        value_name = "RUN_DIR|CHECKPOINT",
+        required_unless_present = "env",
+        conflicts_with = "env"
+    )]
+    pub target: Option<PathBuf>,
+    /// Play --policy on this env instead of a checkpoint's policy.
+    #[arg(long, value_name = "ID", requires = "policy")]
+    pub env: Option<String>,
+    /// With --env: uniform random actions (every env), or the level's scripted policy (the FPS levels).
+    #[arg(long, value_enum, requires = "env")]
+    pub policy: Option<BuiltinPolicy>,
+    /// With --env: config overrides for the env's section, e.g. `--set fps.difficulty=easy` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE", requires = "env")]
+    pub sets: Vec<String>,
+    /// Episodes to run [default: the run's eval_episodes; with --env, the default config's].
     #[arg(long)]
     pub episodes: Option<usize>,
     /// Greedy actions (argmax, or the Gaussian mean): the default, as in training's final evaluation.
@@ -37,7 +60,7 @@ pub struct EvalArgs {
     #[arg(long)]
     pub stochastic: bool,
     /// Seed of the evaluation env (and of the action sampler) [default: the run's seed + 100000,
-    /// the episodes of its final evaluation].
+    /// the episodes of its final evaluation; with --env, the default config's seed + 100000].
     #[arg(long)]
     pub seed: Option<u64>,
     /// Draw the episodes into DIR: episode-<k>/frame-<nnnn>.png and episode-<k>.gif.
@@ -147,9 +170,119 @@ pub fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
     Some((mean, std))
 }
 
+/// What every evaluation shows its steps to: the frames being drawn, the progress line, the success
+/// rate and the FPS counters.
+struct Watch {
+    recorder: Option<Recorder>,
+    progress: Option<Progress>,
+    successes: usize,
+    judged: usize,
+    counters: Counters,
+}
+
+impl Watch {
+    fn new(args: &EvalArgs, env_id: &str, episodes: usize) -> Result<Watch, String> {
+        let recorder = match &args.render {
+            Some(dir) => {
+                check_drawable(env_id)?;
+                std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+                Some(Recorder {
+                    dir: dir.clone(),
+                    episodes: args.render_episodes,
+                    gif: None,
+                    frames: 0,
+                    error: None,
+                })
+            }
+            None => None,
+        };
+        Ok(Watch {
+            recorder,
+            progress: (!args.quiet).then(|| Progress::new(episodes as u64, "eval")),
+            successes: 0,
+            judged: 0,
+            counters: Counters::default(),
+        })
+    }
+
+    fn observe(&mut self, step: &EvalStep<'_>) {
+        if let Some(r) = &mut self.recorder {
+            r.observe(step);
+            // Drawing takes milliseconds a frame: show where it is within the episode too.
+            if let Some(p) = &mut self.progress
+                && step.episode < r.episodes
+            {
+                let msg = format!("drawing episode {} step {}", step.episode + 1, step.step);
+                p.set(step.episode as u64, &msg);
+            }
+        }
+        self.counters.observe(step);
+        if step.done {
+            if let Some(s) = step.env.success() {
+                self.judged += 1;
+                self.successes += usize::from(s);
+            }
+            if let Some(p) = &mut self.progress {
+                p.set(
+                    step.episode as u64 + 1,
+                    &format!("last return {:.2}", step.episode_return),
+                );
+            }
+        }
+    }
+
+    /// The summary's keys about the episodes (`header`'s keys first), after the drawing's error if any.
+    fn summary(
+        self,
+        header: serde_json::Value,
+        args: &EvalArgs,
+        result: &EvalResult,
+    ) -> Result<serde_json::Value, String> {
+        if let Some(p) = self.progress {
+            p.finish("done");
+        }
+        if let Some(Recorder { error: Some(e), .. }) = &self.recorder {
+            return Err(format!("rendering failed: {e}"));
+        }
+        let (mean, std) = mean_std(&result.returns).unwrap_or((f64::NAN, f64::NAN));
+        let fold = |f: fn(f64, f64) -> f64, init| result.returns.iter().copied().fold(init, f);
+        let mut summary = header;
+        let episodes = serde_json::json!({
+            "episodes": result.returns.len(),
+            "return_mean": mean,
+            "return_std": std,
+            "return_min": fold(f64::min, f64::INFINITY),
+            "return_max": fold(f64::max, f64::NEG_INFINITY),
+            "length_mean": result.mean_length(),
+            // Only envs that define success (Env::success) have a rate; classic control does not.
+            "success_rate": (self.judged > 0).then(|| self.successes as f64 / self.judged as f64),
+            "returns": result.returns,
+            "lengths": result.lengths,
+            "render_dir": args.render.as_deref().map(|d: &Path| d.display().to_string()),
+            "frames": self.recorder.as_ref().map(|r| r.frames),
+        });
+        if let (Some(s), serde_json::Value::Object(e)) = (summary.as_object_mut(), episodes) {
+            s.extend(e);
+        }
+        self.counters.add_to(&mut summary);
+        Ok(summary)
+    }
+}
+
 /// Run `hive eval`; returns the summary JSON line that was printed.
 pub fn run(args: &EvalArgs) -> Result<serde_json::Value, String> {
-    let path = checkpoint::resolve(&args.target).map_err(|e| e.to_string())?;
+    let summary = match (&args.target, &args.env, args.policy) {
+        (Some(target), _, _) => run_checkpoint(args, target)?,
+        (None, Some(env), Some(policy)) => run_policy(args, env, policy)?,
+        _ => return Err("give a run directory or checkpoint, or --env ID --policy random|scripted".into()),
+    };
+    println!("{summary}");
+    Ok(summary)
+}
+
+/// `hive eval RUN_DIR|CHECKPOINT`: the checkpoint's policy on the env it was trained on.
+fn run_checkpoint(args: &EvalArgs, target: &Path) -> Result<serde_json::Value, String> {
+    let path = checkpoint::resolve(target).map_err(|e| e.to_string())?;
     let ckpt = checkpoint::read(&path).map_err(|e| e.to_string())?;
     let cfg = ckpt.config().map_err(|e| e.at(&path).to_string())?;
     hive_learner::network::id_for(&cfg)
@@ -163,20 +296,7 @@ pub fn run(args: &EvalArgs) -> Result<serde_json::Value, String> {
     if opts.episodes == 0 {
         return Err("--episodes must be at least 1".into());
     }
-    let mut recorder = match &args.render {
-        Some(dir) => {
-            check_drawable(&cfg.run.env)?;
-            std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
-            Some(Recorder {
-                dir: dir.clone(),
-                episodes: args.render_episodes,
-                gif: None,
-                frames: 0,
-                error: None,
-            })
-        }
-        None => None,
-    };
+    let mut watch = Watch::new(args, &cfg.run.env, opts.episodes)?;
     if !args.quiet {
         eprintln!(
             "hive eval: {} on {} ({} env steps trained), {} {} episodes from seed {}",
@@ -188,62 +308,47 @@ pub fn run(args: &EvalArgs) -> Result<serde_json::Value, String> {
             opts.seed
         );
     }
-    let mut progress = (!args.quiet).then(|| Progress::new(opts.episodes as u64, "eval"));
-    let (mut successes, mut judged) = (0usize, 0usize);
-    let mut observer = |step: &EvalStep<'_>| {
-        if let Some(r) = &mut recorder {
-            r.observe(step);
-            // Drawing takes milliseconds a frame: show where it is within the episode too.
-            if let Some(p) = &mut progress
-                && step.episode < r.episodes
-            {
-                let msg = format!("drawing episode {} step {}", step.episode + 1, step.step);
-                p.set(step.episode as u64, &msg);
-            }
-        }
-        if step.done {
-            if let Some(s) = step.env.success() {
-                judged += 1;
-                successes += usize::from(s);
-            }
-            if let Some(p) = &mut progress {
-                p.set(
-                    step.episode as u64 + 1,
-                    &format!("last return {:.2}", step.episode_return),
-                );
-            }
-        }
-    };
     let result: EvalResult =
-        evaluate_checkpoint(&cfg, &ckpt, &opts, &mut observer).map_err(|e| e.to_string())?;
-    if let Some(p) = progress {
-        p.finish("done");
-    }
-    if let Some(Recorder { error: Some(e), .. }) = &recorder {
-        return Err(format!("rendering failed: {e}"));
-    }
-    let (mean, std) = mean_std(&result.returns).unwrap_or((f64::NAN, f64::NAN));
-    let fold = |f: fn(f64, f64) -> f64, init| result.returns.iter().copied().fold(init, f);
-    let summary = serde_json::json!({
+        evaluate_checkpoint(&cfg, &ckpt, &opts, &mut |s| watch.observe(s)).map_err(|e| e.to_string())?;
+    let header = serde_json::json!({
         "checkpoint": path.display().to_string(),
         "algo": cfg.run.algo,
         "env": cfg.run.env,
         "trained_env_steps": ckpt.env_steps,
-        "episodes": result.returns.len(),
         "seed": opts.seed,
         "deterministic": !opts.stochastic,
-        "return_mean": mean,
-        "return_std": std,
-        "return_min": fold(f64::min, f64::INFINITY),
-        "return_max": fold(f64::max, f64::NEG_INFINITY),
-        "length_mean": result.mean_length(),
-        // Only envs that define success (Env::success) have a rate; classic control does not.
-        "success_rate": (judged > 0).then(|| successes as f64 / judged as f64),
-        "returns": result.returns,
-        "lengths": result.lengths,
-        "render_dir": args.render.as_deref().map(|d: &Path| d.display().to_string()),
-        "frames": recorder.as_ref().map(|r| r.frames),
     });
-    println!("{summary}");
-    Ok(summary)
+    watch.summary(header, args, &result)
+}
+
+/// `hive eval --env ID --policy random|scripted`: a policy without weights on the env the default
+/// config (with `--set`) builds.
+fn run_policy(args: &EvalArgs, env_id: &str, policy: BuiltinPolicy) -> Result<serde_json::Value, String> {
+    let cfg = config::from_str("", "--set", &args.sets).map_err(|e| e.to_string())?;
+    let env = registry::make(env_id, &cfg.env_params()).map_err(|e| e.to_string())?;
+    eval_policy::check(policy, &*env)?;
+    let episodes = args.episodes.unwrap_or(cfg.run.eval_episodes);
+    let seed = args.seed.unwrap_or(cfg.run.seed + 100_000);
+    if episodes == 0 {
+        return Err("--episodes must be at least 1".into());
+    }
+    let mut watch = Watch::new(args, env_id, episodes)?;
+    if !args.quiet {
+        eprintln!(
+            "hive eval: the {} policy on {env_id}, {episodes} episodes from seed {seed}",
+            policy.name()
+        );
+    }
+    let result = eval_policy::evaluate(env, policy, episodes, seed, &mut |s| watch.observe(s))?;
+    let header = serde_json::json!({
+        "policy": policy.name(),
+        "checkpoint": null,
+        "algo": null,
+        "env": env_id,
+        "trained_env_steps": null,
+        "seed": seed,
+        // The script is a function of the state; the random policy draws its actions.
+        "deterministic": policy == BuiltinPolicy::Scripted,
+    });
+    watch.summary(header, args, &result)
 }

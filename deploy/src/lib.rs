@@ -6,7 +6,8 @@
 //! - [`config_cmd`]: `hive config show|keys`.
 //! - [`env_cmd`]: `hive env list|trace|bench|render`; [`env_bench`]: one env's speed on one core;
 //!   [`env_render`]: an FPS level's person view as a PNG.
-//! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`.
+//! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`;
+//!   [`eval_policy`]: the random and scripted policies it plays with `--env ID --policy`.
 //! - [`render`]: scenes rasterised into PNG frames and animated GIFs.
 //! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
 //! - [`typeset`]: text in plots and frames, glyphs placed where the font says.
@@ -29,6 +30,7 @@ pub mod env_bench;
 pub mod env_cmd;
 pub mod env_render;
 pub mod eval;
+pub mod eval_policy;
 pub mod in_process;
 pub mod plot;
 pub mod progress;

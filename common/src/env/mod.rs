@@ -112,6 +112,15 @@ pub trait Env: Send {
     fn success(&self) -> Option<bool> {
         None
     }
+    /// The FPS level behind this env, with what it offers beyond an env (its scripted policy, the
+    /// episode's counters, the person's view); `None` (the default) for every other env.
+    fn as_game(&self) -> Option<&dyn fps::Game> {
+        None
+    }
+    /// [`Env::as_game`], mutable (the person's view draws into buffers the level keeps).
+    fn as_game_mut(&mut self) -> Option<&mut dyn fps::Game> {
+        None
+    }
     /// Append everything that decides this env's future (physics state, generator, step counter) to
     /// `out`, in the fixed-length encoding of [`crate::state`], so a checkpoint continues its episode exactly.
     fn save_state(&self, out: &mut Vec<u8>);

@@ -88,6 +88,17 @@ pub fn ids() -> impl Iterator<Item = &'static str> {
     ENTRIES.iter().map(|e| e.id)
 }
 
+/// The ids whose env is an FPS level ([`Env::as_game`]: a scripted policy, counters, a person's
+/// view), in table order; asked of each env built with the default parameters.
+pub fn game_ids() -> Vec<&'static str> {
+    let params = EnvParams::default();
+    ENTRIES
+        .iter()
+        .filter(|e| (e.build)(&params).is_ok_and(|env| env.as_game().is_some()))
+        .map(|e| e.id)
+        .collect()
+}
+
 /// Build the env `id` from its parameters (`cfg.env_params()`: the env's own section, e.g. `[drone]`).
 pub fn make(id: &str, params: &EnvParams) -> Result<Box<dyn Env>, EnvError> {
     let entry = entry(id).ok_or_else(|| EnvError::Unknown(UnknownEnv { id: id.to_string() }))?;

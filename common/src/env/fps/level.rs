@@ -211,6 +211,12 @@ impl<L: Level> Env for Fps<L> {
     fn success(&self) -> Option<bool> {
         self.level.success(&self.world)
     }
+    fn as_game(&self) -> Option<&dyn super::Game> {
+        Some(self)
+    }
+    fn as_game_mut(&mut self) -> Option<&mut dyn super::Game> {
+        Some(self)
+    }
     fn save_state(&self, out: &mut Vec<u8>) {
         self.world.save_state(out);
     }

@@ -33,12 +33,9 @@ pub use corridor::DeadlyCorridor;
 pub use defend::DefendTheCenter;
 pub use level::{Fps, Level};
 
-/// The registered FPS ids.
-pub const IDS: &[&str] = &[Basic::ID, DefendTheCenter::ID, DeadlyCorridor::ID];
-
 /// What a level offers beyond [`Env`](super::Env), for the tools that show it or play it by script
-/// (`hive env render`, evaluation of the scripted policy): the registry builds the same [`Fps`] as an
-/// `Env`; this reaches it with its level's extras.
+/// (`hive env render`, `hive eval --policy scripted`, the counters evaluation reports): the registry
+/// builds every level, and [`Env::as_game`](super::Env::as_game) reaches it with these extras.
 pub trait Game: super::Env {
     /// The person's view of the current state: 320x200 RGB, row-major, 3 bytes a pixel.
     fn person_view(&mut self, rgb: &mut [u8]);
@@ -46,6 +43,8 @@ pub trait Game: super::Env {
     fn scripted_action(&self) -> usize;
     /// The episode's counters so far.
     fn stats(&self) -> world::Stats;
+    /// Whether the level has a flag to reach (Deadly Corridor), so `stats().flag_reached` means something.
+    fn has_flag(&self) -> bool;
 }
 
 impl<L: Level> Game for Fps<L> {
@@ -58,20 +57,9 @@ impl<L: Level> Game for Fps<L> {
     fn stats(&self) -> world::Stats {
         Fps::stats(self)
     }
-}
-
-/// The level `id` with its extras, if `id` is one of [`IDS`].
-pub fn game(id: &str, params: &FpsParams) -> Option<Box<dyn Game>> {
-    type Build = fn(&FpsParams) -> Box<dyn Game>;
-    let games: [(&str, Build); 3] = [
-        (Basic::ID, |p| Box::new(Fps::<Basic>::new(p))),
-        (DefendTheCenter::ID, |p| Box::new(Fps::<DefendTheCenter>::new(p))),
-        (DeadlyCorridor::ID, |p| Box::new(Fps::<DeadlyCorridor>::new(p))),
-    ];
-    games
-        .iter()
-        .find(|(i, _)| *i == id)
-        .map(|(_, build)| build(params))
+    fn has_flag(&self) -> bool {
+        self.world.flag.is_some()
+    }
 }
 
 /// The values of `fps.difficulty`.

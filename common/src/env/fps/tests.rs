@@ -232,7 +232,9 @@ fn every_level_is_decided_by_its_seed() {
 /// its length never changes (actors reserve it in every rollout).
 #[test]
 fn a_loaded_state_continues_exactly() {
-    for id in IDS {
+    let ids = crate::env::registry::game_ids();
+    assert_eq!(ids, [Basic::ID, DefendTheCenter::ID, DeadlyCorridor::ID]);
+    for id in ids {
         let mut a = VecEnv::new(id, 2, 11).unwrap();
         let n = match a.action_space() {
             crate::env::Space::Discrete(n) => *n,
