@@ -58,22 +58,23 @@ pub fn actor_critic(cfg: &Config) -> Result<ActorCritic, String> {
 /// The Nature-DQN CNN as CleanRL's Atari PPO shares it: conv 32 8x8 stride 4, conv 64 4x4 stride 2,
 /// conv 64 3x3 stride 1 (valid padding, ReLU after each), flatten, dense 512, ReLU, then a policy and a
 /// value head (orthogonal gains 0.01 and 1, see [`ActorCritic::init`]). The frames are `(H, W, C)`
-/// row-major, which the convolutions (channel-major) read as they are only with one channel.
+/// row-major (C > 1: a frame stack); `u8` frames are packed channel-major as the convolutions read
+/// them (`nn::input`).
 fn nature_cnn(env: &str, space: &Space, head: PolicyHead) -> Result<ActorCritic, String> {
     let refuse = |why: String| format!("config key `ppo.network`: \"nature_cnn\" on {env}: {why}");
-    let (h, w) = match space {
+    let (h, w, c) = match space {
         Space::Box { shape, .. } => match shape[..] {
-            [h, w, 1] => (h, w),
+            [h, w, c] => (h, w, c),
             _ => {
                 return Err(refuse(format!(
-                    "it needs an observation space of shape (H, W, 1), {env} has {shape:?}"
+                    "it needs an observation space of shape (H, W, C), {env} has {shape:?}"
                 )));
             }
         },
         other => return Err(refuse(format!("it needs a Box observation space, not {other}"))),
     };
     let net = || -> Result<ActorCritic, NnError> {
-        let trunk = Spec::new(Shape::image(1, h, w))
+        let trunk = Spec::new(Shape::image(c, h, w))
             .conv2d(32, 8, 4, Padding::Valid)
             .relu()
             .conv2d(64, 4, 2, Padding::Valid)

@@ -97,7 +97,7 @@ config_section! {
         activation: String = "tanh".into(), Check::OneOf(ACTIVATIONS);
         /// One trunk with two heads instead of separate policy and value networks.
         shared_trunk: bool = false, Check::Any;
-        /// mlp: ppo.hidden layers of ppo.activation. nature_cnn (pixel envs, observation (H, W, 1)): a shared trunk conv 32 8x8 s4, conv 64 4x4 s2, conv 64 3x3 s1, dense 512, ReLU (ppo.hidden, activation and shared_trunk unused).
+        /// mlp: ppo.hidden layers of ppo.activation. nature_cnn (pixel envs, observation (H, W, C), C > 1 a frame stack): a shared trunk conv 32 8x8 s4, conv 64 4x4 s2, conv 64 3x3 s1, dense 512, ReLU (ppo.hidden, activation and shared_trunk unused).
         network: String = "mlp".into(), Check::OneOf(PPO_NETWORKS);
         /// Initial log standard deviation of the Gaussian policy (continuous actions).
         log_std_init: f64 = 0.0, Check::Range(-20.0, 2.0);
@@ -236,6 +236,8 @@ config_section! {
     pub struct FpsConfig in "fps" {
         /// Tics per env step: the action is repeated, the rewards summed, only the last frame observed.
         frame_skip: u32 = 1, Check::Range(1.0, 1000.0);
+        /// Frames per observation: the last K frames stacked as channels, (100, 160, K), the newest last; a reset fills the stack with its frame (Gymnasium's FrameStackObservation).
+        frame_stack: u32 = 1, Check::Range(1.0, 64.0);
         /// Tics per episode before it is truncated; 0: the level's own (Basic 300, Defend The Center and Deadly Corridor 2100).
         time_limit: u32 = 0, Check::Range(0.0, 1e9);
         /// Deadly Corridor's map: easy (2 enemies, short), medium (4), hard (6, the full corridor).
@@ -530,6 +532,7 @@ impl Config {
         let f = &self.fps;
         crate::env::fps::FpsParams {
             frame_skip: f.frame_skip,
+            frame_stack: f.frame_stack,
             time_limit: f.time_limit,
             difficulty: crate::env::fps::Difficulty::parse(&f.difficulty).unwrap_or_default(),
             corridor: crate::env::fps::CorridorRewards {

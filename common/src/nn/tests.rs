@@ -861,6 +861,43 @@ fn u8_input_forward_and_backward_equal_f32_on_scaled_values() {
     }
 }
 
+/// Frames of several channels come as `(H, W, C)` (a frame stack) and are read as the `(C, H, W)`
+/// image the convolutions take: the `u8` pass equals the `f32` one on the reordered, scaled values.
+#[test]
+fn u8_frames_of_several_channels_are_read_channel_major() {
+    let (c, h, w) = (3, 10, 16);
+    let spec = Spec::new(Shape::image(c, h, w))
+        .conv2d(4, 4, 2, Padding::Valid)
+        .relu()
+        .flatten()
+        .linear(3)
+        .build()
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    let params = randn(&mut rng, spec.num_params(), 0.3);
+    for batch in [1, 5] {
+        let (x, hwc) = pixels(&mut rng, batch * spec.input_size());
+        let mut chw = vec![0.0; hwc.len()];
+        for s in 0..batch {
+            for p in 0..h * w {
+                for ch in 0..c {
+                    chw[(s * c + ch) * h * w + p] = hwc[(s * h * w + p) * c + ch];
+                }
+            }
+        }
+        for force_portable in [false, true] {
+            let run = || {
+                let mut ws = Workspace::new(&spec);
+                let y8 = ws.forward_u8(&spec, &params, &x, batch).unwrap().to_vec();
+                let yf = ws.forward(&spec, &params, &chw, batch).unwrap().to_vec();
+                (y8, yf)
+            };
+            let (y8, yf) = if force_portable { portable(run) } else { run() };
+            assert_eq!(y8, yf, "b{batch} portable {force_portable}");
+        }
+    }
+}
+
 #[test]
 fn actor_critic_u8_forward_equals_f32_on_scaled_values() {
     for (shared, batch) in [(true, 4), (false, 4), (true, 17), (false, 17)] {

@@ -186,7 +186,7 @@ impl Workspace {
             None => {
                 let buf0 = sized(&mut self.bufs[0], input.len());
                 if run_end(0) == 0 {
-                    input.pack(0, buf0);
+                    input.pack(0, buf0, spec.input());
                 }
             }
         }
@@ -302,7 +302,11 @@ impl Workspace {
         let in_size = spec.input_size();
         for s in 0..batch {
             if run.start == 0 {
-                input.pack(s * in_size, &mut self.bufs[0][s * in_size..][..in_size]);
+                input.pack(
+                    s * in_size,
+                    &mut self.bufs[0][s * in_size..][..in_size],
+                    spec.input(),
+                );
             }
             let (mut t0, mut w0) = (0, 0);
             let mut fused = false;

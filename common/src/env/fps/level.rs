@@ -1,6 +1,12 @@
 //! One [`Env`] for every level: [`Fps`] runs a [`Level`]'s tics with frame skip and the time limit,
-//! draws the agent's view into the observation, and saves and loads the world. A level says only
-//! where things start, what one tic does and what it is worth.
+//! draws the agent's view into the observation (stacked with the frames before it, with
+//! `fps.frame_stack`), and saves and loads the world. A level says only where things start, what one
+//! tic does and what it is worth.
+//!
+//! The frame stack is Gymnasium's `FrameStackObservation` with its default padding ("reset"): the
+//! observation is the last K frames as channels, `(100, 160, K)`, the newest last; after a reset every
+//! channel is the reset's frame. (SB3's `VecFrameStack` pads with zeros instead; repeating the first
+//! frame keeps every channel a real view.)
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -10,7 +16,7 @@ use super::render::{Sprite, View};
 use super::texture::Look;
 use super::world::{Stats, World};
 use crate::env::{Action, Env, ObsDtype, Space, Step};
-use crate::state::StateError;
+use crate::state::{self, StateError};
 
 /// What one tic gave: its reward and whether the episode is over (terminated: won or dead).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,7 +47,8 @@ pub trait Level: Send + Sized {
     fn success(&self, world: &World) -> Option<bool>;
 }
 
-/// A level as an [`Env`]: observation (100, 160, 1) grey `u8`, `Discrete(L::ACTIONS.len())`.
+/// A level as an [`Env`]: observation (100, 160, K) grey `u8` (K = `fps.frame_stack`),
+/// `Discrete(L::ACTIONS.len())`.
 pub struct Fps<L: Level> {
     level: L,
     pub(super) world: World,
@@ -52,7 +59,14 @@ pub struct Fps<L: Level> {
     view: View,
     look: Look<u8>,
     sprites: Vec<Sprite>,
-    /// The frame of the `f32` methods (for tools), kept to not allocate per step.
+    /// Frames per observation.
+    stack: usize,
+    /// The last observation (`OBS_LEN x stack`, pixel-major) when `stack > 1`: the next one is it
+    /// shifted by a frame. Empty with one frame, which is drawn straight into the observation.
+    stacked: Vec<u8>,
+    /// The newest frame, drawn here to go into `stacked` (empty with one frame).
+    drawn: Vec<u8>,
+    /// The observation of the `f32` methods (for tools), kept to not allocate per step.
     frame: Vec<u8>,
     /// The person's view, made the first time it is asked for.
     person: Option<Box<(View, Look<[u8; 3]>)>>,
@@ -80,7 +94,18 @@ impl<L: Level> Fps<L> {
             view: View::new(View::AGENT),
             look: Look::gray(),
             sprites: Vec::new(),
-            frame: vec![0; OBS_LEN],
+            stack: params.frame_stack.max(1) as usize,
+            stacked: if params.frame_stack > 1 {
+                vec![0; OBS_LEN * params.frame_stack as usize]
+            } else {
+                Vec::new()
+            },
+            drawn: if params.frame_stack > 1 {
+                vec![0; OBS_LEN]
+            } else {
+                Vec::new()
+            },
+            frame: vec![0; OBS_LEN * params.frame_stack.max(1) as usize],
             person: None,
         }
     }
@@ -156,10 +181,31 @@ impl<L: Level> Fps<L> {
             .draw(&self.look, &self.world.map, self.world.eye(), &self.sprites, obs);
     }
 
-    /// The frame scaled by 1/255, as the network sees it.
-    fn draw_f32(&mut self, obs: &mut [f32]) {
+    /// The observation: the frame, or with a stack the frames before it and the new one last
+    /// (`reset`: the new one in every channel).
+    fn observe(&mut self, reset: bool, obs: &mut [u8]) {
+        if self.stack == 1 {
+            return self.draw(obs);
+        }
+        let k = self.stack;
+        let mut drawn = std::mem::take(&mut self.drawn);
+        self.draw(&mut drawn);
+        for (px, &new) in self.stacked.chunks_exact_mut(k).zip(&drawn) {
+            if reset {
+                px.fill(new);
+            } else {
+                px.copy_within(1.., 0);
+                px[k - 1] = new;
+            }
+        }
+        self.drawn = drawn;
+        obs.copy_from_slice(&self.stacked);
+    }
+
+    /// The observation scaled by 1/255, as the network sees it.
+    fn observe_f32(&mut self, reset: bool, obs: &mut [f32]) {
         let mut frame = std::mem::take(&mut self.frame);
-        self.draw(&mut frame);
+        self.observe(reset, &mut frame);
         for (o, &p) in obs.iter_mut().zip(&frame) {
             *o = p as f32 / 255.0;
         }
@@ -167,7 +213,7 @@ impl<L: Level> Fps<L> {
     }
 }
 
-/// Pixels of the agent's view.
+/// Pixels of the agent's view (one frame).
 const OBS_LEN: usize = View::AGENT.0 * View::AGENT.1;
 
 impl<L: Level> Env for Fps<L> {
@@ -175,10 +221,11 @@ impl<L: Level> Env for Fps<L> {
         L::ID
     }
     fn observation_space(&self) -> Space {
+        let n = OBS_LEN * self.stack;
         Space::Box {
-            low: vec![0.0; OBS_LEN],
-            high: vec![255.0; OBS_LEN],
-            shape: vec![View::AGENT.1, View::AGENT.0, 1],
+            low: vec![0.0; n],
+            high: vec![255.0; n],
+            shape: vec![View::AGENT.1, View::AGENT.0, self.stack],
         }
     }
     fn action_space(&self) -> Space {
@@ -192,20 +239,20 @@ impl<L: Level> Env for Fps<L> {
     }
     fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) {
         self.reset_world(seed);
-        self.draw_f32(obs);
+        self.observe_f32(true, obs);
     }
     fn step(&mut self, action: Action<'_>, obs: &mut [f32]) -> Step {
         let s = self.step_world(action);
-        self.draw_f32(obs);
+        self.observe_f32(false, obs);
         s
     }
     fn reset_u8(&mut self, seed: Option<u64>, obs: &mut [u8]) {
         self.reset_world(seed);
-        self.draw(obs);
+        self.observe(true, obs);
     }
     fn step_u8(&mut self, action: Action<'_>, obs: &mut [u8]) -> Step {
         let s = self.step_world(action);
-        self.draw(obs);
+        self.observe(false, obs);
         s
     }
     fn success(&self) -> Option<bool> {
@@ -217,11 +264,34 @@ impl<L: Level> Env for Fps<L> {
     fn as_game_mut(&mut self) -> Option<&mut dyn super::Game> {
         Some(self)
     }
+    /// The world; with a frame stack, the world's bytes framed ([`state::append_bytes`]) and then the
+    /// stack (the frames before the next one cannot be drawn again from the world).
     fn save_state(&self, out: &mut Vec<u8>) {
-        self.world.save_state(out);
+        if self.stack == 1 {
+            return self.world.save_state(out);
+        }
+        state::append_bytes(|o| self.world.save_state(o), out);
+        out.extend_from_slice(&self.stacked);
     }
     fn load_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
-        self.world.load_state(L::ID, bytes)?;
+        if self.stack == 1 {
+            self.world.load_state(L::ID, bytes)?;
+        } else {
+            let (world, stacked) = state::split_bytes(L::ID, bytes)?;
+            if stacked.len() != self.stacked.len() {
+                return Err(StateError {
+                    into: L::ID.to_string(),
+                    reason: format!(
+                        "its frame stack is {} bytes; {} frames of this level are {}",
+                        stacked.len(),
+                        self.stack,
+                        self.stacked.len()
+                    ),
+                });
+            }
+            self.world.load_state(L::ID, world)?;
+            self.stacked.copy_from_slice(stacked);
+        }
         self.seeded = true;
         Ok(())
     }

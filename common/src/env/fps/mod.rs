@@ -119,6 +119,8 @@ impl Default for CorridorRewards {
 pub struct FpsParams {
     /// Tics per env step (the action repeated, rewards summed, the last frame observed).
     pub frame_skip: u32,
+    /// Frames per observation (`level.rs`: the last K, stacked as channels).
+    pub frame_stack: u32,
     /// Tics per episode; 0: the level's own (Basic 300, the others 2100).
     pub time_limit: u32,
     pub difficulty: Difficulty,
@@ -129,6 +131,7 @@ impl Default for FpsParams {
     fn default() -> Self {
         FpsParams {
             frame_skip: 1,
+            frame_stack: 1,
             time_limit: 0,
             difficulty: Difficulty::Hard,
             corridor: CorridorRewards::default(),

@@ -268,6 +268,109 @@ fn a_loaded_state_continues_exactly() {
     assert!(basic.load_state(&other).is_err());
 }
 
+/// With `fps.frame_stack = K` the observation is (100, 160, K), channel k of pixel p the frame of
+/// K - 1 - k steps ago (the newest last), the reset's frame in every channel at first; the single
+/// frames are those of the same episode without a stack, and the u8 and f32 methods agree.
+#[test]
+fn a_frame_stack_is_the_last_k_single_frames() {
+    const K: usize = 4;
+    let stacked_params = FpsParams {
+        frame_stack: K as u32,
+        frame_skip: 2,
+        ..FpsParams::default()
+    };
+    let single_params = FpsParams {
+        frame_skip: 2,
+        ..FpsParams::default()
+    };
+    let mut stacked = Fps::<DeadlyCorridor>::new(&stacked_params);
+    let mut single = Fps::<DeadlyCorridor>::new(&single_params);
+    match stacked.observation_space() {
+        crate::env::Space::Box { shape, low, .. } => {
+            assert_eq!((shape, low.len()), (vec![100, 160, K], OBS * K))
+        }
+        other => panic!("{other}"),
+    }
+    let mut obs = vec![0u8; OBS * K];
+    let mut one = vec![0u8; OBS];
+    let mut f32_obs = vec![0f32; OBS * K];
+    stacked.reset_u8(Some(3), &mut obs);
+    single.reset_u8(Some(3), &mut one);
+    let mut history = vec![one.clone(); K];
+    for t in 0..60 {
+        for (p, px) in obs.chunks_exact(K).enumerate() {
+            for (k, &v) in px.iter().enumerate() {
+                assert_eq!(
+                    v,
+                    history[history.len() - K + k][p],
+                    "step {t} pixel {p} channel {k}"
+                );
+            }
+        }
+        let a = random_action(5, t, 8);
+        let s = stacked.step_u8(Action::Discrete(a), &mut obs);
+        assert_eq!(s, single.step_u8(Action::Discrete(a), &mut one), "step {t}");
+        history.push(one.clone());
+    }
+    assert!(
+        history[K..].iter().any(|f| *f != history[0]),
+        "a weak check: the view never changed"
+    );
+    // The f32 methods: the same stack, scaled.
+    let mut again = Fps::<DeadlyCorridor>::new(&stacked_params);
+    again.reset(Some(3), &mut f32_obs);
+    stacked.reset_u8(Some(3), &mut obs);
+    for t in 0..5 {
+        let a = random_action(5, t, 8);
+        again.step(Action::Discrete(a), &mut f32_obs);
+        stacked.step_u8(Action::Discrete(a), &mut obs);
+    }
+    assert!(obs.iter().zip(&f32_obs).all(|(&u, &f)| f == u as f32 / 255.0));
+}
+
+/// A saved state carries the frame stack: a fresh env that loads it gives the same observations from
+/// there on (the older frames cannot be drawn again from the world); a state without the stack, or
+/// with another, is refused and leaves the env as it was.
+#[test]
+fn a_state_with_a_frame_stack_continues_exactly() {
+    let params = FpsParams {
+        frame_stack: 3,
+        ..FpsParams::default()
+    };
+    let mut a = Fps::<DefendTheCenter>::new(&params);
+    let mut obs_a = vec![0u8; OBS * 3];
+    a.reset_u8(Some(5), &mut obs_a);
+    for t in 0..40 {
+        a.step_u8(Action::Discrete(random_action(3, t, 4)), &mut obs_a);
+    }
+    let mut saved = Vec::new();
+    a.save_state(&mut saved);
+    let mut b = Fps::<DefendTheCenter>::new(&params);
+    b.load_state(&saved).unwrap();
+    let mut obs_b = vec![0u8; OBS * 3];
+    for t in 40..100 {
+        let act = Action::Discrete(random_action(3, t, 4));
+        assert_eq!(a.step_u8(act, &mut obs_a), b.step_u8(act, &mut obs_b), "step {t}");
+        assert!(obs_a == obs_b, "step {t}");
+    }
+    let mut resaved = Vec::new();
+    b.save_state(&mut resaved);
+    for other in [
+        FpsParams::default(),
+        FpsParams {
+            frame_stack: 2,
+            ..params
+        },
+    ] {
+        let mut s = Vec::new();
+        Fps::<DefendTheCenter>::new(&other).save_state(&mut s);
+        assert!(b.load_state(&s).is_err(), "{other:?}");
+        let mut after = Vec::new();
+        b.save_state(&mut after);
+        assert_eq!(after, resaved, "a refused state changed nothing");
+    }
+}
+
 #[test]
 fn frame_skip_repeats_the_action_and_sums_the_rewards() {
     let one = FpsParams::default();
