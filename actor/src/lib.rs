@@ -53,6 +53,8 @@ pub struct Resume<'a> {
     pub obs_norm: Option<&'a hive_common::normalize::RunningMeanStd>,
     /// The state this actor sent with its last rollout before the checkpoint, if the checkpoint has it.
     pub state: Option<&'a [u8]>,
+    /// The curriculum stage that state's envs are in (0 without a curriculum, and in a new run).
+    pub stage: u32,
 }
 
 /// Put the actor's state (`save` appends it) into the batch's `ActorState` column, encoded through the
@@ -72,12 +74,13 @@ pub(crate) fn write_state(
 /// record per env that ended one (the `VecEnv` lists them in env order), with the env's own return.
 pub(crate) fn note_episodes(envs: &VecEnv, row: usize, out: &mut Vec<EpisodeRecord>) {
     let ended = (0..envs.num_envs()).filter(|&e| envs.terminated()[e] || envs.truncated()[e]);
-    for (e, ep) in ended.zip(envs.finished_episodes()) {
+    let episodes = envs.finished_episodes().iter().zip(envs.finished_successes());
+    for (e, (ep, &success)) in ended.zip(episodes) {
         out.push(EpisodeRecord {
             row: (row + e) as u32,
             ret: ep.ret,
             len: ep.len as u64,
-            success: None,
+            success,
         });
     }
 }

@@ -8,7 +8,7 @@
 //! episode its envs finished (their own return and length). Reward processing, bootstrap values and
 //! GAE are the learner's.
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use hive_common::actor_state::{PpoState, ppo_into};
@@ -43,6 +43,11 @@ pub struct PpoActor {
     state: Vec<u8>,
     /// The episodes finished in the rollout being written (reused).
     episodes: Vec<EpisodeRecord>,
+    /// The curriculum stage its envs are built for (0 without a curriculum).
+    stage: u32,
+    /// Bytes its state may take in any stage of the run (its envs' state may grow with a stage's
+    /// parameters, e.g. more enemies); 0: what it takes now.
+    state_room: usize,
 }
 
 impl PpoActor {
@@ -89,6 +94,8 @@ impl PpoActor {
             logp: vec![0.0; num_envs],
             state: Vec::new(),
             episodes: Vec::new(),
+            stage: 0,
+            state_room: 0,
         };
         actor.observe_current();
         actor
@@ -107,8 +114,12 @@ impl PpoActor {
         resume: Resume<'_>,
     ) -> Result<(PpoActor, Option<StateError>), EnvError> {
         let seed = actor_seed(cfg.run.seed, id, incarnation, resume.updates);
-        let envs = VecEnv::with_params(&cfg.run.env, &cfg.env_params(), cfg.run.num_envs, seed)?;
+        let stage = resume.stage;
+        let params = cfg.stage_env_params(stage as usize);
+        let envs = VecEnv::with_params(&cfg.run.env, &params, cfg.run.num_envs, seed)?;
         let mut actor = PpoActor::over(envs, seed, net, cfg.ppo.norm_obs);
+        actor.stage = stage;
+        actor.state_room = actor.state_room_over_stages(cfg)?;
         let mut refused = None;
         if incarnation == 0
             && let Some(state) = resume.state
@@ -122,6 +133,50 @@ impl PpoActor {
             actor.resume_obs_stats(s);
         }
         Ok((actor, refused))
+    }
+
+    /// The curriculum stage its envs are built for.
+    pub fn stage(&self) -> u32 {
+        self.stage
+    }
+
+    /// Rebuild its envs for curriculum stage `stage` of the run `cfg` configures (the weights it
+    /// acts with next were published for it): their episodes start anew, from a seed drawn from its
+    /// own generator (which its saved state holds, so a resumed run rebuilds them alike). Everything
+    /// else carries over: the action sampler, the observation statistics.
+    pub fn enter_stage(&mut self, cfg: &Config, stage: u32) -> Result<(), EnvError> {
+        let seed = self.rng.next_u64();
+        let params = cfg.stage_env_params(stage as usize);
+        self.envs = VecEnv::with_params(&cfg.run.env, &params, self.envs.num_envs(), seed)?;
+        self.stage = stage;
+        self.observe_current();
+        Ok(())
+    }
+
+    /// The room its state needs in the largest stage of `cfg`'s curriculum (0 without one): its
+    /// state now, with the envs' part as long as the longest stage's.
+    fn state_room_over_stages(&self, cfg: &Config) -> Result<usize, EnvError> {
+        let envs_len = |envs: &VecEnv| {
+            let mut b = Vec::new();
+            envs.save_state(&mut b);
+            b.len()
+        };
+        let mut longest = 0;
+        for s in 0..cfg.curriculum.len() {
+            let params = cfg.stage_env_params(s);
+            longest = longest.max(envs_len(&VecEnv::with_params(
+                &cfg.run.env,
+                &params,
+                self.envs.num_envs(),
+                0,
+            )?));
+        }
+        if longest == 0 {
+            return Ok(0);
+        }
+        let mut now = Vec::new();
+        self.save_state(&mut now);
+        Ok(now.len() + longest.saturating_sub(envs_len(&self.envs)))
     }
 
     /// Normalise from `stats` on (a resumed run's checkpoint) instead of fresh statistics, starting
@@ -168,7 +223,9 @@ impl PpoActor {
             Some(_) => layout.with_obs_stats(self.net.obs_size()),
             None => layout,
         };
-        layout.with_actor_state(state.len()).with_episodes()
+        layout
+            .with_actor_state(state.len().max(self.state_room))
+            .with_episodes()
     }
 
     /// Copy the envs' `f32` observations into `self.obs`, updating and applying normalisation (a pixel

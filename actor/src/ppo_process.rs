@@ -63,7 +63,14 @@ pub fn collect_loop<S: BatchSink>(
         let Some(mut r) = sink.loan(stop).map_err(|e| e.to_string())? else {
             break;
         };
-        let Some((v, params)) = sink.weights().map_err(|e| e.to_string())? else {
+        let Some((v, _)) = sink.weights().map_err(|e| e.to_string())? else {
+            break;
+        };
+        // Weights of another curriculum stage: first the envs of that stage.
+        if sink.stage() != actor.stage() {
+            actor.enter_stage(cfg, sink.stage()).map_err(|e| e.to_string())?;
+        }
+        let Some((_, params)) = sink.current_weights() else {
             break;
         };
         version = v;

@@ -55,7 +55,7 @@ pub fn ppo_into(envs: &VecEnv) -> String {
 /// `bytes`: the decoding of [`PpoState::decode`] and its envs' own check, on envs built as the actor's.
 pub fn ppo_state_fits(cfg: &Config, id: u32, bytes: &[u8]) -> bool {
     let seed = actor_seed(cfg.run.seed, id, 0, 0);
-    let Ok(mut envs) = VecEnv::new(&cfg.run.env, cfg.run.num_envs, seed) else {
+    let Ok(mut envs) = VecEnv::with_params(&cfg.run.env, &cfg.env_params(), cfg.run.num_envs, seed) else {
         return false;
     };
     let d = envs.obs_dim();

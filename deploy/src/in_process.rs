@@ -19,6 +19,7 @@ use hive_common::nn::ActorCritic;
 use hive_common::transport::BatchSink;
 use hive_common::transport::channels::{self, ChannelSink};
 use hive_learner::checkpoint::{Checkpoint, Saver};
+use hive_learner::curriculum::Progress;
 use hive_learner::dqn_feed::{ThreadTransitions, TransitionFeed};
 use hive_learner::feed::ThreadFeed;
 use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo};
@@ -180,5 +181,11 @@ pub fn resume_of(c: Option<&Checkpoint>, a: usize) -> Resume<'_> {
             .actor(a as u32)
             .map(|p| p.state.as_slice())
             .filter(|s| !s.is_empty()),
+        // a checkpoint whose curriculum does not decode is refused by the learner
+        stage: Progress::saved(c)
+            .ok()
+            .flatten()
+            .and_then(|p| p.actors.get(a).copied())
+            .unwrap_or(0),
     })
 }

@@ -49,7 +49,7 @@ pub fn train_on(
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     let dqn = Dqn::new(cfg, feed.actors().max(1), resume)?;
-    driver::run(cfg, dqn, &mut Transitions(feed), saver, on_update)
+    driver::run(cfg, dqn, &mut Transitions(feed), resume, saver, on_update)
 }
 
 /// DQN's learner: online and target networks, Adam, the replay, and the counters that pace rounds

@@ -40,6 +40,9 @@ pub trait TransitionFeed {
     fn actors_alive(&self) -> usize {
         self.actors()
     }
+    /// Stamp the weights published from now on with curriculum stage `stage` (DQN's actors keep
+    /// their envs: the config refuses a curriculum for DQN).
+    fn set_stage(&mut self, stage: u32);
 }
 
 /// Actor threads in lockstep over channels (spawned by the composer `hive_deploy::in_process`, so the
@@ -96,6 +99,10 @@ impl TransitionFeed for ThreadTransitions<'_> {
             .publish_weights_as(params, 0, version)
             .map(|_| ())
             .map_err(|e| LearnError::Transport(e.to_string()))
+    }
+
+    fn set_stage(&mut self, stage: u32) {
+        self.source.set_stage(stage);
     }
 
     /// `want` rounded up to whole vector steps (at least one), shared out among the actors; the
@@ -211,6 +218,10 @@ impl<S: BatchSource> TransitionFeed for SourceTransitions<'_, S> {
             .publish_weights_as(params, self.spec_hash, version)
             .map(|_| ())
             .map_err(|e| LearnError::Transport(e.to_string()))
+    }
+
+    fn set_stage(&mut self, stage: u32) {
+        self.source.set_stage(stage);
     }
 
     fn next(

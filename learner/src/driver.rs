@@ -9,7 +9,8 @@ use hive_common::shm::RolloutView;
 
 use crate::LearnError;
 use crate::algorithm::{Algorithm, Clock, Context, FeedStats, Learned};
-use crate::checkpoint::Saver;
+use crate::checkpoint::{Checkpoint, Saver};
+use crate::curriculum::Curriculum;
 use crate::dqn_feed::TransitionFeed;
 use crate::feed::RolloutFeed;
 use crate::report::{Outcome, UpdateReport};
@@ -18,6 +19,9 @@ use crate::report::{Outcome, UpdateReport};
 pub trait Feed: FeedStats {
     /// Make `params` the weights of `version` (above every earlier one) for the collections to come.
     fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError>;
+    /// Stamp the weights published from now on with curriculum stage `stage` (see
+    /// [`hive_common::transport::BatchSource::set_stage`]).
+    fn set_stage(&mut self, stage: u32);
     /// Hand the next collection's batches to `ingest(slot, view)`, one call each. The run is at
     /// `env_steps` and the algorithm wants `want` more; ends with [`LearnError::Stopped`] when a
     /// signal stops the run.
@@ -31,24 +35,34 @@ pub trait Feed: FeedStats {
 
 /// Run `algo` over `feed` until its budget is spent (or a signal stops it: then it checkpoints and
 /// ends with [`LearnError::Stopped`]); `saver` writes the periodic checkpoints, `on_update` sees
-/// every report.
+/// every report. With a curriculum (`cfg.curriculum`) it also moves the run through its stages
+/// (going on from `resume`'s): the weights carry their stage, the batches of a stage count towards
+/// its end, and a stage ends after the update that reached its threshold or budget.
 pub fn run<A: Algorithm>(
     cfg: &Config,
     mut algo: A,
     feed: &mut dyn Feed,
+    resume: Option<&Checkpoint>,
     saver: &mut Saver,
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     let clock = Clock::start(algo.env_steps());
+    let mut curriculum = Curriculum::new(cfg, resume)?;
     let (params, mut published) = algo.weights();
+    if curriculum.active() {
+        feed.set_stage(curriculum.stage());
+    }
     feed.publish(params, published)?;
     while let Some(want) = algo.next_collection() {
         // 1. Collect, ingesting each batch as it is handed over.
         let t_collect = Instant::now();
-        let collected = feed.next(algo.env_steps(), want, &mut |slot, view| algo.ingest(slot, view));
+        let collected = feed.next(algo.env_steps(), want, &mut |slot, view| {
+            algo.ingest(slot, view)?;
+            curriculum.observe(view)
+        });
         if let Err(LearnError::Stopped) = collected {
             // A signal: keep what the finished updates learned.
-            save(saver, &algo)?;
+            save(saver, &algo, &curriculum)?;
             return Err(LearnError::Stopped);
         }
         collected?;
@@ -63,6 +77,7 @@ pub fn run<A: Algorithm>(
         if let Some(mut scalars) = update.report {
             let tracker = algo.tracker();
             tracker.scalars(&mut scalars);
+            curriculum.scalars(&mut scalars);
             on_update(&UpdateReport {
                 update: algo.updates(),
                 env_steps: algo.env_steps(),
@@ -70,17 +85,22 @@ pub fn run<A: Algorithm>(
                 wall_s: clock.wall_s(),
                 mean100: tracker.mean_return(),
                 scalars,
+                stage: curriculum.now(),
             });
         }
 
-        // 3. Publish new weights, then checkpoint if due.
+        // 3. End the stage if it is due (its next stage begins with the new weights), publish new
+        //    weights, then checkpoint if due.
         let (params, version) = algo.weights();
+        if update.trained && version != published && curriculum.advance(algo.env_steps(), version) {
+            feed.set_stage(curriculum.stage());
+        }
         if version != published {
             feed.publish(params, version)?;
             published = version;
         }
         if update.trained && saver.due() {
-            save(saver, &algo)?;
+            save(saver, &algo, &curriculum)?;
         }
     }
     let wall_s = clock.wall_s();
@@ -116,13 +136,18 @@ pub fn run<A: Algorithm>(
         actors,
         tracker: Some(tracker),
         lr,
+        curriculum: curriculum.progress().cloned(),
     })
 }
 
-/// Write the algorithm's checkpoint through the saver.
-fn save(saver: &mut Saver, algo: &impl Algorithm) -> Result<(), LearnError> {
+/// Write the algorithm's checkpoint, with the curriculum's progress, through the saver.
+fn save(saver: &mut Saver, algo: &impl Algorithm, curriculum: &Curriculum<'_>) -> Result<(), LearnError> {
     saver
-        .save(|| algo.checkpoint())
+        .save(|| {
+            let mut c = algo.checkpoint()?;
+            c.curriculum = curriculum.progress().map(|p| p.to_bytes());
+            Ok(c)
+        })
         .map(|_| ())
         .map_err(|e| LearnError::Checkpoint(e.to_string()))
 }
@@ -154,6 +179,10 @@ impl Feed for Rollouts<'_> {
         Ok(())
     }
 
+    fn set_stage(&mut self, stage: u32) {
+        self.feed.set_stage(stage);
+    }
+
     /// One rollout per actor slot, all collected with the published weights (sync) or at most
     /// `max_policy_lag` versions behind them (async); `want` is the whole batch and not needed.
     fn next(
@@ -183,6 +212,10 @@ pub struct Transitions<'f>(pub &'f mut dyn TransitionFeed);
 impl Feed for Transitions<'_> {
     fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError> {
         self.0.publish(params, version)
+    }
+
+    fn set_stage(&mut self, stage: u32) {
+        self.0.set_stage(stage);
     }
 
     fn next(

@@ -191,7 +191,8 @@ pub fn evaluate_drone_with(
     ))
 }
 
-/// The env a config evaluates on, built with its parameters (`[drone]`, `[double_pendulum]`, ...).
+/// The env a config evaluates on, built with its parameters (`[drone]`, `[double_pendulum]`, ...;
+/// with a curriculum, its last stage's: the task it leads to).
 fn env_of(cfg: &Config) -> Result<Box<dyn hive_common::env::Env>, LearnError> {
-    registry::make(&cfg.run.env, &cfg.env_params()).map_err(|e| LearnError::Unsupported(e.to_string()))
+    registry::make(&cfg.run.env, &cfg.final_env_params()).map_err(|e| LearnError::Unsupported(e.to_string()))
 }

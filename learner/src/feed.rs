@@ -34,6 +34,8 @@ pub trait RolloutFeed {
     fn actors_alive(&self) -> usize {
         self.actors()
     }
+    /// Stamp the weights of the collections to come with curriculum stage `stage`.
+    fn set_stage(&mut self, stage: u32);
 }
 
 /// Rollouts over a transport: publish the weights, then wait (blocking in the source) until every
@@ -144,6 +146,10 @@ impl<S: BatchSource> RolloutFeed for BatchFeed<'_, S> {
 
     fn actors_alive(&self) -> usize {
         self.source.actors_alive()
+    }
+
+    fn set_stage(&mut self, stage: u32) {
+        self.source.set_stage(stage);
     }
 }
 

@@ -20,6 +20,8 @@
 //!   a [`sum_tree`], reward-bucketed, both).
 //! - [`drone`]: the drone-swarm DQN of the thesis (episodes, pre-training, CNN), its evaluation and the
 //!   look-ahead baseline.
+//! - [`curriculum`]: where a run stands in its `[[curriculum.stage]]`s: the stage, its episodes, when it
+//!   ends (the driver keeps one and stamps its stage on the weights).
 //! - [`schedule`]: learning-rate and clip-range schedules (epsilon: `hive_common::exploration`).
 //! - [`report`]: per-update metrics and the run's outcome.
 //! - [`checkpoint`]: the checkpoint file (weights, optimiser, normaliser, RNGs, config), written atomically;
@@ -37,6 +39,7 @@ pub mod algorithm;
 pub mod bench;
 pub mod checkpoint;
 pub mod cmaes;
+pub mod curriculum;
 pub mod dqn;
 pub mod dqn_feed;
 pub mod driver;

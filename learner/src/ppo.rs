@@ -56,7 +56,7 @@ pub fn train_on(
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     let ppo = Ppo::new(cfg, net, feed.actors(), resume)?;
-    driver::run(cfg, ppo, &mut Rollouts::new(feed), saver, on_update)
+    driver::run(cfg, ppo, &mut Rollouts::new(feed), resume, saver, on_update)
 }
 
 /// PPO's learner: the parameters and Adam, the batch of one update and the minibatch buffers, and
@@ -526,8 +526,10 @@ fn restore(
     for (a, s) in streams.iter_mut().enumerate() {
         // An actor that continues from its saved state continues its stream too; any other (a new
         // actor id, or another env count) starts new episodes, with the reward scaler's statistics.
+        // (its saved envs are of the curriculum stage it was in)
+        let actor_cfg = crate::curriculum::actor_config(cfg, c, a as u32)?;
         if let Some(part) = c.actor(a as u32)
-            && let Some(saved) = s.resumable(part, cfg)
+            && let Some(saved) = s.resumable(part, &actor_cfg)
         {
             // Until its first rollout arrives, the actor's state is the one it continues from.
             (*s, actor_states[a]) = (saved, part.state.clone());

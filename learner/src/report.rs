@@ -23,6 +23,8 @@ pub struct UpdateReport {
     /// Mean return of the last 100 finished training episodes, once there is one.
     pub mean100: Option<f64>,
     pub scalars: Vec<(&'static str, f64)>,
+    /// The curriculum stage the update's batches were collected in (`None`: no curriculum).
+    pub stage: Option<crate::curriculum::StageNow>,
 }
 
 /// The end of a run: budget used, speed, and the deterministic evaluation.
@@ -51,6 +53,8 @@ pub struct Outcome {
     /// run extended from its final checkpoint (`--resume` with a larger `--steps`) continues them.
     pub tracker: Option<Vec<u8>>,
     pub lr: Option<f64>,
+    /// The curriculum's progress at the end (`None`: no curriculum): the step each stage ended at.
+    pub curriculum: Option<crate::curriculum::Progress>,
 }
 
 /// The last 100 training episodes and the first step at which their mean reached the threshold.
@@ -200,6 +204,10 @@ impl Checkpoint {
         c.replay = outcome.replay.clone();
         c.actors = outcome.actors.clone();
         (c.tracker, c.lr) = (outcome.tracker.clone(), outcome.lr);
+        c.curriculum = outcome
+            .curriculum
+            .as_ref()
+            .map(crate::curriculum::Progress::to_bytes);
         c
     }
 }

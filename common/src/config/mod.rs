@@ -11,6 +11,7 @@
 //! known one), wrong types and out-of-range values, and returns a [`Config`] whose sections are plain
 //! structs. `hive config keys` prints [`all_keys`].
 
+pub mod curriculum;
 pub mod schema;
 
 use crate::config_section;
@@ -382,6 +383,8 @@ pub struct Config {
     pub replay: ReplayConfig,
     pub fps: FpsConfig,
     pub double_pendulum: DoublePendulumConfig,
+    /// `[[curriculum.stage]]`, in order; empty: the run has one stage, the config itself.
+    pub curriculum: Vec<curriculum::Stage>,
 }
 
 /// Every key of every section, in the order `hive config keys` prints them.
@@ -394,6 +397,7 @@ pub fn all_keys() -> Vec<KeyDoc> {
     keys.extend(ReplayConfig::keys());
     keys.extend(FpsConfig::keys());
     keys.extend(DoublePendulumConfig::keys());
+    keys.extend(curriculum::keys());
     keys
 }
 
@@ -409,11 +413,23 @@ impl Config {
             replay: ReplayConfig::default(),
             fps: FpsConfig::default(),
             double_pendulum: DoublePendulumConfig::default(),
+            curriculum: Vec::new(),
         }
     }
 
-    /// Check a flattened document: first that every key is known, then every value.
+    /// Check a flattened document: first that every key is known, then every value; then that every
+    /// curriculum stage makes a config of its own that the run can train on.
     pub fn from_flat(flat: &Flat) -> Result<Config, ConfigError> {
+        let mut base = flat.clone();
+        let stages = curriculum::take(&mut base)?;
+        let mut config = Config::without_curriculum(&base)?;
+        config.curriculum = stages;
+        config.check_curriculum()?;
+        Ok(config)
+    }
+
+    /// [`Self::from_flat`] for a document without `curriculum` keys.
+    fn without_curriculum(flat: &Flat) -> Result<Config, ConfigError> {
         let keys = all_keys();
         for key in flat.keys() {
             if !keys.iter().any(|k| &k.name == key) {
@@ -425,7 +441,7 @@ impl Config {
                     .collect();
                 if section_keys.is_empty() {
                     section_keys = vec![
-                        "sections: (top level), ppo, dqn, drone, drone_train, replay, double_pendulum, fps"
+                        "sections: (top level), ppo, dqn, drone, drone_train, replay, double_pendulum, fps, [[curriculum.stage]]"
                             .into(),
                     ];
                 }
@@ -445,9 +461,94 @@ impl Config {
             replay: ReplayConfig::from_flat(flat)?,
             fps: FpsConfig::from_flat(flat)?,
             double_pendulum: DoublePendulumConfig::from_flat(flat)?,
+            curriculum: Vec::new(),
         };
         config.check_consistency()?;
         Ok(config)
+    }
+
+    /// The curriculum's rules: PPO only, every stage's config loads (its keys checked as the keys
+    /// themselves) and keeps the env's observation and action spaces (the network carries over),
+    /// every stage but the last ends, and the last runs to `total_steps`.
+    fn check_curriculum(&self) -> Result<(), ConfigError> {
+        let n = self.curriculum.len();
+        if n > 0 && self.run.algo != "ppo" {
+            return Err(ConfigError::Invalid {
+                key: "curriculum".into(),
+                message: format!(
+                    "a curriculum trains with algo = \"ppo\" (its actors rebuild their envs per stage), this run is {}",
+                    self.run.algo
+                ),
+            });
+        }
+        let spaces = |params: &crate::env::EnvParams| {
+            crate::env::registry::make(&self.run.env, params)
+                .map(|e| (e.observation_space(), e.action_space()))
+                .ok()
+        };
+        let base = spaces(&self.env_params());
+        for (i, stage) in self.curriculum.iter().enumerate() {
+            let at = |e: ConfigError| e.in_stage(i + 1);
+            let c = self.with_keys(&stage.set).map_err(at)?;
+            if spaces(&c.env_params()) != base {
+                return Err(at(ConfigError::Invalid {
+                    key: "curriculum.stage.set".into(),
+                    message: format!(
+                        "{:?} gives {} other observations or actions than the run's: a stage keeps the network",
+                        stage.set, self.run.env
+                    ),
+                }));
+            }
+            let last = i + 1 == n;
+            if last && stage.has_end() {
+                return Err(at(ConfigError::Invalid {
+                    key: "curriculum.stage".into(),
+                    message: "the last stage runs to total_steps: it takes no until_return, until_success or max_steps".into(),
+                }));
+            }
+            if !last && !stage.has_end() {
+                return Err(at(ConfigError::Invalid {
+                    key: "curriculum.stage".into(),
+                    message: "a stage before the last needs an end: until_return, until_success or max_steps"
+                        .into(),
+                }));
+            }
+        }
+        Ok(())
+    }
+
+    /// This config with `set` (dotted keys) applied, checked whole; its curriculum stays.
+    fn with_keys(&self, set: &Flat) -> Result<Config, ConfigError> {
+        let mut flat = Flat::new();
+        schema::flatten("", &self.table_without_curriculum(), &mut flat);
+        flat.extend(set.iter().map(|(k, v)| (k.clone(), v.clone())));
+        let mut c = Config::without_curriculum(&flat)?;
+        c.curriculum = self.curriculum.clone();
+        Ok(c)
+    }
+
+    /// The config of curriculum stage `stage` (from 0): this one with the stage's keys set; the last
+    /// stage for an index beyond it, and this config itself without a curriculum.
+    pub fn stage(&self, stage: usize) -> Config {
+        match self.curriculum.get(stage).or(self.curriculum.last()) {
+            // every stage's config was checked when this one was made (`check_curriculum`)
+            Some(s) => self.with_keys(&s.set).unwrap_or_else(|_| self.clone()),
+            None => self.clone(),
+        }
+    }
+
+    /// What the envs of curriculum stage `stage` are built from ([`Self::env_params`] without a
+    /// curriculum).
+    pub fn stage_env_params(&self, stage: usize) -> crate::env::EnvParams {
+        if self.curriculum.is_empty() {
+            return self.env_params();
+        }
+        self.stage(stage).env_params()
+    }
+
+    /// What a trained policy is evaluated on: the last stage's envs (the task the curriculum leads to).
+    pub fn final_env_params(&self) -> crate::env::EnvParams {
+        self.stage_env_params(self.curriculum.len().saturating_sub(1))
     }
 
     /// Relations between keys that a single key's check cannot see.
@@ -632,6 +733,18 @@ impl Config {
 
     /// The resolved config as TOML, every key present: written as a run's `config.toml`.
     pub fn to_toml(&self) -> String {
+        let mut top = self.table_without_curriculum();
+        if !self.curriculum.is_empty() {
+            let stages = self.curriculum.iter().map(curriculum::Stage::to_value).collect();
+            let mut c = toml::Table::new();
+            c.insert("stage".into(), toml::Value::Array(stages));
+            top.insert("curriculum".into(), toml::Value::Table(c));
+        }
+        toml::to_string(&top).unwrap_or_default()
+    }
+
+    /// Every section but the curriculum, as TOML.
+    fn table_without_curriculum(&self) -> toml::Table {
         let mut top = self.run.to_table();
         top.insert("ppo".into(), toml::Value::Table(self.ppo.to_table()));
         top.insert("dqn".into(), toml::Value::Table(self.dqn.to_table()));
@@ -646,7 +759,7 @@ impl Config {
             "double_pendulum".into(),
             toml::Value::Table(self.double_pendulum.to_table()),
         );
-        toml::to_string(&top).unwrap_or_default()
+        top
     }
 }
 

@@ -93,6 +93,21 @@ pub enum ConfigError {
         key: String,
         message: String,
     },
+    /// What is wrong with curriculum stage `stage` (from 1), or with the config it makes.
+    InStage {
+        stage: usize,
+        error: Box<ConfigError>,
+    },
+}
+
+impl ConfigError {
+    /// This error, said of curriculum stage `stage` (from 1).
+    pub fn in_stage(self, stage: usize) -> ConfigError {
+        ConfigError::InStage {
+            stage,
+            error: Box::new(self),
+        }
+    }
 }
 
 impl fmt::Display for ConfigError {
@@ -130,6 +145,7 @@ impl fmt::Display for ConfigError {
                 )
             }
             ConfigError::Invalid { key, message } => write!(f, "config key `{key}`: {message}"),
+            ConfigError::InStage { stage, error } => write!(f, "curriculum stage {stage}: {error}"),
         }
     }
 }

@@ -137,6 +137,8 @@ struct Buffers {
     ep_ret: Vec<f64>,
     ep_len: Vec<usize>,
     finished: Vec<EpisodeStats>,
+    /// Whether each finished episode met its env's success condition ([`Env::success`]), beside `finished`.
+    finished_success: Vec<Option<bool>>,
 }
 
 impl Buffers {
@@ -163,6 +165,7 @@ impl Buffers {
     ) {
         let d = self.obs_dim;
         self.finished.clear();
+        self.finished_success.clear();
         for (i, env) in envs.iter_mut().enumerate() {
             let obs = &mut f.obs[i * d..(i + 1) * d];
             let step = T::step(env.as_mut(), action(i), obs);
@@ -179,6 +182,7 @@ impl Buffers {
                     ret: self.ep_ret[i],
                     len: self.ep_len[i],
                 });
+                self.finished_success.push(env.success());
                 self.ep_ret[i] = 0.0;
                 self.ep_len[i] = 0;
                 T::reset(env.as_mut(), None, obs);
@@ -283,6 +287,7 @@ impl VecEnv {
             ep_ret: vec![0.0; k],
             ep_len: vec![0; k],
             finished: Vec::with_capacity(k),
+            finished_success: Vec::with_capacity(k),
         };
         let mut v = VecEnv {
             envs,
@@ -313,6 +318,7 @@ impl VecEnv {
         b.ep_ret.fill(0.0);
         b.ep_len.fill(0);
         b.finished.clear();
+        b.finished_success.clear();
     }
 
     /// Step env `i` with the discrete action `actions[i]`.
@@ -481,6 +487,12 @@ impl VecEnv {
     /// The episodes that ended in the last step, in env order.
     pub fn finished_episodes(&self) -> &[EpisodeStats] {
         &self.buf.finished
+    }
+
+    /// Whether each of [`Self::finished_episodes`] met its env's success condition (`None` for an env
+    /// without one).
+    pub fn finished_successes(&self) -> &[Option<bool>] {
+        &self.buf.finished_success
     }
 
     /// Append the vector's state to `out`: every env's [`Env::save_state`] and the observations and

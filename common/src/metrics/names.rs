@@ -32,3 +32,10 @@ pub const LOST_BATCHES: &str = "charts/lost_batches";
 pub const STALE_BATCHES: &str = "charts/stale_batches";
 /// Actors alive as the learner sees them (connected publishers, or actor threads in-process).
 pub const ACTORS_ALIVE: &str = "charts/actors_alive";
+
+// A run with a curriculum (`[[curriculum.stage]]`).
+/// The stage the update's batches were collected in, from 1.
+pub const CURRICULUM_STAGE: &str = "charts/curriculum_stage";
+/// Mean return of the current stage's newest episodes (at most its `over_episodes`): what its
+/// `until_return` is measured on.
+pub const CURRICULUM_RETURN: &str = "charts/curriculum_return";

@@ -12,7 +12,7 @@ pub const MESSAGES_VERSION: u32 = 1;
 /// User header of a weights sample; the payload is `n_params` `f32` (a network's flat parameters).
 #[derive(Debug, Default, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
-#[type_name("hive.WeightsHeader.v1")]
+#[type_name("hive.WeightsHeader.v2")]
 pub struct WeightsHeader {
     pub magic: u32,
     pub layout_version: u32,
@@ -23,6 +23,10 @@ pub struct WeightsHeader {
     /// 0 = unchecked), so an actor with another network refuses them instead of running garbage.
     pub spec_hash: u64,
     pub t_pub_ns: u64,
+    /// The curriculum stage the weights are for (0 without a curriculum): an actor acting with them
+    /// rebuilds its envs for it first.
+    pub stage: u32,
+    pub reserved: u32,
 }
 
 impl WeightsHeader {
@@ -34,6 +38,8 @@ impl WeightsHeader {
             n_params: n_params as u64,
             spec_hash,
             t_pub_ns,
+            stage: 0,
+            reserved: 0,
         }
     }
 

@@ -39,6 +39,8 @@ enum Up {
 struct Weights {
     version: u64,
     params: Option<Arc<Vec<f32>>>,
+    /// The curriculum stage `params` are for.
+    stage: u32,
     /// The learner's end was dropped: actors waiting for weights or credits stop.
     closed: bool,
 }
@@ -127,6 +129,7 @@ fn open(
             })
             .collect(),
         gone: vec![false; layouts.len()],
+        stage: 0,
     };
     (source, sinks)
 }
@@ -142,6 +145,8 @@ pub struct ChannelSource {
     max_policy_lag: Option<u64>,
     stats: Vec<ActorStats>,
     gone: Vec<bool>,
+    /// The curriculum stage stamped on the weights published from now on.
+    stage: u32,
 }
 
 /// One received batch; dropping it hands the buffer back to its actor.
@@ -309,7 +314,7 @@ impl BatchSource for ChannelSource {
             )));
         }
         // the one copy of a version: every actor reads this `Arc` in place
-        (w.version, w.params) = (version, Some(Arc::new(params.to_vec())));
+        (w.version, w.params, w.stage) = (version, Some(Arc::new(params.to_vec())), self.stage);
         drop(w);
         self.shared.changed.notify_all();
         Ok(version)
@@ -317,6 +322,10 @@ impl BatchSource for ChannelSource {
 
     fn weights_version(&self) -> u64 {
         self.shared.lock().version
+    }
+
+    fn set_stage(&mut self, stage: u32) {
+        self.stage = stage;
     }
 
     fn stats(&self, _closing: bool) -> TransportStats {
@@ -353,7 +362,8 @@ pub struct ChannelSink {
     /// Lockstep: the learner's requests, one per batch.
     requests: Option<Receiver<Request>>,
     shared: Arc<Shared>,
-    newest: Option<(u64, Arc<Vec<f32>>)>,
+    /// The newest weights taken: version, parameters, curriculum stage.
+    newest: Option<(u64, Arc<Vec<f32>>, u32)>,
     sent: u64,
     said_goodbye: bool,
 }
@@ -436,16 +446,20 @@ impl BatchSink for ChannelSink {
     fn weights(&mut self) -> Result<Option<(u64, &[f32])>, TransportError> {
         let w = self.shared.lock();
         if let Some(p) = &w.params
-            && self.newest.as_ref().is_none_or(|(v, _)| *v < w.version)
+            && self.newest.as_ref().is_none_or(|(v, _, _)| *v < w.version)
         {
-            self.newest = Some((w.version, p.clone()));
+            self.newest = Some((w.version, p.clone(), w.stage));
         }
         drop(w);
         Ok(self.current_weights())
     }
 
     fn current_weights(&self) -> Option<(u64, &[f32])> {
-        self.newest.as_ref().map(|(v, p)| (*v, p.as_slice()))
+        self.newest.as_ref().map(|(v, p, _)| (*v, p.as_slice()))
+    }
+
+    fn stage(&self) -> u32 {
+        self.newest.as_ref().map_or(0, |(_, _, s)| *s)
     }
 
     fn wait_weights(&mut self, after: u64, stop: &dyn Fn() -> bool) -> Result<Option<u64>, TransportError> {
@@ -454,7 +468,7 @@ impl BatchSink for ChannelSink {
             if let Some(p) = &w.params
                 && w.version > after
             {
-                self.newest = Some((w.version, p.clone()));
+                self.newest = Some((w.version, p.clone(), w.stage));
                 return Ok(Some(w.version));
             }
             if w.closed || stop() {

@@ -50,6 +50,9 @@ pub trait BatchSource {
         version: u64,
     ) -> Result<u64, TransportError>;
     fn weights_version(&self) -> u64;
+    /// Stamp the weights published from now on with curriculum stage `stage` (0 until this is
+    /// called): actors rebuild their envs for the stage of the weights they act with.
+    fn set_stage(&mut self, stage: u32);
     /// Current totals; `closing` also counts batches reported sent that never arrived as lost (use it
     /// at the end of a run, when nothing is in flight any more).
     fn stats(&self, closing: bool) -> TransportStats;
@@ -88,6 +91,8 @@ pub trait BatchSink {
     fn weights(&mut self) -> Result<Option<(u64, &[f32])>, TransportError>;
     /// The weights last picked up by [`BatchSink::weights`], without receiving newer ones.
     fn current_weights(&self) -> Option<(u64, &[f32])>;
+    /// The curriculum stage the current weights were published for (0 before any).
+    fn stage(&self) -> u32;
     /// Wait until weights newer than `after` arrive and return their version; `None` when `stop()`
     /// became true (or the learner closed the transport) first.
     fn wait_weights(&mut self, after: u64, stop: &dyn Fn() -> bool) -> Result<Option<u64>, TransportError>;

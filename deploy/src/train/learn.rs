@@ -50,6 +50,9 @@ pub(super) fn train_in(
             let sps = r.env_steps as f64 / r.wall_s.max(1e-9);
             let ret = r.mean100.map(|m| format!("{m:.1}")).unwrap_or_else(|| "-".into());
             let mut msg = format!("{sps:.0} steps/s, return (last 100) {ret}");
+            if let Some(s) = &r.stage {
+                msg = format!("stage {}/{}: {}, {msg}", s.index + 1, s.of, s.label);
+            }
             // What the trainer reports of the actors (every PPO and DQN update does; other trainers may not).
             let scalar = |name: &str| r.scalars.iter().find(|s| s.0 == name).map(|s| s.1);
             if let Some(lag) = scalar(names::POLICY_LAG) {

@@ -26,7 +26,7 @@ pub(super) fn of(
     resume: Option<&Checkpoint>,
 ) -> serde_json::Value {
     let (n, mean, std) = eval_stats(&outcome.eval_returns);
-    serde_json::json!({
+    let mut summary = serde_json::json!({
         "algo": cfg.run.algo,
         "env": cfg.run.env,
         "seed": cfg.run.seed,
@@ -42,7 +42,16 @@ pub(super) fn of(
         "run_dir": dir.display().to_string(),
         "checkpoint": checkpoint.display().to_string(),
         "resumed_from_step": resume.map(|c| c.env_steps),
-    })
+    });
+    if let Some(p) = &outcome.curriculum {
+        summary["curriculum"] = serde_json::json!({
+            "stages": cfg.curriculum.iter().map(|s| s.label()).collect::<Vec<_>>(),
+            // the env step at which each finished stage ended; the run ended in `final_stage` (from 1)
+            "ended_at_step": p.ended_at,
+            "final_stage": p.stage + 1,
+        });
+    }
+    summary
 }
 
 /// A drone run's test in its summary (also rewritten to `summary.json`), and its model as `model.f32`

@@ -69,6 +69,8 @@ pub struct Checkpoint {
     pub tracker: Option<Vec<u8>>,
     /// PPO's current learning rate (it carries over between updates with `kl_adaptive_lr`).
     pub lr: Option<f64>,
+    /// The curriculum's progress (`curriculum::Progress::to_bytes`), so a resumed run goes on in its stage.
+    pub curriculum: Option<Vec<u8>>,
 }
 
 /// One actor's part of a checkpoint, both as opaque bytes: the state the actor sent with the newest
@@ -110,6 +112,7 @@ impl Checkpoint {
             actors: Vec::new(),
             tracker: None,
             lr: None,
+            curriculum: None,
         }
     }
 
@@ -300,6 +303,9 @@ pub fn encode(ckpt: &Checkpoint) -> Vec<u8> {
     if let Some(lr) = ckpt.lr {
         sections.push(("lr".into(), lr.to_le_bytes().to_vec()));
     }
+    if let Some(c) = &ckpt.curriculum {
+        sections.push(("curriculum".into(), c.clone()));
+    }
     for a in &ckpt.actors {
         if !a.state.is_empty() {
             sections.push((format!("actor.{}.state", a.id), a.state.clone()));
@@ -408,6 +414,7 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
                 malformed(format!("section `lr` has {} bytes, expected 8", b.len()))
             })?)),
         },
+        curriculum: find("curriculum").map(<[u8]>::to_vec),
     })
 }
 

@@ -74,7 +74,7 @@ pub fn train_on(
             ..r.clone()
         })
     };
-    let mut outcome = driver::run(cfg, drone, &mut Transitions(feed), saver, &mut report)?;
+    let mut outcome = driver::run(cfg, drone, &mut Transitions(feed), resume, saver, &mut report)?;
     let Finished { spec, eval, record } =
         finished.ok_or_else(|| LearnError::Unsupported("the drone run ended without its test".into()))?;
     // The drone's record (with its success window), so a run extended from the final checkpoint goes on.

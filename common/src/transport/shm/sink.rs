@@ -387,6 +387,10 @@ impl BatchSink for RolloutSink {
         RolloutSink::current_weights(self)
     }
 
+    fn stage(&self) -> u32 {
+        self.newest_weights.as_ref().map_or(0, |s| s.user_header().stage)
+    }
+
     fn wait_weights(&mut self, after: u64, stop: &dyn Fn() -> bool) -> Result<Option<u64>, TransportError> {
         RolloutSink::wait_weights(self, after, stop)
     }

@@ -194,6 +194,8 @@ pub struct RolloutSource {
     weights: WeightsPublisher,
     weights_notifier: IoxNotifier,
     weights_version: u64,
+    /// The curriculum stage stamped on the weights published from now on.
+    stage: u32,
     book: Rc<Book>,
     foreign: u64,
     first_error: Option<String>,
@@ -252,6 +254,7 @@ impl RolloutSource {
                 .create()
                 .map_err(ctx("weights notifier"))?,
             weights_version: 0,
+            stage: 0,
             book: Rc::new(Book {
                 ports,
                 accounts: RefCell::new((0..n).map(|_| Account::default()).collect()),
@@ -292,7 +295,10 @@ impl RolloutSource {
             .map_err(ctx("loaning a weights sample"))?;
         let mut s = s.write_from_slice(params);
         self.weights_version = version;
-        *s.user_header_mut() = WeightsHeader::new(self.weights_version, params.len(), spec_hash, now_ns());
+        *s.user_header_mut() = WeightsHeader {
+            stage: self.stage,
+            ..WeightsHeader::new(self.weights_version, params.len(), spec_hash, now_ns())
+        };
         s.send().map_err(ctx("sending weights"))?;
         self.weights_notifier.notify().map_err(ctx("notifying weights"))?;
         Ok(self.weights_version)
@@ -495,6 +501,10 @@ impl BatchSource for RolloutSource {
 
     fn weights_version(&self) -> u64 {
         RolloutSource::weights_version(self)
+    }
+
+    fn set_stage(&mut self, stage: u32) {
+        self.stage = stage;
     }
 
     fn stats(&self, closing: bool) -> TransportStats {
