@@ -2,7 +2,8 @@
 //! shared memory, fills it in place with the policy running directly on the weights sample, and sends
 //! it: exactly one rollout per version (sync mode), so the learner sees what the in-process run sees.
 //! In async mode it never waits for new weights: each rollout uses the newest it has, and only the
-//! credits (rollouts in flight) hold it back.
+//! credits (rollouts in flight) hold it back. Weights of another curriculum stage than its envs' make
+//! it rebuild its envs for that stage first ([`PpoActor::enter_stage`]).
 //!
 //! [`collect_loop`] is that loop over any transport: the process runs it over the shared-memory sink,
 //! an in-process run (`hive_deploy::in_process`) on threads over channel sinks.

@@ -52,7 +52,8 @@ pub fn ppo_into(envs: &VecEnv) -> String {
 }
 
 /// Whether PPO actor `id` of the run `cfg` configures (its first incarnation) would continue from
-/// `bytes`: the decoding of [`PpoState::decode`] and its envs' own check, on envs built as the actor's.
+/// `bytes`: the decoding of [`PpoState::decode`] and its envs' own check, on envs built as the actor's
+/// (with `cfg`'s env parameters: in a curriculum, the config of the stage the state's envs are in).
 pub fn ppo_state_fits(cfg: &Config, id: u32, bytes: &[u8]) -> bool {
     let seed = actor_seed(cfg.run.seed, id, 0, 0);
     let Ok(mut envs) = VecEnv::with_params(&cfg.run.env, &cfg.env_params(), cfg.run.num_envs, seed) else {

@@ -229,3 +229,128 @@ fn stage(item: &toml::Value) -> Result<Stage, ConfigError> {
     }
     Ok(Stage { set, end })
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::config::from_str;
+    use crate::config::schema::ConfigError;
+
+    const TWO: &str = "env = \"CartDoublePendulum-v0\"\n\
+        [[curriculum.stage]]\nset = { \"double_pendulum.task\" = \"balance\" }\nmax_steps = 1000\n\
+        [[curriculum.stage]]\nset = { double_pendulum = { task = \"swing_up\", alive_bonus = 2.0 } }\nname = \"up\"\n";
+
+    #[test]
+    fn stages_parse_round_trip_and_make_their_configs() {
+        let c = from_str(TWO, "c.toml", &[]).unwrap();
+        assert_eq!(c.curriculum.len(), 2);
+        assert_eq!(c.curriculum[0].end.max_steps, 1000);
+        assert_eq!(c.curriculum[0].end.until_return, f64::INFINITY);
+        assert_eq!(
+            (c.curriculum[0].label(), c.curriculum[1].label()),
+            ("balance".into(), "up".into())
+        );
+        // A stage's config is the run's with its keys set; the run's own stays as written.
+        use crate::env::cart_double_pendulum::Task;
+        assert_eq!(c.stage_env_params(0).double_pendulum.task, Task::Balance);
+        let up = c.stage_env_params(1).double_pendulum;
+        assert_eq!((up.task, up.alive_bonus), (Task::SwingUp, 2.0));
+        assert_eq!(c.final_env_params().double_pendulum.task, Task::SwingUp);
+        assert_eq!(c.double_pendulum.task, "balance");
+        // The resolved config.toml (what actor processes and `hive eval` read) keeps the curriculum.
+        let again = from_str(&c.to_toml(), "x.toml", &[]).unwrap();
+        assert_eq!(again, c);
+        // Without a curriculum a stage is the config itself.
+        let plain = from_str("", "p.toml", &[]).unwrap();
+        assert_eq!(plain.stage(3), plain);
+    }
+
+    #[test]
+    fn set_reaches_a_stage_by_its_number() {
+        let sets = [
+            "curriculum.stage.1.max_steps=64".to_string(),
+            "curriculum.stage.2.set.double_pendulum.episode_steps=7".to_string(),
+        ];
+        let c = from_str(TWO, "c.toml", &sets).unwrap();
+        assert_eq!(c.curriculum[0].end.max_steps, 64);
+        assert_eq!(c.stage_env_params(1).double_pendulum.episode_steps, 7);
+        assert_eq!(
+            c.stage_env_params(1).double_pendulum.alive_bonus,
+            2.0,
+            "the rest stays"
+        );
+        let e = from_str(TWO, "c.toml", &["curriculum.stage.3.max_steps=1".into()]).unwrap_err();
+        assert!(e.to_string().contains("1 to 2"), "{e}");
+    }
+
+    fn refused(doc: &str) -> String {
+        from_str(
+            &format!("env = \"Fps-DeadlyCorridor-v0\"\nppo.network = \"nature_cnn\"\n{doc}"),
+            "c.toml",
+            &[],
+        )
+        .unwrap_err()
+        .to_string()
+    }
+
+    #[test]
+    fn a_bad_stage_is_refused_naming_the_stage_and_the_key() {
+        let stages = |first: &str| {
+            format!(
+                "[[curriculum.stage]]\n{first}\nmax_steps = 10\n[[curriculum.stage]]\nset = {{ \"fps.difficulty\" = \"hard\" }}\n"
+            )
+        };
+        // A wrong value gets the key's own answer: its allowed values.
+        let e = refused(&stages("set = { \"fps.difficulty\" = \"extreme\" }"));
+        assert!(e.starts_with("curriculum stage 1:"), "{e}");
+        assert!(
+            e.contains("fps.difficulty") && e.contains("easy, medium, hard"),
+            "{e}"
+        );
+        // A misspelt key, the closest one.
+        let e = refused(&stages("set = { \"fps.dificulty\" = \"easy\" }"));
+        assert!(e.contains("did you mean `fps.difficulty`"), "{e}");
+        // A learner key: the weights and optimiser carry over.
+        let e = refused(&stages("set = { \"ppo.learning_rate\" = 0.1 }"));
+        assert!(
+            e.contains("curriculum.stage.set.ppo.learning_rate") && e.contains("env keys only"),
+            "{e}"
+        );
+        // A stage's own keys are checked too.
+        let e = refused(&stages(
+            "set = { \"fps.difficulty\" = \"easy\" }\nuntil_retrun = 5",
+        ));
+        assert!(e.contains("did you mean `curriculum.stage.until_return`"), "{e}");
+        let e = refused(&stages(
+            "set = { \"fps.difficulty\" = \"easy\" }\nuntil_success = 2",
+        ));
+        assert!(
+            e.contains("curriculum.stage.until_success") && e.contains("[0, 1]"),
+            "{e}"
+        );
+        // Every stage but the last ends; the last runs to total_steps.
+        let e = refused(
+            "[[curriculum.stage]]\nset = { \"fps.difficulty\" = \"easy\" }\n[[curriculum.stage]]\nset = { \"fps.difficulty\" = \"hard\" }\n",
+        );
+        assert!(e.contains("stage 1") && e.contains("needs an end"), "{e}");
+        let e = refused("[[curriculum.stage]]\nset = { \"fps.difficulty\" = \"easy\" }\nmax_steps = 5\n");
+        assert!(e.contains("last stage runs to total_steps"), "{e}");
+        // Written as one table instead of a list.
+        let e = refused("[curriculum.stage]\nmax_steps = 5\n");
+        assert!(e.contains("[[curriculum.stage]]"), "{e}");
+    }
+
+    #[test]
+    fn a_stage_keeps_the_network_and_runs_with_ppo() {
+        // The drone's view grows with the grid: another observation, another network.
+        let e = from_str(
+            "env = \"Drone-v0\"\n[[curriculum.stage]]\nset = { \"drone.grid\" = 8 }\nmax_steps = 5\n[[curriculum.stage]]\nset = { \"drone.grid\" = 6 }\n",
+            "c.toml",
+            &[],
+        )
+        .unwrap_err();
+        assert!(matches!(e, ConfigError::InStage { stage: 1, .. }), "{e}");
+        assert!(e.to_string().contains("keeps the network"), "{e}");
+        let e = from_str(&format!("algo = \"dqn\"\n{TWO}"), "c.toml", &[]).unwrap_err();
+        assert!(e.to_string().contains("algo = \"ppo\""), "{e}");
+    }
+}

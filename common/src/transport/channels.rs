@@ -542,6 +542,20 @@ mod tests {
     }
 
     #[test]
+    fn weights_carry_the_curriculum_stage_they_were_published_for() {
+        let (mut source, mut sinks) = connect(&[layout()], 1, None);
+        let sink = &mut sinks[0];
+        assert_eq!(sink.stage(), 0, "no weights yet");
+        source.publish_weights_as(&[0.0], 0, 1).unwrap();
+        source.set_stage(2);
+        assert_eq!(sink.wait_weights(0, NEVER).unwrap(), Some(1));
+        assert_eq!(sink.stage(), 0, "published before the stage changed");
+        source.publish_weights_as(&[0.0], 0, 2).unwrap();
+        assert_eq!(sink.wait_weights(1, NEVER).unwrap(), Some(2));
+        assert_eq!(sink.stage(), 2);
+    }
+
+    #[test]
     fn weights_versions_must_rise() {
         let (mut source, _sinks) = connect(&[layout()], 1, None);
         source.publish_weights_as(&[0.0], 0, 2).unwrap();

@@ -27,8 +27,9 @@ fn qos(cfg: &Config) -> Qos {
 /// The shared memory a multi-process PPO run plans to map and what it is.
 pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
     let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
-    let actor =
-        PpoActor::new(&cfg.run.env, cfg.run.num_envs, 0, net.clone(), false).map_err(|e| e.to_string())?;
+    // built as the run's actors are: its layout has room for the largest curriculum stage's state
+    let (actor, _) = PpoActor::for_run(cfg, net.clone(), 0, 0, hive_actor::Resume::default())
+        .map_err(|e| e.to_string())?;
     let payload = actor.layout(cfg.ppo.n_steps).payload_bytes();
     let what = format!(
         "{} actors x {:.1} MiB rollouts",
