@@ -44,7 +44,7 @@ impl Progress {
             .unwrap_or(0) as u32
     }
 
-    /// What a checkpoint holds of it (`None`: no curriculum section), for a run of `cfg`.
+    /// What a checkpoint holds of it (`None`: no curriculum section).
     pub fn saved(c: &Checkpoint) -> Result<Option<Progress>, LearnError> {
         c.curriculum
             .as_ref()
