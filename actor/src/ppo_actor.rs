@@ -39,6 +39,8 @@ pub struct PpoActor {
     env_actions: Vec<f32>,
     discrete_actions: Vec<usize>,
     logp: Vec<f32>,
+    /// A variance network's log-stds of the current observations (PPO-CMA), per env (reused).
+    log_std_rows: Vec<f32>,
     /// The state sent with each rollout, encoded into this buffer (reused: no allocation per rollout).
     state: Vec<u8>,
     /// The episodes finished in the rollout being written (reused).
@@ -87,6 +89,7 @@ impl PpoActor {
             env_actions: Vec::new(),
             discrete_actions: vec![0; num_envs],
             logp: vec![0.0; num_envs],
+            log_std_rows: Vec::new(),
             state: Vec::new(),
             episodes: Vec::new(),
         };
@@ -222,6 +225,12 @@ impl PpoActor {
             let row = t * k;
             let obs = &mut c.obs[row * d..(row + k) * d];
             obs.copy_from_slice(Self::current(&self.obs, &self.envs));
+            // A variance network (PPO-CMA) gives every observation its own std.
+            if let (Some(_), Obs::F32(x)) = (self.net.variance(), O::obs(obs)) {
+                self.log_std_rows.resize(k * head.action_len(), 0.0);
+                self.ws
+                    .log_std_rows(&self.net, params, x, k, &mut self.log_std_rows)?;
+            }
             let (out, values) = forward(&mut self.ws, &self.net, params, O::obs(obs), k)?;
             c.values[row..row + k].copy_from_slice(values);
             // Sample actions and their log-probabilities.
@@ -234,10 +243,16 @@ impl PpoActor {
                     }
                 }
                 PolicyHead::Gaussian { dims } => {
-                    let log_std = self.net.log_std(params);
                     let taken = &mut c.actions[row * dims..(row + k) * dims];
-                    gaussian::sample(out, log_std, &mut self.rng, taken)?;
-                    gaussian::log_prob(out, log_std, taken, &mut self.logp)?;
+                    if self.net.variance().is_some() {
+                        let log_std = &self.log_std_rows;
+                        gaussian::sample_per_row(out, log_std, dims, &mut self.rng, taken)?;
+                        gaussian::log_prob_per_row(out, log_std, dims, taken, &mut self.logp)?;
+                    } else {
+                        let log_std = self.net.log_std(params);
+                        gaussian::sample(out, log_std, &mut self.rng, taken)?;
+                        gaussian::log_prob(out, log_std, taken, &mut self.logp)?;
+                    }
                     // The env gets the action clipped to its bounds (CleanRL's ClipAction); the
                     // rollout keeps the sample itself, whose log-prob PPO's ratio needs.
                     self.env_actions.resize(k * dims, 0.0);

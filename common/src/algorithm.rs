@@ -18,6 +18,9 @@ pub enum Algorithm {
     Dqn,
     /// The drone-swarm DQN of the thesis: `algo = "dqn"` on a drone env, trained in episodes.
     DroneDqn,
+    /// PPO-CMA (Hämäläinen et al. 2018) on a continuous-action env: PPO's actors, with a variance
+    /// network beside the policy's mean.
+    PpoCma,
 }
 
 /// What a run's budget counts.
@@ -38,6 +41,7 @@ impl Algorithm {
             "ppo" => Ok(Algorithm::Ppo),
             "dqn" if DRONE_ENV_IDS.contains(&cfg.run.env.as_str()) => Ok(Algorithm::DroneDqn),
             "dqn" => Ok(Algorithm::Dqn),
+            "ppo_cma" => Ok(Algorithm::PpoCma),
             other => Err(ConfigError::OutOfRange {
                 key: "algo".into(),
                 value: toml::Value::String(other.into()).to_string(),
@@ -59,13 +63,14 @@ impl Algorithm {
         match self {
             Algorithm::Ppo => "ppo",
             Algorithm::Dqn | Algorithm::DroneDqn => "dqn",
+            Algorithm::PpoCma => "ppo_cma",
         }
     }
 
     /// What its budget counts.
     pub fn budget(self) -> Budget {
         match self {
-            Algorithm::Ppo | Algorithm::Dqn => Budget::EnvSteps,
+            Algorithm::Ppo | Algorithm::Dqn | Algorithm::PpoCma => Budget::EnvSteps,
             Algorithm::DroneDqn => Budget::Episodes,
         }
     }
@@ -73,7 +78,7 @@ impl Algorithm {
     /// Whether it also runs with `transport = "processes"` (a learner process and actor processes).
     pub fn runs_over_processes(self) -> bool {
         match self {
-            Algorithm::Ppo | Algorithm::Dqn | Algorithm::DroneDqn => true,
+            Algorithm::Ppo | Algorithm::Dqn | Algorithm::DroneDqn | Algorithm::PpoCma => true,
         }
     }
 }

@@ -1,10 +1,13 @@
 //! The networks a config trains, built here so the actor and the learner build the same one from the
 //! same config: PPO's actor-critic, DQN's Q-network on a registry env, the thesis CNN on a drone view.
 
+use crate::algorithm::Algorithm;
 use crate::config::Config;
 use crate::env::drone::{Runner, View};
 use crate::env::{Env, Obs, ObsDtype, Space, registry};
-use crate::nn::{Activation, ActorCritic, ActorCriticWorkspace, NnError, Padding, PolicyHead, Shape, Spec};
+use crate::nn::{
+    Activation, ActorCritic, ActorCriticWorkspace, NnError, Padding, PolicyHead, Shape, Spec, VarianceNet,
+};
 
 /// A config's network: what [`network_for`] builds.
 #[derive(Debug, Clone)]
@@ -39,9 +42,12 @@ pub fn activation(name: &str) -> Activation {
 }
 
 /// The network PPO trains for a config: categorical logits for a Discrete action space, Gaussian
-/// means (plus a learned log-std) for a Box.
+/// means (plus a learned log-std) for a Box; for PPO-CMA, [`ppo_cma_network`].
 pub fn actor_critic(cfg: &Config) -> Result<ActorCritic, String> {
     let env = env_of(cfg)?;
+    if Algorithm::of(cfg) == Ok(Algorithm::PpoCma) {
+        return ppo_cma_network(cfg, &env.observation_space(), &env.action_space());
+    }
     let head = match env.action_space() {
         Space::Discrete(n) => PolicyHead::Categorical { actions: n },
         Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
@@ -53,6 +59,47 @@ pub fn actor_critic(cfg: &Config) -> Result<ActorCritic, String> {
     let obs_dim = env.observation_space().flat_len();
     let act = activation(&cfg.ppo.activation);
     ActorCritic::mlp(obs_dim, &cfg.ppo.hidden, act, head, cfg.ppo.shared_trunk).map_err(|e| e.to_string())
+}
+
+/// PPO-CMA's networks (policy.py, `separateVarAdapt`): separate MLPs of `ppo_cma.hidden` for the
+/// policy's mean, its variance ([`VarianceNet`], log σ soft-clipped per action dimension into
+/// [ln min_std, ln (max_std × range)]) and the value. The actor samples from the mean and variance
+/// networks, so both are part of the actor-critic; the value network is PPO's.
+fn ppo_cma_network(cfg: &Config, obs: &Space, action: &Space) -> Result<ActorCritic, String> {
+    let c = &cfg.ppo_cma;
+    let Space::Box { low, high, .. } = action else {
+        return Err(format!(
+            "PPO-CMA needs a continuous (Box) action space; {} has {action}",
+            cfg.run.env
+        ));
+    };
+    if low.iter().chain(high).any(|x| !x.is_finite()) {
+        return Err(format!(
+            "PPO-CMA bounds its std by the action range, and {} has an unbounded one",
+            cfg.run.env
+        ));
+    }
+    let (act, dims) = (activation(&c.activation), low.len());
+    let log_std_max = low
+        .iter()
+        .zip(high)
+        .map(|(l, h)| ((h - l) as f64 * c.max_std).ln() as f32);
+    let net = || -> Result<ActorCritic, NnError> {
+        let variance = VarianceNet {
+            spec: Spec::mlp(obs.flat_len(), &c.hidden, dims, act)?,
+            log_std_min: vec![c.min_std.ln() as f32; dims],
+            log_std_max: log_std_max.collect(),
+        };
+        ActorCritic::mlp(
+            obs.flat_len(),
+            &c.hidden,
+            act,
+            PolicyHead::Gaussian { dims },
+            false,
+        )?
+        .with_variance(variance)
+    };
+    net().map_err(|e| format!("PPO-CMA's networks: {e}"))
 }
 
 /// The Nature-DQN CNN as CleanRL's Atari PPO shares it: conv 32 8x8 stride 4, conv 64 4x4 stride 2,

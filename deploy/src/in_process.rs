@@ -20,8 +20,8 @@ use hive_common::transport::BatchSink;
 use hive_common::transport::channels::{self, ChannelSink};
 use hive_learner::checkpoint::{Checkpoint, Saver};
 use hive_learner::dqn_feed::{ThreadTransitions, TransitionFeed};
-use hive_learner::feed::ThreadFeed;
-use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo};
+use hive_learner::feed::{RolloutFeed, ThreadFeed};
+use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo, ppo_cma};
 
 /// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO, DQN and the
 /// drone DQN with `cfg.run.actors` actor threads.
@@ -31,11 +31,13 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
             train_drone(cfg, None, &mut Saver::disabled(), &|| false, on_update).map(|t| t.outcome)
         }
         Algorithm::Dqn => train_dqn(cfg, None, &mut Saver::disabled(), &|| false, on_update),
-        Algorithm::Ppo => train_ppo(cfg, None, &mut Saver::disabled(), &|| false, on_update),
+        Algorithm::Ppo | Algorithm::PpoCma => {
+            train_ppo(cfg, None, &mut Saver::disabled(), &|| false, on_update)
+        }
     }
 }
 
-/// PPO with `cfg.run.actors` actor threads, continuing from `resume` if given, with checkpoints
+/// PPO (or PPO-CMA, on the same actors: [`learn_from_rollouts`]) with `cfg.run.actors` actor threads, continuing from `resume` if given, with checkpoints
 /// through `saver`; when `stop()` turns true (a signal) the run saves a checkpoint and ends with
 /// [`LearnError::Stopped`] between updates.
 pub fn train_ppo(
@@ -58,10 +60,26 @@ pub fn train_ppo(
         }
         // a thread cannot be lost and reports its failure: no reason to give up waiting for it
         let mut feed = ThreadFeed::new(source, cfg.run.actors, net.spec_hash(), Duration::MAX, stop, lag);
-        ppo::train_on(cfg, &net, &mut feed, resume, saver, on_update)
+        learn_from_rollouts(cfg, &net, &mut feed, resume, saver, on_update)
         // dropping the feed closes the transport: the actor threads end
     })
     .map_err(|_| LearnError::ActorPanicked)?
+}
+
+/// The learner of a run over PPO's actors and rollout feed: PPO, or PPO-CMA, whose actors are PPO's
+/// sampling with its variance network (the actor-critic [`ppo::network`] builds for it).
+pub fn learn_from_rollouts(
+    cfg: &Config,
+    net: &ActorCritic,
+    feed: &mut dyn RolloutFeed,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
+    match Algorithm::of(cfg) {
+        Ok(Algorithm::PpoCma) => ppo_cma::train_on(cfg, net, feed, resume, saver, on_update),
+        _ => ppo::train_on(cfg, net, feed, resume, saver, on_update),
+    }
 }
 
 /// One PPO actor thread: the actor process's loop over a channel sink, ended by the learner closing the

@@ -48,6 +48,7 @@ pub mod latency;
 pub mod memory;
 pub mod network;
 pub mod ppo;
+pub mod ppo_cma;
 pub mod replay;
 pub mod report;
 pub mod schedule;

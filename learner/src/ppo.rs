@@ -472,7 +472,7 @@ impl Algorithm for Ppo<'_> {
 
 /// Every actor's part of a checkpoint: the state it sent with its newest rollout taken and the
 /// learner's stream of it (see [`ActorStream`]).
-fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
+pub(crate) fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
     streams
         .iter()
         .zip(states)
@@ -489,7 +489,7 @@ fn actor_parts(streams: &[ActorStream], states: &[Vec<u8>]) -> Vec<ActorPart> {
 /// generator, the observation normaliser, the value targets' statistics and the reward scaler (actor 0's, which every actor of a
 /// resumed run starts from).
 #[allow(clippy::too_many_arguments)]
-fn checkpoint(
+pub(crate) fn checkpoint(
     cfg: &Config,
     network: &NetworkId,
     params: &[f32],
@@ -511,7 +511,7 @@ fn checkpoint(
 /// Put a checkpoint's learner state back (see [`checkpoint`]), refused unless its weights belong to
 /// `network`.
 #[allow(clippy::too_many_arguments)]
-fn restore(
+pub(crate) fn restore(
     cfg: &Config,
     c: &Checkpoint,
     network: &NetworkId,
@@ -521,7 +521,7 @@ fn restore(
     streams: &mut [ActorStream],
     actor_states: &mut [Vec<u8>],
 ) -> Result<(), LearnError> {
-    c.restore_learner("ppo", network, params, adam, rng)
+    c.restore_learner(&cfg.run.algo, network, params, adam, rng)
         .map_err(|e| LearnError::Checkpoint(format!("cannot resume from it: {e}")))?;
     for (a, s) in streams.iter_mut().enumerate() {
         // An actor that continues from its saved state continues its stream too; any other (a new

@@ -17,7 +17,7 @@ use crate::config_section;
 use schema::{Check, ConfigError, Flat, KeyDoc};
 
 /// The values of `algo`; [`crate::algorithm::Algorithm::of`] says what each one runs.
-pub const ALGOS: &[&str] = &["ppo", "dqn"];
+pub const ALGOS: &[&str] = &["ppo", "dqn", "ppo_cma"];
 const ACTIVATIONS: &[&str] = &["tanh", "relu", "elu"];
 /// The values of `ppo.network`; [`crate::network::actor_critic`] builds each.
 pub const PPO_NETWORKS: &[&str] = &["mlp", "nature_cnn"];
@@ -123,6 +123,36 @@ config_section! {
         vtrace_rho_bar: f64 = 1.0, Check::AboveRange(0.0, MAX);
         /// V-trace's c-bar: clip of the importance weight in the trace (times gae_lambda).
         vtrace_c_bar: f64 = 1.0, Check::AboveRange(0.0, MAX);
+    }
+}
+
+config_section! {
+    /// PPO-CMA (Hämäläinen, Babadi, Ma, Lehtinen 2018, arXiv 1810.02541), `algo = "ppo_cma"`, with the defaults of the authors' code (github.com/ppocma/ppocma, mode PPO-CMA-m). Its rollouts, GAE and observations are PPO's keys: an iteration is ppo.n_steps x num_envs x actors env steps (the code: 4000), with ppo.gamma (0.99), ppo.gae_lambda (0.95), ppo.norm_obs, ppo.reward_scale.
+    pub struct PpoCmaConfig in "ppo_cma" {
+        /// H: the variance network trains on the samples of this many latest iterations (Agent.py H=9).
+        history: usize = 9, Check::Range(1.0, 10000.0);
+        /// Samples per minibatch, drawn with replacement (Run.py batch_size=2048).
+        minibatch_size: usize = 2048, Check::Range(1.0, 1e7);
+        /// Minibatches per iteration for each network: variance, then mean, then value (Run.py n_updates=100).
+        minibatches: usize = 100, Check::Range(1.0, 1e6);
+        /// Adam learning rate of the three networks (Run.py learning_rate=5e-4).
+        learning_rate: f64 = 5e-4, Check::AboveRange(0.0, 10.0);
+        /// Adam epsilon (TensorFlow's AdamOptimizer default, which the code uses).
+        adam_eps: f64 = 1e-8, Check::AboveRange(0.0, 1.0);
+        /// Hidden layers of each of the mean, variance and value MLPs (Agent.py nHidden=2, nUnitsPerLayer=128).
+        hidden: Vec<usize> = vec![128, 128], Check::Any;
+        /// Hidden activation (the code: leaky ReLU with slope 0.1, which Hive's networks lack; ReLU is the nearest).
+        activation: String = "relu".into(), Check::OneOf(ACTIVATIONS);
+        /// Lower bound of the policy's std (Agent.py sdLowLimit=0.01).
+        min_std: f64 = 0.01, Check::AboveRange(0.0, 1e6);
+        /// Upper bound of the std, as a fraction of each action dimension's range (policy.py maxSigma = 1.0 (max - min)).
+        max_std: f64 = 1.0, Check::AboveRange(0.0, 1e6);
+        /// Initial std, as a fraction of the action range (Agent.py initialSd = 0.5 (max - min)).
+        init_std: f64 = 0.5, Check::AboveRange(0.0, 1e6);
+        /// Mirror negative-advantage actions around the old mean into positive ones for the mean's loss (PPO-CMA-m, the code's default mode); false: PPO-CMA, negative-advantage actions unused.
+        mirror: bool = true, Check::Any;
+        /// Width of the mirroring's kernel, in policy stds: a mirrored action is weighted by the mean over dimensions of exp(-(a - mean)^2 / (2 (w std)^2)) (policy.py negativeAdvantageAvoidanceSigma=1).
+        mirror_kernel: f64 = 1.0, Check::AboveRange(0.0, 1e6);
     }
 }
 
@@ -376,6 +406,7 @@ impl ReplayConfig {
 pub struct Config {
     pub run: RunConfig,
     pub ppo: PpoConfig,
+    pub ppo_cma: PpoCmaConfig,
     pub dqn: DqnConfig,
     pub drone: DroneConfig,
     pub drone_train: DroneTrainConfig,
@@ -388,6 +419,7 @@ pub struct Config {
 pub fn all_keys() -> Vec<KeyDoc> {
     let mut keys = RunConfig::keys();
     keys.extend(PpoConfig::keys());
+    keys.extend(PpoCmaConfig::keys());
     keys.extend(DqnConfig::keys());
     keys.extend(DroneConfig::keys());
     keys.extend(DroneTrainConfig::keys());
@@ -403,6 +435,7 @@ impl Config {
         Config {
             run: RunConfig::default(),
             ppo: PpoConfig::default(),
+            ppo_cma: PpoCmaConfig::default(),
             dqn: DqnConfig::default(),
             drone: DroneConfig::default(),
             drone_train: DroneTrainConfig::default(),
@@ -425,7 +458,7 @@ impl Config {
                     .collect();
                 if section_keys.is_empty() {
                     section_keys = vec![
-                        "sections: (top level), ppo, dqn, drone, drone_train, replay, double_pendulum, fps"
+                        "sections: (top level), ppo, ppo_cma, dqn, drone, drone_train, replay, double_pendulum, fps"
                             .into(),
                     ];
                 }
@@ -439,6 +472,7 @@ impl Config {
         let config = Config {
             run: RunConfig::from_flat(flat)?,
             ppo: PpoConfig::from_flat(flat)?,
+            ppo_cma: PpoCmaConfig::from_flat(flat)?,
             dqn: DqnConfig::from_flat(flat)?,
             drone: DroneConfig::from_flat(flat)?,
             drone_train: DroneTrainConfig::from_flat(flat)?,
@@ -466,7 +500,7 @@ impl Config {
         }
         // Pixels reach the network as u8 (scaled by 1/255 in its input packing): there is no f32 frame
         // to normalise.
-        if self.run.algo == "ppo"
+        if (self.run.algo == "ppo" || self.run.algo == "ppo_cma")
             && self.ppo.norm_obs
             && crate::env::make(&self.run.env).is_ok_and(|e| e.obs_dtype() == crate::env::ObsDtype::U8)
         {
@@ -478,7 +512,12 @@ impl Config {
                 ),
             });
         }
-        for (key, hidden) in [("ppo.hidden", &self.ppo.hidden), ("dqn.hidden", &self.dqn.hidden)] {
+        self.check_ppo_cma()?;
+        for (key, hidden) in [
+            ("ppo.hidden", &self.ppo.hidden),
+            ("ppo_cma.hidden", &self.ppo_cma.hidden),
+            ("dqn.hidden", &self.dqn.hidden),
+        ] {
             if hidden.iter().any(|&h| h == 0 || h > 65536) {
                 return Err(ConfigError::Invalid {
                     key: key.into(),
@@ -488,6 +527,36 @@ impl Config {
         }
         self.check_drone()?;
         self.double_pendulum_params()?;
+        Ok(())
+    }
+
+    /// PPO-CMA collects like sync PPO and computes its advantages by GAE: the [ppo] keys that would
+    /// change that are refused with it.
+    fn check_ppo_cma(&self) -> Result<(), ConfigError> {
+        if self.run.algo != "ppo_cma" {
+            return Ok(());
+        }
+        let p = &self.ppo;
+        for (key, set, fix) in [
+            ("ppo.mode", p.mode != "sync", "ppo.mode = \"sync\""),
+            ("ppo.vtrace", p.vtrace, "ppo.vtrace = false"),
+            ("ppo.norm_value", p.norm_value, "ppo.norm_value = false"),
+            ("ppo.network", p.network != "mlp", "ppo.network = \"mlp\""),
+        ] {
+            if set {
+                return Err(ConfigError::Invalid {
+                    key: key.into(),
+                    message: format!("algo = \"ppo_cma\" collects like sync PPO with GAE on MLPs: set {fix}"),
+                });
+            }
+        }
+        let c = &self.ppo_cma;
+        if c.init_std > c.max_std {
+            return Err(ConfigError::Invalid {
+                key: "ppo_cma.init_std".into(),
+                message: format!("{} is above ppo_cma.max_std = {}", c.init_std, c.max_std),
+            });
+        }
         Ok(())
     }
 
@@ -634,6 +703,7 @@ impl Config {
     pub fn to_toml(&self) -> String {
         let mut top = self.run.to_table();
         top.insert("ppo".into(), toml::Value::Table(self.ppo.to_table()));
+        top.insert("ppo_cma".into(), toml::Value::Table(self.ppo_cma.to_table()));
         top.insert("dqn".into(), toml::Value::Table(self.dqn.to_table()));
         top.insert("drone".into(), toml::Value::Table(self.drone.to_table()));
         top.insert(

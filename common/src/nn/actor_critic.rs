@@ -1,8 +1,9 @@
 //! PPO's actor-critic: a policy and a value function over one flat parameter vector, either sharing a trunk
 //! (`trunk → policy head`, `trunk → value head`) or as two separate networks (an empty trunk).
 //!
-//! Parameter layout: `[trunk | policy | value | log_std]`; `log_std` (one per action dimension) exists only
-//! for a Gaussian policy and starts at 0.
+//! Parameter layout: `[trunk | policy | value | log_std | variance]`; `log_std` (one per action dimension)
+//! exists only for a Gaussian policy without a variance network and starts at 0; `variance` only for one
+//! with (PPO-CMA's state-dependent std, [`VarianceNet`]).
 
 use std::ops::Range;
 
@@ -46,13 +47,64 @@ impl PolicyHead {
     }
 }
 
-/// The three specs of an actor-critic and where each sits in the flat parameter vector.
+/// The three specs of an actor-critic (four with a variance network) and where each sits in the flat
+/// parameter vector.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ActorCritic {
     trunk: Spec,
     policy: Spec,
     value: Spec,
     head: PolicyHead,
+    /// Boxed: most actor-critics have none, and the enums that hold one stay small.
+    variance: Option<Box<VarianceNet>>,
+}
+
+/// A Gaussian policy's state-dependent std as a network of its own, beside the mean (the policy spec):
+/// PPO-CMA (Hämäläinen et al. 2018) trains mean and variance separately. Its raw output `z` (one per
+/// action dimension) is soft-clipped into each dimension's range, `log σ = lo + (hi − lo) sigmoid(z)`,
+/// as the paper's code clips log σ² (a sigmoid rather than a hard clip, so no bound zeroes the
+/// gradient). The actor samples with it, so it is part of the actor-critic and its weights.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VarianceNet {
+    pub spec: Spec,
+    /// Per action dimension, ln(min σ) and ln(max σ): finite, min below max.
+    pub log_std_min: Vec<f32>,
+    pub log_std_max: Vec<f32>,
+}
+
+/// The bounds are finite ([`ActorCritic::with_variance`] checks), so equality is reflexive.
+impl Eq for VarianceNet {}
+
+impl VarianceNet {
+    /// `out = lo + (hi − lo) sigmoid(z)` per row of `z` (`batch × dims`).
+    pub fn log_std(&self, z: &[f32], out: &mut [f32]) {
+        let d = self.log_std_min.len();
+        for (i, (o, &z)) in out.iter_mut().zip(z).enumerate() {
+            let (lo, hi) = (self.log_std_min[i % d], self.log_std_max[i % d]);
+            *o = lo + (hi - lo) * sigmoid(z);
+        }
+    }
+
+    /// d(loss)/dz from d(loss)/d(log σ) (`batch × dims` each).
+    pub fn log_std_backward(&self, z: &[f32], d_log_std: &[f32], d_z: &mut [f32]) {
+        let d = self.log_std_min.len();
+        for (i, ((g, &z), &dl)) in d_z.iter_mut().zip(z).zip(d_log_std).enumerate() {
+            let (lo, hi, s) = (self.log_std_min[i % d], self.log_std_max[i % d], sigmoid(z));
+            *g = dl * (hi - lo) * s * (1.0 - s);
+        }
+    }
+
+    /// The raw output whose log-std in dimension `d` is `log_std` (clamped inside the range): the
+    /// output bias that starts the network at a given std.
+    pub fn raw_for(&self, d: usize, log_std: f32) -> f32 {
+        let (lo, hi) = (self.log_std_min[d], self.log_std_max[d]);
+        let u = ((log_std - lo) / (hi - lo)).clamp(1e-6, 1.0 - 1e-6);
+        (u / (1.0 - u)).ln()
+    }
+}
+
+fn sigmoid(z: f32) -> f32 {
+    1.0 / (1.0 + (-z).exp())
 }
 
 impl ActorCritic {
@@ -100,7 +152,45 @@ impl ActorCritic {
             policy: policy_head,
             value: value_head,
             head,
+            variance: None,
         })
+    }
+
+    /// This actor-critic with `variance` as its Gaussian policy's std (instead of the state-independent
+    /// log-std): refused unless the policy is Gaussian, the variance network reads the observation and
+    /// outputs one value per action dimension, and every bound is finite with min below max.
+    pub fn with_variance(mut self, variance: VarianceNet) -> Result<Self, NnError> {
+        let bad = |reason: String| {
+            Err(NnError::BadLayer {
+                index: variance.spec.layers().len(),
+                reason,
+            })
+        };
+        let PolicyHead::Gaussian { dims } = self.head else {
+            return bad("a variance network needs a Gaussian policy".into());
+        };
+        if variance.spec.input() != self.trunk.input() || variance.spec.output_size() != dims {
+            return bad(format!(
+                "the variance network maps {:?} to {} values; the policy needs {:?} to {dims}",
+                variance.spec.input(),
+                variance.spec.output_size(),
+                self.trunk.input()
+            ));
+        }
+        let bounds = variance.log_std_min.iter().zip(&variance.log_std_max);
+        if variance.log_std_min.len() != dims
+            || variance.log_std_max.len() != dims
+            || bounds
+                .clone()
+                .any(|(lo, hi)| !(lo.is_finite() && hi.is_finite() && lo < hi))
+        {
+            return bad(format!(
+                "log-std bounds {:?} to {:?}: need {dims} finite pairs, min below max",
+                variance.log_std_min, variance.log_std_max
+            ));
+        }
+        self.variance = Some(Box::new(variance));
+        Ok(self)
     }
 
     /// Separate policy and value networks over the same observation.
@@ -147,6 +237,10 @@ impl ActorCritic {
     pub fn head(&self) -> PolicyHead {
         self.head
     }
+    /// The variance network, when the policy's std depends on the state.
+    pub fn variance(&self) -> Option<&VarianceNet> {
+        self.variance.as_deref()
+    }
     /// Whether policy and value share a trunk.
     pub fn is_shared(&self) -> bool {
         !self.trunk.layers().is_empty()
@@ -169,17 +263,33 @@ impl ActorCritic {
     }
     pub fn log_std_params(&self) -> Range<usize> {
         let s = self.value_params().end;
-        s..s + self.head.log_std_len()
+        match self.variance {
+            Some(_) => s..s,
+            None => s..s + self.head.log_std_len(),
+        }
+    }
+    pub fn variance_params(&self) -> Range<usize> {
+        let s = self.log_std_params().end;
+        s..s + self.variance.as_ref().map_or(0, |v| v.spec.num_params())
     }
     pub fn num_params(&self) -> usize {
-        self.log_std_params().end
+        self.variance_params().end
     }
 
     /// The network as one line: `actor-critic obs 4: trunk 4x1x1 [] policy 4x1x1 [linear 64, …] value …
     /// head Categorical { actions: 2 }` (see [`Spec::describe`]).
     pub fn describe(&self) -> String {
+        let variance = match &self.variance {
+            Some(v) => format!(
+                " variance {} log-std {:?} to {:?}",
+                v.spec.describe(),
+                v.log_std_min,
+                v.log_std_max
+            ),
+            None => String::new(),
+        };
         format!(
-            "actor-critic obs {}: trunk {} policy {} value {} head {:?}",
+            "actor-critic obs {}: trunk {} policy {} value {} head {:?}{variance}",
             self.obs_size(),
             self.trunk.describe(),
             self.policy.describe(),
@@ -199,6 +309,14 @@ impl ActorCritic {
             PolicyHead::Categorical { actions } => h.u64(1).usize(actions),
             PolicyHead::Gaussian { dims } => h.u64(2).usize(dims),
         };
+        let h = match &self.variance {
+            Some(v) => {
+                let h = v.spec.hash_into(h.bytes(b"variance"));
+                let bounds = v.log_std_min.iter().chain(&v.log_std_max);
+                bounds.fold(h, |h, x| h.u64(x.to_bits() as u64))
+            }
+            None => h,
+        };
         h.finish()
     }
 
@@ -207,8 +325,8 @@ impl ActorCritic {
         &params[self.log_std_params()]
     }
 
-    /// Fresh parameters: orthogonal with gain sqrt(2) in hidden layers, 0.01 on the policy output, 1 on the
-    /// value output; zero biases and log-std. Deterministic given `seed`.
+    /// Fresh parameters: orthogonal with gain sqrt(2) in hidden layers, 0.01 on the policy (and variance)
+    /// output, 1 on the value output; zero biases and log-std. Deterministic given `seed`.
     pub fn init(&self, seed: u64) -> Vec<f32> {
         let mut p = vec![0.0; self.num_params()];
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -218,6 +336,10 @@ impl ActorCritic {
             .init_with(&mut rng, Gains::POLICY, &mut p[self.policy_params()]);
         self.value
             .init_with(&mut rng, Gains::VALUE, &mut p[self.value_params()]);
+        if let Some(v) = &self.variance {
+            v.spec
+                .init_with(&mut rng, Gains::POLICY, &mut p[self.variance_params()]);
+        }
         p
     }
 }
@@ -228,6 +350,7 @@ pub struct ActorCriticWorkspace {
     trunk: Workspace,
     policy: Workspace,
     value: Workspace,
+    variance: Option<Workspace>,
     d_feat: Vec<f32>,
 }
 
@@ -237,8 +360,31 @@ impl ActorCriticWorkspace {
             trunk: Workspace::new(&ac.trunk),
             policy: Workspace::new(&ac.policy),
             value: Workspace::new(&ac.value),
+            variance: ac.variance.as_ref().map(|v| Workspace::new(&v.spec)),
             d_feat: Vec::new(),
         }
+    }
+
+    /// The variance network's log-stds of `batch` observations into `out` (`batch × dims`): what a
+    /// Gaussian policy with a [`VarianceNet`] samples with. Refused for an actor-critic without one.
+    pub fn log_std_rows(
+        &mut self,
+        ac: &ActorCritic,
+        params: &[f32],
+        obs: &[f32],
+        batch: usize,
+        out: &mut [f32],
+    ) -> Result<(), NnError> {
+        NnError::check_len("params", ac.num_params(), params.len())?;
+        let (Some(v), Some(ws)) = (&ac.variance, &mut self.variance) else {
+            return Err(NnError::ZeroSize {
+                what: "variance network",
+            });
+        };
+        let z = ws.forward(&v.spec, &params[ac.variance_params()], obs, batch)?;
+        NnError::check_len("log-std rows", z.len(), out.len())?;
+        v.log_std(z, out);
+        Ok(())
     }
 
     /// Runs `batch` observations (`batch × obs_size`) and returns `(policy outputs, values)`: logits or means

@@ -46,12 +46,39 @@ pub fn sample<R: Rng + ?Sized>(
     actions: &mut [f32],
 ) -> Result<(), NnError> {
     batch_of(mean, log_std)?;
+    sample_strided(mean, log_std, 0, log_std.len(), rng, actions)
+}
+
+/// [`sample`] with a log-std of its own for every row (`batch × dims`, as `mean`): a variance network's
+/// output (PPO-CMA, [`ActorCritic::variance`](super::ActorCritic::variance)).
+pub fn sample_per_row<R: Rng + ?Sized>(
+    mean: &[f32],
+    log_std: &[f32],
+    dims: usize,
+    rng: &mut R,
+    actions: &mut [f32],
+) -> Result<(), NnError> {
+    per_row(mean, log_std, dims)?;
+    sample_strided(mean, log_std, dims, dims, rng, actions)
+}
+
+/// Row `r`'s log-std is `log_std[r · stride..][..dims]`: stride 0 shares one vector over the batch.
+fn sample_strided<R: Rng + ?Sized>(
+    mean: &[f32],
+    log_std: &[f32],
+    stride: usize,
+    dims: usize,
+    rng: &mut R,
+    actions: &mut [f32],
+) -> Result<(), NnError> {
     NnError::check_len("actions", mean.len(), actions.len())?;
-    for (mr, ar) in mean
-        .chunks_exact(log_std.len())
-        .zip(actions.chunks_exact_mut(log_std.len()))
+    for (r, (mr, ar)) in mean
+        .chunks_exact(dims)
+        .zip(actions.chunks_exact_mut(dims))
+        .enumerate()
     {
-        for ((&m, a), &ls) in mr.iter().zip(ar.iter_mut()).zip(log_std) {
+        let ls_row = &log_std[r * stride..r * stride + dims];
+        for ((&m, a), &ls) in mr.iter().zip(ar.iter_mut()).zip(ls_row) {
             *a = (m as f64 + clipped(ls).0.exp() * normal(rng)) as f32;
         }
     }
@@ -60,17 +87,38 @@ pub fn sample<R: Rng + ?Sized>(
 
 /// `out[r] = Σ_d log N(actions[r,d]; mean[r,d], exp(log_std[d]))`.
 pub fn log_prob(mean: &[f32], log_std: &[f32], actions: &[f32], out: &mut [f32]) -> Result<(), NnError> {
-    let batch = batch_of(mean, log_std)?;
+    batch_of(mean, log_std)?;
+    log_prob_strided(mean, log_std, 0, log_std.len(), actions, out)
+}
+
+/// [`log_prob`] with a log-std of its own for every row (`batch × dims`, as `mean`).
+pub fn log_prob_per_row(
+    mean: &[f32],
+    log_std: &[f32],
+    dims: usize,
+    actions: &[f32],
+    out: &mut [f32],
+) -> Result<(), NnError> {
+    per_row(mean, log_std, dims)?;
+    log_prob_strided(mean, log_std, dims, dims, actions, out)
+}
+
+fn log_prob_strided(
+    mean: &[f32],
+    log_std: &[f32],
+    stride: usize,
+    dims: usize,
+    actions: &[f32],
+    out: &mut [f32],
+) -> Result<(), NnError> {
+    let batch = mean.len() / dims;
     NnError::check_len("actions", mean.len(), actions.len())?;
     NnError::check_len("log_prob output", batch, out.len())?;
-    let d = log_std.len();
-    for ((mr, ar), o) in mean
-        .chunks_exact(d)
-        .zip(actions.chunks_exact(d))
-        .zip(out.iter_mut())
-    {
+    let rows = mean.chunks_exact(dims).zip(actions.chunks_exact(dims));
+    for (r, ((mr, ar), o)) in rows.zip(out.iter_mut()).enumerate() {
+        let ls_row = &log_std[r * stride..r * stride + dims];
         let mut s = 0.0;
-        for ((&m, &a), &ls) in mr.iter().zip(ar).zip(log_std) {
+        for ((&m, &a), &ls) in mr.iter().zip(ar).zip(ls_row) {
             let ls = clipped(ls).0;
             let z = (a as f64 - m as f64) * (-ls).exp();
             s += -0.5 * z * z - ls - HALF_LOG_2PI;
@@ -78,6 +126,22 @@ pub fn log_prob(mean: &[f32], log_std: &[f32], actions: &[f32], out: &mut [f32])
         *o = s as f32;
     }
     Ok(())
+}
+
+/// A per-row log-std must match the means row for row.
+fn per_row(mean: &[f32], log_std: &[f32], dims: usize) -> Result<(), NnError> {
+    if dims == 0 {
+        return Err(NnError::ZeroSize { what: "action dims" });
+    }
+    if !mean.len().is_multiple_of(dims) {
+        let expected = mean.len().next_multiple_of(dims);
+        return Err(NnError::Len {
+            what: "mean",
+            expected,
+            got: mean.len(),
+        });
+    }
+    NnError::check_len("per-row log_std", mean.len(), log_std.len())
 }
 
 /// Entropy of one row (the same for every row): `Σ_d (0.5 + 0.5 ln 2π + log_std[d])`.

@@ -167,7 +167,7 @@ mod workspace;
 #[cfg(test)]
 mod tests;
 
-pub use actor_critic::{ActorCritic, ActorCriticWorkspace, PolicyHead};
+pub use actor_critic::{ActorCritic, ActorCriticWorkspace, PolicyHead, VarianceNet};
 pub use adam::{Adam, clip_grad_norm, polyak};
 pub use error::NnError;
 pub use init::{Gains, normal};

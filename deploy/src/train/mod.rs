@@ -145,7 +145,9 @@ fn start(
                 Ok(t.outcome)
             }
             Algorithm::Dqn => crate::in_process::train_dqn(cfg, resume, saver, stop, on_update),
-            Algorithm::Ppo => crate::in_process::train_ppo(cfg, resume, saver, stop, on_update),
+            Algorithm::Ppo | Algorithm::PpoCma => {
+                crate::in_process::train_ppo(cfg, resume, saver, stop, on_update)
+            }
         },
     );
     let mut summary = match trained {

@@ -75,7 +75,7 @@ fn run_config(dir: &Path) -> Result<(Config, Algorithm), String> {
 /// `/dev/shm` check before anything is created.
 pub(super) fn planned_shm(cfg: &Config, algorithm: Algorithm) -> Result<(u64, String), String> {
     match algorithm {
-        Algorithm::Ppo => ppo::planned_shm(cfg),
+        Algorithm::Ppo | Algorithm::PpoCma => ppo::planned_shm(cfg),
         Algorithm::Dqn | Algorithm::DroneDqn => dqn::planned_shm(cfg),
     }
 }
@@ -85,7 +85,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
     let res = (|| {
         crate::roles::prologue()?;
         match run_config(&a.run_dir)? {
-            (cfg, Algorithm::Ppo) => ppo::learner(a, &cfg),
+            (cfg, algorithm @ (Algorithm::Ppo | Algorithm::PpoCma)) => ppo::learner(a, &cfg, algorithm),
             (cfg, algorithm @ (Algorithm::Dqn | Algorithm::DroneDqn)) => dqn::learner(a, cfg, algorithm),
         }
     })();
@@ -97,7 +97,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
     let res = (|| {
         crate::roles::prologue()?;
         match run_config(&a.run_dir)? {
-            (cfg, Algorithm::Ppo) => ppo::actor(a, &cfg),
+            (cfg, Algorithm::Ppo | Algorithm::PpoCma) => ppo::actor(a, &cfg),
             (cfg, Algorithm::Dqn | Algorithm::DroneDqn) => dqn::actor(a, cfg),
         }
     })();

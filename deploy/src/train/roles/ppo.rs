@@ -40,7 +40,7 @@ pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
 
 /// The learner process: PPO over the shared-memory feed; its summary line adds `lost_batches` and
 /// `stale_batches`.
-pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config) -> Result<(), String> {
+pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -> Result<(), String> {
     let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
     let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
     let asynchronous = cfg.ppo.mode == "async";
@@ -62,12 +62,12 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config) -> Result<(), String> {
     let resume = a.checkpoint()?;
     let mut summary = train_in(
         cfg,
-        Algorithm::Ppo,
+        algorithm,
         &a.run_dir,
         a.quiet,
         resume.as_ref(),
         &mut |cfg, resume, saver, on_update| {
-            hive_learner::ppo::train_on(cfg, &net, &mut feed, resume, saver, on_update)
+            crate::in_process::learn_from_rollouts(cfg, &net, &mut feed, resume, saver, on_update)
         },
     )?;
     let (lost, stale) = feed.lost_and_stale();
