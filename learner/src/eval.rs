@@ -59,10 +59,17 @@ pub fn evaluate_ppo_with(
     let result = match env_of(cfg)?.action_space() {
         Space::Box { low, high, .. } => {
             let log_std = net.log_std(params);
+            // A variance network (PPO-CMA) gives each observation its own std.
+            let mut rows = vec![0.0; low.len()];
             let mut f = |obs: &[f32], out: &mut [f32]| {
+                let per_row = stochastic
+                    && net.variance().is_some()
+                    && ws.log_std_rows(net, params, obs, 1, &mut rows).is_ok();
                 if let Ok((mean, _)) = ws.forward(net, params, obs, 1) {
                     out.copy_from_slice(mean);
-                    if stochastic {
+                    if per_row {
+                        let _ = gaussian::sample_per_row(mean, &rows, rows.len(), &mut rng, out);
+                    } else if stochastic {
                         let _ = gaussian::sample(mean, log_std, &mut rng, out);
                     }
                     for j in 0..out.len() {

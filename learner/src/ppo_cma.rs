@@ -27,8 +27,8 @@
 //!   value needs no clock;
 //! - an iteration is N env steps across vector envs, not whole episodes (with `ppo.n_steps` a
 //!   multiple of the episode length, as the Pendulum config has, they are whole episodes);
-//! - the mean is not soft-clipped into the action bounds: the env gets actions clipped to its bounds,
-//!   as with PPO's actors;
+//! - the mean is not soft-clipped into the action bounds (the actor's samples are clipped to them
+//!   for the env as with PPO, and the learner trains on those clipped actions, as the code does);
 //! - ReLU for the code's leaky ReLU (slope 0.1), which Hive's networks lack;
 //! - instead of pre-training the policy to output the initial Gaussian (the action range's centre,
 //!   std `init_std` × range), the output layers start near zero (orthogonal gain 0.01) with their
@@ -94,6 +94,8 @@ struct PpoCma<'a> {
     /// Rows of one iteration: actors × envs × `ppo.n_steps`.
     batch_size: usize,
     dims: usize,
+    /// The action bounds, which the env clips actions to.
+    bounds: (Vec<f32>, Vec<f32>),
     params: Vec<f32>,
     /// One Adam per network (the code's separate optimizers): each phase steps its own network only.
     adam: Adams,
@@ -293,6 +295,7 @@ impl<'a> PpoCma<'a> {
             n_actors,
             batch_size,
             dims,
+            bounds: (low.clone(), high.clone()),
             params,
             adam,
             rng,
@@ -523,6 +526,13 @@ impl Algorithm for PpoCma<'_> {
         let t_learn = Instant::now();
         let (n, a) = (self.batch_size, self.dims);
         let m = c.minibatch_size.min(n);
+
+        // The actions as the env got them, clipped to its bounds: the code's agent clips what it
+        // samples and trains on that (a sample beyond a bound acts as the bound, and would widen σ).
+        let (low, high) = &self.bounds;
+        for (i, x) in self.batch.actions.iter_mut().enumerate() {
+            *x = x.clamp(low[i % a], high[i % a]);
+        }
 
         // 2. Advantages divided by their (population) std, not centred (Agent.py).
         let adv = &self.batch.advantages;
