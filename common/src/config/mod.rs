@@ -783,6 +783,7 @@ mod tests {
         // read back): a value off its default in each survives the round trip.
         let sets: Vec<String> = [
             "ppo.gamma=0.5",
+            "ppo_cma.history=3",
             "dqn.gamma=0.5",
             "drone.grid=7",
             "drone_train.eps_final=0.5",
@@ -795,7 +796,7 @@ mod tests {
         let c = from_str("", "c.toml", &sets).unwrap();
         assert_eq!(from_str(&c.to_toml(), "x.toml", &[]).unwrap(), c);
         let sections = c.to_toml().lines().filter(|l| l.starts_with('[')).count();
-        assert_eq!(sections, 7, "{}", c.to_toml());
+        assert_eq!(sections, 8, "{}", c.to_toml());
     }
 
     #[test]
