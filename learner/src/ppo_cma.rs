@@ -68,7 +68,7 @@ pub fn train_on(
     on_update: &mut dyn FnMut(&UpdateReport),
 ) -> Result<Outcome, LearnError> {
     let learner = PpoCma::new(cfg, net, feed.actors(), resume)?;
-    driver::run(cfg, learner, &mut Rollouts::new(feed), saver, on_update)
+    driver::run(cfg, learner, &mut Rollouts::new(feed), resume, saver, on_update)
 }
 
 /// One iteration's samples as the variance network trains on them: observations (as the policy saw
