@@ -7,12 +7,42 @@
 //! rollout it sends (see `hive_actor::ppo_actor::PpoActor::save_state`).
 
 use bincode::config::{Configuration, Fixint, LittleEndian, NoLimit};
+use bincode::error::DecodeError;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// The encoding of every saved state.
 pub const CONFIG: Configuration<LittleEndian, Fixint, NoLimit> =
     bincode::config::standard().with_fixed_int_encoding();
+
+/// bincode's limit is a type parameter: one decode per power of four from 4 KiB to 64 TiB, the
+/// smallest that holds [`bound`] of the input chosen at run time.
+macro_rules! bounded {
+    ($bytes:expr, $config:expr) => {{
+        let bytes: &[u8] = $bytes;
+        let config = $config;
+        match bound(bytes.len()) {
+            b if b <= 1 << 12 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 12 }>()),
+            b if b <= 1 << 14 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 14 }>()),
+            b if b <= 1 << 16 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 16 }>()),
+            b if b <= 1 << 18 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 18 }>()),
+            b if b <= 1 << 20 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 20 }>()),
+            b if b <= 1 << 22 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 22 }>()),
+            b if b <= 1 << 24 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 24 }>()),
+            b if b <= 1 << 26 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 26 }>()),
+            b if b <= 1 << 28 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 28 }>()),
+            b if b <= 1 << 30 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 30 }>()),
+            b if b <= 1 << 32 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 32 }>()),
+            b if b <= 1 << 34 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 34 }>()),
+            b if b <= 1 << 36 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 36 }>()),
+            b if b <= 1 << 38 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 38 }>()),
+            b if b <= 1 << 40 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 40 }>()),
+            b if b <= 1 << 42 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 42 }>()),
+            b if b <= 1 << 44 => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 44 }>()),
+            _ => bincode::decode_from_slice(bytes, config.with_limit::<{ 1 << 46 }>()),
+        }
+    }};
+}
 
 /// Saved state that cannot be put back: of another env, other parameters, or damaged.
 #[derive(Debug, Clone, PartialEq)]
@@ -93,11 +123,33 @@ pub fn append<T: bincode::Encode>(value: &T, out: &mut Vec<u8>) {
 
 /// Decode a `T` from the start of `bytes`; also returns how many bytes it took.
 pub fn read_prefix<T: bincode::Decode<()>>(into: &str, bytes: &[u8]) -> Result<(T, usize), StateError> {
-    bincode::decode_from_slice(bytes, CONFIG).map_err(|e| StateError {
+    bounded!(bytes, CONFIG).map_err(|e| StateError {
         into: into.to_string(),
         reason: format!("{e}"),
     })
 }
+
+/// Decode a `T` written with `bincode::config::standard()` (varint integers) from the start of
+/// `bytes`, under the same memory bound as every state ([`bound`]); also returns the bytes it took.
+pub fn decode_standard<T: bincode::Decode<()>>(bytes: &[u8]) -> Result<(T, usize), DecodeError> {
+    bounded!(bytes, bincode::config::standard())
+}
+
+/// The most bytes a decode of `len` input bytes may claim for its containers: eight per input byte
+/// (the most any element grows from its encoding to memory: a varint `usize` of one byte, a `None`
+/// of an `Option<u64>`), rounded up to a power of four. A forged length (a `Vec` said to hold 2^60
+/// floats) is then refused before anything is allocated, instead of aborting the process.
+pub fn bound(len: usize) -> usize {
+    let need = len.saturating_mul(8).max(1 << BOUND_MIN_EXP);
+    (BOUND_MIN_EXP..=BOUND_MAX_EXP)
+        .step_by(2)
+        .map(|k| 1usize << k)
+        .find(|&b| b >= need)
+        .unwrap_or(1 << BOUND_MAX_EXP)
+}
+
+const BOUND_MIN_EXP: u32 = 12;
+const BOUND_MAX_EXP: u32 = 46;
 
 /// Decode a whole `bytes` (nothing may be left over) as the state of `into`.
 pub fn read<T: bincode::Decode<()>>(into: &str, bytes: &[u8]) -> Result<T, StateError> {
@@ -182,6 +234,23 @@ mod tests {
             let (ta, tb) = (trajectory(&mut a, 700, 600), trajectory(&mut b, 700, 600));
             assert!(ta == tb, "{id}: the loaded vector went another way");
         }
+    }
+
+    #[test]
+    fn a_forged_length_is_refused_before_it_allocates() {
+        // A Vec<f32> said to hold 2^58 floats, in both encodings: an error, not an abort.
+        let mut fixint = (1u64 << 58).to_le_bytes().to_vec();
+        fixint.extend_from_slice(&[0; 16]);
+        let e = super::read::<Vec<f32>>("a forged vector", &fixint).unwrap_err();
+        assert!(e.to_string().contains("limit"), "{e}");
+        let mut varint = vec![253u8];
+        varint.extend_from_slice(&(1u64 << 58).to_le_bytes());
+        assert!(super::decode_standard::<Vec<f32>>(&varint).is_err());
+        // What was written still reads back, whatever its size.
+        let xs = vec![7usize; 100_000];
+        let bytes = bincode::encode_to_vec(&xs, bincode::config::standard()).unwrap();
+        assert_eq!(super::decode_standard::<Vec<usize>>(&bytes).unwrap().0, xs);
+        assert!(super::bound(0) == 1 << 12 && super::bound(1 << 20) == 1 << 24);
     }
 
     #[test]

@@ -220,7 +220,7 @@ fn append_continues_a_resumed_runs_csv_and_drops_a_cut_off_line() {
     text.push_str("30,4.");
     std::fs::write(&path, &text).unwrap();
 
-    let (mut log, last_wall) = MetricsLog::append(&dir.0).unwrap();
+    let (mut log, last_wall) = MetricsLog::append(&dir.0, 20).unwrap();
     assert_eq!(last_wall, 3.25, "wall time goes on from the last complete row");
     assert_eq!(log.csv_columns(), ["a", "b"], "columns come from the old header");
     log.log(30, 5.0, &[("b", 6.0), ("a", 5.0)]).unwrap();
@@ -237,4 +237,41 @@ fn append_continues_a_resumed_runs_csv_and_drops_a_cut_off_line() {
         .filter(|e| e.file_name().to_string_lossy().starts_with("events.out.tfevents"))
         .collect();
     assert_eq!(events.len(), 2, "the resumed run writes its own event file");
+}
+
+#[test]
+fn append_cuts_both_records_back_to_the_checkpoints_step() {
+    let dir = TempDir::new("append-cut");
+    let old_events;
+    {
+        let mut log = MetricsLog::create(&dir.0).unwrap();
+        for step in [10, 20, 30, 40] {
+            log.log(step, step as f64 / 10.0, &[("a", step as f64)]).unwrap();
+        }
+        old_events = log.events_path().to_path_buf();
+    }
+    // A learner killed mid-record leaves half an event behind the ones past its checkpoint.
+    let mut bytes = std::fs::read(&old_events).unwrap();
+    bytes.extend_from_slice(&[7; 9]);
+    std::fs::write(&old_events, &bytes).unwrap();
+
+    // Resumed from a checkpoint at step 20: rows and events of steps 30 and 40 go.
+    let (mut log, last_wall) = MetricsLog::append(&dir.0, 20).unwrap();
+    assert_eq!(last_wall, 2.0, "wall time goes on from the last row kept");
+    log.log(30, 2.5, &[("a", 31.0)]).unwrap();
+    drop(log);
+    let table = read_csv(&dir.0.join(CSV_FILE)).unwrap();
+    assert_eq!(table.column("env_steps").unwrap(), [10.0, 20.0, 30.0]);
+    assert_eq!(table.column("a").unwrap(), [10.0, 20.0, 31.0]);
+    let steps: Vec<i64> = read_events(&old_events)
+        .unwrap()
+        .iter()
+        .filter(|e| !e.scalars.is_empty())
+        .map(|e| e.step)
+        .collect();
+    assert_eq!(
+        steps,
+        [10, 20],
+        "the old event file ends at the checkpoint, whole records only"
+    );
 }

@@ -2,11 +2,28 @@
 
 use std::path::{Path, PathBuf};
 
-/// Create a fresh run directory. With `explicit`, that path (created if missing); otherwise
-/// `runs/<name>-<UTC timestamp>`, with `-2`, `-3`… appended when two runs start in the same second.
+/// What a run writes into its directory: one of them there means the directory holds a run.
+const RUN_FILES: [&str; 4] = ["config.toml", "metrics.csv", "summary.json", "checkpoints"];
+
+/// Create a fresh run directory. With `explicit`, that path (created if missing), refused before
+/// anything is written when it already holds a run; otherwise `runs/<name>-<UTC timestamp>`, with
+/// `-2`, `-3`… appended when two runs start in the same second.
 pub fn create(explicit: Option<&Path>, name: &str) -> std::io::Result<PathBuf> {
     let dir = match explicit {
-        Some(p) => p.to_path_buf(),
+        Some(p) => {
+            if let Some(f) = RUN_FILES.iter().find(|f| p.join(f).exists()) {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::AlreadyExists,
+                    format!(
+                        "{} holds a run already (it has {f}); continue it with `hive train --resume {}` \
+                         or give another --run-dir",
+                        p.display(),
+                        p.display()
+                    ),
+                ));
+            }
+            p.to_path_buf()
+        }
         None => {
             let base = PathBuf::from("runs").join(format!("{name}-{}", utc_timestamp()));
             let mut dir = base.clone();

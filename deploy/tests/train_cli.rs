@@ -262,3 +262,60 @@ fn resume_refuses_what_it_cannot_continue() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 15: `--run-dir` naming a directory that holds a run is refused before anything in it is
+/// written (its config.toml was overwritten before the refusal).
+#[test]
+fn a_run_dir_that_holds_a_run_is_refused_before_anything_is_written() {
+    let dir = tmp_dir("taken");
+    let d = dir.to_str().unwrap();
+    let first = hive(&[
+        "train",
+        &configs("cartpole-ppo.toml"),
+        "--steps",
+        "512",
+        "-q",
+        "--run-dir",
+        d,
+    ]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let snapshot = |dir: &std::path::Path| {
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.path().is_file())
+            .map(|e| {
+                (
+                    e.file_name().to_string_lossy().into_owned(),
+                    std::fs::read(e.path()).unwrap(),
+                )
+            })
+            .collect();
+        files.sort();
+        files
+    };
+    let before = snapshot(&dir);
+    let again = hive(&[
+        "train",
+        &configs("cartpole-ppo.toml"),
+        "--steps",
+        "512",
+        "--seed",
+        "9",
+        "-q",
+        "--run-dir",
+        d,
+    ]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success());
+    assert!(
+        stderr.contains("holds a run already") && stderr.contains("--resume"),
+        "{stderr}"
+    );
+    assert!(snapshot(&dir) == before, "the refused run changed the directory");
+    let _ = std::fs::remove_dir_all(&dir);
+}

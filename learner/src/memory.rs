@@ -156,7 +156,7 @@ impl Memory {
     /// A replay written by [`Memory::to_bytes`], refused unless it has the kind and shape of `like`
     /// (the replay the resuming run's config builds).
     pub fn from_bytes(bytes: &[u8], like: &Memory) -> Result<Memory, String> {
-        let (m, used): (Memory, usize) = bincode::decode_from_slice(bytes, bincode::config::standard())
+        let (m, used): (Memory, usize) = hive_common::state::decode_standard(bytes)
             .map_err(|e| format!("its replay section does not decode: {e}"))?;
         if used != bytes.len() {
             return Err(format!(
@@ -164,6 +164,8 @@ impl Memory {
                 bytes.len() - used
             ));
         }
+        m.check()
+            .map_err(|e| format!("its replay is inconsistent: {e}"))?;
         if m.shape() != like.shape() {
             return Err(format!(
                 "its replay is {}, the config builds {}",
@@ -172,6 +174,52 @@ impl Memory {
             ));
         }
         Ok(m)
+    }
+
+    /// What every method relies on, checked on a decoded replay (a forged checkpoint passes its CRC):
+    /// one or three buffers of one capacity and width, each consistent ([`Replay::check`],
+    /// [`SumTree::check`]), finite parameters.
+    fn check(&self) -> Result<(), String> {
+        let n = self.buffers.len();
+        if n != 1 && n != 3 {
+            return Err(format!("{n} buffers, expected 1 or 3"));
+        }
+        if self.counts.len() != n || !(self.ratios.is_empty() || self.ratios.len() == n) {
+            return Err(format!(
+                "{} sample counts and {} bucket ratios for {n} buffers",
+                self.counts.len(),
+                self.ratios.len()
+            ));
+        }
+        let finite = |x: f64| x.is_finite() && x >= 0.0;
+        if ![self.alpha, self.eps, self.boost].into_iter().all(finite)
+            || !self.ratios.iter().all(|&r| finite(r))
+        {
+            return Err("alpha, priority_eps, maxq_boost and bucket ratios must be finite and >= 0".into());
+        }
+        let (cap, dim, prioritized) = (self.capacity, self.obs_dim(), self.is_prioritized());
+        for (i, b) in self.buffers.iter().enumerate() {
+            let at = |e: String| format!("buffer {i}: {e}");
+            b.rows.check().map_err(at)?;
+            if b.rows.capacity() != cap || b.rows.obs_dim() != dim {
+                return Err(at(format!(
+                    "{} transitions of {} floats, buffer 0 has {cap} of {dim}",
+                    b.rows.capacity(),
+                    b.rows.obs_dim()
+                )));
+            }
+            match &b.tree {
+                Some(t) if prioritized && t.capacity() == cap && b.greedy.len() == cap => {
+                    t.check().map_err(at)?
+                }
+                None if !prioritized && b.greedy.is_empty() => {}
+                _ => return Err(at("its priorities do not match its kind and capacity".into())),
+            }
+            if !finite(b.max_priority) {
+                return Err(at(format!("largest priority {}", b.max_priority)));
+            }
+        }
+        Ok(())
     }
 
     /// Floats per observation.
@@ -368,6 +416,38 @@ impl Memory {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn a_decoded_replay_is_checked_for_what_sampling_relies_on() {
+        let cfg = ReplayConfig {
+            kind: "prioritized".into(),
+            ..ReplayConfig::default()
+        };
+        let mut m = Memory::new(&cfg, 8, 1);
+        for i in 0..5 {
+            push(&mut m, i as f32, i as f32);
+        }
+        let fresh = Memory::new(&cfg, 8, 1);
+        assert!(Memory::from_bytes(&m.to_bytes().unwrap(), &fresh).is_ok());
+        let refused = |f: &dyn Fn(&mut Memory)| {
+            let mut bad = m.clone();
+            f(&mut bad);
+            Memory::from_bytes(&bad.to_bytes().unwrap(), &fresh).unwrap_err()
+        };
+        // (The ring's and the tree's own checks have their tests in replay.rs and sum_tree.rs.)
+        let e = refused(&|b| b.buffers[0].tree = Some(SumTree::new(4)));
+        assert!(e.contains("priorities do not match"), "{e}");
+        let e = refused(&|b| b.buffers[0].max_priority = f64::INFINITY);
+        assert!(e.contains("largest priority inf"), "{e}");
+        let e = refused(&|b| b.buffers[0].greedy.clear());
+        assert!(e.contains("priorities do not match"), "{e}");
+        // A length forged to 2^58 floats: an error, no allocation of it.
+        let mut forged = m.to_bytes().unwrap();
+        let at = forged.iter().position(|&b| b == 8).unwrap();
+        forged[at] = 253;
+        forged.splice(at + 1..at + 1, (1u64 << 58).to_le_bytes());
+        assert!(Memory::from_bytes(&forged, &fresh).is_err());
+    }
 
     fn push(m: &mut Memory, reward: f32, tag: f32) {
         let o = [tag];

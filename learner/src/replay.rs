@@ -76,6 +76,33 @@ impl Replay {
         self.len = (self.len + 1).min(self.capacity);
     }
 
+    /// The ring's invariants, for a decoded replay: every column `capacity` rows long, `len` and the
+    /// next slot inside it, rewards finite.
+    pub fn check(&self) -> Result<(), String> {
+        let (cap, d) = (self.capacity, self.obs_dim);
+        let rows = cap.checked_mul(d).ok_or("capacity x obs_dim overflows")?;
+        if self.obs.len() != rows || self.next_obs.len() != rows {
+            return Err(format!(
+                "{} and {} observation floats, expected {cap} x {d}",
+                self.obs.len(),
+                self.next_obs.len()
+            ));
+        }
+        if [self.actions.len(), self.rewards.len(), self.terminated.len()] != [cap; 3] {
+            return Err(format!("a column is not {cap} rows long"));
+        }
+        if cap == 0 || self.len > cap || self.next >= cap || (self.len < cap && self.next != self.len) {
+            return Err(format!(
+                "{} rows held, next slot {}, of capacity {cap}",
+                self.len, self.next
+            ));
+        }
+        if !self.rewards.iter().all(|r| r.is_finite()) {
+            return Err("a reward is not finite".into());
+        }
+        Ok(())
+    }
+
     /// The slot the next [`Replay::push`] writes (variants keep per-slot data such as priorities).
     pub fn next_slot(&self) -> usize {
         self.next
@@ -150,6 +177,37 @@ impl Replay {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn check_finds_what_a_forged_ring_gets_wrong() {
+        let mut r = Replay::new(4, 2);
+        let o = [1.0, 2.0];
+        for _ in 0..3 {
+            r.push(Transition {
+                obs: &o,
+                action: 1,
+                reward: 0.5,
+                next_obs: &o,
+                terminated: false,
+            });
+        }
+        assert_eq!(r.check(), Ok(()));
+        let broken = |f: &dyn Fn(&mut Replay)| {
+            let mut b = r.clone();
+            f(&mut b);
+            b.check().unwrap_err()
+        };
+        assert!(broken(&|b| b.next = 4).contains("next slot 4"));
+        assert!(broken(&|b| b.len = 5).contains("5 rows held"));
+        assert!(
+            broken(&|b| b.next = 1).contains("next slot 1"),
+            "not yet full: next is len"
+        );
+        assert!(broken(&|b| b.obs.truncate(5)).contains("observation floats"));
+        assert!(broken(&|b| b.actions.clear()).contains("not 4 rows long"));
+        assert!(broken(&|b| b.rewards[0] = f32::NAN).contains("not finite"));
+        assert!(broken(&|b| b.capacity = usize::MAX).contains("overflows"));
+    }
 
     #[test]
     fn ring_overwrites_oldest_and_samples_only_stored_rows() {

@@ -24,6 +24,32 @@ impl SumTree {
         self.capacity
     }
 
+    /// The tree's invariants, for a decoded one: its shape for its capacity, every priority finite
+    /// and non-negative, none past the capacity, every inner node exactly the sum of its children
+    /// (as [`SumTree::set`] computes it).
+    pub fn check(&self) -> Result<(), String> {
+        let size = self.capacity.max(1).next_power_of_two();
+        if self.size != size || self.nodes.len() != 2 * size {
+            return Err(format!(
+                "a sum tree of {} nodes (size {}) for {} leaves",
+                self.nodes.len(),
+                self.size,
+                self.capacity
+            ));
+        }
+        let leaves = &self.nodes[size..];
+        if let Some(i) = leaves.iter().position(|p| !(p.is_finite() && *p >= 0.0)) {
+            return Err(format!("priority {} at slot {i}", leaves[i]));
+        }
+        if leaves[self.capacity..].iter().any(|&p| p != 0.0) {
+            return Err("a priority past the capacity".into());
+        }
+        if let Some(k) = (1..size).find(|&k| self.nodes[k] != self.nodes[2 * k] + self.nodes[2 * k + 1]) {
+            return Err(format!("inner node {k} is not the sum of its children"));
+        }
+        Ok(())
+    }
+
     /// Sum of all priorities.
     pub fn total(&self) -> f64 {
         self.nodes[1]
@@ -65,6 +91,25 @@ impl SumTree {
 mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
+
+    #[test]
+    fn check_finds_what_a_forged_tree_gets_wrong() {
+        let mut t = SumTree::new(5);
+        for (i, p) in [0.1, 0.7, 3.0, 2.5, 1e-9].iter().enumerate() {
+            t.set(i, *p);
+        }
+        assert_eq!(t.check(), Ok(()));
+        let broken = |f: &dyn Fn(&mut SumTree)| {
+            let mut b = t.clone();
+            f(&mut b);
+            b.check().unwrap_err()
+        };
+        assert!(broken(&|b| b.nodes[8 + 2] = f64::NAN).contains("priority NaN at slot 2"));
+        assert!(broken(&|b| b.nodes[8 + 1] = -1.0).contains("priority -1 at slot 1"));
+        assert!(broken(&|b| b.nodes[8 + 6] = 1.0).contains("past the capacity"));
+        assert!(broken(&|b| b.nodes[1] += 1.0).contains("inner node 1"));
+        assert!(broken(&|b| b.nodes.pop().map(drop).unwrap_or_default()).contains("nodes"));
+    }
 
     #[test]
     fn sums_and_lookups_are_exact() {

@@ -361,6 +361,95 @@ fn a_learner_crash_names_the_checkpoint_to_resume_from() {
     );
 }
 
+/// The `env_steps` a checkpoint file's JSON header states.
+fn checkpoint_step(path: &str) -> u64 {
+    let bytes = std::fs::read(path).expect("checkpoint");
+    let head = String::from_utf8_lossy(&bytes[..bytes.len().min(4000)]).into_owned();
+    let at = head.find("\"env_steps\":").expect("env_steps in the header") + 12;
+    head[at..]
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect::<String>()
+        .parse()
+        .expect("a step count")
+}
+
+/// Issue 15: a learner killed after a periodic checkpoint, while metrics.csv (and TensorBoard) already
+/// hold updates past it, then `--resume`d: the record goes on from the checkpoint's step, every step
+/// once, in order (the rows after the checkpoint are the ones the resumed run trains again).
+#[test]
+fn a_run_resumed_after_a_learner_crash_logs_every_step_once() {
+    let _serial = serial();
+    let dir = tmp("crash-resume");
+    let child = train(&[
+        &config("cartpole-ppo.toml"),
+        "--actors",
+        "2",
+        "--steps",
+        "100000000",
+        "--set",
+        "checkpoint_every_s=2",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .spawn()
+    .unwrap();
+    let learner = wait_children(child.id(), "train-learner", 1)[0];
+    let ckpt = format!("{dir}/checkpoints/latest.ckpt");
+    let t0 = Instant::now();
+    while !std::path::Path::new(&ckpt).exists() && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Kill as soon as an update past the checkpoint is logged (the next checkpoint is 2 s away).
+    let saved = checkpoint_step(&ckpt);
+    while column(&dir, "env_steps")
+        .last()
+        .is_none_or(|&s| s as u64 <= saved)
+        && t0.elapsed() < Duration::from_secs(60)
+    {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    send_signal(learner, libc::SIGKILL);
+    let out = wait_output(child, Duration::from_secs(10)).expect("hive train ends after its learner died");
+    assert_ne!(out.status.code(), Some(0));
+    let saved = checkpoint_step(&ckpt);
+
+    let total = saved + 2560;
+    let out = train(&["--resume", &dir, "--steps", &total.to_string(), "-q"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stdout).expect("a summary line");
+    assert_eq!(s["resumed_from_step"], saved, "{s}");
+    let steps = column(&dir, "env_steps");
+    assert!(
+        steps.windows(2).all(|w| w[0] < w[1]),
+        "metrics.csv: env_steps strictly increasing, no step twice: {steps:?}"
+    );
+    assert!(steps.iter().any(|&n| n as u64 == saved) || saved == 0);
+    // TensorBoard's files, in the order they were written, say the same.
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.to_string_lossy().contains("tfevents"))
+        .collect();
+    files.sort();
+    let mut events = Vec::new();
+    for f in &files {
+        let read = hive_common::metrics::tensorboard::read_events(f);
+        let read = read.unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        events.extend(read.into_iter().filter(|e| !e.scalars.is_empty()).map(|e| e.step));
+    }
+    assert!(
+        events.windows(2).all(|w| w[0] < w[1]),
+        "TensorBoard: steps strictly increasing over {} files: {events:?}",
+        files.len()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// One column of a run's metrics.csv, empty cells (NaN) and a row still being written left out;
 /// empty while the file has no header yet.
 fn column(dir: &str, name: &str) -> Vec<f64> {

@@ -47,9 +47,12 @@ impl CsvWriter {
     }
 
     /// Continues the file a resumed run left: its header fixes the columns, a last line cut off
-    /// mid-write is dropped, and new rows go after the old ones. Returns the writer and the last row's
-    /// `wall_s` (0 when there is none), so wall time can go on from there. A missing file is created.
-    pub fn append(path: &Path) -> Result<(CsvWriter, f64), MetricsError> {
+    /// mid-write is dropped, and so is every row past `up_to` env steps (the step of the checkpoint the
+    /// run resumes from: a learner killed after its checkpoint logged updates the resumed run trains
+    /// again), so new rows go after the old ones with no step twice. Returns the writer and the last
+    /// kept row's `wall_s` (0 when there is none), so wall time can go on from there. A missing file
+    /// is created.
+    pub fn append(path: &Path, up_to: u64) -> Result<(CsvWriter, f64), MetricsError> {
         if !path.exists() {
             return Ok((CsvWriter::create(path)?, 0.0));
         }
@@ -61,16 +64,15 @@ impl CsvWriter {
             }
         };
         let table = read_csv(path)?;
-        let wall = table
-            .column_index(WALL_COLUMN)
-            .ok_or_else(|| MetricsError::MalformedCsv {
+        if table.column_index(WALL_COLUMN) != Some(1) || table.column_index(STEP_COLUMN) != Some(0) {
+            return Err(MetricsError::MalformedCsv {
                 path: path.to_path_buf(),
                 line: 1,
-                reason: format!("the header has no {WALL_COLUMN} column"),
-            })?;
-        let last_wall = table.rows.last().map_or(0.0, |r| r[wall]);
+                reason: format!("the header does not start with {STEP_COLUMN},{WALL_COLUMN}"),
+            });
+        }
         let text = std::fs::read(path).map_err(io("read"))?;
-        let keep = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let (keep, last_wall) = kept_prefix(&text, up_to);
         let file = OpenOptions::new().write(true).open(path).map_err(io("open"))?;
         file.set_len(keep as u64).map_err(io("truncate"))?;
         let file = OpenOptions::new().append(true).open(path).map_err(io("open"))?;
@@ -200,6 +202,33 @@ impl MetricsTable {
             .map(String::as_str)
             .filter(|c| *c != STEP_COLUMN && *c != WALL_COLUMN)
     }
+}
+
+/// How many bytes of a CSV's `text` to keep to end on the last complete row at or before `up_to` env
+/// steps (rows are in step order: the first past it ends the prefix), and that row's `wall_s` (NaN for
+/// none). The header line is always kept.
+fn kept_prefix(text: &[u8], up_to: u64) -> (usize, f64) {
+    let mut keep = 0;
+    let mut last_wall = f64::NAN;
+    for (n, line) in text.split_inclusive(|&b| b == b'\n').enumerate() {
+        if line.last() != Some(&b'\n') {
+            break;
+        }
+        if n > 0 {
+            let row = String::from_utf8_lossy(line);
+            let mut cells = row.trim_end().split(',');
+            let step = cells.next().and_then(|c| c.trim().parse::<f64>().ok());
+            if step.is_none_or(|s| s > up_to as f64) {
+                break;
+            }
+            last_wall = cells
+                .next()
+                .and_then(|c| c.trim().parse().ok())
+                .unwrap_or(f64::NAN);
+        }
+        keep += line.len();
+    }
+    (keep, last_wall)
 }
 
 /// Reads a metrics CSV. Empty lines are skipped; a row whose cell count differs from the header's, or a

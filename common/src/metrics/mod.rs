@@ -49,14 +49,18 @@ impl MetricsLog {
     }
 
     /// Continues a run directory's `metrics.csv` (see [`csv::CsvWriter::append`]) and starts a new
-    /// TensorBoard event file next to the old ones (TensorBoard reads them as one run). Returns the log
-    /// and the last logged `wall_s`.
-    pub fn append(run_dir: &Path) -> Result<(MetricsLog, f64), MetricsError> {
+    /// TensorBoard event file next to the old ones (TensorBoard reads them as one run). Both records are
+    /// cut back to `up_to` env steps first, the step of the checkpoint the run resumes from, so no step
+    /// is logged twice. Returns the log and the last kept `wall_s`.
+    pub fn append(run_dir: &Path, up_to: u64) -> Result<(MetricsLog, f64), MetricsError> {
         let start_unix = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map(|d| d.as_secs_f64())
             .unwrap_or(0.0);
-        let (csv, last_wall) = csv::CsvWriter::append(&run_dir.join(CSV_FILE))?;
+        let (csv, last_wall) = csv::CsvWriter::append(&run_dir.join(CSV_FILE), up_to)?;
+        for old in event_files(run_dir)? {
+            tensorboard::truncate_after(&old, i64::try_from(up_to).unwrap_or(i64::MAX))?;
+        }
         // Event wall times go on from the last one's, as the CSV's do.
         let events = tensorboard::EventWriter::create(run_dir, start_unix)?;
         Ok((
@@ -97,6 +101,24 @@ impl MetricsLog {
     pub fn events_path(&self) -> &Path {
         self.events.path()
     }
+}
+
+/// The TensorBoard event files in `run_dir`.
+fn event_files(run_dir: &Path) -> Result<Vec<PathBuf>, MetricsError> {
+    let rd = std::fs::read_dir(run_dir).map_err(|source| MetricsError::Io {
+        path: run_dir.to_path_buf(),
+        action: "list",
+        source,
+    })?;
+    Ok(rd
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with("events.out.tfevents.")
+        })
+        .map(|e| e.path())
+        .collect())
 }
 
 /// Everything that can go wrong writing or reading metrics, with the file it happened to.

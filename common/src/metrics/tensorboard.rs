@@ -142,11 +142,7 @@ pub struct Event {
 /// Reads every event of a file, checking both CRCs of each record. A record cut short at the end (a writer
 /// still running) is an error too: the caller asked for the whole file.
 pub fn read_events(path: &Path) -> Result<Vec<Event>, MetricsError> {
-    let bytes = std::fs::read(path).map_err(|source| MetricsError::Io {
-        path: path.to_path_buf(),
-        action: "read",
-        source,
-    })?;
+    let bytes = read(path)?;
     let corrupt = |offset: usize, reason: String| MetricsError::CorruptEvents {
         path: path.to_path_buf(),
         offset: offset as u64,
@@ -155,31 +151,72 @@ pub fn read_events(path: &Path) -> Result<Vec<Event>, MetricsError> {
     let mut events = Vec::new();
     let mut at = 0usize;
     while at < bytes.len() {
-        let header = bytes
-            .get(at..at + 12)
-            .ok_or_else(|| corrupt(at, "record header cut short (expected 12 bytes)".into()))?;
-        let (len_bytes, len_crc) = header.split_at(8);
-        if masked_crc32c(len_bytes) != u32_le(len_crc) {
-            return Err(corrupt(at, "length CRC does not match".into()));
-        }
-        let len = u64::from_le_bytes(len_bytes.try_into().expect("8 bytes"));
-        let data_start = at + 12;
-        let remaining = (bytes.len() - data_start) as u64;
-        if len.saturating_add(4) > remaining {
-            return Err(corrupt(
-                at,
-                format!("record of {len} bytes runs past the end of the file"),
-            ));
-        }
-        let data_end = data_start + len as usize;
-        let data = &bytes[data_start..data_end];
-        if masked_crc32c(data) != u32_le(&bytes[data_end..data_end + 4]) {
-            return Err(corrupt(data_start, "data CRC does not match".into()));
-        }
-        events.push(decode_event(data).map_err(|reason| corrupt(data_start, reason))?);
-        at = data_end + 4;
+        let (data, next) = record_at(&bytes, at).map_err(|(offset, reason)| corrupt(offset, reason))?;
+        events.push(decode_event(data).map_err(|reason| corrupt(at + 12, reason))?);
+        at = next;
     }
     Ok(events)
+}
+
+/// Cuts an event file (of a run being resumed) after its last event at or before `step`, and after its
+/// last whole record: a learner killed after its checkpoint wrote events the resumed run writes again,
+/// and may have left half a record. Events are in step order, so the first later one ends the file.
+pub fn truncate_after(path: &Path, step: i64) -> Result<(), MetricsError> {
+    let bytes = read(path)?;
+    let mut keep = 0usize;
+    while keep < bytes.len() {
+        let Ok((data, next)) = record_at(&bytes, keep) else {
+            break;
+        };
+        if decode_event(data).map_or(true, |e| e.step > step) {
+            break;
+        }
+        keep = next;
+    }
+    if keep == bytes.len() {
+        return Ok(());
+    }
+    OpenOptions::new()
+        .write(true)
+        .open(path)
+        .and_then(|f| f.set_len(keep as u64))
+        .map_err(|source| MetricsError::Io {
+            path: path.to_path_buf(),
+            action: "truncate",
+            source,
+        })
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, MetricsError> {
+    std::fs::read(path).map_err(|source| MetricsError::Io {
+        path: path.to_path_buf(),
+        action: "read",
+        source,
+    })
+}
+
+/// The data of the record at byte `at` with both CRCs checked, and where the next record starts; or
+/// the offset and what is wrong.
+fn record_at(bytes: &[u8], at: usize) -> Result<(&[u8], usize), (usize, String)> {
+    let header = bytes
+        .get(at..at.saturating_add(12))
+        .ok_or_else(|| (at, "record header cut short (expected 12 bytes)".to_string()))?;
+    let (len_bytes, len_crc) = header.split_at(8);
+    if masked_crc32c(len_bytes) != u32_le(len_crc) {
+        return Err((at, "length CRC does not match".into()));
+    }
+    let len = u64::from_le_bytes(len_bytes.try_into().unwrap_or_default());
+    let data_start = at + 12;
+    let remaining = (bytes.len() - data_start) as u64;
+    if len.saturating_add(4) > remaining {
+        return Err((at, format!("record of {len} bytes runs past the end of the file")));
+    }
+    let data_end = data_start + len as usize;
+    let data = &bytes[data_start..data_end];
+    if masked_crc32c(data) != u32_le(&bytes[data_end..data_end + 4]) {
+        return Err((data_start, "data CRC does not match".into()));
+    }
+    Ok((data, data_end + 4))
 }
 
 // ---- protobuf encoding: just the wire types the Event needs ----

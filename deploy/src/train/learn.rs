@@ -24,7 +24,7 @@ pub(super) type Trainer<'a> = dyn FnMut(
 
 /// Train `cfg` (which runs `algorithm`) with `train` in the run directory `dir`: metrics, progress,
 /// training, evaluation, and the summary (also written to `summary.json`). A resumed run appends to
-/// the run's metrics.
+/// the run's metrics, cut back to the checkpoint's step.
 pub(super) fn train_in(
     cfg: &Config,
     algorithm: Algorithm,
@@ -33,8 +33,8 @@ pub(super) fn train_in(
     resume: Option<&Checkpoint>,
     train: &mut Trainer<'_>,
 ) -> Result<serde_json::Value, String> {
-    let (mut metrics, wall_offset) = if resume.is_some() {
-        MetricsLog::append(dir)
+    let (mut metrics, wall_offset) = if let Some(c) = resume {
+        MetricsLog::append(dir, c.env_steps)
     } else {
         MetricsLog::create(dir).map(|m| (m, 0.0))
     }

@@ -343,11 +343,11 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Checkpoint, CheckpointError> 
     let n = header.num_params;
     let floats = |name: &str| -> Result<Option<Vec<f32>>, CheckpointError> {
         let Some(d) = find(name) else { return Ok(None) };
-        if d.len() != 4 * n {
+        // `num_params` comes from the file: 4 × it may not fit, and is then no section's length.
+        if n.checked_mul(4) != Some(d.len()) {
             return Err(malformed(format!(
-                "section `{name}` has {} bytes, expected {} ({n} parameters × 4)",
+                "section `{name}` has {} bytes, expected {n} parameters × 4",
                 d.len(),
-                4 * n
             )));
         }
         Ok(Some(

@@ -25,10 +25,9 @@ pub fn write(path: &Path, ckpt: &Checkpoint) -> Result<(), CheckpointError> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "checkpoint".into());
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let bytes = encode(ckpt);
+    let (tmp, mut f) = create_temp(&dir, &name).map_err(|(p, e)| io("create", &p)(e))?;
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp).map_err(io("create", &tmp))?;
         f.write_all(&bytes).map_err(io("write", &tmp))?;
         f.sync_all().map_err(io("fsync", &tmp))?;
         std::fs::rename(&tmp, path).map_err(io("rename into place", path))?;
@@ -43,6 +42,31 @@ pub fn write(path: &Path, ckpt: &Checkpoint) -> Result<(), CheckpointError> {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// A new temp file `.<name>.tmp-<pid>-<random>` in `dir`, created with `create_new` (`O_CREAT |
+/// O_EXCL`): never an existing file, never followed through a symlink someone put at a guessed name,
+/// owner-only. The random part is a fresh `RandomState` hash (keyed from the OS's generator).
+fn create_temp(dir: &Path, name: &str) -> Result<(PathBuf, std::fs::File), (PathBuf, std::io::Error)> {
+    use std::hash::{BuildHasher, Hasher};
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut last = None;
+    for attempt in 0..16u32 {
+        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        h.write_u32(attempt);
+        let tmp = dir.join(format!(".{name}.tmp-{}-{:016x}", std::process::id(), h.finish()));
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&tmp)
+        {
+            Ok(f) => return Ok((tmp, f)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
+            Err(e) => return Err((tmp, e)),
+        }
+    }
+    Err(last.unwrap_or_else(|| (dir.to_path_buf(), std::io::ErrorKind::AlreadyExists.into())))
 }
 
 /// Writes a run's checkpoints during training: `checkpoints/latest.ckpt`, at most every `every`
@@ -121,6 +145,33 @@ mod tests {
             .flatten()
             .collect();
         assert_eq!(names.len(), 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_temp_file_is_never_one_someone_else_put_there() {
+        let dir = temp_dir("symlink");
+        std::fs::create_dir_all(dir.join("checkpoints")).unwrap();
+        let c = full(&cfg(&[]), &cartpole(&[16], Activation::Tanh));
+        // The names the old writer used (pid-based, predictable), planted as symlinks to a victim.
+        let victim = dir.join("victim");
+        std::fs::write(&victim, b"keep").unwrap();
+        let path = dir.join("checkpoints").join(FINAL_NAME);
+        let planted = dir
+            .join("checkpoints")
+            .join(format!(".{FINAL_NAME}.tmp-{}", std::process::id()));
+        std::os::unix::fs::symlink(&victim, &planted).unwrap();
+        write(&path, &c).unwrap();
+        assert_eq!(
+            std::fs::read(&victim).unwrap(),
+            b"keep",
+            "written through a symlink"
+        );
+        assert_eq!(crate::checkpoint::read(&path).unwrap(), c);
+        // Two writes take two different temp names.
+        let (a, _) = create_temp(&dir, "x").unwrap();
+        let (b, _) = create_temp(&dir, "x").unwrap();
+        assert_ne!(a, b);
         let _ = std::fs::remove_dir_all(&dir);
     }
 
