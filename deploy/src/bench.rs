@@ -254,6 +254,8 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         learner_finishes: false,
         rss_mark: Duration::from_secs_f64(a.rss_mark_s.unwrap_or((a.duration / 2.0).min(10.0))),
         cpu_from: warmup(a),
+        // The bench's learner writes no checkpoint.
+        learner_grace: Duration::from_millis(1500),
     };
     // Progress is drawn from the supervisor's own loop, never from a thread: the supervisor forks
     // restarted actors, and a second thread holding the allocator or stderr lock at fork time deadlocks

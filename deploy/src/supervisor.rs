@@ -52,6 +52,8 @@ pub struct Plan {
     pub rss_mark: Duration,
     /// When (after start) to begin counting the children's CPU time (the learner's warm-up).
     pub cpu_from: Duration,
+    /// How long the learner may take from SIGTERM to its exit (its stop checkpoint) before SIGKILL.
+    pub learner_grace: Duration,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -511,10 +513,13 @@ pub fn supervise_with(
     if let Some(c) = &learner.child {
         signal(c, libc::SIGTERM);
     }
-    let learner_deadline = Instant::now() + Duration::from_millis(1500);
+    let learner_deadline = Instant::now() + plan.learner_grace;
     while learner.child.is_some() && learner.poll_exit().is_none() {
         if Instant::now() >= learner_deadline {
-            eprintln!("hive: the learner did not stop within 1.5 s; killing it");
+            eprintln!(
+                "hive: the learner did not stop within {:.1} s; killing it",
+                plan.learner_grace.as_secs_f64()
+            );
             learner.kill_now();
             break;
         }

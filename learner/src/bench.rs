@@ -94,7 +94,7 @@ pub fn run(cfg: BenchLearnerConfig, stop: &dyn Fn() -> bool) -> Result<BenchLear
         .map_or(0.0, |t0| t_last.duration_since(t0 + cfg.warmup).as_secs_f64())
         .max(0.0);
     Ok(BenchLearnerReport {
-        stats: src.stats(true),
+        stats: hive_common::transport::BatchSource::final_stats(&mut src, Duration::from_millis(100)),
         batches,
         env_steps: steps,
         bytes,

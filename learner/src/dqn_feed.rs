@@ -199,6 +199,11 @@ impl<'a, S: BatchSource> SourceTransitions<'a, S> {
     pub fn source(&self) -> &S {
         &self.source
     }
+
+    /// The transport's totals at the run's end, complete ([`BatchSource::final_stats`]).
+    pub fn final_stats(&mut self) -> hive_common::transport::TransportStats {
+        self.source.final_stats(Duration::from_millis(200))
+    }
 }
 
 impl<S: BatchSource> TransitionFeed for SourceTransitions<'_, S> {

@@ -148,6 +148,13 @@ impl<S: BatchSource> RolloutFeed for BatchFeed<'_, S> {
 }
 
 impl<S: BatchSource> BatchFeed<'_, S> {
+    /// Lost and stale rollouts at the run's end, complete ([`BatchSource::final_stats`]): what the
+    /// summary reports.
+    pub fn final_lost_and_stale(&mut self) -> (u64, u64) {
+        let stats = self.source.final_stats(Duration::from_millis(200));
+        (stats.lost(), self.stale + stats.stale())
+    }
+
     /// Why everything queued is taken before any is trained on: iceoryx2 serves a subscriber's
     /// publishers in a fixed order, so taking the first rollout to arrive would always favour the same
     /// actors and let the others' rollouts grow stale in their queues. Oldest first instead (which also

@@ -109,7 +109,8 @@ pub fn alive(pid: u32) -> bool {
 
 /// Files of run `run` in /dev/shm.
 pub fn shm_files(run: &str) -> Vec<String> {
-    let prefix = format!("hive_{run}_");
+    let prefix =
+        hive_common::shm::RunId::new(run).map_or_else(|_| format!("hive_{run}_"), |r| r.file_prefix());
     std::fs::read_dir("/dev/shm")
         .map(|rd| {
             rd.flatten()

@@ -71,6 +71,10 @@ fn two_actor_processes_reach_475_and_match_two_threads() {
     assert!(p["eval_return_mean"].as_f64().unwrap() >= 475.0, "{p}");
     assert_eq!(p["lost_batches"], 0, "{p}");
     assert_eq!(p["stale_batches"], 0, "{p}");
+    // summary.json is the line, accounting included.
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{dp}/summary.json")).unwrap()).unwrap();
+    assert_eq!(saved, p, "summary.json and the summary line");
 
     let t = two_threads(&cfg, &dt);
     assert_eq!(t["transport"], "threads");
@@ -447,6 +451,59 @@ fn a_run_resumed_after_a_learner_crash_logs_every_step_once() {
         "TensorBoard: steps strictly increasing over {} files: {events:?}",
         files.len()
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 15: the learner's time between SIGTERM and SIGKILL is sized from its checkpoint. A DQN run
+/// with a 3M-transition replay (~140 MB checkpointed) stopped by SIGTERM leaves a complete stop
+/// checkpoint (before, a fixed 1.5 s killed the learner mid-write and left none).
+#[test]
+fn sigterm_leaves_a_complete_checkpoint_of_a_big_replay() {
+    let _serial = serial();
+    let dir = tmp("big-replay");
+    let child = train(&[
+        &config("cartpole-dqn.toml"),
+        "--actors",
+        "2",
+        "--steps",
+        "100000000",
+        "--set",
+        "dqn.buffer_size=3000000",
+        "--set",
+        "dqn.checkpoint_replay=true",
+        "--set",
+        "checkpoint_every_s=0",
+        "-q",
+        "--run-dir",
+        &dir,
+    ])
+    .spawn()
+    .unwrap();
+    let t0 = Instant::now();
+    while column(&dir, "env_steps").is_empty() && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    send_signal(child.id(), libc::SIGTERM);
+    let out = wait_output(child, Duration::from_secs(120)).expect("hive train stops after SIGTERM");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains("killing it"), "{stderr}");
+    let bytes = std::fs::read(format!("{dir}/checkpoints/latest.ckpt")).expect("a stop checkpoint");
+    assert_eq!(&bytes[..8], b"HIVECKPT");
+    let len = u64::from_le_bytes(bytes[16..24].try_into().unwrap()) as usize;
+    assert_eq!(bytes.len(), 24 + len, "the whole file");
+    let crc = u32::from_le_bytes(bytes[12..16].try_into().unwrap());
+    assert_eq!(
+        crc,
+        hive_common::metrics::crc32c::crc32c(&bytes[24..]),
+        "its CRC holds"
+    );
+    assert!(
+        bytes.len() > 100_000_000,
+        "the replay is in it: {} bytes",
+        bytes.len()
+    );
+    drop(bytes);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

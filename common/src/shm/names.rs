@@ -1,8 +1,10 @@
 //! Run ids, service names and the per-run iceoryx2 configuration.
 //!
 //! Every service name carries the run id, and every run uses its own iceoryx2 file prefix
-//! (`hive_<run>_`), so runs — and tests running in parallel — never see each other, and the files a
-//! run left in `/dev/shm` can be found (and checked to be gone) by name.
+//! (`hive_u<uid>_<run>_`), so runs — and tests running in parallel — never see each other, and the
+//! files a run left in `/dev/shm` can be found (and checked to be gone) by name. The uid keeps users
+//! apart: `/dev/shm` and iceoryx2's root `/tmp/iceoryx2` are shared by every user of the host, and
+//! the stale cleanup only ever walks the files of the user running it.
 
 use iceoryx2::prelude::*;
 
@@ -52,9 +54,9 @@ impl RunId {
         &self.0
     }
 
-    /// The prefix of every iceoryx2 file of this run.
+    /// The prefix of every iceoryx2 file of this run: the user's prefix ([`user_prefix`]), the id, `_`.
     pub fn file_prefix(&self) -> String {
-        format!("{FILE_PREFIX}{}_", self.0)
+        format!("{}{}_", user_prefix(), self.0)
     }
 }
 
@@ -64,8 +66,15 @@ impl std::fmt::Display for RunId {
     }
 }
 
-/// What every Hive iceoryx2 file name starts with (followed by the run id and `_`).
+/// What every Hive iceoryx2 file name starts with (followed by `u<uid>_`, the run id and `_`).
 pub const FILE_PREFIX: &str = "hive_";
+
+/// What the iceoryx2 files of this user's runs start with: `hive_u<uid>_`.
+pub fn user_prefix() -> String {
+    // SAFETY: getuid(2) has no preconditions and cannot fail.
+    let uid = unsafe { libc::getuid() };
+    format!("{FILE_PREFIX}u{uid}_")
+}
 
 /// Failure to build an iceoryx2 name or config.
 #[derive(Debug, Clone)]
@@ -142,7 +151,9 @@ mod tests {
         }
         let g = RunId::generate();
         assert_eq!(RunId::new(g.as_str()).unwrap(), g);
-        assert_eq!(g.file_prefix(), format!("hive_{g}_"));
+        // SAFETY: getuid(2) has no preconditions.
+        let uid = unsafe { libc::getuid() };
+        assert_eq!(g.file_prefix(), format!("hive_u{uid}_{g}_"));
     }
 
     #[test]

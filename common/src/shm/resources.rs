@@ -1,7 +1,7 @@
 //! Host resources around iceoryx2: quiet logging, the monotonic clock, stale-resource cleanup after a
 //! SIGKILL, the `/dev/shm` free-space check and finding a run's files.
 
-use super::names::{FILE_PREFIX, RunId, iox_config};
+use super::names::{RunId, iox_config, user_prefix};
 use iceoryx2::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -27,22 +27,25 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// The files of this user's Hive runs in `/dev/shm` and under iceoryx2's root; another user's (or
+/// another program's) are never listed, so nothing here can remove them.
 fn hive_entries() -> Vec<PathBuf> {
-    fn walk(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) {
+    fn walk(dir: &Path, prefix: &str, depth: usize, out: &mut Vec<PathBuf>) {
         let Ok(rd) = std::fs::read_dir(dir) else { return };
         for e in rd.flatten() {
             let p = e.path();
-            if e.file_name().to_string_lossy().starts_with(FILE_PREFIX) {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
                 out.push(p.clone());
             }
             if depth > 0 && p.is_dir() {
-                walk(&p, depth - 1, out);
+                walk(&p, prefix, depth - 1, out);
             }
         }
     }
+    let prefix = user_prefix();
     let mut out = vec![];
-    walk(Path::new(SHM_DIR), 0, &mut out);
-    walk(Path::new(IOX_ROOT), 3, &mut out);
+    walk(Path::new(SHM_DIR), &prefix, 0, &mut out);
+    walk(Path::new(IOX_ROOT), &prefix, 3, &mut out);
     out
 }
 
@@ -60,11 +63,12 @@ pub fn run_files(run: &RunId) -> Vec<PathBuf> {
 
 /// Run ids that have files on this host.
 pub fn runs_with_files() -> Vec<RunId> {
+    let user = user_prefix();
     let mut runs: Vec<RunId> = hive_entries()
         .iter()
         .filter_map(|p| {
             let n = p.file_name()?.to_string_lossy().into_owned();
-            let rest = n.strip_prefix(FILE_PREFIX)?;
+            let rest = n.strip_prefix(&user)?;
             RunId::new(rest.split('_').next()?).ok()
         })
         .collect();
@@ -205,6 +209,35 @@ mod tests {
                 "{s}"
             );
         }
+    }
+
+    #[test]
+    fn cleanup_never_touches_another_users_or_another_prefixs_files() {
+        // SAFETY: getuid(2) has no preconditions.
+        let other = unsafe { libc::getuid() }.wrapping_add(1);
+        let tag = format!("{:x}", std::process::id());
+        let foreign = [
+            format!("hive_u{other}_z{tag}_x"), // another user's run
+            format!("hive_z{tag}_x"),          // the unscoped names before the uid
+            format!("other_hive_u0_z{tag}_x"), // another program's
+        ];
+        let paths: Vec<_> = foreign.iter().map(|n| Path::new(SHM_DIR).join(n)).collect();
+        for p in &paths {
+            std::fs::write(p, b"x").unwrap();
+        }
+        let listed = runs_with_files();
+        let _ = cleanup_stale();
+        let kept: Vec<bool> = paths.iter().map(|p| p.exists()).collect();
+        for p in &paths {
+            let _ = std::fs::remove_file(p);
+        }
+        assert!(
+            listed.iter().all(|r| !r.as_str().contains(&tag)),
+            "another prefix's run listed: {listed:?}"
+        );
+        assert_eq!(kept, [true; 3], "cleanup removed a file that is not this user's");
+        let mine = RunId::new(&format!("z{tag}")).unwrap();
+        assert!(mine.file_prefix().starts_with(&user_prefix()));
     }
 
     #[test]

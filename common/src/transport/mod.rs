@@ -55,6 +55,28 @@ pub trait BatchSource {
     fn stats(&self, closing: bool) -> TransportStats;
     /// Actors alive now, as far as the learner can tell.
     fn actors_alive(&self) -> usize;
+
+    /// The run's totals at its end, complete: the batches still queued are taken and held (so no
+    /// credit goes back and no actor sends more) until none arrives for `quiet`, and then a batch an
+    /// actor reported sent (heartbeat, goodbye) that never arrived counts as lost, beside the gaps in
+    /// the sequence numbers. `hive train` and `hive bench` both end with this count. If taking a batch
+    /// fails, the gaps alone are counted (a batch still queued is never called lost).
+    fn final_stats(&mut self, quiet: Duration) -> TransportStats
+    where
+        Self: Sized,
+    {
+        let mut held = Vec::new();
+        let complete = loop {
+            match self.recv(quiet, &|| false) {
+                Ok(Some(b)) => held.push(b),
+                Ok(None) => break true,
+                Err(_) => break false,
+            }
+        };
+        let stats = self.stats(complete);
+        drop(held);
+        stats
+    }
 }
 
 /// One loaned batch buffer: fill it through its writer, then [`BatchSink::send`] it.
@@ -139,5 +161,105 @@ impl TransportStats {
     /// Batches dropped for being older than `max_policy_lag`.
     pub fn stale(&self) -> u64 {
         self.actors.iter().map(|a| a.stale).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::Cell;
+    use std::rc::Rc;
+
+    /// A source of one actor that reported `reported` batches sent, of which `queued` still wait to be
+    /// taken; the rest never arrived. Each batch held keeps a credit: the actor sends one more per
+    /// batch released, as a real one would while credits come back.
+    struct Fake {
+        received: u64,
+        queued: u64,
+        reported: u64,
+        released: Rc<Cell<u64>>,
+    }
+
+    struct FakeBatch(Rc<Cell<u64>>);
+
+    impl Drop for FakeBatch {
+        fn drop(&mut self) {
+            self.0.set(self.0.get() + 1);
+        }
+    }
+
+    impl Received for FakeBatch {
+        fn actor_id(&self) -> u32 {
+            0
+        }
+        fn incarnation(&self) -> u64 {
+            0
+        }
+        fn seq(&self) -> u64 {
+            0
+        }
+        fn policy_version(&self) -> u64 {
+            0
+        }
+        fn view(&self) -> Result<RolloutView<'_>, LayoutError> {
+            Err(LayoutError::TooManyColumns { found: 0 })
+        }
+    }
+
+    impl BatchSource for Fake {
+        type Batch = FakeBatch;
+        fn recv(&mut self, _: Duration, _: &dyn Fn() -> bool) -> Result<Option<FakeBatch>, TransportError> {
+            // Released credits let the actor send more: one batch each, arriving (and reported).
+            let more = self.released.replace(0);
+            self.queued += more;
+            self.reported += more;
+            if self.queued == 0 {
+                return Ok(None);
+            }
+            self.queued -= 1;
+            self.received += 1;
+            Ok(Some(FakeBatch(self.released.clone())))
+        }
+        fn publish_weights_as(&mut self, _: &[f32], _: u64, v: u64) -> Result<u64, TransportError> {
+            Ok(v)
+        }
+        fn weights_version(&self) -> u64 {
+            0
+        }
+        fn stats(&self, closing: bool) -> TransportStats {
+            let lost = if closing { self.reported - self.received } else { 0 };
+            TransportStats {
+                actors: vec![ActorStats {
+                    lost,
+                    received: self.received,
+                    ..ActorStats::default()
+                }],
+                ..TransportStats::default()
+            }
+        }
+        fn actors_alive(&self) -> usize {
+            1
+        }
+    }
+
+    #[test]
+    fn final_stats_takes_what_is_queued_then_counts_what_never_arrived() {
+        // 10 reported, 7 received, 2 queued: 1 never arrived. The count by gaps alone says 0.
+        let released = Rc::new(Cell::new(0));
+        let mut s = Fake {
+            received: 7,
+            queued: 2,
+            reported: 10,
+            released: released.clone(),
+        };
+        assert_eq!(s.stats(false).lost(), 0);
+        let stats = s.final_stats(Duration::ZERO);
+        assert_eq!(stats.lost(), 1, "{stats:?}");
+        assert_eq!(stats.actors[0].received, 9);
+        assert_eq!(
+            released.get(),
+            2,
+            "the queued batches are released after the count"
+        );
     }
 }

@@ -52,6 +52,7 @@ pub(super) fn launch(
         learner_finishes: true,
         rss_mark: Duration::from_secs(10),
         cpu_from: Duration::ZERO,
+        learner_grace: learner_grace(cfg, algorithm),
     };
     let report = supervise(plan, &crate::signals::stop_requested)?;
     let summary = report
@@ -110,4 +111,30 @@ fn actor_args(run: &RunId, dir: &Path, resume: Option<&Path>) -> Box<dyn Fn(u32,
         }
         v
     })
+}
+
+/// The learner's time from SIGTERM to SIGKILL: 1.5 s for the update under way, plus its stop
+/// checkpoint at a pessimistic 20 MB/s (encoding, CRC-32C, write and fsync on a loaded host). The
+/// checkpoint is the network's four vectors (weights, Adam's two moments, DQN's target) and, with
+/// `dqn.checkpoint_replay`, the replay, which for a large buffer is nearly all of it: 1M CartPole
+/// transitions are 45 MB, 3.7 s more. A config that does not build is refused later; 1.5 s then.
+pub(super) fn learner_grace(cfg: &Config, algorithm: Algorithm) -> Duration {
+    let net = hive_learner::network::id_for(cfg).map_or(0, |n| n.num_params as u64 * 16);
+    let replay = match algorithm {
+        Algorithm::Dqn | Algorithm::DroneDqn if cfg.dqn.checkpoint_replay => {
+            let obs = hive_learner::dqn::network(cfg).map_or(0, |(spec, _)| spec.input_size() as u64);
+            let prioritized = cfg.replay.kind.starts_with("prioritized");
+            let buffers: u64 = if cfg.replay.kind.ends_with("bucketed") {
+                3
+            } else {
+                1
+            };
+            // Two f32 observations, a varint action (at most 9 bytes), an f32 reward, a flag; a
+            // prioritized slot adds its sum-tree leaf and inner node (2 × f64) and a greedy action.
+            let row = 8 * obs + 9 + 4 + 1 + if prioritized { 16 + 5 } else { 0 };
+            buffers * cfg.dqn.buffer_size as u64 * row
+        }
+        _ => 0,
+    };
+    Duration::from_millis(1500) + Duration::from_secs_f64((net + replay) as f64 / 20e6)
 }

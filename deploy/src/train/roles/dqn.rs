@@ -81,7 +81,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
             }
         },
     )?;
-    let stats = feed.source().stats(false);
+    let stats = feed.final_stats();
     summary["lost_batches"] = stats.lost().into();
     summary["stale_batches"] = stats.stale().into();
     if let Some((eval, params)) = drone_test {

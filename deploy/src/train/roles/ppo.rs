@@ -8,7 +8,7 @@ use hive_actor::transport::SinkConfig;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::shm::{Qos, RunId};
-use hive_learner::feed::{RolloutFeed, ShmFeed};
+use hive_learner::feed::ShmFeed;
 use hive_learner::transport::{RolloutSource, SourceConfig};
 
 use super::{ActorRoleArgs, LearnerRoleArgs};
@@ -70,9 +70,11 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config) -> Result<(), String> {
             hive_learner::ppo::train_on(cfg, &net, &mut feed, resume, saver, on_update)
         },
     )?;
-    let (lost, stale) = feed.lost_and_stale();
+    let (lost, stale) = feed.final_lost_and_stale();
     summary["lost_batches"] = lost.into();
     summary["stale_batches"] = stale.into();
+    // summary.json says what the line says.
+    crate::train::summary::save(&summary, &a.run_dir)?;
     println!("{summary}");
     Ok(())
 }
