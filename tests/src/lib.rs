@@ -152,11 +152,41 @@ pub fn send_signal(pid: u32, sig: i32) {
 }
 
 /// A fresh temporary directory path for a test's run, `hive-<prefix>-<name>-<pid>` (removed if left
-/// over from an earlier run).
-pub fn tmp_dir(prefix: &str, name: &str) -> String {
+/// over from an earlier run), removed again when the guard drops, so a test leaves nothing in /tmp
+/// whether it passes or fails. It reads as the path's text (`&dir`, `format!("{dir}/…")`).
+pub fn tmp_dir(prefix: &str, name: &str) -> TempDir {
     let d = std::env::temp_dir().join(format!("hive-{prefix}-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
-    d.display().to_string()
+    TempDir(d.display().to_string())
+}
+
+/// A run directory removed on drop (see [`tmp_dir`]).
+#[derive(Debug)]
+pub struct TempDir(String);
+
+impl std::ops::Deref for TempDir {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for TempDir {
+    fn as_ref(&self) -> &std::path::Path {
+        std::path::Path::new(&self.0)
+    }
+}
+
+impl std::fmt::Display for TempDir {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 /// The rows of a run's `metrics.csv` without the columns that measure time.

@@ -7,7 +7,7 @@
 use hive_tests::*;
 use std::process::Command;
 
-fn tmp(name: &str) -> String {
+fn tmp(name: &str) -> TempDir {
     tmp_dir("pixels", name)
 }
 

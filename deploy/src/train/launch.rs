@@ -114,10 +114,11 @@ fn actor_args(run: &RunId, dir: &Path, resume: Option<&Path>) -> Box<dyn Fn(u32,
 }
 
 /// The learner's time from SIGTERM to SIGKILL: 1.5 s for the update under way, plus its stop
-/// checkpoint at a pessimistic 20 MB/s (encoding, CRC-32C, write and fsync on a loaded host). The
+/// checkpoint at a pessimistic 5 MB/s (bincode's two passes, the section copies, CRC-32C, write and
+/// fsync on a loaded host: 20 MB/s, 8.5 s for a 3M-transition replay, was too little on 2 busy cores). The
 /// checkpoint is the network's four vectors (weights, Adam's two moments, DQN's target) and, with
 /// `dqn.checkpoint_replay`, the replay, which for a large buffer is nearly all of it: 1M CartPole
-/// transitions are 45 MB, 3.7 s more. A config that does not build is refused later; 1.5 s then.
+/// transitions are 45 MB, 9 s more. A config that does not build is refused later; 1.5 s then.
 pub(super) fn learner_grace(cfg: &Config, algorithm: Algorithm) -> Duration {
     let net = hive_learner::network::id_for(cfg).map_or(0, |n| n.num_params as u64 * 16);
     let replay = match algorithm {
@@ -136,5 +137,5 @@ pub(super) fn learner_grace(cfg: &Config, algorithm: Algorithm) -> Duration {
         }
         _ => 0,
     };
-    Duration::from_millis(1500) + Duration::from_secs_f64((net + replay) as f64 / 20e6)
+    Duration::from_millis(1500) + Duration::from_secs_f64((net + replay) as f64 / 5e6)
 }
