@@ -85,7 +85,7 @@ proptest! {
     ) {
         let set = format!("{key}={value}");
         // Either the value is valid for the key, or the error names the key.
-        if let Err(e) = config::from_str("", "test", &[set.clone()]) {
+        if let Err(e) = config::from_str("", "test", std::slice::from_ref(&set)) {
             let e = e.to_string();
             let leaf = key.rsplit('.').next().unwrap_or(key);
             prop_assert!(e.contains(leaf), "{}: {}", set, e);

@@ -489,7 +489,7 @@ fn sigterm_leaves_a_complete_checkpoint_of_a_big_replay() {
     .unwrap();
     let t0 = Instant::now();
     let csv = format!("{dir}/metrics.csv");
-    while !(std::path::Path::new(&csv).exists() && !column(&dir, "env_steps").is_empty())
+    while (!std::path::Path::new(&csv).exists() || column(&dir, "env_steps").is_empty())
         && t0.elapsed() < Duration::from_secs(120)
     {
         std::thread::sleep(Duration::from_millis(50));
