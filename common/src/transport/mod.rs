@@ -231,6 +231,7 @@ mod tests {
         fn weights_version(&self) -> u64 {
             0
         }
+        fn set_stage(&mut self, _: u32) {}
         fn stats(&self, closing: bool) -> TransportStats {
             let lost = if closing { self.reported - self.received } else { 0 };
             TransportStats {
