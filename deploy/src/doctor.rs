@@ -103,7 +103,7 @@ pub fn rollout(cfg: &Config, steps: usize) -> Result<Rollout, String> {
     };
     let dtype = env.obs_dtype();
     let n = obs_space.flat_len();
-    let scale = if cfg.run.algo == "ppo" {
+    let scale = if matches!(cfg.run.algo.as_str(), "ppo" | "ppo_cma") {
         cfg.ppo.reward_scale
     } else {
         1.0
@@ -234,7 +234,8 @@ fn reward_keys(env: &str) -> &'static str {
 /// The pitfalls that `r` shows for `cfg`.
 pub fn findings(cfg: &Config, r: &Rollout) -> Vec<Finding> {
     let mut out = Vec::new();
-    let ppo = cfg.run.algo == "ppo";
+    // PPO-CMA collects and scales rewards with PPO's keys; its initial std is its own (item 7: PPO only).
+    let ppo = matches!(cfg.run.algo.as_str(), "ppo" | "ppo_cma");
     let episodes = &r.episodes;
     let mean_len = if episodes.is_empty() {
         // No episode ended: at least as long as the rollout.
@@ -351,7 +352,7 @@ pub fn findings(cfg: &Config, r: &Rollout) -> Vec<Finding> {
     }
 
     // 7: the initial Gaussian against the action bounds.
-    if let (true, Space::Box { low, high, .. }) = (ppo, &r.action_space) {
+    if let (true, Space::Box { low, high, .. }) = (cfg.run.algo == "ppo", &r.action_space) {
         let std = cfg.ppo.log_std_init.exp();
         let half: Vec<f64> = low
             .iter()
