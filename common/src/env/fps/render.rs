@@ -306,6 +306,82 @@ mod tests {
         assert!(rgb.iter().any(|&p| p[0] > 200 && p[1] > 160 && p[2] < 120));
     }
 
+    /// FNV-1a, 64 bits: a fingerprint of frames.
+    fn fnv(hash: &mut u64, bytes: &[u8]) {
+        for &b in bytes {
+            *hash = (*hash ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+
+    /// The fingerprints of the frames of seeded runs of `L` (400 tics from each of 3 seeds, a finished
+    /// episode followed by the next): the agent's view every tic, the person's every 10th, drawn from
+    /// the world with views of their own (so what the env does with a frame after drawing it does
+    /// not matter). The actions alternate runs of the scripted policy and of
+    /// fixed pseudo-random ones, so the player turns, walks into walls and meets enemies close up.
+    fn fingerprints<L: super::super::Level>(params: &super::super::FpsParams) -> [u64; 2] {
+        use crate::env::{Action, Env};
+        let mut env = super::super::Fps::<L>::new(params);
+        let (mut agent, mut person) = (View::new(View::AGENT), View::new(View::PERSON));
+        let (gray, rgb) = (Look::gray(), Look::rgb());
+        let (mut frame, mut colour) = (vec![0u8; 160 * 100], vec![[0u8; 3]; 320 * 200]);
+        let mut sprites = Vec::new();
+        let (mut a, mut p) = (0xcbf2_9ce4_8422_2325u64, 0xcbf2_9ce4_8422_2325u64);
+        let mut obs = vec![0u8; 160 * 100];
+        let mut z = 0x9e37_79b9_7f4a_7c15u64;
+        for seed in 0..3 {
+            env.reset_u8(Some(seed), &mut obs);
+            for t in 0..400 {
+                let world = &env.world;
+                world.sprites(&mut sprites);
+                agent.draw(&gray, &world.map, world.eye(), &sprites, &mut frame);
+                fnv(&mut a, &frame);
+                if t % 10 == 0 {
+                    person.draw(&rgb, &world.map, world.eye(), &sprites, &mut colour);
+                    fnv(&mut p, colour.as_flattened());
+                }
+                z = z
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                let action = if (t / 40) % 2 == 0 {
+                    env.scripted_action()
+                } else {
+                    (z >> 33) as usize % L::ACTIONS.len()
+                };
+                let s = env.step_u8(Action::Discrete(action), &mut obs);
+                if s.terminated || s.truncated {
+                    env.reset_u8(None, &mut obs);
+                }
+            }
+        }
+        [a, p]
+    }
+
+    /// The renderer draws exactly the frames it drew when these fingerprints were taken (commit
+    /// 8b7ee01): a change that is only meant to be faster must keep every pixel of both views.
+    #[test]
+    fn the_frames_of_seeded_runs_of_every_level_are_unchanged() {
+        use super::super::{Basic, DeadlyCorridor, DefendTheCenter, Difficulty, FpsParams};
+        let at = |difficulty| FpsParams {
+            difficulty,
+            ..FpsParams::default()
+        };
+        let got = [
+            fingerprints::<Basic>(&FpsParams::default()),
+            fingerprints::<DefendTheCenter>(&FpsParams::default()),
+            fingerprints::<DeadlyCorridor>(&at(Difficulty::Easy)),
+            fingerprints::<DeadlyCorridor>(&at(Difficulty::Medium)),
+            fingerprints::<DeadlyCorridor>(&at(Difficulty::Hard)),
+        ];
+        let want: [[u64; 2]; 5] = [
+            [0x0482_3fe0_74c2_db9a, 0x2cbf_0893_2a6a_263b],
+            [0x3c04_ec63_713c_1c4d, 0xece7_55db_1b8b_d91e],
+            [0xd3f5_67b8_c50d_c0b0, 0x06e5_b1be_1177_0f79],
+            [0xcf0e_8bfe_7ca3_7274, 0x7b55_c051_68f2_489e],
+            [0xfbf1_17d0_a145_9b12, 0x1431_403a_53ef_24c9],
+        ];
+        assert_eq!(got, want, "{got:#x?}");
+    }
+
     #[test]
     fn a_sprite_behind_a_wall_is_hidden_by_the_depth_buffer() {
         let map = Map::parse(&["#######", "#.....#", "#..2..#", "#.....#", "#######"]);
