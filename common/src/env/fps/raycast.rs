@@ -89,6 +89,8 @@ pub fn cast(map: &Map, x: f32, y: f32, dx: f32, dy: f32) -> Hit {
     let cells = map.cells();
     let mut at = r as isize * width + c as isize;
     for _ in 0..MAX_STEPS {
+        // A branch, not a select: with a select each step waits for the last one's comparison (measured
+        // nearly 3x slower), while the branch is predicted well enough along neighbouring rays.
         let (distance, vertical) = if next_x < next_y {
             at += step_x;
             let d = next_x;
@@ -100,11 +102,8 @@ pub fn cast(map: &Map, x: f32, y: f32, dx: f32, dy: f32) -> Hit {
             next_y += delta_y;
             (d, false)
         };
-        let texture = usize::try_from(at)
-            .ok()
-            .and_then(|i| cells.get(i))
-            .copied()
-            .unwrap_or(1);
+        // A negative index wraps to one far past the end: outside the grid either way, hence wall.
+        let texture = cells.get(at as usize).copied().unwrap_or(1);
         if texture != 0 {
             let along = if vertical {
                 y + distance * dy

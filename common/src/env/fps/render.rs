@@ -107,10 +107,10 @@ impl View {
     /// the wall height).
     #[inline]
     fn slice_rows(&self, h: f32, step: f32) -> (usize, usize, u32, u32) {
-        let top = self.height as f32 / 2.0 - h / 2.0;
+        let top = float(self.height) / 2.0 - h / 2.0;
         let y0 = ceil_at_least_0(top - 0.5);
         let y1 = ceil_at_least_0(top + h - 0.5).min(self.height);
-        let v0 = (y0 as f32 + 0.5 - top) * step;
+        let v0 = (float(y0) + 0.5 - top) * step;
         (y0, y1, (v0 * 65536.0) as u32, (step * 65536.0) as u32)
     }
 
@@ -176,28 +176,40 @@ impl View {
             }
             // Continuous screen x of the centre (column c spans [c, c + 1)), and the sprite's size: a
             // 64-unit box, as high as a wall slice at its distance.
-            let centre = (beta + FOV / 2.0) / FOV * w as f32;
+            let centre = (beta + FOV / 2.0) / FOV * float(w);
             let size = slice_height(ahead) * self.scale;
             let left = centre - size / 2.0;
             let c0 = ceil_at_least_0(left - 0.5);
             let c1 = ceil_at_least_0(left + size - 0.5).min(w);
             let (y0, y1, v0, step) = self.slice_rows(size, SIZE as f32 / size);
+            let n = y1.saturating_sub(y0);
+            // Down a column the texel row only grows (v0, then by step): unless it runs past the
+            // texture's bottom (and `& (SIZE - 1)` wraps it), the rows above and below the column's
+            // opaque texels are skipped.
+            let monotone = n == 0 || v0 as u64 + (n as u64 - 1) * (step as u64) < (SIZE as u64) << 16;
             for c in c0..c1 {
                 if self.depth[c] <= ahead {
                     continue;
                 }
-                let u = (((c as f32 + 0.5 - left) / size * SIZE as f32) as usize).min(SIZE - 1);
+                let u = (((float(c) + 0.5 - left) / size * SIZE as f32) as u32 as usize).min(SIZE - 1);
+                let opaque = look.sprite_opaque(s.kind, u);
+                let (k0, k1) = if monotone {
+                    (
+                        first_reaching(v0, step, opaque.start, n),
+                        first_reaching(v0, step, opaque.end, n),
+                    )
+                } else {
+                    (0, n)
+                };
+                if opaque.is_empty() || k1 <= k0 {
+                    continue;
+                }
                 let (texels, mask) = look.sprite_column(s.kind, u);
-                let mut v = v0;
-                for px in out[y0 * w + c..]
-                    .iter_mut()
-                    .step_by(w)
-                    .take(y1.saturating_sub(y0))
-                {
+                let mut v = v0.wrapping_add((k0 as u32).wrapping_mul(step));
+                for px in out[(y0 + k0) * w + c..].iter_mut().step_by(w).take(k1 - k0) {
                     let t = (v >> 16) as usize & (SIZE - 1);
-                    if mask[t] {
-                        *px = texels[t];
-                    }
+                    // A select, not a jump: the outline's texels come in no order a predictor learns.
+                    *px = if mask[t] { texels[t] } else { *px };
                     v = v.wrapping_add(step);
                 }
             }
@@ -209,10 +221,29 @@ impl View {
 /// instruction); large values saturate.
 #[inline]
 fn ceil_at_least_0(x: f32) -> usize {
-    // Branch-free: this runs a few times per column.
+    // Branch-free: this runs a few times per column. Through `i64`, which x86-64 converts from and to
+    // `f32` in one instruction each (`usize` takes a dozen).
     let x = x.max(0.0);
-    let t = x as usize;
-    t + ((t as f32) < x) as usize
+    let t = x as i64;
+    (t + ((t as f32) < x) as i64) as usize
+}
+
+/// The first of `n` pixels, whose 16.16 texel positions go from `v0` by `step`, at texel row `row` or
+/// below it; `n` if none is.
+#[inline]
+fn first_reaching(v0: u32, step: u32, row: usize, n: usize) -> usize {
+    let target = (row as u64) << 16;
+    match target.checked_sub(v0 as u64) {
+        None | Some(0) => 0,
+        Some(_) if step == 0 => n,
+        Some(gap) => (gap.div_ceil(step as u64) as usize).min(n),
+    }
+}
+
+/// `n as f32` for a pixel count or index: one instruction through `i64`, where `usize` takes a dozen.
+#[inline]
+fn float(n: usize) -> f32 {
+    n as i64 as f32
 }
 
 #[cfg(test)]

@@ -6,6 +6,8 @@
 //! a lit and a dark version of each (east and west faces are drawn darker, as in Wolfenstein 3D, so
 //! corners read without lighting), and sprites with a mask of their opaque texels.
 
+use std::ops::Range;
+
 /// Texels per side of a texture.
 pub const SIZE: usize = 64;
 const TEXELS: usize = SIZE * SIZE;
@@ -45,6 +47,9 @@ pub struct Look<P> {
     /// `SPRITES x SIZE columns x SIZE rows`, with `mask` true where opaque.
     sprites: Vec<P>,
     mask: Vec<bool>,
+    /// Per sprite column (`SPRITES x SIZE`), the rows from its first opaque texel to its last (empty
+    /// where it has none): the drawing skips what lies outside.
+    opaque: Vec<Range<usize>>,
     pub floor: Vec<P>,
     pub ceiling: Vec<P>,
 }
@@ -84,6 +89,13 @@ impl Look<[u8; 3]> {
                 }
             }
         }
+        let opaque = mask
+            .chunks_exact(SIZE)
+            .map(|column| {
+                let first = column.iter().position(|&m| m).unwrap_or(0);
+                first..column.iter().rposition(|&m| m).map_or(0, |last| last + 1)
+            })
+            .collect();
         let gradient = |base: [u8; 3]| -> Vec<[u8; 3]> {
             (0..SHADES)
                 .map(|s| scale(base, 64 + (192 * s / (SHADES - 1)) as u32))
@@ -93,6 +105,7 @@ impl Look<[u8; 3]> {
             walls,
             sprites,
             mask,
+            opaque,
             floor: gradient([112, 104, 92]),
             ceiling: gradient([72, 72, 84]),
         }
@@ -106,6 +119,7 @@ impl Look<[u8; 3]> {
             walls: g(&rgb.walls),
             sprites: g(&rgb.sprites),
             mask: rgb.mask,
+            opaque: rgb.opaque,
             floor: g(&rgb.floor),
             ceiling: g(&rgb.ceiling),
         }
@@ -126,6 +140,12 @@ impl<P: Copy> Look<P> {
     pub fn sprite_column(&self, kind: SpriteKind, u: usize) -> (&[P; SIZE], &[bool; SIZE]) {
         let at = (kind.index() * SIZE + (u & (SIZE - 1))) * SIZE;
         (column(&self.sprites, at), column(&self.mask, at))
+    }
+
+    /// The rows of column `u` of a sprite from its first opaque texel to its last (empty if it has none).
+    #[inline]
+    pub fn sprite_opaque(&self, kind: SpriteKind, u: usize) -> Range<usize> {
+        self.opaque[kind.index() * SIZE + (u & (SIZE - 1))].clone()
     }
 }
 
@@ -263,5 +283,15 @@ mod tests {
             .collect();
         assert_eq!(opaque.first(), Some(&(32 - ENEMY_HALF_WIDTH as usize)));
         assert_eq!(opaque.last(), Some(&(32 + ENEMY_HALF_WIDTH as usize - 1)));
+        // Each column's opaque rows span exactly its mask's opaque texels.
+        for kind in [SpriteKind::Enemy, SpriteKind::EnemyFiring, SpriteKind::Flag] {
+            for u in 0..SIZE {
+                let (rows, mask) = (look.sprite_opaque(kind, u), look.sprite_column(kind, u).1);
+                let any = mask.iter().any(|&m| m);
+                assert_eq!(rows.is_empty(), !any, "{kind:?} column {u}");
+                assert!(mask.iter().enumerate().all(|(v, &m)| !m || rows.contains(&v)));
+                assert!(!any || (mask[rows.start] && mask[rows.end - 1]));
+            }
+        }
     }
 }
