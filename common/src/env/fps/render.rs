@@ -29,6 +29,19 @@ pub struct Sprite {
     pub kind: SpriteKind,
 }
 
+/// One column's wall slice: the rows `[y0, y1)` it covers, the 16.16 texture row of `y0` and the step
+/// per row, and the texture column.
+#[derive(Debug, Clone, Copy, Default)]
+struct Slice {
+    y0: usize,
+    y1: usize,
+    v: u32,
+    step: u32,
+    texture: u8,
+    dark: bool,
+    u: u32,
+}
+
 /// One resolution's tables and buffers.
 #[derive(Debug, Clone)]
 pub struct View {
@@ -43,6 +56,8 @@ pub struct View {
     ray_sin: Vec<f32>,
     /// The corrected wall distance of each column in the last frame.
     depth: Vec<f32>,
+    /// The wall slice of each column in the frame being drawn.
+    slices: Vec<Slice>,
     /// The floor or ceiling shade of each row.
     row_shade: Vec<usize>,
     /// Sprites of the frame being drawn: (distance ahead, index), nearest last.
@@ -83,6 +98,7 @@ impl View {
             ray_cos,
             ray_sin,
             depth: vec![0.0; width],
+            slices: vec![Slice::default(); width],
             row_shade,
             order: Vec::new(),
         }
@@ -126,6 +142,9 @@ impl View {
                 look.floor[shade]
             });
         }
+        // First every column's ray and slice, then the pixels: the rays' arithmetic (a division, the
+        // conversions) of neighbouring columns then overlaps, where column by column each waited for
+        // its own.
         let (sa, ca) = eye.angle.sin_cos();
         for c in 0..w {
             let (rc, rs) = (self.ray_cos[c], self.ray_sin[c]);
@@ -140,8 +159,20 @@ impl View {
                 slice_height(distance) * self.scale,
                 distance * self.texel_per_distance,
             );
-            let (y0, y1, mut v, step) = self.slice_rows(h, step);
-            let texels = look.wall_column(hit.texture, hit.vertical, hit.u);
+            let (y0, y1, v, step) = self.slice_rows(h, step);
+            self.slices[c] = Slice {
+                y0,
+                y1,
+                v,
+                step,
+                texture: hit.texture,
+                dark: hit.vertical,
+                u: hit.u,
+            };
+        }
+        for (c, s) in self.slices.iter().enumerate() {
+            let (y0, y1, mut v, step) = (s.y0, s.y1, s.v, s.step);
+            let texels = look.wall_column(s.texture, s.dark, s.u);
             // Down the column, one texel copy per pixel (the frame is 16 kB: the strided stores stay in
             // the L1 cache).
             if y1 > y0 {
