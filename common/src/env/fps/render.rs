@@ -4,8 +4,9 @@
 //! A [`View`] is one resolution (the agent's 160x100, the person's 320x200); it keeps the cosine and
 //! sine of every column's angle and its buffers, so a frame costs one [`cast`] per column and the
 //! pixels, with no trigonometry per column and no allocation. The frame is filled row by row with the
-//! floor and ceiling shades, then each wall slice is copied from its texture column with a 16.16
-//! fixed-point step, then the sprites are drawn far to near where they are nearer than the wall.
+//! floor and ceiling shades; every column's ray and slice are found, then each wall slice is copied
+//! from its texture column with a 16.16 fixed-point step, then the sprites are drawn far to near where
+//! they are nearer than the wall (only the rows and columns of their opaque texels).
 //! The same code draws grey (`u8`) and RGB (`[u8; 3]`) pixels: only the [`Look`] differs.
 
 use super::map::Map;
