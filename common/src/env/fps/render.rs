@@ -4,8 +4,9 @@
 //! A [`View`] is one resolution (the agent's 160x100, the person's 320x200); it keeps the cosine and
 //! sine of every column's angle and its buffers, so a frame costs one [`cast`] per column and the
 //! pixels, with no trigonometry per column and no allocation. The frame is filled row by row with the
-//! floor and ceiling shades, then each wall slice is copied from its texture column with a 16.16
-//! fixed-point step, then the sprites are drawn far to near where they are nearer than the wall.
+//! floor and ceiling shades; every column's ray and slice are found, then each wall slice is copied
+//! from its texture column with a 16.16 fixed-point step, then the sprites are drawn far to near where
+//! they are nearer than the wall (only the rows and columns of their opaque texels).
 //! The same code draws grey (`u8`) and RGB (`[u8; 3]`) pixels: only the [`Look`] differs.
 
 use super::map::Map;
@@ -29,6 +30,19 @@ pub struct Sprite {
     pub kind: SpriteKind,
 }
 
+/// One column's wall slice: the rows `[y0, y1)` it covers, the 16.16 texture row of `y0` and the step
+/// per row, and the texture column.
+#[derive(Debug, Clone, Copy, Default)]
+struct Slice {
+    y0: usize,
+    y1: usize,
+    v: u32,
+    step: u32,
+    texture: u8,
+    dark: bool,
+    u: u32,
+}
+
 /// One resolution's tables and buffers.
 #[derive(Debug, Clone)]
 pub struct View {
@@ -43,6 +57,8 @@ pub struct View {
     ray_sin: Vec<f32>,
     /// The corrected wall distance of each column in the last frame.
     depth: Vec<f32>,
+    /// The wall slice of each column in the frame being drawn.
+    slices: Vec<Slice>,
     /// The floor or ceiling shade of each row.
     row_shade: Vec<usize>,
     /// Sprites of the frame being drawn: (distance ahead, index), nearest last.
@@ -83,6 +99,7 @@ impl View {
             ray_cos,
             ray_sin,
             depth: vec![0.0; width],
+            slices: vec![Slice::default(); width],
             row_shade,
             order: Vec::new(),
         }
@@ -107,10 +124,10 @@ impl View {
     /// the wall height).
     #[inline]
     fn slice_rows(&self, h: f32, step: f32) -> (usize, usize, u32, u32) {
-        let top = self.height as f32 / 2.0 - h / 2.0;
+        let top = float(self.height) / 2.0 - h / 2.0;
         let y0 = ceil_at_least_0(top - 0.5);
         let y1 = ceil_at_least_0(top + h - 0.5).min(self.height);
-        let v0 = (y0 as f32 + 0.5 - top) * step;
+        let v0 = (float(y0) + 0.5 - top) * step;
         (y0, y1, (v0 * 65536.0) as u32, (step * 65536.0) as u32)
     }
 
@@ -126,6 +143,9 @@ impl View {
                 look.floor[shade]
             });
         }
+        // First every column's ray and slice, then the pixels: the rays' arithmetic (a division, the
+        // conversions) of neighbouring columns then overlaps, where column by column each waited for
+        // its own.
         let (sa, ca) = eye.angle.sin_cos();
         for c in 0..w {
             let (rc, rs) = (self.ray_cos[c], self.ray_sin[c]);
@@ -140,8 +160,20 @@ impl View {
                 slice_height(distance) * self.scale,
                 distance * self.texel_per_distance,
             );
-            let (y0, y1, mut v, step) = self.slice_rows(h, step);
-            let texels = look.wall_column(hit.texture, hit.vertical, hit.u);
+            let (y0, y1, v, step) = self.slice_rows(h, step);
+            self.slices[c] = Slice {
+                y0,
+                y1,
+                v,
+                step,
+                texture: hit.texture,
+                dark: hit.vertical,
+                u: hit.u,
+            };
+        }
+        for (c, s) in self.slices.iter().enumerate() {
+            let (y0, y1, mut v, step) = (s.y0, s.y1, s.v, s.step);
+            let texels = look.wall_column(s.texture, s.dark, s.u);
             // Down the column, one texel copy per pixel (the frame is 16 kB: the strided stores stay in
             // the L1 cache).
             if y1 > y0 {
@@ -176,28 +208,40 @@ impl View {
             }
             // Continuous screen x of the centre (column c spans [c, c + 1)), and the sprite's size: a
             // 64-unit box, as high as a wall slice at its distance.
-            let centre = (beta + FOV / 2.0) / FOV * w as f32;
+            let centre = (beta + FOV / 2.0) / FOV * float(w);
             let size = slice_height(ahead) * self.scale;
             let left = centre - size / 2.0;
             let c0 = ceil_at_least_0(left - 0.5);
             let c1 = ceil_at_least_0(left + size - 0.5).min(w);
             let (y0, y1, v0, step) = self.slice_rows(size, SIZE as f32 / size);
+            let n = y1.saturating_sub(y0);
+            // Down a column the texel row only grows (v0, then by step): unless it runs past the
+            // texture's bottom (and `& (SIZE - 1)` wraps it), the rows above and below the column's
+            // opaque texels are skipped.
+            let monotone = n == 0 || v0 as u64 + (n as u64 - 1) * (step as u64) < (SIZE as u64) << 16;
             for c in c0..c1 {
                 if self.depth[c] <= ahead {
                     continue;
                 }
-                let u = (((c as f32 + 0.5 - left) / size * SIZE as f32) as usize).min(SIZE - 1);
+                let u = (((float(c) + 0.5 - left) / size * SIZE as f32) as u32 as usize).min(SIZE - 1);
+                let opaque = look.sprite_opaque(s.kind, u);
+                let (k0, k1) = if monotone {
+                    (
+                        first_reaching(v0, step, opaque.start, n),
+                        first_reaching(v0, step, opaque.end, n),
+                    )
+                } else {
+                    (0, n)
+                };
+                if opaque.is_empty() || k1 <= k0 {
+                    continue;
+                }
                 let (texels, mask) = look.sprite_column(s.kind, u);
-                let mut v = v0;
-                for px in out[y0 * w + c..]
-                    .iter_mut()
-                    .step_by(w)
-                    .take(y1.saturating_sub(y0))
-                {
+                let mut v = v0.wrapping_add((k0 as u32).wrapping_mul(step));
+                for px in out[(y0 + k0) * w + c..].iter_mut().step_by(w).take(k1 - k0) {
                     let t = (v >> 16) as usize & (SIZE - 1);
-                    if mask[t] {
-                        *px = texels[t];
-                    }
+                    // A select, not a jump: the outline's texels come in no order a predictor learns.
+                    *px = if mask[t] { texels[t] } else { *px };
                     v = v.wrapping_add(step);
                 }
             }
@@ -209,10 +253,29 @@ impl View {
 /// instruction); large values saturate.
 #[inline]
 fn ceil_at_least_0(x: f32) -> usize {
-    // Branch-free: this runs a few times per column.
+    // Branch-free: this runs a few times per column. Through `i64`, which x86-64 converts from and to
+    // `f32` in one instruction each (`usize` takes a dozen).
     let x = x.max(0.0);
-    let t = x as usize;
-    t + ((t as f32) < x) as usize
+    let t = x as i64;
+    (t + ((t as f32) < x) as i64) as usize
+}
+
+/// The first of `n` pixels, whose 16.16 texel positions go from `v0` by `step`, at texel row `row` or
+/// below it; `n` if none is.
+#[inline]
+fn first_reaching(v0: u32, step: u32, row: usize, n: usize) -> usize {
+    let target = (row as u64) << 16;
+    match target.checked_sub(v0 as u64) {
+        None | Some(0) => 0,
+        Some(_) if step == 0 => n,
+        Some(gap) => (gap.div_ceil(step as u64) as usize).min(n),
+    }
+}
+
+/// `n as f32` for a pixel count or index: one instruction through `i64`, where `usize` takes a dozen.
+#[inline]
+fn float(n: usize) -> f32 {
+    n as i64 as f32
 }
 
 #[cfg(test)]
@@ -304,6 +367,82 @@ mod tests {
         assert!(close as f64 / 16000.0 > 0.95, "{close} of 16000 within 24");
         // The sprites are there: the enemy's and the flag's colours appear.
         assert!(rgb.iter().any(|&p| p[0] > 200 && p[1] > 160 && p[2] < 120));
+    }
+
+    /// FNV-1a, 64 bits: a fingerprint of frames.
+    fn fnv(hash: &mut u64, bytes: &[u8]) {
+        for &b in bytes {
+            *hash = (*hash ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+
+    /// The fingerprints of the frames of seeded runs of `L` (400 tics from each of 3 seeds, a finished
+    /// episode followed by the next): the agent's view every tic, the person's every 10th, drawn from
+    /// the world with views of their own (so what the env does with a frame after drawing it does
+    /// not matter). The actions alternate runs of the scripted policy and of
+    /// fixed pseudo-random ones, so the player turns, walks into walls and meets enemies close up.
+    fn fingerprints<L: super::super::Level>(params: &super::super::FpsParams) -> [u64; 2] {
+        use crate::env::{Action, Env};
+        let mut env = super::super::Fps::<L>::new(params);
+        let (mut agent, mut person) = (View::new(View::AGENT), View::new(View::PERSON));
+        let (gray, rgb) = (Look::gray(), Look::rgb());
+        let (mut frame, mut colour) = (vec![0u8; 160 * 100], vec![[0u8; 3]; 320 * 200]);
+        let mut sprites = Vec::new();
+        let (mut a, mut p) = (0xcbf2_9ce4_8422_2325u64, 0xcbf2_9ce4_8422_2325u64);
+        let mut obs = vec![0u8; 160 * 100];
+        let mut z = 0x9e37_79b9_7f4a_7c15u64;
+        for seed in 0..3 {
+            env.reset_u8(Some(seed), &mut obs);
+            for t in 0..400 {
+                let world = &env.world;
+                world.sprites(&mut sprites);
+                agent.draw(&gray, &world.map, world.eye(), &sprites, &mut frame);
+                fnv(&mut a, &frame);
+                if t % 10 == 0 {
+                    person.draw(&rgb, &world.map, world.eye(), &sprites, &mut colour);
+                    fnv(&mut p, colour.as_flattened());
+                }
+                z = z
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                let action = if (t / 40) % 2 == 0 {
+                    env.scripted_action()
+                } else {
+                    (z >> 33) as usize % L::ACTIONS.len()
+                };
+                let s = env.step_u8(Action::Discrete(action), &mut obs);
+                if s.terminated || s.truncated {
+                    env.reset_u8(None, &mut obs);
+                }
+            }
+        }
+        [a, p]
+    }
+
+    /// The renderer draws exactly the frames it drew when these fingerprints were taken (commit
+    /// 8b7ee01): a change that is only meant to be faster must keep every pixel of both views.
+    #[test]
+    fn the_frames_of_seeded_runs_of_every_level_are_unchanged() {
+        use super::super::{Basic, DeadlyCorridor, DefendTheCenter, Difficulty, FpsParams};
+        let at = |difficulty| FpsParams {
+            difficulty,
+            ..FpsParams::default()
+        };
+        let got = [
+            fingerprints::<Basic>(&FpsParams::default()),
+            fingerprints::<DefendTheCenter>(&FpsParams::default()),
+            fingerprints::<DeadlyCorridor>(&at(Difficulty::Easy)),
+            fingerprints::<DeadlyCorridor>(&at(Difficulty::Medium)),
+            fingerprints::<DeadlyCorridor>(&at(Difficulty::Hard)),
+        ];
+        let want: [[u64; 2]; 5] = [
+            [0x0482_3fe0_74c2_db9a, 0x2cbf_0893_2a6a_263b],
+            [0x3c04_ec63_713c_1c4d, 0xece7_55db_1b8b_d91e],
+            [0xd3f5_67b8_c50d_c0b0, 0x06e5_b1be_1177_0f79],
+            [0xcf0e_8bfe_7ca3_7274, 0x7b55_c051_68f2_489e],
+            [0xfbf1_17d0_a145_9b12, 0x1431_403a_53ef_24c9],
+        ];
+        assert_eq!(got, want, "{got:#x?}");
     }
 
     #[test]
