@@ -173,3 +173,16 @@ pub use error::NnError;
 pub use init::{Gains, normal};
 pub use spec::{Activation, Layer, LayerInfo, Padding, Shape, Spec, SpecBuilder};
 pub use workspace::Workspace;
+
+/// Whether every value is finite (no NaN, no infinity): the exponent bits of each are tested and the
+/// results and-ed without an early exit, so the loop compiles to vector compares (one read of the
+/// slice). For what another process sent and for the learner's own parameters and losses.
+pub fn all_finite(values: &[f32]) -> bool {
+    const EXP: u32 = 0x7f80_0000;
+    let mut chunks = values.chunks_exact(16);
+    let mut ok = true;
+    for c in &mut chunks {
+        ok &= c.iter().fold(true, |a, x| a & (x.to_bits() & EXP != EXP));
+    }
+    ok & chunks.remainder().iter().all(|x| x.to_bits() & EXP != EXP)
+}

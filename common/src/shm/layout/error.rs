@@ -63,6 +63,20 @@ pub enum LayoutError {
         index: usize,
         what: &'static str,
     },
+    /// Two entries of the column table name the same kind.
+    DuplicateColumn {
+        kind: ColumnKind,
+    },
+    /// Two columns share bytes of the payload (a writer's slices of them would alias).
+    ColumnsOverlap {
+        first: ColumnKind,
+        second: ColumnKind,
+    },
+    /// A NaN or infinity in a column the learner computes with (`row`: the first such row).
+    NonFinite {
+        kind: ColumnKind,
+        row: usize,
+    },
 }
 
 impl std::fmt::Display for LayoutError {
@@ -133,6 +147,15 @@ impl std::fmt::Display for LayoutError {
             BadEpisode { index, what } => write!(
                 f,
                 "rollout: episode record {index}: {what} (expected [row, return, length >= 1, success 0/1/NaN])"
+            ),
+            DuplicateColumn { kind } => write!(f, "rollout: column {kind:?} appears twice, expected once"),
+            ColumnsOverlap { first, second } => write!(
+                f,
+                "rollout: columns {first:?} and {second:?} share bytes, expected disjoint columns"
+            ),
+            NonFinite { kind, row } => write!(
+                f,
+                "rollout: column {kind:?} holds a NaN or infinity in row {row}, expected finite values"
             ),
         }
     }

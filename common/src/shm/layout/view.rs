@@ -152,6 +152,31 @@ impl<'a> RolloutView<'a> {
     }
 }
 
+impl RolloutView<'_> {
+    /// Refuses a sample with a NaN or infinity in any of its `f32` columns (observations, actions,
+    /// rewards, log-probs, values, priorities): one read of each used row, branch-free per value so it
+    /// vectorises, before the learner folds any of it into a normaliser, the replay or Adam.
+    pub fn check_finite(&self) -> Result<(), LayoutError> {
+        for c in &self.header.columns[..self.header.n_columns as usize] {
+            let Some(kind) = ColumnKind::from_u32(c.kind) else {
+                continue; // `validate` refused unknown kinds already
+            };
+            if c.dtype != DType::F32 as u32 {
+                continue;
+            }
+            let values = self.f32s(kind)?;
+            if !crate::nn::all_finite(values) {
+                let at = values.iter().position(|x| !x.is_finite()).unwrap_or(0);
+                return Err(LayoutError::NonFinite {
+                    kind,
+                    row: at / (c.row_len as usize).max(1),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The largest episode length an `f64` holds exactly.
 const MAX_EPISODE_LEN: f64 = (1u64 << 53) as f64;
 
@@ -242,6 +267,9 @@ pub fn validate(h: &RolloutHeader, payload_len: usize) -> Result<(), LayoutError
     if h.n_columns as usize > MAX_COLUMNS {
         return Err(LayoutError::TooManyColumns { found: h.n_columns });
     }
+    // (kind, first byte, end) of every column checked so far: a column must not repeat a kind or share
+    // a byte with another, so a writer's slices of two columns never alias.
+    let mut seen: [(ColumnKind, u64, u64); MAX_COLUMNS] = [(ColumnKind::Obs, 0, 0); MAX_COLUMNS];
     for (index, c) in h.columns[..h.n_columns as usize].iter().enumerate() {
         let kind =
             ColumnKind::from_u32(c.kind).ok_or(LayoutError::UnknownColumnKind { index, found: c.kind })?;
@@ -273,6 +301,18 @@ pub fn validate(h: &RolloutHeader, payload_len: usize) -> Result<(), LayoutError
                 payload_bytes: payload_len as u64,
             });
         }
+        for &(other, start, other_end) in &seen[..index] {
+            if other == kind {
+                return Err(LayoutError::DuplicateColumn { kind });
+            }
+            if c.offset < other_end && start < end {
+                return Err(LayoutError::ColumnsOverlap {
+                    first: other,
+                    second: kind,
+                });
+            }
+        }
+        seen[index] = (kind, c.offset, end);
     }
     Ok(())
 }
@@ -343,6 +383,76 @@ mod tests {
             validate(&h, n),
             Err(LayoutError::ColumnOutOfBounds { .. })
         ));
+    }
+
+    /// Two entries of one kind, or two columns sharing bytes, would let a writer hand out aliasing
+    /// slices: refused, naming them.
+    #[test]
+    fn repeated_or_overlapping_columns_are_refused() {
+        let l = layout();
+        let (good, n) = (l.header(), l.payload_bytes());
+        let mut h = good;
+        h.columns[3].kind = h.columns[1].kind;
+        assert_eq!(
+            validate(&h, n),
+            Err(LayoutError::DuplicateColumn {
+                kind: ColumnKind::Actions
+            })
+        );
+        let mut h = good;
+        h.columns[2].offset = h.columns[1].offset; // rewards over actions (both f32, in bounds)
+        let e = validate(&h, n).unwrap_err();
+        assert_eq!(
+            e,
+            LayoutError::ColumnsOverlap {
+                first: ColumnKind::Actions,
+                second: ColumnKind::Rewards
+            }
+        );
+        assert!(e.to_string().contains("Actions and Rewards"), "{e}");
+    }
+
+    /// A NaN or infinity anywhere in an f32 column is refused naming the column and its row; u8
+    /// observations and unused rows are not read.
+    #[test]
+    fn non_finite_values_are_refused_naming_the_column_and_row() {
+        let l = layout().with_episodes();
+        let mut r = OwnedRollout::new(&l);
+        assert_eq!(r.view().unwrap().check_finite(), Ok(()));
+        for (kind, at, row_len, x) in [
+            (ColumnKind::Rewards, 5, 1, f32::NAN),
+            (ColumnKind::Obs, 9, 4, f32::INFINITY),
+            (ColumnKind::Obs, 95, 4, f32::NEG_INFINITY),
+            (ColumnKind::LogProbs, 23, 1, f32::NAN),
+            (ColumnKind::Values, 0, 1, -f32::NAN),
+            (ColumnKind::BootstrapObs, 2, 4, f32::NAN),
+        ] {
+            let mut r = OwnedRollout::new(&l);
+            r.writer(&l).f32_mut(kind)[at] = x;
+            assert_eq!(
+                r.view().unwrap().check_finite(),
+                Err(LayoutError::NonFinite {
+                    kind,
+                    row: at / row_len
+                }),
+                "{kind:?}[{at}] = {x}"
+            );
+        }
+        // beyond the used rows: not part of the sample
+        r.writer(&l).f32_mut(ColumnKind::FinalObs)[0] = f32::NAN;
+        assert_eq!(r.view().unwrap().check_finite(), Ok(()));
+        let pixels = RolloutLayout::ppo(
+            2,
+            1,
+            super::super::schema::ObsFormat {
+                len: 3,
+                dtype: DType::U8,
+            },
+            1,
+        );
+        let mut r = OwnedRollout::new(&pixels);
+        r.writer(&pixels).u8_mut(ColumnKind::Obs).fill(255);
+        assert_eq!(r.view().unwrap().check_finite(), Ok(()));
     }
 
     #[test]

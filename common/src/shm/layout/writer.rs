@@ -3,7 +3,7 @@
 
 use super::error::LayoutError;
 use super::schema::{ColumnKind, DType, EPISODE_ROW_LEN, EpisodeRecord, RolloutHeader, RolloutLayout, find};
-use super::view::RolloutView;
+use super::view::{RolloutView, validate};
 use crate::env::ObsElem;
 use crate::normalize::RunningMeanStd;
 
@@ -42,22 +42,30 @@ impl<'a> RolloutWriter<'a> {
         RolloutWriter { header, payload }
     }
 
-    /// Wrap a header that was already stamped with a layout (e.g. by [`RolloutLayout::header`]).
-    pub fn stamped(header: &'a mut RolloutHeader, payload: &'a mut [u8]) -> Self {
-        assert_eq!(
-            header.payload_bytes,
-            payload.len() as u64,
-            "payload loaned for another layout"
-        );
-        assert!(
-            (payload.as_ptr() as usize).is_multiple_of(4),
-            "payload must be 4-byte aligned"
-        );
-        RolloutWriter { header, payload }
+    /// Wrap a header that was already stamped with a layout (e.g. by [`RolloutLayout::header`]). The
+    /// column slices this writer hands out are only sound for a table whose columns are in bounds,
+    /// aligned and disjoint, so the header is validated against the payload as the learner validates
+    /// it ([`validate`]), and refused otherwise.
+    pub fn stamped(header: &'a mut RolloutHeader, payload: &'a mut [u8]) -> Result<Self, LayoutError> {
+        validate(header, payload.len())?;
+        if !(payload.as_ptr() as usize).is_multiple_of(4) {
+            return Err(LayoutError::Misaligned {
+                kind: ColumnKind::Obs,
+                offset: payload.as_ptr() as u64 % 4,
+            });
+        }
+        Ok(RolloutWriter { header, payload })
     }
 
-    pub fn header_mut(&mut self) -> &mut RolloutHeader {
+    pub fn header(&self) -> &RolloutHeader {
         self.header
+    }
+
+    /// Set the sender's identity. The rest of the header stays as stamped: the column slices this
+    /// writer hands out rely on its column table, so no safe code may rewrite it.
+    pub fn set_identity(&mut self, actor_id: u32, incarnation: u64, seq: u64, policy_version: u64) {
+        let h = &mut *self.header;
+        (h.actor_id, h.incarnation, h.seq, h.policy_version) = (actor_id, incarnation, seq, policy_version);
     }
 
     fn range(&self, kind: ColumnKind, dtype: DType) -> std::ops::Range<usize> {
@@ -157,18 +165,19 @@ impl<'a> RolloutWriter<'a> {
 
     /// Several `f32` columns at once (they never overlap), e.g. obs and actions while stepping.
     pub fn f32_many<const N: usize>(&mut self, kinds: [ColumnKind; N]) -> [&mut [f32]; N] {
-        let ranges = kinds.map(|k| self.range(k, DType::F32));
-        let mut out: [&mut [f32]; N] = std::array::from_fn(|_| <&mut [f32]>::default());
-        let base = self.payload.as_mut_ptr();
-        for (o, r) in out.iter_mut().zip(ranges.iter()) {
-            // SAFETY: layout columns are disjoint and in bounds (built by `RolloutLayout::push`),
-            // and `kinds` are distinct columns (checked below), so the slices do not alias.
-            *o = cast_mut::<f32>(unsafe { std::slice::from_raw_parts_mut(base.add(r.start), r.len()) });
-        }
         for i in 0..N {
             for j in i + 1..N {
                 assert!(kinds[i] != kinds[j], "f32_many: {:?} requested twice", kinds[i]);
             }
+        }
+        let ranges = kinds.map(|k| self.range(k, DType::F32));
+        let mut out: [&mut [f32]; N] = std::array::from_fn(|_| <&mut [f32]>::default());
+        let base = self.payload.as_mut_ptr();
+        for (o, r) in out.iter_mut().zip(ranges.iter()) {
+            // SAFETY: the columns are in bounds and disjoint (built by `RolloutLayout::push`, or
+            // validated by `stamped`), and `kinds` are distinct columns (checked above, before any
+            // slice exists), so the slices do not alias.
+            *o = cast_mut::<f32>(unsafe { std::slice::from_raw_parts_mut(base.add(r.start), r.len()) });
         }
         out
     }
@@ -195,8 +204,8 @@ impl<'a> RolloutWriter<'a> {
         let idx = self.range(ColumnKind::FinalObsIndex, DType::U32);
         let base = self.payload.as_mut_ptr();
         // SAFETY: the ten columns of a ppo layout are distinct, disjoint and in bounds (RolloutLayout::push
-        // or, for a stamped header, checked when it was stamped by the same layout code), so the slices
-        // never alias; alignment as in `f32_mut`.
+        // or, for a stamped header, `validate` in `stamped`, which refuses repeated kinds and shared
+        // bytes), so the slices never alias; alignment as in `f32_mut`.
         unsafe {
             let raw = |r: &std::ops::Range<usize>| std::slice::from_raw_parts_mut(base.add(r.start), r.len());
             let (pre, final_obs_index, _) = raw(&idx).align_to_mut::<u32>();
@@ -367,7 +376,7 @@ mod tests {
         let mut r = OwnedRollout::new(&l);
         {
             let mut w = r.writer(&l);
-            w.header_mut().seq = 7;
+            w.set_identity(0, 0, 7, 0);
             let [obs, rew] = w.f32_many([ColumnKind::Obs, ColumnKind::Rewards]);
             obs.iter_mut().enumerate().for_each(|(i, x)| *x = i as f32);
             rew.fill(1.5);
@@ -393,6 +402,42 @@ mod tests {
             v.f32s(ColumnKind::Terminated),
             Err(LayoutError::WrongDType { .. })
         ));
+    }
+
+    /// `stamped` takes a header from anywhere: one whose table would make slices out of bounds or
+    /// aliasing is refused instead of wrapped, so no safe call can make an out-of-bounds `&mut`.
+    #[test]
+    fn stamped_refuses_a_header_that_does_not_fit_its_payload() {
+        let l = layout();
+        let mut words = vec![0u64; l.payload_bytes().div_ceil(8)];
+        // SAFETY: u64 storage seen as bytes, within the allocation.
+        let payload =
+            unsafe { std::slice::from_raw_parts_mut(words.as_mut_ptr().cast::<u8>(), l.payload_bytes()) };
+        let mut good = l.header();
+        assert!(RolloutWriter::stamped(&mut good, payload).is_ok());
+        let forged: [&dyn Fn(&mut RolloutHeader); 5] = [
+            &|h| h.columns[0].capacity_rows = u32::MAX,
+            &|h| h.columns[4].offset = 1 << 40,
+            &|h| h.columns[6].offset = h.columns[5].offset,
+            &|h| h.columns[2].kind = ColumnKind::Actions as u32,
+            &|h| h.payload_bytes += 64,
+        ];
+        for (i, forge) in forged.iter().enumerate() {
+            let mut h = l.header();
+            forge(&mut h);
+            assert!(
+                RolloutWriter::stamped(&mut h, payload).is_err(),
+                "forgery {i} was wrapped"
+            );
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "requested twice")]
+    fn f32_many_refuses_a_column_twice() {
+        let l = layout();
+        let mut r = OwnedRollout::new(&l);
+        let _ = r.writer(&l).f32_many([ColumnKind::Rewards, ColumnKind::Rewards]);
     }
 
     #[test]

@@ -43,7 +43,10 @@ pub struct LoanedRollout {
 
 impl LoanedRollout {
     pub fn writer(&mut self) -> RolloutWriter<'_> {
+        // The header is `RolloutLayout::header` of the layout the payload was loaned for, and only a
+        // writer changes it after (its rows, within capacity, and the sender's identity).
         RolloutWriter::stamped(&mut self.header, self.sample.payload_mut())
+            .expect("a rollout header stamped from its own layout is valid")
     }
 }
 
