@@ -127,19 +127,24 @@ impl TransitionFeed for ThreadTransitions<'_> {
         self.got.resize_with(self.actors, || None);
         // A thread is never lost and reports its failure: wait as long as it takes (the stop is
         // checked between collections only, so a run stops after whole rounds).
+        let mut refused = self.source.refused();
         while asked > 0 {
-            let Some(b) = self
+            let b = self
                 .source
                 .recv(Duration::from_millis(100), &|| false)
-                .map_err(transport)?
-            else {
+                .map_err(transport)?;
+            // a refused batch (counted by the source) answers its request with nothing
+            let now_refused = self.source.refused();
+            asked -= (now_refused - refused).min(asked as u64) as usize;
+            refused = now_refused;
+            let Some(b) = b else {
                 continue;
             };
             let a = b.actor_id() as usize;
             match self.got.get_mut(a) {
                 Some(slot @ None) => {
                     *slot = Some(b);
-                    asked -= 1;
+                    asked = asked.saturating_sub(1);
                 }
                 _ => return Err(LearnError::Rollout(a, "a batch nobody asked for".into())),
             }

@@ -222,8 +222,16 @@ impl ChannelSource {
         let stale = self
             .max_policy_lag
             .is_some_and(|lag| version.saturating_sub(h.policy_version) > lag);
-        self.stats[a].received += 1;
-        self.stats[a].stale += u64::from(stale);
+        // An env of this process can still blow up (NaN observations or rewards): refused like a
+        // foreign sample, before anything is folded into the learner's normalisers or Adam.
+        let refused = match buffer.view().and_then(|v| v.check_finite()) {
+            Err(e) => Some(e.to_string()),
+            Ok(()) if h.policy_version > version => Some(format!(
+                "rollout: policy version {}, expected at most {version} (the newest weights published)",
+                h.policy_version
+            )),
+            Ok(()) => None,
+        };
         let batch = ChannelBatch {
             buffer: Some(buffer),
             back,
@@ -232,7 +240,21 @@ impl ChannelSource {
             seq: h.seq,
             policy_version: h.policy_version,
         };
+        if let Some(why) = refused {
+            if self.stats[a].refused == 0 {
+                eprintln!("warning: refused a batch from actor {a} (later ones are counted): {why}");
+            }
+            self.stats[a].refused += 1;
+            return Ok(None); // dropping the batch returns its buffer (the credit)
+        }
+        self.stats[a].received += 1;
+        self.stats[a].stale += u64::from(stale);
         Ok((!stale).then_some(batch)) // a dropped batch returns its credit right here
+    }
+
+    /// Batches refused so far (non-finite values, a policy version never published), all actors.
+    pub fn refused(&self) -> u64 {
+        self.stats.iter().map(|s| s.refused).sum()
     }
 
     /// Lockstep: ask actor `actor` for its next batch. An actor that is gone takes no request; the next
@@ -552,6 +574,30 @@ mod tests {
         assert_eq!(source.stats(false).stale(), 1);
     }
 
+    /// A batch with a NaN (an env that blew up) or acted with weights never published is refused and
+    /// counted, its buffer comes back as the credit, and the actor's next good batch goes through.
+    #[test]
+    fn a_non_finite_or_future_batch_is_refused_counted_and_its_credit_returned() {
+        let (mut source, mut sinks) = connect(&[layout()], 1, None);
+        source.publish_weights_as(&[0.0], 0, 2).unwrap();
+        let sink = &mut sinks[0];
+        let mut send = |reward: f32, version: u64| {
+            let mut r = sink.loan(NEVER).unwrap().expect("the credit came back");
+            r.writer().ppo_mut().rewards[3] = reward;
+            sink.send(r, version).unwrap();
+        };
+        for (reward, version) in [(f32::NAN, 2), (f32::INFINITY, 2), (1.0, 3), (1.0, u64::MAX)] {
+            send(reward, version);
+            assert!(source.recv(Duration::ZERO, NEVER).unwrap().is_none());
+        }
+        assert_eq!(source.refused(), 4);
+        send(1.0, 2);
+        let b = source.recv(Duration::ZERO, NEVER).unwrap().expect("a good batch");
+        assert_eq!(b.seq(), 4);
+        let stats = source.stats(false).actors[0];
+        assert_eq!((stats.received, stats.refused), (1, 4));
+    }
+
     #[test]
     fn a_failed_or_vanished_actor_reaches_the_learner() {
         let (mut source, mut sinks) = connect(&[layout(), layout()], 1, None);
@@ -583,6 +629,7 @@ mod tests {
             at_step: 300,
         };
         source.request(1, asked).unwrap();
+        source.publish_weights_as(&[0.0], 0, 1).unwrap();
         let r = sinks[1].loan(NEVER).unwrap().expect("asked");
         assert_eq!(r.request(), Some(asked));
         sinks[1].send(r, 1).unwrap();

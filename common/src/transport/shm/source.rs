@@ -50,10 +50,19 @@ struct Incarnation {
     notified_at: u64,
 }
 
+/// Incarnations of one actor counted apart: the newest and the one before it (whose batches in flight
+/// when it died may still arrive). Older ones are folded into [`Account::retired`], so an actor's
+/// account stays this small however often it restarts (or a forged header says it did).
+const KEPT_INCARNATIONS: usize = 2;
+
 #[derive(Default)]
 struct Account {
     incarnations: BTreeMap<u64, Incarnation>,
+    /// The totals of the incarnations forgotten (their unarrived batches counted as lost).
+    retired: ActorStats,
     refused: u64,
+    /// Whether a refusal of this actor's batches was printed (the first one is; the rest are counted).
+    warned: bool,
 }
 
 impl Account {
@@ -61,20 +70,75 @@ impl Account {
         self.incarnations.keys().next_back().copied()
     }
 
+    /// The counters of `incarnation`, made when it is first seen (retiring the oldest kept one);
+    /// `None` for an incarnation older than every one kept, whose batches are refused.
+    fn incarnation(&mut self, incarnation: u64) -> Option<&mut Incarnation> {
+        if !self.incarnations.contains_key(&incarnation) {
+            let oldest = self.incarnations.keys().next().copied();
+            if self.incarnations.len() >= KEPT_INCARNATIONS && oldest.is_some_and(|o| incarnation < o) {
+                return None;
+            }
+            self.incarnations.insert(incarnation, Incarnation::default());
+            while self.incarnations.len() > KEPT_INCARNATIONS {
+                if let Some((_, old)) = self.incarnations.pop_first() {
+                    self.retire(&old);
+                }
+            }
+        }
+        self.incarnations.get_mut(&incarnation)
+    }
+
+    fn retire(&mut self, old: &Incarnation) {
+        let r = &mut self.retired;
+        r.received = r.received.saturating_add(old.received);
+        r.duplicated = r.duplicated.saturating_add(old.duplicated);
+        r.stale = r.stale.saturating_add(old.stale);
+        // nothing more is taken from it: what it said it sent and never arrived is lost
+        let unarrived = old.reported_sent.saturating_sub(old.next_seq);
+        r.lost = r.lost.saturating_add(old.lost).saturating_add(unarrived);
+        r.incarnations += 1;
+        r.goodbyes += u64::from(old.goodbye.is_some());
+    }
+
+    /// Account a batch numbered `seq` from `incarnation` (`stale`: older than the allowed policy lag):
+    /// `Ok(true)` to deliver it, `Ok(false)` for a duplicate or a stale one (counted), or why it is
+    /// refused.
+    fn receive(&mut self, incarnation: u64, seq: u64, stale: bool) -> Result<bool, String> {
+        if seq == u64::MAX {
+            return Err("sequence number u64::MAX, expected one below it (no successor)".into());
+        }
+        let Some(inc) = self.incarnation(incarnation) else {
+            return Err(format!(
+                "incarnation {incarnation}, expected one of the newest {KEPT_INCARNATIONS} seen"
+            ));
+        };
+        if seq < inc.next_seq {
+            inc.duplicated += 1;
+            return Ok(false);
+        }
+        inc.lost += seq - inc.next_seq;
+        inc.next_seq = seq + 1;
+        inc.received += 1;
+        inc.stale += u64::from(stale);
+        Ok(!stale)
+    }
+
     fn stats(&self, actor_id: u32, closing: bool) -> ActorStats {
         let mut s = ActorStats {
             actor_id,
             refused: self.refused,
-            ..Default::default()
+            ..self.retired
         };
         for inc in self.incarnations.values() {
-            s.received += inc.received;
-            s.duplicated += inc.duplicated;
-            s.stale += inc.stale;
-            s.lost += inc.lost;
+            s.received = s.received.saturating_add(inc.received);
+            s.duplicated = s.duplicated.saturating_add(inc.duplicated);
+            s.stale = s.stale.saturating_add(inc.stale);
+            s.lost = s.lost.saturating_add(inc.lost);
             if closing {
                 // batches the incarnation said it sent but never arrived
-                s.lost += inc.reported_sent.saturating_sub(inc.next_seq);
+                s.lost = s
+                    .lost
+                    .saturating_add(inc.reported_sent.saturating_sub(inc.next_seq));
             }
             s.incarnations += 1;
             s.goodbyes += u64::from(inc.goodbye.is_some());
@@ -326,7 +390,9 @@ impl RolloutSource {
             }
             {
                 let mut accounts = self.book.accounts.borrow_mut();
-                let inc = accounts[a].incarnations.entry(m.incarnation).or_default();
+                let Some(inc) = accounts[a].incarnation(m.incarnation) else {
+                    continue; // from an incarnation long retired
+                };
                 inc.reported_sent = inc.reported_sent.max(m.sent);
                 if kind == ControlKind::Goodbye {
                     inc.goodbye = Some(m.sent);
@@ -364,35 +430,33 @@ impl RolloutSource {
             ));
             return None;
         }
-        if let Err(e) = RolloutView::new(&header, sample.payload()) {
-            self.book.accounts.borrow_mut()[a].refused += 1;
-            self.note_error(e.to_string());
-            // the actor still needs its credit back
-            let mut accounts = self.book.accounts.borrow_mut();
-            accounts[a].incarnations.entry(header.incarnation).or_default();
-            drop(accounts);
-            drop(sample);
-            self.book.release(a, header.incarnation);
-            return None;
-        }
+        // Nothing of a sample is trusted: its layout, its values (a NaN would poison the normalisers
+        // and Adam), its policy version (one the learner never published would never turn stale).
+        let checked = RolloutView::new(&header, sample.payload())
+            .and_then(|v| v.check_finite())
+            .map_err(|e| e.to_string())
+            .and_then(|()| match header.policy_version > self.weights_version {
+                true => Err(format!(
+                    "rollout: policy version {}, expected at most {} (the newest weights published)",
+                    header.policy_version, self.weights_version
+                )),
+                false => Ok(()),
+            });
         let stale = self
             .cfg
             .max_policy_lag
             .is_some_and(|lag| self.weights_version.saturating_sub(header.policy_version) > lag);
-        let deliver = {
-            let mut accounts = self.book.accounts.borrow_mut();
-            let inc = accounts[a].incarnations.entry(header.incarnation).or_default();
-            if header.seq < inc.next_seq {
-                inc.duplicated += 1;
-                false
-            } else {
-                inc.lost += header.seq - inc.next_seq;
-                inc.next_seq = header.seq + 1;
-                inc.received += 1;
-                if stale {
-                    inc.stale += 1;
-                }
-                !stale
+        let deliver = checked
+            .and_then(|()| self.book.accounts.borrow_mut()[a].receive(header.incarnation, header.seq, stale));
+        let deliver = match deliver {
+            Ok(deliver) => deliver,
+            Err(e) => {
+                self.refuse(a, &e);
+                // the actor still needs its credit back (if its incarnation is one kept)
+                self.book.accounts.borrow_mut()[a].incarnation(header.incarnation);
+                drop(sample);
+                self.book.release(a, header.incarnation);
+                return None;
             }
         };
         let batch = Batch {
@@ -402,6 +466,19 @@ impl RolloutSource {
             latency_ns,
         };
         deliver.then_some(batch) // a dropped batch releases its credit right here
+    }
+
+    /// Count a refused batch of actor `a`; the first of each actor's is also printed, naming it.
+    fn refuse(&mut self, a: usize, why: &str) {
+        let first = {
+            let mut accounts = self.book.accounts.borrow_mut();
+            accounts[a].refused += 1;
+            !std::mem::replace(&mut accounts[a].warned, true)
+        };
+        if first {
+            eprintln!("warning: refused a batch from actor {a} (later ones are counted): {why}");
+        }
+        self.note_error(format!("actor {a}: {why}"));
     }
 
     /// The next batch, blocking up to `timeout`; `None` on timeout or when `stop()` turns true.
@@ -504,5 +581,54 @@ impl BatchSource for RolloutSource {
     fn actors_alive(&self) -> usize {
         // connected publishers: a crashed actor counts until the supervisor cleaned up its node
         self.publishers()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A forged sequence number at the end of the range is refused, not overflowed into 0; gaps and
+    /// repeats are counted as before.
+    #[test]
+    fn seq_u64_max_is_refused_and_gaps_and_repeats_are_counted() {
+        let mut a = Account::default();
+        assert_eq!(a.receive(0, 0, false), Ok(true));
+        assert_eq!(a.receive(0, 3, false), Ok(true));
+        assert_eq!(a.receive(0, 2, false), Ok(false));
+        assert_eq!(a.receive(0, 4, true), Ok(false));
+        let e = a.receive(0, u64::MAX, false).unwrap_err();
+        assert!(e.contains("u64::MAX"), "{e}");
+        assert_eq!(a.receive(0, u64::MAX - 1, false), Ok(true));
+        let s = a.stats(0, false);
+        assert_eq!(
+            (s.received, s.lost, s.duplicated, s.stale),
+            (4, 2 + (u64::MAX - 1 - 5), 1, 1)
+        );
+    }
+
+    /// However often an actor restarts, its account keeps two incarnations; the older ones' counts
+    /// stay in the totals (with what they said they sent and never arrived as lost), and a batch of
+    /// an incarnation older than those kept is refused.
+    #[test]
+    fn old_incarnations_are_forgotten_once_newer_ones_are_seen_and_their_counts_kept() {
+        let mut a = Account::default();
+        for inc in 0..1000u64 {
+            assert_eq!(a.receive(inc, 0, false), Ok(true));
+            a.incarnation(inc).expect("kept").reported_sent = 2;
+            assert!(a.incarnations.len() <= KEPT_INCARNATIONS);
+        }
+        assert_eq!(a.incarnations.keys().copied().collect::<Vec<_>>(), vec![998, 999]);
+        assert_eq!(a.current(), Some(999));
+        let s = a.stats(0, true);
+        assert_eq!((s.received, s.incarnations, s.lost), (1000, 1000, 1000));
+        let e = a.receive(5, 1, false).unwrap_err();
+        assert!(e.contains("incarnation 5"), "{e}");
+        assert_eq!(
+            a.receive(998, 1, false),
+            Ok(true),
+            "the one before the newest still counts"
+        );
+        assert!(a.incarnations.len() <= KEPT_INCARNATIONS);
     }
 }
