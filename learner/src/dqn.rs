@@ -314,15 +314,18 @@ impl Algorithm for Dqn<'_> {
             let t_learn = Instant::now();
             for _ in 0..q.gradient_steps {
                 let beta = cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / total as f64);
-                let (loss, q_sa) = self.step.run(
-                    q,
-                    &self.spec,
-                    (&mut self.params, &self.target),
-                    &mut self.adam,
-                    &mut self.replay,
-                    &mut self.rng,
-                    beta,
-                )?;
+                let (loss, q_sa) = self
+                    .step
+                    .run(
+                        q,
+                        &self.spec,
+                        (&mut self.params, &self.target),
+                        &mut self.adam,
+                        &mut self.replay,
+                        &mut self.rng,
+                        beta,
+                    )
+                    .map_err(|e| e.at_update(self.updates + 1))?;
                 (self.td_loss, self.q_mean, self.n_losses) =
                     (self.td_loss + loss, self.q_mean + q_sa, self.n_losses + 1);
             }
@@ -729,9 +732,19 @@ impl TdStep {
         let (loss, q_sa) = self
             .td
             .weighted_loss_and_grad(spec, params, target, batch, w, &mut self.grads)?;
+        // A NaN loss reaches neither the replay's priorities nor Adam; the caller names the update.
+        let diverged = |what| LearnError::NonFinite { update: 0, what };
+        if !loss.is_finite() {
+            return Err(diverged("TD loss"));
+        }
         replay.update_td(&batch.indices, self.td.td_errors());
-        clip_grad_norm(&mut self.grads, q.max_grad_norm as f32);
+        if !clip_grad_norm(&mut self.grads, q.max_grad_norm as f32).is_finite() {
+            return Err(diverged("gradient"));
+        }
         adam.step(params, &self.grads, q.learning_rate as f32)?;
+        if !hive_common::nn::all_finite(params) {
+            return Err(diverged("parameters"));
+        }
         Ok((loss, q_sa))
     }
 }
@@ -927,7 +940,7 @@ mod tests {
         let mut r = OwnedRollout::new(&layout);
         {
             let mut w = r.writer(&layout);
-            w.header_mut().incarnation = 3;
+            w.set_identity(0, 3, 0, 0);
             let c = w.transitions_mut();
             c.actions.copy_from_slice(actions);
             c.rewards.fill(1.0);
@@ -1029,6 +1042,46 @@ mod tests {
     fn td_loss_gradient_matches_finite_differences() {
         check(true, true);
         check(false, false);
+    }
+
+    /// A TD loss gone NaN (here: a NaN weight) stops the step before the replay's priorities or Adam
+    /// take it, and the error names what went non-finite; the parameters are left as they were.
+    #[test]
+    fn a_non_finite_td_loss_stops_before_adam_naming_it() {
+        let mut cfg = Config::defaults();
+        (cfg.run.env, cfg.dqn.batch_size) = ("CartPole-v1".into(), 4);
+        let spec = Spec::mlp(2, &[4], 2, Activation::Relu).unwrap();
+        let mut params = spec.init(1, Gains::VALUE);
+        let n = params.len();
+        params[n - 2..].fill(f32::NAN); // the output biases: every Q-value is NaN
+        let (before, target) = (params.clone(), spec.init(2, Gains::VALUE));
+        let mut replay = Memory::uniform(100, 2);
+        let mut intake = Intake::new(1, 2, false);
+        intake
+            .ingest(
+                &batch(&[0.0, 1.0, 1.0, 0.0, 0.0, 1.0], 5).view().unwrap(),
+                &mut replay,
+                2,
+                2,
+            )
+            .unwrap();
+        let mut adam = Adam::new(params.len(), 1e-8);
+        let mut step = TdStep::new(&spec, &cfg.dqn, 0.99);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let e = step
+            .run(
+                &cfg.dqn,
+                &spec,
+                (&mut params, &target),
+                &mut adam,
+                &mut replay,
+                &mut rng,
+                1.0,
+            )
+            .map_err(|e| e.at_update(7))
+            .unwrap_err();
+        assert!(e.to_string().contains("update 7: the learner's TD loss"), "{e}");
+        assert_eq!(params[..n - 2], before[..n - 2], "Adam did not step");
     }
 
     #[test]

@@ -79,6 +79,22 @@ pub enum LearnError {
     /// A checkpoint could not be written, or one to resume from does not fit.
     Checkpoint(String),
     ActorPanicked,
+    /// The learner's own loss, gradient or parameters became NaN or infinite in update `update`; the
+    /// run stops before those weights are published or checkpointed.
+    NonFinite {
+        update: u64,
+        what: &'static str,
+    },
+}
+
+impl LearnError {
+    /// A [`LearnError::NonFinite`] found inside a step that does not know its update's number, told it.
+    pub fn at_update(self, update: u64) -> LearnError {
+        match self {
+            LearnError::NonFinite { what, .. } => LearnError::NonFinite { update, what },
+            e => e,
+        }
+    }
 }
 
 impl std::fmt::Display for LearnError {
@@ -94,6 +110,12 @@ impl std::fmt::Display for LearnError {
             LearnError::Stopped => write!(f, "stopped by a signal"),
             LearnError::Checkpoint(m) => write!(f, "checkpoint: {m}"),
             LearnError::ActorPanicked => write!(f, "an actor thread panicked"),
+            LearnError::NonFinite { update, what } => write!(
+                f,
+                "update {update}: the learner's {what} became NaN or infinite; stopped without publishing \
+                 or checkpointing these weights (the newest checkpoint is the last good one; try a lower \
+                 learning rate or max_grad_norm)"
+            ),
         }
     }
 }

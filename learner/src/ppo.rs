@@ -342,8 +342,19 @@ impl Algorithm for Ppo<'_> {
                     &mut self.scratch,
                     &mut self.grads,
                 )?;
-                // Global gradient-norm clip, then Adam.
-                stats.grad_norm += clip_grad_norm(&mut self.grads, p.max_grad_norm as f32) as f64;
+                // Global gradient-norm clip, then Adam; a NaN loss or gradient never reaches it.
+                let diverged = |what| LearnError::NonFinite {
+                    update: self.updates + 1,
+                    what,
+                };
+                if !parts.loss.is_finite() {
+                    return Err(diverged("loss"));
+                }
+                let grad_norm = clip_grad_norm(&mut self.grads, p.max_grad_norm as f32);
+                if !grad_norm.is_finite() {
+                    return Err(diverged("gradient"));
+                }
+                stats.grad_norm += grad_norm as f64;
                 self.adam
                     .step(&mut self.params, &self.grads, self.lr_now as f32)?;
                 stats.add(&parts);
@@ -363,6 +374,12 @@ impl Algorithm for Ppo<'_> {
             if p.target_kl > 0.0 && epoch_kl > p.target_kl {
                 break 'epochs;
             }
+        }
+        if !hive_common::nn::all_finite(&self.params) {
+            return Err(LearnError::NonFinite {
+                update: self.updates + 1,
+                what: "parameters",
+            });
         }
         self.updates += 1;
         let learn_s = t_learn.elapsed().as_secs_f64();
@@ -701,25 +718,64 @@ impl UpdateBatch {
         let actor = view.header().actor_id as usize;
         let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
         let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
-        let n = k * steps;
         let (d, a_len, dtype) = (self.obs_dim, self.a_len, self.obs.dtype());
-        view.check_obs(dtype).map_err(bad)?;
-        let obs = view.observations(ColumnKind::Obs, dtype).map_err(bad)?;
-        let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
-        if k != stream.num_envs
-            || obs.len() != n * d
-            || actions.len() != n * a_len
-            || at + n > self.values.len()
-        {
+        if k != stream.num_envs || steps != p.n_steps || at + k * steps > self.values.len() {
             return Err(LearnError::Rollout(
                 actor,
                 format!(
-                    "a rollout of {steps} steps x {k} envs with {} obs and {} action values does not fit \
-                     this run ({} envs, {d} obs and {a_len} action values per step)",
-                    obs.len(),
-                    actions.len(),
-                    stream.num_envs
+                    "a rollout of {steps} steps x {k} envs, expected {} x {} (n_steps x envs per actor) \
+                     at row {at} of a batch of {}",
+                    p.n_steps,
+                    stream.num_envs,
+                    self.values.len()
                 ),
+            ));
+        }
+        let n = k * steps;
+        view.check_obs(dtype).map_err(bad)?;
+        let obs = view.observations(ColumnKind::Obs, dtype).map_err(bad)?;
+        let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
+        let logprobs = view.f32s(ColumnKind::LogProbs).map_err(bad)?;
+        let values = view.f32s(ColumnKind::Values).map_err(bad)?;
+        let raw = view.f32s(ColumnKind::Rewards).map_err(bad)?;
+        let terminated = view.u8s(ColumnKind::Terminated).map_err(bad)?;
+        let truncated = view.u8s(ColumnKind::Truncated).map_err(bad)?;
+        let final_obs = view.observations(ColumnKind::FinalObs, dtype).map_err(bad)?;
+        let final_index = view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?;
+        let bootstrap = view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?;
+        // Every column against the run (n_steps x envs rows), before any is read by index.
+        for (column, got, want) in [
+            ("Obs", obs.len(), n * d),
+            ("Actions", actions.len(), n * a_len),
+            ("LogProbs", logprobs.len(), n),
+            ("Values", values.len(), n),
+            ("Rewards", raw.len(), n),
+            ("Terminated", terminated.len(), n),
+            ("Truncated", truncated.len(), n),
+            ("BootstrapObs", bootstrap.len(), k * d),
+            ("FinalObs", final_obs.len(), final_index.len() * d),
+        ] {
+            if got != want {
+                return Err(LearnError::Rollout(
+                    actor,
+                    format!("column {column} holds {got} values, expected {want} ({steps} steps x {k} envs)"),
+                ));
+            }
+        }
+        if let Some(&i) = final_index.iter().find(|&&i| i as usize >= n) {
+            return Err(LearnError::Rollout(
+                actor,
+                format!("column FinalObsIndex names row {i}, expected a row below {n}"),
+            ));
+        }
+        if let PolicyHead::Categorical { actions: num } = net.head()
+            && let Some(x) = actions
+                .iter()
+                .find(|&&x| !(x >= 0.0 && x < num as f32 && x.fract() == 0.0))
+        {
+            return Err(LearnError::Rollout(
+                actor,
+                format!("column Actions holds action {x}, expected an integer in 0..{num}"),
             ));
         }
         stream.follow(view.header().incarnation);
@@ -729,11 +785,8 @@ impl UpdateBatch {
         // epochs' shuffled minibatches read across actors.
         self.obs.copy_at(at * d, obs);
         self.actions[at * a_len..(at + n) * a_len].copy_from_slice(actions);
-        self.logprobs[rows.clone()].copy_from_slice(view.f32s(ColumnKind::LogProbs).map_err(bad)?);
-        self.values[rows.clone()].copy_from_slice(view.f32s(ColumnKind::Values).map_err(bad)?);
-        let raw = view.f32s(ColumnKind::Rewards).map_err(bad)?;
-        let terminated = view.u8s(ColumnKind::Terminated).map_err(bad)?;
-        let truncated = view.u8s(ColumnKind::Truncated).map_err(bad)?;
+        self.logprobs[rows.clone()].copy_from_slice(logprobs);
+        self.values[rows.clone()].copy_from_slice(values);
 
         self.finished.clear();
         batch_episodes(view, &mut self.finished)?;
@@ -758,20 +811,11 @@ impl UpdateBatch {
 
         // Truncated episodes bootstrap from V(true final observation); the rollout bootstraps from
         // V(observation after its last step).
-        let final_obs = view.observations(ColumnKind::FinalObs, dtype).map_err(bad)?;
-        let final_index = view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?;
         self.truncated_values[rows.clone()].fill(0.0);
         if !final_index.is_empty() {
             let (_, v) = forward(ws, net, params, final_obs, final_index.len())?;
             for (&i, &v) in final_index.iter().zip(v) {
-                let i = i as usize;
-                if i >= n {
-                    return Err(LearnError::Rollout(
-                        actor,
-                        format!("final observation for row {i} of {n}"),
-                    ));
-                }
-                self.truncated_values[at + i] = v;
+                self.truncated_values[at + i as usize] = v;
             }
         }
         if p.vtrace {
@@ -796,7 +840,6 @@ impl UpdateBatch {
                 *l -= mu;
             }
         }
-        let bootstrap = view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?;
         let (_, last_values) = forward(ws, net, params, bootstrap, k)?;
         self.last_values.clear();
         self.last_values.extend_from_slice(last_values);
@@ -1234,7 +1277,10 @@ mod tests {
         .unwrap();
         let params = net.init(3);
         let mut ws = ActorCriticWorkspace::new(&net);
-        let p = PpoConfig::default();
+        let p = PpoConfig {
+            n_steps: steps,
+            ..PpoConfig::default()
+        };
         let rollout = |dtype| {
             let layout = RolloutLayout::ppo(steps, k, ObsFormat { len: d, dtype }, 1);
             let mut r = OwnedRollout::new(&layout);
@@ -1340,7 +1386,11 @@ mod tests {
             false,
         )
         .unwrap();
-        let (params, p) = (net.init(1), PpoConfig::default());
+        let p = PpoConfig {
+            n_steps: steps,
+            ..PpoConfig::default()
+        };
+        let params = net.init(1);
         let mut ws = ActorCriticWorkspace::new(&net);
         let obs = ObsFormat {
             len: d,
@@ -1398,6 +1448,157 @@ mod tests {
                 other => panic!("{records:?} was taken: {other:?}"),
             }
         }
+    }
+
+    /// Every column of a rollout is checked against the run before the learner reads it by index: a
+    /// rollout of another n_steps, a column shorter than n_steps x envs (a forged row count), a final
+    /// observation for a row outside the rollout, a discrete action outside the action space, are each
+    /// refused naming the column, expected against found, and nothing panics.
+    #[test]
+    fn a_rollout_whose_columns_do_not_fit_the_run_is_refused_naming_the_column() {
+        use hive_common::shm::{DType, ObsFormat, OwnedRollout, RolloutLayout};
+        let (steps, k, d) = (3, 2, 4);
+        let net = ActorCritic::mlp(
+            d,
+            &[5],
+            Activation::Tanh,
+            PolicyHead::Categorical { actions: 2 },
+            false,
+        )
+        .unwrap();
+        let p = PpoConfig {
+            n_steps: steps,
+            ..PpoConfig::default()
+        };
+        let params = net.init(1);
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let obs = ObsFormat {
+            len: d,
+            dtype: DType::F32,
+        };
+        let rollout = |steps: usize| OwnedRollout::new(&RolloutLayout::ppo(steps, k, obs, 1));
+        let mut batch = UpdateBatch::new(2 * steps * k, d, ObsDtype::F32, 1);
+        let mut ingest = |r: &OwnedRollout| {
+            let mut stream = ActorStream::new(k, &p);
+            let view = r.view().unwrap();
+            batch
+                .ingest(0, &view, &mut stream, (&net, &params, None), &mut ws, &p)
+                .map(|_| ())
+        };
+        ingest(&rollout(steps)).unwrap();
+        let rows = |kind: ColumnKind, rows: u32| {
+            let mut r = rollout(steps);
+            let h = r.header_mut();
+            let i = (0..h.n_columns as usize)
+                .find(|&i| h.columns[i].kind == kind as u32)
+                .unwrap();
+            h.columns[i].rows = rows;
+            r
+        };
+        let forged_action = |x: f32| {
+            let layout = RolloutLayout::ppo(steps, k, obs, 1);
+            let mut r = OwnedRollout::new(&layout);
+            r.writer(&layout).ppo_mut().actions[4] = x;
+            r
+        };
+        let final_at = |row: u32| {
+            let layout = RolloutLayout::ppo(steps, k, obs, 1);
+            let mut r = OwnedRollout::new(&layout);
+            let mut w = r.writer(&layout);
+            w.ppo_mut().final_obs_index[0] = row;
+            w.set_rows(ColumnKind::FinalObs, 1);
+            w.set_rows(ColumnKind::FinalObsIndex, 1);
+            r
+        };
+        for (r, why) in [
+            (rollout(steps - 1), "2 steps x 2 envs, expected 3 x 2"),
+            (rollout(steps + 1), "4 steps x 2 envs, expected 3 x 2"),
+            (
+                rows(ColumnKind::LogProbs, 5),
+                "column LogProbs holds 5 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::Values, 0),
+                "column Values holds 0 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::Rewards, 1),
+                "column Rewards holds 1 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::Terminated, 2),
+                "column Terminated holds 2 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::Truncated, 3),
+                "column Truncated holds 3 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::BootstrapObs, 1),
+                "column BootstrapObs holds 4 values, expected 8",
+            ),
+            (
+                rows(ColumnKind::FinalObsIndex, 1),
+                "column FinalObs holds 0 values, expected 4",
+            ),
+            (
+                final_at(6),
+                "column FinalObsIndex names row 6, expected a row below 6",
+            ),
+            (forged_action(2.0), "action 2, expected an integer in 0..2"),
+            (forged_action(-1.0), "action -1, expected an integer in 0..2"),
+            (forged_action(0.5), "action 0.5, expected an integer in 0..2"),
+        ] {
+            match ingest(&r) {
+                Err(LearnError::Rollout(0, m)) => assert!(m.contains(why), "{m}"),
+                other => panic!("taken ({why}): {other:?}"),
+            }
+        }
+    }
+
+    /// Weights gone NaN (or a NaN anywhere in the learner's own numbers) stop the update before Adam
+    /// steps, naming the update and what went non-finite, so the driver neither publishes nor
+    /// checkpoints them.
+    #[test]
+    fn a_non_finite_loss_stops_the_update_naming_it() {
+        use crate::algorithm::{Clock, FeedStats};
+        use hive_common::shm::{DType, ObsFormat, OwnedRollout, RolloutLayout};
+        struct NoFeed;
+        impl FeedStats for NoFeed {
+            fn lost_and_stale(&self) -> (u64, u64) {
+                (0, 0)
+            }
+            fn actors_alive(&self) -> usize {
+                1
+            }
+        }
+        let mut cfg = Config::defaults();
+        (cfg.run.num_envs, cfg.ppo.n_steps, cfg.ppo.minibatch_size) = (2, 4, 4);
+        let net = network(&cfg).unwrap();
+        let mut ppo = Ppo::new(&cfg, &net, 1, None).unwrap();
+        let obs = ObsFormat {
+            len: net.obs_size(),
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::ppo(4, 2, obs, 1);
+        let r = OwnedRollout::new(&layout);
+        ppo.params[0] = f32::NAN;
+        ppo.next_collection().unwrap();
+        ppo.ingest(0, &r.view().unwrap()).unwrap();
+        let clock = Clock::start(0);
+        let ctx = Context {
+            collect_s: 0.0,
+            clock: &clock,
+            feed: &NoFeed,
+        };
+        match ppo.update(&ctx) {
+            Err(e @ LearnError::NonFinite { update: 1, .. }) => {
+                assert!(e.to_string().contains("update 1: the learner's loss"), "{e}")
+            }
+            Err(e) => panic!("another error: {e}"),
+            Ok(_) => panic!("a NaN loss was trained on"),
+        }
+        assert_eq!(ppo.updates, 0, "no update counted");
     }
 
     #[test]

@@ -464,6 +464,16 @@ impl Config {
                 });
             }
         }
+        // Both set the learning rate of every update (annealing from learning_rate, the KL rule from the
+        // last rate): one would silently overwrite the other.
+        if self.ppo.anneal_lr && self.ppo.kl_adaptive_lr {
+            return Err(ConfigError::Invalid {
+                key: "ppo.kl_adaptive_lr".into(),
+                message: "ppo.anneal_lr and ppo.kl_adaptive_lr both set the learning rate of each update: \
+                          set one of them to false"
+                    .into(),
+            });
+        }
         // Pixels reach the network as u8 (scaled by 1/255 in its input packing): there is no f32 frame
         // to normalise.
         if self.run.algo == "ppo"
@@ -859,6 +869,20 @@ mod tests {
         .unwrap_err();
         assert!(e.to_string().contains("must divide"), "{e}");
     }
+    #[test]
+    fn anneal_lr_with_kl_adaptive_lr_is_refused_naming_both() {
+        let e = from_str("[ppo]\nanneal_lr = true\nkl_adaptive_lr = true\n", "c.toml", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("ppo.anneal_lr") && e.contains("ppo.kl_adaptive_lr"),
+            "{e}"
+        );
+        for one in ["anneal_lr", "kl_adaptive_lr"] {
+            assert!(from_str(&format!("[ppo]\n{one} = true\n"), "c.toml", &[]).is_ok());
+        }
+    }
+
     #[test]
     fn async_ppo_runs_over_either_transport() {
         for transport in ["threads", "processes"] {

@@ -517,15 +517,18 @@ impl Algorithm for Drone<'_> {
             for _ in 0..q.gradient_steps {
                 let beta =
                     cfg.replay.beta0 + (1.0 - cfg.replay.beta0) * (env_steps as f64 / self.total as f64);
-                let (loss, q_sa) = self.step.run(
-                    q,
-                    &self.spec,
-                    (&mut self.params, &self.target),
-                    &mut self.adam,
-                    &mut self.replay,
-                    &mut self.rng,
-                    beta,
-                )?;
+                let (loss, q_sa) = self
+                    .step
+                    .run(
+                        q,
+                        &self.spec,
+                        (&mut self.params, &self.target),
+                        &mut self.adam,
+                        &mut self.replay,
+                        &mut self.rng,
+                        beta,
+                    )
+                    .map_err(|e| e.at_update(self.updates + 1))?;
                 let (l, v, n) = &mut self.record.losses;
                 (*l, *v, *n) = (*l + loss, *v + q_sa, *n + 1);
             }
