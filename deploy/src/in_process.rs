@@ -51,7 +51,9 @@ pub fn train_ppo(
     let lag = (cfg.ppo.mode == "async").then_some(cfg.ppo.max_policy_lag);
     // sync: one rollout per actor per version, so one buffer each; async: as over processes
     let credits = if lag.is_some() { 2 } else { 1 };
-    let (source, sinks) = channels::connect(&layouts, credits, lag);
+    // the feed drops stale rollouts itself (the source would drop them unseen), so that their
+    // episodes and rewards still count
+    let (source, sinks) = channels::connect(&layouts, credits, None);
     crossbeam::scope(|scope| {
         for (mut actor, sink) in actors.into_iter().zip(sinks) {
             scope.spawn(move |_| run_ppo_actor(cfg, &mut actor, sink));

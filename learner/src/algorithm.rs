@@ -31,6 +31,14 @@ pub trait Algorithm {
     /// algorithm's to check. An error ends the run (no checkpoint).
     fn ingest(&mut self, slot: usize, view: &RolloutView<'_>) -> Result<(), LearnError>;
 
+    /// A batch the feed dropped unused (stale: collected with weights older than the run allows).
+    /// Nothing of it is trained on, but what it says about the run is taken — the episodes that ended
+    /// in it, the rewards a normaliser follows — so the run's statistics do not depend on which
+    /// batches were trained on. Checked as [`Self::ingest`] checks; the default takes nothing.
+    fn account_dropped(&mut self, _view: &RolloutView<'_>) -> Result<(), LearnError> {
+        Ok(())
+    }
+
     /// The collection is complete: learn from it. Returns whether it trained (only then may the
     /// driver checkpoint) and, when a report is due, its scalars (the driver adds the episode
     /// columns and hands it to the caller).
@@ -81,6 +89,8 @@ pub struct Context<'a> {
 pub trait FeedStats {
     /// Batches lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
+    /// Batches refused as they arrived (see `TransportStats::rejected`), so far.
+    fn rejected(&self) -> u64;
     /// Actors alive now, as far as the learner can tell.
     fn actors_alive(&self) -> usize;
 }

@@ -224,6 +224,7 @@ impl<'a> Dqn<'a> {
             ("charts/policy_lag_max", lag_max),
             ("charts/lost_batches", lost as f64),
             ("charts/stale_batches", stale as f64),
+            ("charts/rejected_batches", ctx.feed.rejected() as f64),
             ("charts/actors_alive", ctx.feed.actors_alive() as f64),
             ("charts/SPS", ctx.clock.steps_per_s(env_steps, ctx.clock.wall_s())),
             ("time/rollout_s", self.rollout_s),
@@ -1082,6 +1083,58 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("update 7: the learner's TD loss"), "{e}");
         assert_eq!(params[..n - 2], before[..n - 2], "Adam did not step");
+    }
+
+    /// Batches of transitions another process could send — every header field, column entry, the
+    /// payload's length and bytes forged, NaNs and infinities put in — through the real validators
+    /// (`RolloutView`, then DQN's ingest, actor priorities included): never a panic, and every refusal
+    /// names what it refused.
+    #[test]
+    fn mutated_batches_never_panic_the_ingest_and_every_refusal_names_the_field() {
+        use crate::mutate::{Sample, config, mutations, names_the_field};
+        use proptest::prelude::*;
+        let mut cfg = Config::defaults();
+        (cfg.run.env, cfg.run.num_envs, cfg.dqn.buffer_size) = ("CartPole-v1".into(), 2, 64);
+        (cfg.replay.kind, cfg.replay.initial_priority) = ("prioritized".into(), "actor".into());
+        let obs = ObsFormat {
+            len: 4,
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::transitions(3, 2, obs, 1)
+            .with_priorities()
+            .with_episodes();
+        let good = || {
+            Sample::new(&layout, |w| {
+                let c = w.transitions_mut();
+                c.actions
+                    .iter_mut()
+                    .enumerate()
+                    .for_each(|(i, x)| *x = (i % 2) as f32);
+                c.priorities.fill(0.5);
+                c.truncated[5] = 1;
+                let e = EpisodeRecord {
+                    row: 5,
+                    ret: 7.0,
+                    len: 7,
+                    success: None,
+                };
+                w.push_episode(&e).expect("room for an episode per row");
+            })
+        };
+        let ingest = |s: &Sample| {
+            let mut dqn = Dqn::new(&cfg, 1, None).map_err(|e| e.to_string())?;
+            dqn.next_collection();
+            let view = s.view()?;
+            dqn.ingest(0, &view).map_err(|e| e.to_string())
+        };
+        assert_eq!(ingest(&good()), Ok(()), "the actor's own batch is taken");
+        proptest!(config(2000), |(ms in mutations())| {
+            let mut s = good();
+            ms.iter().for_each(|m| s.mutate(m));
+            if let Err(why) = ingest(&s) {
+                prop_assert!(names_the_field(&why), "{why} (after {ms:?})");
+            }
+        });
     }
 
     #[test]

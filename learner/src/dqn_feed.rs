@@ -36,6 +36,8 @@ pub trait TransitionFeed {
     ) -> Result<(), LearnError>;
     /// Batches lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
+    /// Batches refused as they arrived, so far.
+    fn rejected(&self) -> u64;
     /// Actors alive now, as far as the learner can tell (threads: alive while the run goes on).
     fn actors_alive(&self) -> usize {
         self.actors()
@@ -161,6 +163,10 @@ impl TransitionFeed for ThreadTransitions<'_> {
     fn lost_and_stale(&self) -> (u64, u64) {
         (0, 0) // a channel loses nothing, and every batch is of the newest version
     }
+
+    fn rejected(&self) -> u64 {
+        self.source.refused()
+    }
 }
 
 /// Actors that set their own pace, over a transport (processes over iceoryx2: [`ShmTransitions`]):
@@ -258,6 +264,10 @@ impl<S: BatchSource> TransitionFeed for SourceTransitions<'_, S> {
     fn lost_and_stale(&self) -> (u64, u64) {
         let s = self.source.stats(false);
         (s.lost(), s.stale())
+    }
+
+    fn rejected(&self) -> u64 {
+        self.source.stats(false).rejected()
     }
 
     fn actors_alive(&self) -> usize {

@@ -5,28 +5,23 @@
 use std::time::Instant;
 
 use hive_common::config::Config;
-use hive_common::shm::RolloutView;
 
 use crate::LearnError;
 use crate::algorithm::{Algorithm, Clock, Context, FeedStats, Learned};
 use crate::checkpoint::Saver;
 use crate::dqn_feed::TransitionFeed;
-use crate::feed::RolloutFeed;
+use crate::feed::{Ingest, RolloutFeed};
 use crate::report::{Outcome, UpdateReport};
 
 /// Where the driver's batches come from, seen from the learner: weights go out, batches come in.
 pub trait Feed: FeedStats {
     /// Make `params` the weights of `version` (above every earlier one) for the collections to come.
     fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError>;
-    /// Hand the next collection's batches to `ingest(slot, view)`, one call each. The run is at
+    /// Hand the next collection's batches to `ingest(Some(slot), view)`, one call each, and those it
+    /// drops unused as stale to `ingest(None, view)` ([`Algorithm::account_dropped`]). The run is at
     /// `env_steps` and the algorithm wants `want` more; ends with [`LearnError::Stopped`] when a
     /// signal stops the run.
-    fn next(
-        &mut self,
-        env_steps: u64,
-        want: u64,
-        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
-    ) -> Result<(), LearnError>;
+    fn next(&mut self, env_steps: u64, want: u64, ingest: &mut Ingest<'_>) -> Result<(), LearnError>;
 }
 
 /// Run `algo` over `feed` until its budget is spent (or a signal stops it: then it checkpoints and
@@ -45,7 +40,10 @@ pub fn run<A: Algorithm>(
     while let Some(want) = algo.next_collection() {
         // 1. Collect, ingesting each batch as it is handed over.
         let t_collect = Instant::now();
-        let collected = feed.next(algo.env_steps(), want, &mut |slot, view| algo.ingest(slot, view));
+        let collected = feed.next(algo.env_steps(), want, &mut |slot, view| match slot {
+            Some(slot) => algo.ingest(slot, view),
+            None => algo.account_dropped(view),
+        });
         if let Err(LearnError::Stopped) = collected {
             // A signal: keep what the finished updates learned.
             save(saver, &algo)?;
@@ -156,12 +154,7 @@ impl Feed for Rollouts<'_> {
 
     /// One rollout per actor slot, all collected with the published weights (sync) or at most
     /// `max_policy_lag` versions behind them (async); `want` is the whole batch and not needed.
-    fn next(
-        &mut self,
-        _env_steps: u64,
-        _want: u64,
-        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
-    ) -> Result<(), LearnError> {
+    fn next(&mut self, _env_steps: u64, _want: u64, ingest: &mut Ingest<'_>) -> Result<(), LearnError> {
         self.feed.collect(&self.params, self.version, ingest)
     }
 }
@@ -169,6 +162,10 @@ impl Feed for Rollouts<'_> {
 impl FeedStats for Rollouts<'_> {
     fn lost_and_stale(&self) -> (u64, u64) {
         self.feed.lost_and_stale()
+    }
+
+    fn rejected(&self) -> u64 {
+        self.feed.rejected()
     }
 
     fn actors_alive(&self) -> usize {
@@ -185,19 +182,18 @@ impl Feed for Transitions<'_> {
         self.0.publish(params, version)
     }
 
-    fn next(
-        &mut self,
-        env_steps: u64,
-        want: u64,
-        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
-    ) -> Result<(), LearnError> {
-        self.0.next(env_steps, want, &mut |view| ingest(0, view))
+    fn next(&mut self, env_steps: u64, want: u64, ingest: &mut Ingest<'_>) -> Result<(), LearnError> {
+        self.0.next(env_steps, want, &mut |view| ingest(Some(0), view))
     }
 }
 
 impl FeedStats for Transitions<'_> {
     fn lost_and_stale(&self) -> (u64, u64) {
         self.0.lost_and_stale()
+    }
+
+    fn rejected(&self) -> u64 {
+        self.0.rejected()
     }
 
     fn actors_alive(&self) -> usize {

@@ -16,20 +16,22 @@ use hive_common::transport::{BatchSource, Received};
 
 use crate::LearnError;
 
+/// Where a feed hands its batches: `Some(slot)` to train on in that slot of the update's batch, `None`
+/// for one dropped unused as stale, whose episodes and rewards still count.
+pub type Ingest<'a> = dyn FnMut(Option<usize>, &RolloutView<'_>) -> Result<(), LearnError> + 'a;
+
 /// A source of one batch of rollouts (one per actor slot) per weights version.
 pub trait RolloutFeed {
     /// Number of actors, and of rollouts in one update's batch.
     fn actors(&self) -> usize;
     /// Make `params` the weights of `version`, collect a batch's rollouts, and call
-    /// `ingest(slot, view)` for each (sync: slot = actor, in actor order, all of weights `version`).
-    fn collect(
-        &mut self,
-        params: &[f32],
-        version: u64,
-        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
-    ) -> Result<(), LearnError>;
+    /// `ingest(Some(slot), view)` for each (sync: slot = actor, in actor order, all of weights
+    /// `version`), and `ingest(None, view)` for each rollout of a run's actor dropped as stale.
+    fn collect(&mut self, params: &[f32], version: u64, ingest: &mut Ingest<'_>) -> Result<(), LearnError>;
     /// Rollouts lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
+    /// Rollouts refused as they arrived, so far.
+    fn rejected(&self) -> u64;
     /// Actors alive now, as far as the learner can tell (threads: all of them while the run goes on).
     fn actors_alive(&self) -> usize {
         self.actors()
@@ -90,12 +92,7 @@ impl<S: BatchSource> RolloutFeed for BatchFeed<'_, S> {
         self.actors
     }
 
-    fn collect(
-        &mut self,
-        params: &[f32],
-        version: u64,
-        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
-    ) -> Result<(), LearnError> {
+    fn collect(&mut self, params: &[f32], version: u64, ingest: &mut Ingest<'_>) -> Result<(), LearnError> {
         let transport = |e: TransportError| LearnError::Transport(e.to_string());
         self.source
             .publish_weights_as(params, self.spec_hash, version)
@@ -124,15 +121,27 @@ impl<S: BatchSource> RolloutFeed for BatchFeed<'_, S> {
                 continue;
             };
             let a = b.actor_id() as usize;
-            if b.policy_version() != version || a >= self.actors || got[a].is_some() {
+            if a >= self.actors || got[a].is_some() {
                 self.stale += 1;
                 continue; // dropping the batch returns the actor's credit
+            }
+            if b.policy_version() != version {
+                // of another version (an actor restarted mid-update): its episodes still count
+                self.stale += 1;
+                ingest(
+                    None,
+                    &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?,
+                )?;
+                continue;
             }
             got[a] = Some(b);
         }
         for (a, b) in got.iter().enumerate() {
             let b = b.as_ref().ok_or(LearnError::ActorGone(a))?;
-            ingest(a, &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?)?;
+            ingest(
+                Some(a),
+                &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?,
+            )?;
         }
         Ok(())
     }
@@ -140,6 +149,10 @@ impl<S: BatchSource> RolloutFeed for BatchFeed<'_, S> {
     fn lost_and_stale(&self) -> (u64, u64) {
         let stats = self.source.stats(false);
         (stats.lost(), self.stale + stats.stale())
+    }
+
+    fn rejected(&self) -> u64 {
+        self.source.stats(false).rejected()
     }
 
     fn actors_alive(&self) -> usize {
@@ -156,7 +169,7 @@ impl<S: BatchSource> BatchFeed<'_, S> {
         &mut self,
         version: u64,
         max_lag: u64,
-        ingest: &mut dyn FnMut(usize, &RolloutView<'_>) -> Result<(), LearnError>,
+        ingest: &mut Ingest<'_>,
     ) -> Result<(), LearnError> {
         let transport = |e: TransportError| LearnError::Transport(e.to_string());
         let started = std::time::Instant::now();
@@ -165,17 +178,27 @@ impl<S: BatchSource> BatchFeed<'_, S> {
             while let Some(b) = self.source.recv(Duration::ZERO, self.stop).map_err(transport)? {
                 self.hold(b);
             }
-            let before = self.pending.len();
-            self.pending
-                .retain(|b| version.saturating_sub(b.policy_version()) <= max_lag);
-            self.stale += (before - self.pending.len()) as u64;
+            // Too old to train on: dropped, oldest first (each actor's in its order), after their
+            // episodes and rewards are counted.
+            while let Some(i) = (0..self.pending.len())
+                .filter(|&i| version.saturating_sub(self.pending[i].policy_version()) > max_lag)
+                .min_by_key(|&i| (self.pending[i].policy_version(), self.pending[i].seq()))
+            {
+                let b = self.pending.swap_remove(i);
+                self.stale += 1;
+                let a = b.actor_id() as usize;
+                ingest(
+                    None,
+                    &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?,
+                )?;
+            }
             if let Some(i) = (0..self.pending.len())
                 .min_by_key(|&i| (self.pending[i].policy_version(), self.pending[i].seq()))
             {
                 let b = self.pending.swap_remove(i);
                 let a = b.actor_id() as usize;
                 ingest(
-                    slot,
+                    Some(slot),
                     &b.view().map_err(|e| LearnError::Rollout(a, e.to_string()))?,
                 )?;
                 slot += 1;
@@ -210,5 +233,42 @@ impl<S: BatchSource> BatchFeed<'_, S> {
         } else {
             self.stale += 1;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hive_common::shm::{ColumnKind, DType, ObsFormat, RolloutLayout};
+    use hive_common::transport::BatchSink;
+    use hive_common::transport::Loaned;
+    use hive_common::transport::channels;
+
+    /// Async: a rollout grown older than max_policy_lag is not trained on, but handed over as dropped
+    /// (its episodes and rewards count), before the fresh one fills the slot; both are counted.
+    #[test]
+    fn a_stale_rollout_is_handed_over_as_dropped_before_the_fresh_one_is_trained_on() {
+        let obs = ObsFormat {
+            len: 4,
+            dtype: DType::F32,
+        };
+        let (mut source, mut sinks) = channels::connect(&[RolloutLayout::ppo(2, 1, obs, 1)], 2, None);
+        source.publish_weights_as(&[0.0], 0, 1).unwrap();
+        let sink = &mut sinks[0];
+        let never = &|| false;
+        for (version, reward) in [(1, 7.0), (3, 1.0)] {
+            let mut r = sink.loan(never).unwrap().expect("a credit");
+            r.writer().ppo_mut().rewards.fill(reward);
+            sink.send(r, version).unwrap();
+        }
+        let mut feed = ThreadFeed::new(source, 1, 0, Duration::from_secs(5), never, Some(1));
+        let mut handed = Vec::new();
+        feed.collect(&[0.0], 3, &mut |slot, view| {
+            handed.push((slot, view.f32s(ColumnKind::Rewards).unwrap()[0]));
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(handed, vec![(None, 7.0), (Some(0), 1.0)]);
+        assert_eq!(feed.lost_and_stale(), (0, 1));
     }
 }

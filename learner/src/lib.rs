@@ -46,6 +46,8 @@ pub mod feed;
 pub mod gae;
 pub mod latency;
 pub mod memory;
+#[cfg(test)]
+mod mutate;
 pub mod network;
 pub mod ppo;
 pub mod replay;

@@ -206,6 +206,33 @@ impl<'a> Ppo<'a> {
     }
 }
 
+impl Ppo<'_> {
+    /// What a rollout carries of its actor, taken whether or not it is trained on: actor 0's
+    /// observation statistics (norm_obs: evaluation and checkpoints use them, as of its newest
+    /// rollout) and the actor's state for the checkpoints. Returns the actor's index, checked.
+    fn take_actor_parts(&mut self, view: &RolloutView<'_>) -> Result<usize, LearnError> {
+        let a = view.header().actor_id as usize;
+        if a >= self.n_actors {
+            let n_actors = self.n_actors;
+            return Err(LearnError::Rollout(
+                a,
+                format!("actor id beyond the run's {n_actors}"),
+            ));
+        }
+        let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(a, e.to_string());
+        if a == 0
+            && let Some(s) = view.obs_stats().map_err(bad)?
+        {
+            self.obs_norm = Some(s);
+        }
+        if let Some(state) = view.actor_state().map_err(bad)? {
+            self.actor_states[a].clear();
+            self.actor_states[a].extend_from_slice(state);
+        }
+        Ok(a)
+    }
+}
+
 impl Algorithm for Ppo<'_> {
     /// The next update's batch, one rollout per actor; anneals the learning rate and clip range for it.
     fn next_collection(&mut self) -> Option<u64> {
@@ -231,38 +258,18 @@ impl Algorithm for Ppo<'_> {
     ///    (deterministic): rewards, the episodes it carries, bootstrap values, GAE.
     fn ingest(&mut self, slot: usize, view: &RolloutView<'_>) -> Result<(), LearnError> {
         let t = Instant::now();
-        let (p, n_actors) = (&self.cfg.ppo, self.n_actors);
+        let p = &self.cfg.ppo;
         // Policy lag: how many versions behind the current weights this rollout was collected.
         let lag = (self.updates + 1).saturating_sub(view.header().policy_version);
         let (lag_min, lag_max, lag_sum) = self.lag;
         self.lag = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
         // Episodes run on across an actor's rollouts: its stream, whichever slot the rollout fills.
-        let a = view.header().actor_id as usize;
-        // Evaluation and checkpoints use actor 0's observation statistics (norm_obs), as of its
-        // newest rollout.
-        if a == 0
-            && let Some(s) = view
-                .obs_stats()
-                .map_err(|e| LearnError::Rollout(a, e.to_string()))?
-        {
-            self.obs_norm = Some(s);
-        }
-        let stream = self
-            .streams
-            .get_mut(a)
-            .ok_or_else(|| LearnError::Rollout(a, format!("actor id beyond the run's {n_actors}")))?;
-        if let Some(state) = view
-            .actor_state()
-            .map_err(|e| LearnError::Rollout(a, e.to_string()))?
-        {
-            self.actor_states[a].clear();
-            self.actor_states[a].extend_from_slice(state);
-        }
+        let a = self.take_actor_parts(view)?;
         let at = slot * self.cfg.run.num_envs * p.n_steps;
         let finished = self.batch.ingest(
             at,
             view,
-            stream,
+            &mut self.streams[a],
             (self.net, &self.params, self.value_norm.as_ref()),
             &mut self.ws,
             p,
@@ -270,6 +277,19 @@ impl Algorithm for Ppo<'_> {
         self.tracker
             .record(finished, self.env_steps + self.batch_size as u64);
         self.ingest_s += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// A rollout dropped as stale still ends its episodes in the run's statistics and moves its
+    /// stream's reward normaliser on (and its actor state and statistics are the newest), so
+    /// `episodic_return` and the reward scale do not depend on which rollouts were trained on.
+    fn account_dropped(&mut self, view: &RolloutView<'_>) -> Result<(), LearnError> {
+        let a = self.take_actor_parts(view)?;
+        let finished = self
+            .batch
+            .account(view, &mut self.streams[a], self.net.head(), &self.cfg.ppo)?;
+        self.tracker
+            .record(finished, self.env_steps + self.batch_size as u64);
         Ok(())
     }
 
@@ -397,6 +417,7 @@ impl Algorithm for Ppo<'_> {
             ("charts/policy_lag_max", lag_max as f64),
             ("charts/lost_batches", lost as f64),
             ("charts/stale_batches", stale as f64),
+            ("charts/rejected_batches", ctx.feed.rejected() as f64),
             ("charts/actors_alive", ctx.feed.actors_alive() as f64),
             (
                 "charts/SPS",
@@ -701,6 +722,135 @@ impl UpdateBatch {
         }
     }
 
+    /// A rollout's columns, each checked against the run before any is read by index: `n_steps` x
+    /// the actor's envs rows, the observation and action widths, the final-observation rows inside
+    /// the rollout, and (categorical head) every action an integer of the action space.
+    fn columns<'v>(
+        &self,
+        view: &RolloutView<'v>,
+        stream: &ActorStream,
+        head: PolicyHead,
+        p: &PpoConfig,
+    ) -> Result<Columns<'v>, LearnError> {
+        let actor = view.header().actor_id as usize;
+        let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
+        let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
+        let (d, a_len, dtype) = (self.obs_dim, self.a_len, self.obs.dtype());
+        if k != stream.num_envs || steps != p.n_steps {
+            return Err(LearnError::Rollout(
+                actor,
+                format!(
+                    "a rollout of {steps} steps x {k} envs, expected {} x {} (n_steps x envs per actor)",
+                    p.n_steps, stream.num_envs
+                ),
+            ));
+        }
+        let n = k * steps;
+        view.check_obs(dtype).map_err(bad)?;
+        let c = Columns {
+            k,
+            steps,
+            obs: view.observations(ColumnKind::Obs, dtype).map_err(bad)?,
+            actions: view.f32s(ColumnKind::Actions).map_err(bad)?,
+            logprobs: view.f32s(ColumnKind::LogProbs).map_err(bad)?,
+            values: view.f32s(ColumnKind::Values).map_err(bad)?,
+            rewards: view.f32s(ColumnKind::Rewards).map_err(bad)?,
+            terminated: view.u8s(ColumnKind::Terminated).map_err(bad)?,
+            truncated: view.u8s(ColumnKind::Truncated).map_err(bad)?,
+            final_obs: view.observations(ColumnKind::FinalObs, dtype).map_err(bad)?,
+            final_index: view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?,
+            bootstrap: view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?,
+        };
+        for (column, got, want) in [
+            ("Obs", c.obs.len(), n * d),
+            ("Actions", c.actions.len(), n * a_len),
+            ("LogProbs", c.logprobs.len(), n),
+            ("Values", c.values.len(), n),
+            ("Rewards", c.rewards.len(), n),
+            ("Terminated", c.terminated.len(), n),
+            ("Truncated", c.truncated.len(), n),
+            ("BootstrapObs", c.bootstrap.len(), k * d),
+            ("FinalObs", c.final_obs.len(), c.final_index.len() * d),
+        ] {
+            if got != want {
+                return Err(LearnError::Rollout(
+                    actor,
+                    format!("column {column} holds {got} values, expected {want} ({steps} steps x {k} envs)"),
+                ));
+            }
+        }
+        if let Some(&i) = c.final_index.iter().find(|&&i| i as usize >= n) {
+            return Err(LearnError::Rollout(
+                actor,
+                format!("column FinalObsIndex names row {i}, expected a row below {n}"),
+            ));
+        }
+        if let PolicyHead::Categorical { actions: num } = head
+            && let Some(x) = c
+                .actions
+                .iter()
+                .find(|&&x| !(x >= 0.0 && x < num as f32 && x.fract() == 0.0))
+        {
+            return Err(LearnError::Rollout(
+                actor,
+                format!("column Actions holds action {x}, expected an integer in 0..{num}"),
+            ));
+        }
+        Ok(c)
+    }
+
+    /// Rows `out` of the training rewards: the rollout's raw rewards times the constant reward_scale,
+    /// then (norm_reward) divided by the running std of the stream's discounted return.
+    fn train_rewards(
+        &mut self,
+        c: &Columns<'_>,
+        stream: &mut ActorStream,
+        out: std::ops::Range<usize>,
+        p: &PpoConfig,
+    ) {
+        let k = c.k;
+        self.done.resize(k, false);
+        for t in 0..c.steps {
+            let step = out.start + t * k..out.start + (t + 1) * k;
+            for (r, &x) in self.rewards[step.clone()]
+                .iter_mut()
+                .zip(&c.rewards[t * k..(t + 1) * k])
+            {
+                *r = x * p.reward_scale as f32;
+            }
+            if let Some(scaler) = &mut stream.scaler {
+                for (e, d) in self.done.iter_mut().enumerate() {
+                    *d = c.terminated[t * k + e] != 0 || c.truncated[t * k + e] != 0;
+                }
+                scaler.scale(&mut self.rewards[step], &self.done);
+            }
+        }
+    }
+
+    /// A rollout dropped as stale: checked as [`Self::ingest`] checks, its rewards folded into the
+    /// stream's reward normaliser (so the discounted returns it follows have no hole) and its
+    /// episodes returned; nothing of it enters the batch. The batch's reward rows past the update's
+    /// (a spare rollout's worth) are the scratch its rewards are scaled in.
+    pub fn account(
+        &mut self,
+        view: &RolloutView<'_>,
+        stream: &mut ActorStream,
+        head: PolicyHead,
+        p: &PpoConfig,
+    ) -> Result<&[EpisodeStats], LearnError> {
+        let c = self.columns(view, stream, head, p)?;
+        self.finished.clear();
+        batch_episodes(view, &mut self.finished)?;
+        stream.follow(view.header().incarnation);
+        let n = c.k * c.steps;
+        let spare = self.values.len();
+        if self.rewards.len() < spare + n {
+            self.rewards.resize(spare + n, 0.0);
+        }
+        self.train_rewards(&c, stream, spare..spare + n, p);
+        Ok(&self.finished)
+    }
+
     /// Copy one actor's rollout into rows `at..`, turn its raw rewards into training rewards, value its
     /// truncated episodes' final observations and its bootstrap observations with `params`, and run
     /// GAE — or, with `vtrace`, value every observation with `params` and run V-trace. Returns the
@@ -716,68 +866,30 @@ impl UpdateBatch {
         p: &PpoConfig,
     ) -> Result<&[EpisodeStats], LearnError> {
         let actor = view.header().actor_id as usize;
-        let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
-        let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
-        let (d, a_len, dtype) = (self.obs_dim, self.a_len, self.obs.dtype());
-        if k != stream.num_envs || steps != p.n_steps || at + k * steps > self.values.len() {
+        let c = self.columns(view, stream, net.head(), p)?;
+        let (k, d, a_len) = (c.k, self.obs_dim, self.a_len);
+        let n = k * c.steps;
+        if at + n > self.values.len() {
             return Err(LearnError::Rollout(
                 actor,
                 format!(
-                    "a rollout of {steps} steps x {k} envs, expected {} x {} (n_steps x envs per actor) \
-                     at row {at} of a batch of {}",
-                    p.n_steps,
-                    stream.num_envs,
+                    "a rollout of {n} rows at row {at} of a batch of {}",
                     self.values.len()
                 ),
             ));
         }
-        let n = k * steps;
-        view.check_obs(dtype).map_err(bad)?;
-        let obs = view.observations(ColumnKind::Obs, dtype).map_err(bad)?;
-        let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
-        let logprobs = view.f32s(ColumnKind::LogProbs).map_err(bad)?;
-        let values = view.f32s(ColumnKind::Values).map_err(bad)?;
-        let raw = view.f32s(ColumnKind::Rewards).map_err(bad)?;
-        let terminated = view.u8s(ColumnKind::Terminated).map_err(bad)?;
-        let truncated = view.u8s(ColumnKind::Truncated).map_err(bad)?;
-        let final_obs = view.observations(ColumnKind::FinalObs, dtype).map_err(bad)?;
-        let final_index = view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?;
-        let bootstrap = view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?;
-        // Every column against the run (n_steps x envs rows), before any is read by index.
-        for (column, got, want) in [
-            ("Obs", obs.len(), n * d),
-            ("Actions", actions.len(), n * a_len),
-            ("LogProbs", logprobs.len(), n),
-            ("Values", values.len(), n),
-            ("Rewards", raw.len(), n),
-            ("Terminated", terminated.len(), n),
-            ("Truncated", truncated.len(), n),
-            ("BootstrapObs", bootstrap.len(), k * d),
-            ("FinalObs", final_obs.len(), final_index.len() * d),
-        ] {
-            if got != want {
-                return Err(LearnError::Rollout(
-                    actor,
-                    format!("column {column} holds {got} values, expected {want} ({steps} steps x {k} envs)"),
-                ));
-            }
-        }
-        if let Some(&i) = final_index.iter().find(|&&i| i as usize >= n) {
-            return Err(LearnError::Rollout(
-                actor,
-                format!("column FinalObsIndex names row {i}, expected a row below {n}"),
-            ));
-        }
-        if let PolicyHead::Categorical { actions: num } = net.head()
-            && let Some(x) = actions
-                .iter()
-                .find(|&&x| !(x >= 0.0 && x < num as f32 && x.fract() == 0.0))
-        {
-            return Err(LearnError::Rollout(
-                actor,
-                format!("column Actions holds action {x}, expected an integer in 0..{num}"),
-            ));
-        }
+        let Columns {
+            obs,
+            actions,
+            logprobs,
+            values,
+            terminated,
+            truncated,
+            final_obs,
+            final_index,
+            bootstrap,
+            ..
+        } = c;
         stream.follow(view.header().incarnation);
         let rows = at..at + n;
         // The one copy of the rollout on the learner side: the batch holds every actor's rows at once,
@@ -792,22 +904,7 @@ impl UpdateBatch {
         batch_episodes(view, &mut self.finished)?;
         // Rewards as trained on: the constant reward_scale, then (norm_reward) division by the running
         // std of the discounted return.
-        self.done.resize(k, false);
-        for t in 0..steps {
-            let step = at + t * k..at + (t + 1) * k;
-            for (r, &x) in self.rewards[step.clone()]
-                .iter_mut()
-                .zip(&raw[t * k..(t + 1) * k])
-            {
-                *r = x * p.reward_scale as f32;
-            }
-            if let Some(scaler) = &mut stream.scaler {
-                for (e, d) in self.done.iter_mut().enumerate() {
-                    *d = terminated[t * k + e] != 0 || truncated[t * k + e] != 0;
-                }
-                scaler.scale(&mut self.rewards[step], &self.done);
-            }
-        }
+        self.train_rewards(&c, stream, rows.clone(), p);
 
         // Truncated episodes bootstrap from V(true final observation); the rollout bootstraps from
         // V(observation after its last step).
@@ -879,6 +976,22 @@ impl UpdateBatch {
         }
         Ok(&self.finished)
     }
+}
+
+/// The columns of one rollout, checked against the run ([`UpdateBatch::columns`]).
+struct Columns<'v> {
+    k: usize,
+    steps: usize,
+    obs: Obs<'v>,
+    actions: &'v [f32],
+    logprobs: &'v [f32],
+    values: &'v [f32],
+    rewards: &'v [f32],
+    terminated: &'v [u8],
+    truncated: &'v [u8],
+    final_obs: Obs<'v>,
+    final_index: &'v [u32],
+    bootstrap: Obs<'v>,
 }
 
 /// skrl's `RunningStandardScaler` clip: standardised values stay within ±5.
@@ -1568,6 +1681,9 @@ mod tests {
             fn lost_and_stale(&self) -> (u64, u64) {
                 (0, 0)
             }
+            fn rejected(&self) -> u64 {
+                0
+            }
             fn actors_alive(&self) -> usize {
                 1
             }
@@ -1599,6 +1715,147 @@ mod tests {
             Ok(_) => panic!("a NaN loss was trained on"),
         }
         assert_eq!(ppo.updates, 0, "no update counted");
+    }
+
+    /// A rollout dropped as stale moves its stream's reward normaliser exactly as training on it
+    /// would, and gives its episodes, so the run's statistics do not depend on which rollouts were
+    /// trained on; a forged one is refused as ingest refuses it.
+    #[test]
+    fn a_dropped_rollout_moves_the_reward_normaliser_and_gives_its_episodes() {
+        use hive_common::shm::{DType, EpisodeRecord, ObsFormat, OwnedRollout, RolloutLayout};
+        let (steps, k, d) = (3, 2, 4);
+        let net = ActorCritic::mlp(
+            d,
+            &[5],
+            Activation::Tanh,
+            PolicyHead::Categorical { actions: 2 },
+            false,
+        )
+        .unwrap();
+        let p = PpoConfig {
+            n_steps: steps,
+            norm_reward: true,
+            ..PpoConfig::default()
+        };
+        let params = net.init(1);
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let obs = ObsFormat {
+            len: d,
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::ppo(steps, k, obs, 1).with_episodes();
+        let mut r = OwnedRollout::new(&layout);
+        {
+            let mut w = r.writer(&layout);
+            let c = w.ppo_mut();
+            c.rewards
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = i as f32 - 2.5);
+            c.terminated[3] = 1;
+            w.push_episode(&EpisodeRecord {
+                row: 3,
+                ret: 4.0,
+                len: 9,
+                success: None,
+            })
+            .unwrap();
+        }
+        let view = r.view().unwrap();
+        let mut batch = UpdateBatch::new(steps * k, d, ObsDtype::F32, 1);
+        let (mut trained, mut dropped) = (ActorStream::new(k, &p), ActorStream::new(k, &p));
+        batch
+            .ingest(0, &view, &mut trained, (&net, &params, None), &mut ws, &p)
+            .unwrap();
+        let episodes = batch.account(&view, &mut dropped, net.head(), &p).unwrap();
+        assert_eq!(episodes, &[EpisodeStats { ret: 4.0, len: 9 }]);
+        let (t, s) = (trained.scaler.unwrap(), dropped.scaler.unwrap());
+        assert_eq!((t.returns, t.stats), (s.returns, s.stats));
+        let forged = OwnedRollout::new(&RolloutLayout::ppo(steps + 1, k, obs, 1));
+        let mut stream = ActorStream::new(k, &p);
+        assert!(matches!(
+            batch.account(&forged.view().unwrap(), &mut stream, net.head(), &p),
+            Err(LearnError::Rollout(0, _))
+        ));
+    }
+
+    /// A PPO rollout as the actor writes it (3 steps x 2 envs of CartPole, an episode terminated and
+    /// one truncated), for the property tests.
+    fn good_sample(layout: &hive_common::shm::RolloutLayout) -> crate::mutate::Sample {
+        use hive_common::shm::EpisodeRecord;
+        crate::mutate::Sample::new(layout, |w| {
+            let c = w.ppo_mut();
+            c.obs
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = (i % 7) as f32 * 0.1);
+            c.actions
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = (i % 2) as f32);
+            c.rewards.fill(1.0);
+            (c.terminated[3], c.truncated[4], c.final_obs_index[0]) = (1, 1, 4);
+            w.set_rows(ColumnKind::FinalObs, 1);
+            w.set_rows(ColumnKind::FinalObsIndex, 1);
+            for (row, len) in [(3, 4), (4, 5)] {
+                let e = EpisodeRecord {
+                    row,
+                    ret: len as f64,
+                    len,
+                    success: None,
+                };
+                w.push_episode(&e).expect("room for an episode per row");
+            }
+        })
+    }
+
+    /// Rollouts another process could send — every header field, column entry, the payload's length
+    /// and bytes forged, NaNs and infinities put in — through the real validators (`RolloutView`,
+    /// then PPO's ingest): never a panic, and every refusal names what it refused.
+    #[test]
+    fn mutated_rollouts_never_panic_the_ingest_and_every_refusal_names_the_field() {
+        use crate::mutate::{Mutation, config, mutations, names_the_field};
+        use hive_common::shm::{DType, ObsFormat, RolloutLayout};
+        use proptest::prelude::*;
+        let mut cfg = Config::defaults();
+        (cfg.run.num_envs, cfg.ppo.n_steps, cfg.ppo.minibatch_size) = (2, 3, 6);
+        let net = network(&cfg).unwrap();
+        let obs = ObsFormat {
+            len: net.obs_size(),
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::ppo(3, 2, obs, 1).with_episodes();
+        let ingest = |s: &crate::mutate::Sample| {
+            let mut ppo = Ppo::new(&cfg, &net, 1, None).map_err(|e| e.to_string())?;
+            ppo.next_collection();
+            let view = s.view()?;
+            ppo.ingest(0, &view).map_err(|e| e.to_string())
+        };
+        assert_eq!(
+            ingest(&good_sample(&layout)),
+            Ok(()),
+            "the actor's own rollout is taken"
+        );
+        proptest!(config(2000), |(ms in mutations())| {
+            let mut s = good_sample(&layout);
+            ms.iter().for_each(|m| s.mutate(m));
+            if let Err(why) = ingest(&s) {
+                prop_assert!(names_the_field(&why), "{why} (after {ms:?})");
+            }
+        });
+        // A NaN or infinity in any used value of any f32 column is refused, naming the column.
+        let columns = layout.columns().len();
+        proptest!(config(500), |(column in 0..columns, at in any::<usize>(), which in 0usize..3)| {
+            let c = layout.columns()[column];
+            let mut s = good_sample(&layout);
+            s.mutate(&Mutation::NonFinite { column, at, which });
+            let used = s.header.columns[column].rows * c.row_len;
+            let kind = format!("{:?}", ColumnKind::from_u32(c.kind).unwrap());
+            match ingest(&s) {
+                Err(why) => prop_assert!(why.contains("NaN or infinity") && why.contains(&kind), "{why}"),
+                Ok(()) => prop_assert!(c.dtype != DType::F32 as u32 || used == 0, "{kind}[{at}] taken"),
+            }
+        });
     }
 
     #[test]

@@ -30,5 +30,8 @@ pub const EPISODIC_RETURN_MAX: &str = "charts/episodic_return_max";
 pub const POLICY_LAG: &str = "charts/policy_lag";
 pub const LOST_BATCHES: &str = "charts/lost_batches";
 pub const STALE_BATCHES: &str = "charts/stale_batches";
+/// Batches refused as they arrived: a layout, values (NaN, infinity), policy version or sequence
+/// number that no actor of this run could have sent.
+pub const REJECTED_BATCHES: &str = "charts/rejected_batches";
 /// Actors alive as the learner sees them (connected publishers, or actor threads in-process).
 pub const ACTORS_ALIVE: &str = "charts/actors_alive";

@@ -140,4 +140,10 @@ impl TransportStats {
     pub fn stale(&self) -> u64 {
         self.actors.iter().map(|a| a.stale).sum()
     }
+
+    /// Batches refused as they arrived (failed validation, non-finite values, a policy version or
+    /// sequence number no actor could have sent), and those naming no actor of the run.
+    pub fn rejected(&self) -> u64 {
+        self.actors.iter().map(|a| a.refused).sum::<u64>() + self.foreign
+    }
 }

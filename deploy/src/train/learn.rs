@@ -58,6 +58,9 @@ pub(super) fn train_in(
             if let Some(alive) = scalar(names::ACTORS_ALIVE) {
                 msg.push_str(&format!(", actors alive {alive:.0}"));
             }
+            if let Some(rejected) = scalar(names::REJECTED_BATCHES).filter(|&r| r > 0.0) {
+                msg.push_str(&format!(", rejected batches {rejected:.0}"));
+            }
             p.set(r.env_steps.min(r.total_steps), &msg);
         }
     };

@@ -374,6 +374,7 @@ impl<'a> Drone<'a> {
             ("charts/policy_lag", lag),
             ("charts/lost_batches", lost as f64),
             ("charts/stale_batches", stale as f64),
+            ("charts/rejected_batches", ctx.feed.rejected() as f64),
             ("charts/actors_alive", ctx.feed.actors_alive() as f64),
             (
                 "charts/SPS",

@@ -84,6 +84,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
     let stats = feed.source().stats(false);
     summary["lost_batches"] = stats.lost().into();
     summary["stale_batches"] = stats.stale().into();
+    summary["rejected_batches"] = stats.rejected().into();
     if let Some((eval, params)) = drone_test {
         // env_steps counts steps of the drone world, each a transition per acting drone.
         let rows = hive_learner::drone::rows_per_step(&cfg).map_err(|e| e.to_string())? as u64;

@@ -48,7 +48,9 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config) -> Result<(), String> {
         run,
         qos: qos(cfg),
         weights_params: net.num_params(),
-        max_policy_lag: asynchronous.then_some(cfg.ppo.max_policy_lag),
+        // the feed drops stale rollouts itself (the source would drop them unseen), so that their
+        // episodes and rewards still count
+        max_policy_lag: None,
     })
     .map_err(|e| e.to_string())?;
     let mut feed = ShmFeed::new(
@@ -73,6 +75,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config) -> Result<(), String> {
     let (lost, stale) = feed.lost_and_stale();
     summary["lost_batches"] = lost.into();
     summary["stale_batches"] = stale.into();
+    summary["rejected_batches"] = feed.rejected().into();
     println!("{summary}");
     Ok(())
 }
