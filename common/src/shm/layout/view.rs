@@ -154,13 +154,25 @@ impl<'a> RolloutView<'a> {
 
 impl RolloutView<'_> {
     /// Refuses a sample with a NaN or infinity in any of its `f32` columns (observations, actions,
-    /// rewards, log-probs, values, priorities): one read of each used row, branch-free per value so it
-    /// vectorises, before the learner folds any of it into a normaliser, the replay or Adam.
+    /// rewards, log-probs, values, priorities) or its observation statistics: one read of each used
+    /// row, branch-free per value so it vectorises, before the learner folds any of it into a
+    /// normaliser, the replay or Adam. (Episode records are checked when read: their success flag
+    /// is NaN for none.)
     pub fn check_finite(&self) -> Result<(), LayoutError> {
         for c in &self.header.columns[..self.header.n_columns as usize] {
             let Some(kind) = ColumnKind::from_u32(c.kind) else {
                 continue; // `validate` refused unknown kinds already
             };
+            if kind == ColumnKind::ObsStats {
+                // f64: evaluation and the checkpoints normalise with them
+                let (b, _) = self.bytes(kind, DType::F64)?;
+                if b.chunks_exact(8)
+                    .any(|x| !f64::from_le_bytes(x.try_into().unwrap_or([0; 8])).is_finite())
+                {
+                    return Err(LayoutError::NonFinite { kind, row: 0 });
+                }
+                continue;
+            }
             if c.dtype != DType::F32 as u32 {
                 continue;
             }
@@ -438,6 +450,21 @@ mod tests {
                 "{kind:?}[{at}] = {x}"
             );
         }
+        // the f64 observation statistics, read when they are taken
+        let stats = layout().with_obs_stats(4);
+        let mut with_stats = OwnedRollout::new(&stats);
+        let mut rms = RunningMeanStd::new(4);
+        with_stats.writer(&stats).set_obs_stats(&rms);
+        assert_eq!(with_stats.view().unwrap().check_finite(), Ok(()));
+        rms.var[2] = f64::NAN;
+        with_stats.writer(&stats).set_obs_stats(&rms);
+        assert_eq!(
+            with_stats.view().unwrap().check_finite(),
+            Err(LayoutError::NonFinite {
+                kind: ColumnKind::ObsStats,
+                row: 0
+            })
+        );
         // beyond the used rows: not part of the sample
         r.writer(&l).f32_mut(ColumnKind::FinalObs)[0] = f32::NAN;
         assert_eq!(r.view().unwrap().check_finite(), Ok(()));
