@@ -36,6 +36,8 @@ pub trait TransitionFeed {
     ) -> Result<(), LearnError>;
     /// Batches lost on the way (sent, never received) and dropped as stale, so far.
     fn lost_and_stale(&self) -> (u64, u64);
+    /// Batches refused as they arrived, so far.
+    fn rejected(&self) -> u64;
     /// Actors alive now, as far as the learner can tell (threads: alive while the run goes on).
     fn actors_alive(&self) -> usize {
         self.actors()
@@ -134,19 +136,24 @@ impl TransitionFeed for ThreadTransitions<'_> {
         self.got.resize_with(self.actors, || None);
         // A thread is never lost and reports its failure: wait as long as it takes (the stop is
         // checked between collections only, so a run stops after whole rounds).
+        let mut refused = self.source.refused();
         while asked > 0 {
-            let Some(b) = self
+            let b = self
                 .source
                 .recv(Duration::from_millis(100), &|| false)
-                .map_err(transport)?
-            else {
+                .map_err(transport)?;
+            // a refused batch (counted by the source) answers its request with nothing
+            let now_refused = self.source.refused();
+            asked -= (now_refused - refused).min(asked as u64) as usize;
+            refused = now_refused;
+            let Some(b) = b else {
                 continue;
             };
             let a = b.actor_id() as usize;
             match self.got.get_mut(a) {
                 Some(slot @ None) => {
                     *slot = Some(b);
-                    asked -= 1;
+                    asked = asked.saturating_sub(1);
                 }
                 _ => return Err(LearnError::Rollout(a, "a batch nobody asked for".into())),
             }
@@ -162,6 +169,10 @@ impl TransitionFeed for ThreadTransitions<'_> {
 
     fn lost_and_stale(&self) -> (u64, u64) {
         (0, 0) // a channel loses nothing, and every batch is of the newest version
+    }
+
+    fn rejected(&self) -> u64 {
+        self.source.refused()
     }
 }
 
@@ -269,6 +280,10 @@ impl<S: BatchSource> TransitionFeed for SourceTransitions<'_, S> {
     fn lost_and_stale(&self) -> (u64, u64) {
         let s = self.source.stats(false);
         (s.lost(), s.stale())
+    }
+
+    fn rejected(&self) -> u64 {
+        self.source.stats(false).rejected()
     }
 
     fn actors_alive(&self) -> usize {

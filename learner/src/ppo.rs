@@ -206,6 +206,33 @@ impl<'a> Ppo<'a> {
     }
 }
 
+impl Ppo<'_> {
+    /// What a rollout carries of its actor, taken whether or not it is trained on: actor 0's
+    /// observation statistics (norm_obs: evaluation and checkpoints use them, as of its newest
+    /// rollout) and the actor's state for the checkpoints. Returns the actor's index, checked.
+    fn take_actor_parts(&mut self, view: &RolloutView<'_>) -> Result<usize, LearnError> {
+        let a = view.header().actor_id as usize;
+        if a >= self.n_actors {
+            let n_actors = self.n_actors;
+            return Err(LearnError::Rollout(
+                a,
+                format!("actor id beyond the run's {n_actors}"),
+            ));
+        }
+        let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(a, e.to_string());
+        if a == 0
+            && let Some(s) = view.obs_stats().map_err(bad)?
+        {
+            self.obs_norm = Some(s);
+        }
+        if let Some(state) = view.actor_state().map_err(bad)? {
+            self.actor_states[a].clear();
+            self.actor_states[a].extend_from_slice(state);
+        }
+        Ok(a)
+    }
+}
+
 impl Algorithm for Ppo<'_> {
     /// The next update's batch, one rollout per actor; anneals the learning rate and clip range for it.
     fn next_collection(&mut self) -> Option<u64> {
@@ -231,38 +258,18 @@ impl Algorithm for Ppo<'_> {
     ///    (deterministic): rewards, the episodes it carries, bootstrap values, GAE.
     fn ingest(&mut self, slot: usize, view: &RolloutView<'_>) -> Result<(), LearnError> {
         let t = Instant::now();
-        let (p, n_actors) = (&self.cfg.ppo, self.n_actors);
+        let p = &self.cfg.ppo;
         // Policy lag: how many versions behind the current weights this rollout was collected.
         let lag = (self.updates + 1).saturating_sub(view.header().policy_version);
         let (lag_min, lag_max, lag_sum) = self.lag;
         self.lag = (lag_min.min(lag), lag_max.max(lag), lag_sum + lag);
         // Episodes run on across an actor's rollouts: its stream, whichever slot the rollout fills.
-        let a = view.header().actor_id as usize;
-        // Evaluation and checkpoints use actor 0's observation statistics (norm_obs), as of its
-        // newest rollout.
-        if a == 0
-            && let Some(s) = view
-                .obs_stats()
-                .map_err(|e| LearnError::Rollout(a, e.to_string()))?
-        {
-            self.obs_norm = Some(s);
-        }
-        let stream = self
-            .streams
-            .get_mut(a)
-            .ok_or_else(|| LearnError::Rollout(a, format!("actor id beyond the run's {n_actors}")))?;
-        if let Some(state) = view
-            .actor_state()
-            .map_err(|e| LearnError::Rollout(a, e.to_string()))?
-        {
-            self.actor_states[a].clear();
-            self.actor_states[a].extend_from_slice(state);
-        }
+        let a = self.take_actor_parts(view)?;
         let at = slot * self.cfg.run.num_envs * p.n_steps;
         let finished = self.batch.ingest(
             at,
             view,
-            stream,
+            &mut self.streams[a],
             (self.net, &self.params, self.value_norm.as_ref()),
             &mut self.ws,
             p,
@@ -270,6 +277,19 @@ impl Algorithm for Ppo<'_> {
         self.tracker
             .record(finished, self.env_steps + self.batch_size as u64);
         self.ingest_s += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// A rollout dropped as stale still ends its episodes in the run's statistics and moves its
+    /// stream's reward normaliser on (and its actor state and statistics are the newest), so
+    /// `episodic_return` and the reward scale do not depend on which rollouts were trained on.
+    fn account_dropped(&mut self, view: &RolloutView<'_>) -> Result<(), LearnError> {
+        let a = self.take_actor_parts(view)?;
+        let finished = self
+            .batch
+            .account(view, &mut self.streams[a], self.net.head(), &self.cfg.ppo)?;
+        self.tracker
+            .record(finished, self.env_steps + self.batch_size as u64);
         Ok(())
     }
 
@@ -342,8 +362,19 @@ impl Algorithm for Ppo<'_> {
                     &mut self.scratch,
                     &mut self.grads,
                 )?;
-                // Global gradient-norm clip, then Adam.
-                stats.grad_norm += clip_grad_norm(&mut self.grads, p.max_grad_norm as f32) as f64;
+                // Global gradient-norm clip, then Adam; a NaN loss or gradient never reaches it.
+                let diverged = |what| LearnError::NonFinite {
+                    update: self.updates + 1,
+                    what,
+                };
+                if !parts.loss.is_finite() {
+                    return Err(diverged("loss"));
+                }
+                let grad_norm = clip_grad_norm(&mut self.grads, p.max_grad_norm as f32);
+                if !grad_norm.is_finite() {
+                    return Err(diverged("gradient"));
+                }
+                stats.grad_norm += grad_norm as f64;
                 self.adam
                     .step(&mut self.params, &self.grads, self.lr_now as f32)?;
                 stats.add(&parts);
@@ -364,6 +395,12 @@ impl Algorithm for Ppo<'_> {
                 break 'epochs;
             }
         }
+        if !hive_common::nn::all_finite(&self.params) {
+            return Err(LearnError::NonFinite {
+                update: self.updates + 1,
+                what: "parameters",
+            });
+        }
         self.updates += 1;
         let learn_s = t_learn.elapsed().as_secs_f64();
 
@@ -380,6 +417,7 @@ impl Algorithm for Ppo<'_> {
             ("charts/policy_lag_max", lag_max as f64),
             ("charts/lost_batches", lost as f64),
             ("charts/stale_batches", stale as f64),
+            ("charts/rejected_batches", ctx.feed.rejected() as f64),
             ("charts/actors_alive", ctx.feed.actors_alive() as f64),
             (
                 "charts/SPS",
@@ -686,6 +724,135 @@ impl UpdateBatch {
         }
     }
 
+    /// A rollout's columns, each checked against the run before any is read by index: `n_steps` x
+    /// the actor's envs rows, the observation and action widths, the final-observation rows inside
+    /// the rollout, and (categorical head) every action an integer of the action space.
+    fn columns<'v>(
+        &self,
+        view: &RolloutView<'v>,
+        stream: &ActorStream,
+        head: PolicyHead,
+        p: &PpoConfig,
+    ) -> Result<Columns<'v>, LearnError> {
+        let actor = view.header().actor_id as usize;
+        let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
+        let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
+        let (d, a_len, dtype) = (self.obs_dim, self.a_len, self.obs.dtype());
+        if k != stream.num_envs || steps != p.n_steps {
+            return Err(LearnError::Rollout(
+                actor,
+                format!(
+                    "a rollout of {steps} steps x {k} envs, expected {} x {} (n_steps x envs per actor)",
+                    p.n_steps, stream.num_envs
+                ),
+            ));
+        }
+        let n = k * steps;
+        view.check_obs(dtype).map_err(bad)?;
+        let c = Columns {
+            k,
+            steps,
+            obs: view.observations(ColumnKind::Obs, dtype).map_err(bad)?,
+            actions: view.f32s(ColumnKind::Actions).map_err(bad)?,
+            logprobs: view.f32s(ColumnKind::LogProbs).map_err(bad)?,
+            values: view.f32s(ColumnKind::Values).map_err(bad)?,
+            rewards: view.f32s(ColumnKind::Rewards).map_err(bad)?,
+            terminated: view.u8s(ColumnKind::Terminated).map_err(bad)?,
+            truncated: view.u8s(ColumnKind::Truncated).map_err(bad)?,
+            final_obs: view.observations(ColumnKind::FinalObs, dtype).map_err(bad)?,
+            final_index: view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?,
+            bootstrap: view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?,
+        };
+        for (column, got, want) in [
+            ("Obs", c.obs.len(), n * d),
+            ("Actions", c.actions.len(), n * a_len),
+            ("LogProbs", c.logprobs.len(), n),
+            ("Values", c.values.len(), n),
+            ("Rewards", c.rewards.len(), n),
+            ("Terminated", c.terminated.len(), n),
+            ("Truncated", c.truncated.len(), n),
+            ("BootstrapObs", c.bootstrap.len(), k * d),
+            ("FinalObs", c.final_obs.len(), c.final_index.len() * d),
+        ] {
+            if got != want {
+                return Err(LearnError::Rollout(
+                    actor,
+                    format!("column {column} holds {got} values, expected {want} ({steps} steps x {k} envs)"),
+                ));
+            }
+        }
+        if let Some(&i) = c.final_index.iter().find(|&&i| i as usize >= n) {
+            return Err(LearnError::Rollout(
+                actor,
+                format!("column FinalObsIndex names row {i}, expected a row below {n}"),
+            ));
+        }
+        if let PolicyHead::Categorical { actions: num } = head
+            && let Some(x) = c
+                .actions
+                .iter()
+                .find(|&&x| !(x >= 0.0 && x < num as f32 && x.fract() == 0.0))
+        {
+            return Err(LearnError::Rollout(
+                actor,
+                format!("column Actions holds action {x}, expected an integer in 0..{num}"),
+            ));
+        }
+        Ok(c)
+    }
+
+    /// Rows `out` of the training rewards: the rollout's raw rewards times the constant reward_scale,
+    /// then (norm_reward) divided by the running std of the stream's discounted return.
+    fn train_rewards(
+        &mut self,
+        c: &Columns<'_>,
+        stream: &mut ActorStream,
+        out: std::ops::Range<usize>,
+        p: &PpoConfig,
+    ) {
+        let k = c.k;
+        self.done.resize(k, false);
+        for t in 0..c.steps {
+            let step = out.start + t * k..out.start + (t + 1) * k;
+            for (r, &x) in self.rewards[step.clone()]
+                .iter_mut()
+                .zip(&c.rewards[t * k..(t + 1) * k])
+            {
+                *r = x * p.reward_scale as f32;
+            }
+            if let Some(scaler) = &mut stream.scaler {
+                for (e, d) in self.done.iter_mut().enumerate() {
+                    *d = c.terminated[t * k + e] != 0 || c.truncated[t * k + e] != 0;
+                }
+                scaler.scale(&mut self.rewards[step], &self.done);
+            }
+        }
+    }
+
+    /// A rollout dropped as stale: checked as [`Self::ingest`] checks, its rewards folded into the
+    /// stream's reward normaliser (so the discounted returns it follows have no hole) and its
+    /// episodes returned; nothing of it enters the batch. The batch's reward rows past the update's
+    /// (a spare rollout's worth) are the scratch its rewards are scaled in.
+    pub fn account(
+        &mut self,
+        view: &RolloutView<'_>,
+        stream: &mut ActorStream,
+        head: PolicyHead,
+        p: &PpoConfig,
+    ) -> Result<&[EpisodeStats], LearnError> {
+        let c = self.columns(view, stream, head, p)?;
+        self.finished.clear();
+        batch_episodes(view, &mut self.finished)?;
+        stream.follow(view.header().incarnation);
+        let n = c.k * c.steps;
+        let spare = self.values.len();
+        if self.rewards.len() < spare + n {
+            self.rewards.resize(spare + n, 0.0);
+        }
+        self.train_rewards(&c, stream, spare..spare + n, p);
+        Ok(&self.finished)
+    }
+
     /// Copy one actor's rollout into rows `at..`, turn its raw rewards into training rewards, value its
     /// truncated episodes' final observations and its bootstrap observations with `params`, and run
     /// GAE — or, with `vtrace`, value every observation with `params` and run V-trace. Returns the
@@ -701,29 +868,30 @@ impl UpdateBatch {
         p: &PpoConfig,
     ) -> Result<&[EpisodeStats], LearnError> {
         let actor = view.header().actor_id as usize;
-        let bad = |e: hive_common::shm::LayoutError| LearnError::Rollout(actor, e.to_string());
-        let (k, steps) = (view.header().n_envs as usize, view.header().n_steps as usize);
-        let n = k * steps;
-        let (d, a_len, dtype) = (self.obs_dim, self.a_len, self.obs.dtype());
-        view.check_obs(dtype).map_err(bad)?;
-        let obs = view.observations(ColumnKind::Obs, dtype).map_err(bad)?;
-        let actions = view.f32s(ColumnKind::Actions).map_err(bad)?;
-        if k != stream.num_envs
-            || obs.len() != n * d
-            || actions.len() != n * a_len
-            || at + n > self.values.len()
-        {
+        let c = self.columns(view, stream, net.head(), p)?;
+        let (k, d, a_len) = (c.k, self.obs_dim, self.a_len);
+        let n = k * c.steps;
+        if at + n > self.values.len() {
             return Err(LearnError::Rollout(
                 actor,
                 format!(
-                    "a rollout of {steps} steps x {k} envs with {} obs and {} action values does not fit \
-                     this run ({} envs, {d} obs and {a_len} action values per step)",
-                    obs.len(),
-                    actions.len(),
-                    stream.num_envs
+                    "a rollout of {n} rows at row {at} of a batch of {}",
+                    self.values.len()
                 ),
             ));
         }
+        let Columns {
+            obs,
+            actions,
+            logprobs,
+            values,
+            terminated,
+            truncated,
+            final_obs,
+            final_index,
+            bootstrap,
+            ..
+        } = c;
         stream.follow(view.header().incarnation);
         let rows = at..at + n;
         // The one copy of the rollout on the learner side: the batch holds every actor's rows at once,
@@ -731,49 +899,22 @@ impl UpdateBatch {
         // epochs' shuffled minibatches read across actors.
         self.obs.copy_at(at * d, obs);
         self.actions[at * a_len..(at + n) * a_len].copy_from_slice(actions);
-        self.logprobs[rows.clone()].copy_from_slice(view.f32s(ColumnKind::LogProbs).map_err(bad)?);
-        self.values[rows.clone()].copy_from_slice(view.f32s(ColumnKind::Values).map_err(bad)?);
-        let raw = view.f32s(ColumnKind::Rewards).map_err(bad)?;
-        let terminated = view.u8s(ColumnKind::Terminated).map_err(bad)?;
-        let truncated = view.u8s(ColumnKind::Truncated).map_err(bad)?;
+        self.logprobs[rows.clone()].copy_from_slice(logprobs);
+        self.values[rows.clone()].copy_from_slice(values);
 
         self.finished.clear();
         batch_episodes(view, &mut self.finished)?;
         // Rewards as trained on: the constant reward_scale, then (norm_reward) division by the running
         // std of the discounted return.
-        self.done.resize(k, false);
-        for t in 0..steps {
-            let step = at + t * k..at + (t + 1) * k;
-            for (r, &x) in self.rewards[step.clone()]
-                .iter_mut()
-                .zip(&raw[t * k..(t + 1) * k])
-            {
-                *r = x * p.reward_scale as f32;
-            }
-            if let Some(scaler) = &mut stream.scaler {
-                for (e, d) in self.done.iter_mut().enumerate() {
-                    *d = terminated[t * k + e] != 0 || truncated[t * k + e] != 0;
-                }
-                scaler.scale(&mut self.rewards[step], &self.done);
-            }
-        }
+        self.train_rewards(&c, stream, rows.clone(), p);
 
         // Truncated episodes bootstrap from V(true final observation); the rollout bootstraps from
         // V(observation after its last step).
-        let final_obs = view.observations(ColumnKind::FinalObs, dtype).map_err(bad)?;
-        let final_index = view.u32s(ColumnKind::FinalObsIndex).map_err(bad)?;
         self.truncated_values[rows.clone()].fill(0.0);
         if !final_index.is_empty() {
             let (_, v) = forward(ws, net, params, final_obs, final_index.len())?;
             for (&i, &v) in final_index.iter().zip(v) {
-                let i = i as usize;
-                if i >= n {
-                    return Err(LearnError::Rollout(
-                        actor,
-                        format!("final observation for row {i} of {n}"),
-                    ));
-                }
-                self.truncated_values[at + i] = v;
+                self.truncated_values[at + i as usize] = v;
             }
         }
         if p.vtrace {
@@ -798,7 +939,6 @@ impl UpdateBatch {
                 *l -= mu;
             }
         }
-        let bootstrap = view.observations(ColumnKind::BootstrapObs, dtype).map_err(bad)?;
         let (_, last_values) = forward(ws, net, params, bootstrap, k)?;
         self.last_values.clear();
         self.last_values.extend_from_slice(last_values);
@@ -838,6 +978,22 @@ impl UpdateBatch {
         }
         Ok(&self.finished)
     }
+}
+
+/// The columns of one rollout, checked against the run ([`UpdateBatch::columns`]).
+struct Columns<'v> {
+    k: usize,
+    steps: usize,
+    obs: Obs<'v>,
+    actions: &'v [f32],
+    logprobs: &'v [f32],
+    values: &'v [f32],
+    rewards: &'v [f32],
+    terminated: &'v [u8],
+    truncated: &'v [u8],
+    final_obs: Obs<'v>,
+    final_index: &'v [u32],
+    bootstrap: Obs<'v>,
 }
 
 /// skrl's `RunningStandardScaler` clip: standardised values stay within ±5.
@@ -1236,7 +1392,10 @@ mod tests {
         .unwrap();
         let params = net.init(3);
         let mut ws = ActorCriticWorkspace::new(&net);
-        let p = PpoConfig::default();
+        let p = PpoConfig {
+            n_steps: steps,
+            ..PpoConfig::default()
+        };
         let rollout = |dtype| {
             let layout = RolloutLayout::ppo(steps, k, ObsFormat { len: d, dtype }, 1);
             let mut r = OwnedRollout::new(&layout);
@@ -1342,7 +1501,11 @@ mod tests {
             false,
         )
         .unwrap();
-        let (params, p) = (net.init(1), PpoConfig::default());
+        let p = PpoConfig {
+            n_steps: steps,
+            ..PpoConfig::default()
+        };
+        let params = net.init(1);
         let mut ws = ActorCriticWorkspace::new(&net);
         let obs = ObsFormat {
             len: d,
@@ -1400,6 +1563,301 @@ mod tests {
                 other => panic!("{records:?} was taken: {other:?}"),
             }
         }
+    }
+
+    /// Every column of a rollout is checked against the run before the learner reads it by index: a
+    /// rollout of another n_steps, a column shorter than n_steps x envs (a forged row count), a final
+    /// observation for a row outside the rollout, a discrete action outside the action space, are each
+    /// refused naming the column, expected against found, and nothing panics.
+    #[test]
+    fn a_rollout_whose_columns_do_not_fit_the_run_is_refused_naming_the_column() {
+        use hive_common::shm::{DType, ObsFormat, OwnedRollout, RolloutLayout};
+        let (steps, k, d) = (3, 2, 4);
+        let net = ActorCritic::mlp(
+            d,
+            &[5],
+            Activation::Tanh,
+            PolicyHead::Categorical { actions: 2 },
+            false,
+        )
+        .unwrap();
+        let p = PpoConfig {
+            n_steps: steps,
+            ..PpoConfig::default()
+        };
+        let params = net.init(1);
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let obs = ObsFormat {
+            len: d,
+            dtype: DType::F32,
+        };
+        let rollout = |steps: usize| OwnedRollout::new(&RolloutLayout::ppo(steps, k, obs, 1));
+        let mut batch = UpdateBatch::new(2 * steps * k, d, ObsDtype::F32, 1);
+        let mut ingest = |r: &OwnedRollout| {
+            let mut stream = ActorStream::new(k, &p);
+            let view = r.view().unwrap();
+            batch
+                .ingest(0, &view, &mut stream, (&net, &params, None), &mut ws, &p)
+                .map(|_| ())
+        };
+        ingest(&rollout(steps)).unwrap();
+        let rows = |kind: ColumnKind, rows: u32| {
+            let mut r = rollout(steps);
+            let h = r.header_mut();
+            let i = (0..h.n_columns as usize)
+                .find(|&i| h.columns[i].kind == kind as u32)
+                .unwrap();
+            h.columns[i].rows = rows;
+            r
+        };
+        let forged_action = |x: f32| {
+            let layout = RolloutLayout::ppo(steps, k, obs, 1);
+            let mut r = OwnedRollout::new(&layout);
+            r.writer(&layout).ppo_mut().actions[4] = x;
+            r
+        };
+        let final_at = |row: u32| {
+            let layout = RolloutLayout::ppo(steps, k, obs, 1);
+            let mut r = OwnedRollout::new(&layout);
+            let mut w = r.writer(&layout);
+            w.ppo_mut().final_obs_index[0] = row;
+            w.set_rows(ColumnKind::FinalObs, 1);
+            w.set_rows(ColumnKind::FinalObsIndex, 1);
+            r
+        };
+        for (r, why) in [
+            (rollout(steps - 1), "2 steps x 2 envs, expected 3 x 2"),
+            (rollout(steps + 1), "4 steps x 2 envs, expected 3 x 2"),
+            (
+                rows(ColumnKind::LogProbs, 5),
+                "column LogProbs holds 5 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::Values, 0),
+                "column Values holds 0 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::Rewards, 1),
+                "column Rewards holds 1 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::Terminated, 2),
+                "column Terminated holds 2 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::Truncated, 3),
+                "column Truncated holds 3 values, expected 6",
+            ),
+            (
+                rows(ColumnKind::BootstrapObs, 1),
+                "column BootstrapObs holds 4 values, expected 8",
+            ),
+            (
+                rows(ColumnKind::FinalObsIndex, 1),
+                "column FinalObs holds 0 values, expected 4",
+            ),
+            (
+                final_at(6),
+                "column FinalObsIndex names row 6, expected a row below 6",
+            ),
+            (forged_action(2.0), "action 2, expected an integer in 0..2"),
+            (forged_action(-1.0), "action -1, expected an integer in 0..2"),
+            (forged_action(0.5), "action 0.5, expected an integer in 0..2"),
+        ] {
+            match ingest(&r) {
+                Err(LearnError::Rollout(0, m)) => assert!(m.contains(why), "{m}"),
+                other => panic!("taken ({why}): {other:?}"),
+            }
+        }
+    }
+
+    /// Weights gone NaN (or a NaN anywhere in the learner's own numbers) stop the update before Adam
+    /// steps, naming the update and what went non-finite, so the driver neither publishes nor
+    /// checkpoints them.
+    #[test]
+    fn a_non_finite_loss_stops_the_update_naming_it() {
+        use crate::algorithm::{Clock, FeedStats};
+        use hive_common::shm::{DType, ObsFormat, OwnedRollout, RolloutLayout};
+        struct NoFeed;
+        impl FeedStats for NoFeed {
+            fn lost_and_stale(&self) -> (u64, u64) {
+                (0, 0)
+            }
+            fn rejected(&self) -> u64 {
+                0
+            }
+            fn actors_alive(&self) -> usize {
+                1
+            }
+        }
+        let mut cfg = Config::defaults();
+        (cfg.run.num_envs, cfg.ppo.n_steps, cfg.ppo.minibatch_size) = (2, 4, 4);
+        let net = network(&cfg).unwrap();
+        let mut ppo = Ppo::new(&cfg, &net, 1, None).unwrap();
+        let obs = ObsFormat {
+            len: net.obs_size(),
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::ppo(4, 2, obs, 1);
+        let r = OwnedRollout::new(&layout);
+        ppo.params[0] = f32::NAN;
+        ppo.next_collection().unwrap();
+        ppo.ingest(0, &r.view().unwrap()).unwrap();
+        let clock = Clock::start(0);
+        let ctx = Context {
+            collect_s: 0.0,
+            clock: &clock,
+            feed: &NoFeed,
+        };
+        match ppo.update(&ctx) {
+            Err(e @ LearnError::NonFinite { update: 1, .. }) => {
+                assert!(e.to_string().contains("update 1: the learner's loss"), "{e}")
+            }
+            Err(e) => panic!("another error: {e}"),
+            Ok(_) => panic!("a NaN loss was trained on"),
+        }
+        assert_eq!(ppo.updates, 0, "no update counted");
+    }
+
+    /// A rollout dropped as stale moves its stream's reward normaliser exactly as training on it
+    /// would, and gives its episodes, so the run's statistics do not depend on which rollouts were
+    /// trained on; a forged one is refused as ingest refuses it.
+    #[test]
+    fn a_dropped_rollout_moves_the_reward_normaliser_and_gives_its_episodes() {
+        use hive_common::shm::{DType, EpisodeRecord, ObsFormat, OwnedRollout, RolloutLayout};
+        let (steps, k, d) = (3, 2, 4);
+        let net = ActorCritic::mlp(
+            d,
+            &[5],
+            Activation::Tanh,
+            PolicyHead::Categorical { actions: 2 },
+            false,
+        )
+        .unwrap();
+        let p = PpoConfig {
+            n_steps: steps,
+            norm_reward: true,
+            ..PpoConfig::default()
+        };
+        let params = net.init(1);
+        let mut ws = ActorCriticWorkspace::new(&net);
+        let obs = ObsFormat {
+            len: d,
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::ppo(steps, k, obs, 1).with_episodes();
+        let mut r = OwnedRollout::new(&layout);
+        {
+            let mut w = r.writer(&layout);
+            let c = w.ppo_mut();
+            c.rewards
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = i as f32 - 2.5);
+            c.terminated[3] = 1;
+            w.push_episode(&EpisodeRecord {
+                row: 3,
+                ret: 4.0,
+                len: 9,
+                success: None,
+            })
+            .unwrap();
+        }
+        let view = r.view().unwrap();
+        let mut batch = UpdateBatch::new(steps * k, d, ObsDtype::F32, 1);
+        let (mut trained, mut dropped) = (ActorStream::new(k, &p), ActorStream::new(k, &p));
+        batch
+            .ingest(0, &view, &mut trained, (&net, &params, None), &mut ws, &p)
+            .unwrap();
+        let episodes = batch.account(&view, &mut dropped, net.head(), &p).unwrap();
+        assert_eq!(episodes, &[EpisodeStats { ret: 4.0, len: 9 }]);
+        let (t, s) = (trained.scaler.unwrap(), dropped.scaler.unwrap());
+        assert_eq!((t.returns, t.stats), (s.returns, s.stats));
+        let forged = OwnedRollout::new(&RolloutLayout::ppo(steps + 1, k, obs, 1));
+        let mut stream = ActorStream::new(k, &p);
+        assert!(matches!(
+            batch.account(&forged.view().unwrap(), &mut stream, net.head(), &p),
+            Err(LearnError::Rollout(0, _))
+        ));
+    }
+
+    /// A PPO rollout as the actor writes it (3 steps x 2 envs of CartPole, an episode terminated and
+    /// one truncated), for the property tests.
+    fn good_sample(layout: &hive_common::shm::RolloutLayout) -> crate::mutate::Sample {
+        use hive_common::shm::EpisodeRecord;
+        crate::mutate::Sample::new(layout, |w| {
+            let c = w.ppo_mut();
+            c.obs
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = (i % 7) as f32 * 0.1);
+            c.actions
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, x)| *x = (i % 2) as f32);
+            c.rewards.fill(1.0);
+            (c.terminated[3], c.truncated[4], c.final_obs_index[0]) = (1, 1, 4);
+            w.set_rows(ColumnKind::FinalObs, 1);
+            w.set_rows(ColumnKind::FinalObsIndex, 1);
+            for (row, len) in [(3, 4), (4, 5)] {
+                let e = EpisodeRecord {
+                    row,
+                    ret: len as f64,
+                    len,
+                    success: None,
+                };
+                w.push_episode(&e).expect("room for an episode per row");
+            }
+        })
+    }
+
+    /// Rollouts another process could send — every header field, column entry, the payload's length
+    /// and bytes forged, NaNs and infinities put in — through the real validators (`RolloutView`,
+    /// then PPO's ingest): never a panic, and every refusal names what it refused.
+    #[test]
+    fn mutated_rollouts_never_panic_the_ingest_and_every_refusal_names_the_field() {
+        use crate::mutate::{Mutation, config, mutations, names_the_field};
+        use hive_common::shm::{DType, ObsFormat, RolloutLayout};
+        use proptest::prelude::*;
+        let mut cfg = Config::defaults();
+        (cfg.run.num_envs, cfg.ppo.n_steps, cfg.ppo.minibatch_size) = (2, 3, 6);
+        let net = network(&cfg).unwrap();
+        let obs = ObsFormat {
+            len: net.obs_size(),
+            dtype: DType::F32,
+        };
+        let layout = RolloutLayout::ppo(3, 2, obs, 1).with_episodes();
+        let ingest = |s: &crate::mutate::Sample| {
+            let mut ppo = Ppo::new(&cfg, &net, 1, None).map_err(|e| e.to_string())?;
+            ppo.next_collection();
+            let view = s.view()?;
+            ppo.ingest(0, &view).map_err(|e| e.to_string())
+        };
+        assert_eq!(
+            ingest(&good_sample(&layout)),
+            Ok(()),
+            "the actor's own rollout is taken"
+        );
+        proptest!(config(2000), |(ms in mutations())| {
+            let mut s = good_sample(&layout);
+            ms.iter().for_each(|m| s.mutate(m));
+            if let Err(why) = ingest(&s) {
+                prop_assert!(names_the_field(&why), "{why} (after {ms:?})");
+            }
+        });
+        // A NaN or infinity in any used value of any f32 column is refused, naming the column.
+        let columns = layout.columns().len();
+        proptest!(config(500), |(column in 0..columns, at in any::<usize>(), which in 0usize..3)| {
+            let c = layout.columns()[column];
+            let mut s = good_sample(&layout);
+            s.mutate(&Mutation::NonFinite { column, at, which });
+            let used = s.header.columns[column].rows * c.row_len;
+            let kind = format!("{:?}", ColumnKind::from_u32(c.kind).unwrap());
+            match ingest(&s) {
+                Err(why) => prop_assert!(why.contains("NaN or infinity") && why.contains(&kind), "{why}"),
+                Ok(()) => prop_assert!(c.dtype != DType::F32 as u32 || used == 0, "{kind}[{at}] taken"),
+            }
+        });
     }
 
     #[test]

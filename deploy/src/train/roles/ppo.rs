@@ -8,7 +8,7 @@ use hive_actor::transport::SinkConfig;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::shm::{Qos, RunId};
-use hive_learner::feed::ShmFeed;
+use hive_learner::feed::{RolloutFeed, ShmFeed};
 use hive_learner::transport::{RolloutSource, SourceConfig};
 
 use super::{ActorRoleArgs, LearnerRoleArgs};
@@ -49,7 +49,9 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
         run,
         qos: qos(cfg),
         weights_params: net.num_params(),
-        max_policy_lag: asynchronous.then_some(cfg.ppo.max_policy_lag),
+        // the feed drops stale rollouts itself (the source would drop them unseen), so that their
+        // episodes and rewards still count
+        max_policy_lag: None,
     })
     .map_err(|e| e.to_string())?;
     let mut feed = ShmFeed::new(
@@ -74,6 +76,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
     let (lost, stale) = feed.final_lost_and_stale();
     summary["lost_batches"] = lost.into();
     summary["stale_batches"] = stale.into();
+    summary["rejected_batches"] = feed.rejected().into();
     // summary.json says what the line says.
     crate::train::summary::save(&summary, &a.run_dir)?;
     println!("{summary}");
