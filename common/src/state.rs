@@ -125,7 +125,14 @@ pub fn append<T: bincode::Encode>(value: &T, out: &mut Vec<u8>) {
 pub fn read_prefix<T: bincode::Decode<()>>(into: &str, bytes: &[u8]) -> Result<(T, usize), StateError> {
     bounded!(bytes, CONFIG).map_err(|e| StateError {
         into: into.to_string(),
-        reason: format!("{e}"),
+        reason: match e {
+            DecodeError::LimitExceeded => format!(
+                "a length in it claims more than the memory limit of {} bytes that its {} bytes allow                  (forged or damaged)",
+                bound(bytes.len()),
+                bytes.len()
+            ),
+            e => format!("{e}"),
+        },
     })
 }
 
