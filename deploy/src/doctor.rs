@@ -443,15 +443,10 @@ pub fn summary_line(found: &[Finding]) -> String {
     )
 }
 
-/// `hive doctor`: the report (or JSON line) for one config.
-pub fn run(args: &DoctorArgs) -> Result<String, String> {
-    let cfg = crate::train::resolve(&crate::train::TrainArgs {
-        config: args.config.clone(),
-        sets: args.sets.clone(),
-        ..Default::default()
-    })?;
-    let r = rollout(&cfg, args.steps as usize)?;
-    let found = findings(&cfg, &r);
+/// `hive doctor`: the report (or JSON line) for `cfg`, resolved from `args` as `hive train` does.
+pub fn run(cfg: &Config, args: &DoctorArgs) -> Result<String, String> {
+    let r = rollout(cfg, args.steps as usize)?;
+    let found = findings(cfg, &r);
     if args.json {
         return Ok(serde_json::json!({
             "env": cfg.run.env,

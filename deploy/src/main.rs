@@ -156,7 +156,13 @@ fn main() -> ExitCode {
         Command::Sweep(args) => hive_deploy::sweep::run(&args).map(|t| print!("{t}")),
         Command::DroneEval(args) => hive_deploy::drone_cmd::run(&args).map(|t| print!("{t}")),
         Command::Cmaes(args) => hive_deploy::cmaes_cmd::run(&args).map(|line| println!("{line}")),
-        Command::Doctor(args) => hive_deploy::doctor::run(&args).map(|text| print!("{text}")),
+        Command::Doctor(args) => train::resolve(&train::TrainArgs {
+            config: args.config.clone(),
+            sets: args.sets.clone(),
+            ..Default::default()
+        })
+        .and_then(|cfg| hive_deploy::doctor::run(&cfg, &args))
+        .map(|text| print!("{text}")),
         Command::Plot(args) => hive_deploy::plot::plot(&args)
             .map(|report| println!("{report}"))
             .map_err(|e| e.to_string()),
