@@ -9,17 +9,16 @@
 //! (pub/sub with history 1, read in place). An actor thread in lockstep collects what the learner's
 //! request says instead, on the newest weights (SB3's loop: collect `train_freq` steps, train).
 
-use std::time::Duration;
-
 use hive_common::config::Config;
 use hive_common::transport::{BatchSink, Loaned};
 
 use crate::Resume;
 use crate::dqn_actor::DqnActor;
 use crate::exploration::{Exploration, steps_at_version};
-use crate::transport::{RolloutSink, SinkConfig};
+use crate::transport::SinkConfig;
 
-/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye; a resumed run passes what its
+/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye (following a learner that died to
+/// the one restarted in its place, [`crate::reconnect`]); a resumed run passes what its
 /// checkpoint holds for this actor (a new run the default, see [`DqnActor::for_run`]).
 pub fn run(
     cfg: &Config,
@@ -34,12 +33,9 @@ pub fn run(
     }
     let explore = Exploration::for_actor(cfg, id as usize, cfg.run.actors);
     let layout = actor.layout(cfg.dqn.actor_batch_steps);
-    let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;
-    collect_loop(cfg, &mut actor, &explore, &mut sink, stop)?;
-    // The learner may already be gone (it ends the run): do not wait long for its answer.
-    sink.goodbye(Duration::from_millis(300))
-        .map_err(|e| e.to_string())?;
-    Ok(())
+    crate::reconnect::serve(sink, &layout, stop, &mut |sink| {
+        collect_loop(cfg, &mut actor, &explore, sink, stop)
+    })
 }
 
 /// The actor loop: one batch per credit until `stop()` or the learner closes the transport; the

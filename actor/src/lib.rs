@@ -8,6 +8,7 @@
 //! - [`dqn_process`]: `hive train-actor` for DQN: transitions over the shared-memory sink, weights
 //!   refreshed every M steps, never waiting for training; its loop also runs actor threads in
 //!   lockstep (what the learner asks for, on the newest weights).
+//! - [`reconnect`]: an actor process that outlives its learner connects to the restarted one.
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSink`]): credits, heartbeats, weights,
 //!   goodbye.
 //! - [`bench`]: `hive actor` for the bench (random policy over the sink).
@@ -24,6 +25,7 @@ pub mod exploration;
 pub mod ppo_actor;
 pub mod ppo_process;
 pub mod random_policy;
+pub mod reconnect;
 pub mod transport;
 
 use hive_common::env::{VecEnv, VecStepError};

@@ -8,17 +8,16 @@
 //! [`collect_loop`] is that loop over any transport: the process runs it over the shared-memory sink,
 //! an in-process run (`hive_deploy::in_process`) on threads over channel sinks.
 
-use std::time::Duration;
-
 use hive_common::config::Config;
 use hive_common::network::actor_critic;
-use hive_common::transport::shm::{RolloutSink, SinkConfig};
+use hive_common::transport::shm::SinkConfig;
 use hive_common::transport::{BatchSink, Loaned};
 
 use crate::Resume;
 use crate::ppo_actor::PpoActor;
 
-/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye. A resumed run passes what its
+/// Run until `stop()` (the supervisor's SIGTERM), then say goodbye; a learner that died is followed
+/// to the one restarted in its place ([`crate::reconnect`]). A resumed run passes what its
 /// checkpoint holds for this actor (see [`PpoActor::for_run`]; a new run passes the default).
 pub fn run(
     cfg: &Config,
@@ -36,12 +35,9 @@ pub fn run(
         );
     }
     let layout = actor.layout(cfg.ppo.n_steps);
-    let mut sink = RolloutSink::connect(sink, layout, stop).map_err(|e| e.to_string())?;
-    collect_loop(cfg, &mut actor, &mut sink, stop)?;
-    // The learner may already be gone (it ends the run): do not wait long for its answer.
-    sink.goodbye(Duration::from_millis(300))
-        .map_err(|e| e.to_string())?;
-    Ok(())
+    crate::reconnect::serve(sink, &layout, stop, &mut |sink| {
+        collect_loop(cfg, &mut actor, sink, stop)
+    })
 }
 
 /// The actor loop: one rollout per weights version (sync), or one per credit on the newest weights

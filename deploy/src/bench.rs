@@ -210,7 +210,8 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         a.credits,
     );
     let (hang_actor, hang_after, pace) = (a.hang_actor, a.hang_after_ms, a.batch_interval_ms);
-    let actor_args = Box::new(move |id: u32, incarnation: u64| {
+    // The bench's learner is never restarted: its generation stays 0.
+    let actor_args = Box::new(move |id: u32, incarnation: u64, _generation: u32| {
         let mut v: Vec<String> = vec![
             "actor".into(),
             "--run".into(),
@@ -256,6 +257,8 @@ pub fn bench(a: &BenchArgs, stop: &dyn Fn() -> bool) -> Result<BenchOutcome, Str
         cpu_from: warmup(a),
         // The bench's learner writes no checkpoint.
         learner_grace: Duration::from_millis(1500),
+        learner_restart: None,
+        chaos: None,
     };
     // Progress is drawn from the supervisor's own loop, never from a thread: the supervisor forks
     // restarted actors, and a second thread holding the allocator or stderr lock at fork time deadlocks
@@ -484,6 +487,7 @@ mod tests {
             restarts,
             hung_killed: 0,
             crashed: restarts,
+            learner_restarts: 0,
         }
     }
 

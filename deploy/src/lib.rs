@@ -16,6 +16,8 @@
 //! - [`roles`]: `hive actor …` / `hive learner …`, the processes the launcher spawns.
 //! - [`supervisor`]: spawning children (before any iceoryx2 object exists in the parent, and with
 //!   inherited descriptors closed), restarts with back-off, heartbeat deadlines, orderly shutdown.
+//! - [`soak`]: `hive soak` — train for a while killing actors and the learner, report what held;
+//!   [`chaos`]: its schedule of kills.
 //! - [`signals`]: SIGINT / SIGTERM flags.
 //! - [`progress`]: progress bars on a terminal, plain periodic lines elsewhere.
 //! - [`run_dir`]: where a run's files go.
@@ -24,6 +26,7 @@
 //! - [`drone_cmd`]: `hive drone-eval` — success rates of drone models, generalisation grids, look-ahead.
 
 pub mod bench;
+pub mod chaos;
 pub mod cmaes_cmd;
 pub mod config_cmd;
 pub mod doctor;
@@ -40,6 +43,7 @@ pub mod render;
 pub mod roles;
 pub mod run_dir;
 pub mod signals;
+pub mod soak;
 pub mod supervisor;
 pub mod sweep;
 pub mod train;

@@ -54,6 +54,10 @@ enum Command {
         /// count: `hive train --resume runs/cartpole-ppo-20261215-101500 --actors 4` (PPO).
         #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "run_dir"])]
         resume: Option<PathBuf>,
+        /// Over processes: restart a learner that died from the newest checkpoint up to N times
+        /// (default 5; 0: its death ends the run).
+        #[arg(long, value_name = "N")]
+        max_learner_restarts: Option<u32>,
     },
     /// Internal: the learner process of `hive train --actors N`.
     #[command(hide = true)]
@@ -86,6 +90,9 @@ enum Command {
     Doctor(hive_deploy::doctor::DoctorArgs),
     /// Draw learning curves of run directories: `hive plot runs/cartpole-ppo-*`.
     Plot(hive_deploy::plot::PlotArgs),
+    /// Train for a while killing actors and the learner, and report what held (one JSON line with
+    /// --json): `hive soak configs/cartpole-ppo.toml --duration 600 --kill-actor-every 15 --kill-learner-at 300`.
+    Soak(hive_deploy::soak::SoakArgs),
     /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
     /// Prints one JSON summary line.
     Eval(hive_deploy::eval::EvalArgs),
@@ -120,6 +127,7 @@ fn main() -> ExitCode {
         actors: None,
         envs_per_actor: None,
         resume: None,
+        max_learner_restarts: None,
     }) {
         Command::Train {
             config,
@@ -131,6 +139,7 @@ fn main() -> ExitCode {
             actors,
             envs_per_actor,
             resume,
+            max_learner_restarts,
         } => {
             let args = train::TrainArgs {
                 config,
@@ -142,12 +151,14 @@ fn main() -> ExitCode {
                 actor_processes: actors.map(|n| n as usize),
                 envs_per_actor: envs_per_actor.map(|k| k as usize),
                 resume,
+                max_learner_restarts,
             };
             train::run(&args).map(|_| ())
         }
         Command::TrainLearner(a) => std::process::exit(train::learner_role(&a)),
         Command::TrainActor(a) => std::process::exit(train::actor_role(&a)),
         Command::Eval(args) => hive_deploy::eval::run(&args).map(|_| ()),
+        Command::Soak(args) => hive_deploy::soak::run(&args).map(|line| println!("{line}")),
         // These three own their exit status (130 after SIGINT, 1 on error).
         Command::Bench(a) => std::process::exit(hive_deploy::bench::run_cli(&a)),
         Command::Actor(a) => std::process::exit(hive_deploy::roles::actor(a)),

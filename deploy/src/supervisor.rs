@@ -7,11 +7,15 @@
 //!   stops them in order: actors first, so their goodbyes are acknowledged, then the learner) and
 //!   `PR_SET_PDEATHSIG = SIGTERM` (a SIGKILLed supervisor does not leave orphans running).
 //! - A crashed actor is restarted with exponential back-off up to a limit; an actor whose heartbeats
-//!   stop for longer than the deadline is killed and restarted; a learner that exits ends the run.
+//!   stop for longer than the deadline is killed and restarted. A learner that dies ends the run, or,
+//!   with [`Plan::learner_restart`], is started again (back-off and limit likewise) in the next
+//!   generation from the run's newest checkpoint, while the actors keep running and connect to it
+//!   (`hive_actor::reconnect`); until they said hello to it their connect deadline applies.
+//! - [`Plan::chaos`] (`hive soak`) SIGKILLs actors and the learner on a schedule.
 //! - At the end nothing of the run is left in `/dev/shm`.
 
 use hive_common::shm::ports::{ControlSubscriber, IoxListener, IoxNode, node, open_control};
-use hive_common::shm::resources::{self, Cleanup};
+use hive_common::shm::resources::{self, Cleanup, SHM_DIR};
 use hive_common::shm::{ControlKind, RunId, ServiceNames};
 use std::io::Read;
 use std::os::unix::process::CommandExt;
@@ -33,12 +37,20 @@ impl RestartPolicy {
     }
 }
 
+/// How a learner that died is started again.
+pub struct LearnerRestart {
+    pub policy: RestartPolicy,
+    /// The arguments of the learner's start in `generation` (1 for the first restart), or why it
+    /// cannot be restarted (e.g. no checkpoint yet).
+    pub args: Box<dyn Fn(u32) -> Result<Vec<String>, String>>,
+}
+
 /// What to start and how to watch it.
 pub struct Plan {
     pub run: RunId,
     pub learner_args: Vec<String>,
-    /// Arguments of actor `id`'s `incarnation`-th start.
-    pub actor_args: Box<dyn Fn(u32, u64) -> Vec<String>>,
+    /// Arguments of actor `id`'s `incarnation`-th start, connecting to the learner's `generation`.
+    pub actor_args: Box<dyn Fn(u32, u64, u32) -> Vec<String>>,
     pub actors: u32,
     pub restart: RestartPolicy,
     pub heartbeat_timeout: Duration,
@@ -54,6 +66,10 @@ pub struct Plan {
     pub cpu_from: Duration,
     /// How long the learner may take from SIGTERM to its exit (its stop checkpoint) before SIGKILL.
     pub learner_grace: Duration,
+    /// `None`: the learner's death ends the run.
+    pub learner_restart: Option<LearnerRestart>,
+    /// Faults to make on purpose (`hive soak`).
+    pub chaos: Option<crate::chaos::Schedule>,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -84,6 +100,10 @@ pub struct SupervisorReport {
     pub restarts: u32,
     pub hung_killed: u32,
     pub crashed: u32,
+    pub learner_restarts: u32,
+    /// The processes' memory and the run's shared memory at the RSS mark and when the run ended.
+    pub usage_mark: Option<Usage>,
+    pub usage_end: Option<Usage>,
     pub stale_cleanup: Cleanup,
     /// Files of this run still present after shutdown (should be 0).
     pub files_left: usize,
@@ -109,6 +129,15 @@ pub struct Tick {
     pub restarts: u32,
     pub hung_killed: u32,
     pub crashed: u32,
+    pub learner_restarts: u32,
+}
+
+/// RSS of the live processes by role, and the bytes of the run's files in `/dev/shm`, at one moment.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Usage {
+    pub learner_rss_kb: u64,
+    pub actors_rss_kb: u64,
+    pub shm_bytes: u64,
 }
 
 /// How often [`supervise_with`] calls its hook.
@@ -128,6 +157,25 @@ pub fn cpu_ticks(pid: u32) -> Option<u64> {
     let f: Vec<&str> = rest.split_whitespace().collect();
     // after the command name: state(0) ppid(1) ... utime(11) stime(12)
     Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+}
+
+/// The bytes of `run`'s files in `/dev/shm`.
+pub fn shm_bytes(run: &RunId) -> u64 {
+    resources::run_files(run)
+        .iter()
+        .filter(|p| p.starts_with(SHM_DIR))
+        .filter_map(|p| std::fs::metadata(p).ok())
+        .map(|m| m.len())
+        .sum()
+}
+
+fn usage(run: &RunId, slots: &[Slot], learner: &Proc) -> Usage {
+    let rss = |p: &Proc| p.child.as_ref().and_then(|c| rss_kb(c.id())).unwrap_or(0);
+    Usage {
+        learner_rss_kb: rss(learner),
+        actors_rss_kb: slots.iter().filter_map(|s| s.proc.as_ref()).map(rss).sum(),
+        shm_bytes: shm_bytes(run),
+    }
 }
 
 fn clock_ticks_per_s() -> f64 {
@@ -290,7 +338,7 @@ pub fn supervise(plan: Plan, stop: &dyn Fn() -> bool) -> Result<SupervisorReport
 /// stop begins. Progress comes from here, not from a thread: this process forks restarted actors, and
 /// a second thread holding a lock at fork time deadlocks the child before exec.
 pub fn supervise_with(
-    plan: Plan,
+    mut plan: Plan,
     stop: &dyn Fn() -> bool,
     on_tick: &mut dyn FnMut(&Tick),
 ) -> Result<SupervisorReport, String> {
@@ -300,8 +348,8 @@ pub fn supervise_with(
     let mut learner = Proc::new(learner, "learner", 0, 0);
     let mut slots: Vec<Slot> = Vec::new();
     for id in 0..plan.actors {
-        let c =
-            spawn_self(&(plan.actor_args)(id, 0), false).map_err(|e| format!("spawning actor {id}: {e}"))?;
+        let c = spawn_self(&(plan.actor_args)(id, 0, 0), false)
+            .map_err(|e| format!("spawning actor {id}: {e}"))?;
         slots.push(Slot {
             proc: Some(Proc::new(c, "actor", id, 0)),
             restarts: 0,
@@ -310,8 +358,12 @@ pub fn supervise_with(
         });
     }
     let mut finished: Vec<ProcReport> = Vec::new();
-    let mut sup = Watch::open(&plan, stop, &mut learner);
+    let mut sup = Watch::open(&plan.run, plan.connect_timeout, stop, &mut learner);
     let (mut restarts, mut hung_killed, mut crashed) = (0, 0, 0);
+    let mut chaos = plan.chaos.take();
+    // The learner's generation (its restarts so far), and when a dead one is to be started again.
+    let (mut generation, mut learner_restart_at) = (0u32, None::<Instant>);
+    let (mut usage_mark, mut usage_end) = (None, None);
     let t_spawn = Instant::now();
     let mut t_ready: Option<Instant> = None;
     let mut last_rss = Instant::now() - Duration::from_secs(10);
@@ -324,7 +376,12 @@ pub fn supervise_with(
             Ok(w) => w,
             Err(e) => break StopReason::Fatal(e.clone()),
         };
-        w.wait_and_drain(Duration::from_millis(50), &mut slots);
+        if learner_restart_at.is_none() {
+            w.wait_and_drain(Duration::from_millis(50), &mut slots);
+        } else {
+            // no learner: its control channel is the dead one's (heartbeats there say nothing)
+            std::thread::sleep(Duration::from_millis(50));
+        }
         let now = Instant::now();
         if stop() {
             break StopReason::Signal;
@@ -333,7 +390,68 @@ pub fn supervise_with(
             if plan.learner_finishes && st == "exit 0" {
                 break StopReason::Finished;
             }
-            break StopReason::Fatal(format!("the learner exited unexpectedly ({st})"));
+            let Some(r) = &plan.learner_restart else {
+                break StopReason::Fatal(format!("the learner exited unexpectedly ({st})"));
+            };
+            eprintln!("hive: the learner exited unexpectedly ({st})");
+            generation += 1;
+            if generation > r.policy.max_restarts {
+                break StopReason::Fatal(format!(
+                    "the learner failed {generation} times (limit {}); giving up",
+                    r.policy.max_restarts
+                ));
+            }
+            let backoff = r.policy.backoff(generation);
+            eprintln!(
+                "hive: restarting the learner from the newest checkpoint in {:.1} s (restart {generation}/{})",
+                backoff.as_secs_f64(),
+                r.policy.max_restarts
+            );
+            learner_restart_at = Some(now + backoff);
+            cpu_done += learner.cpu_used();
+            finished.push(learner.report.clone());
+            // its node cleaned up, the actors see it gone and wait for the next generation's
+            w.node.try_cleanup_dead_nodes();
+            for p in slots.iter_mut().filter_map(|s| s.proc.as_mut()) {
+                p.ready = false;
+                p.spawned = now;
+            }
+        }
+        if let Some(r) = plan
+            .learner_restart
+            .as_ref()
+            .filter(|_| learner_restart_at.is_some_and(|t| now >= t))
+        {
+            learner_restart_at = None;
+            let spawned = (r.args)(generation)
+                .and_then(|args| spawn_self(&args, true).map_err(|e| format!("restarting the learner: {e}")));
+            match spawned {
+                Ok(c) => {
+                    learner = Proc::new(c, "learner", 0, generation as u64);
+                    learner.ready = t_ready.is_some();
+                    if t_cpu0.is_some() {
+                        learner.cpu_start = Some(0);
+                    }
+                    sup = Watch::open(
+                        &plan.run.with_generation(generation),
+                        plan.connect_timeout,
+                        stop,
+                        &mut learner,
+                    );
+                    // the actors' connect deadline runs from the new learner's services
+                    let now = Instant::now();
+                    for p in slots.iter_mut().filter_map(|s| s.proc.as_mut()) {
+                        p.spawned = now;
+                    }
+                    continue;
+                }
+                Err(e) => break StopReason::Fatal(format!("the learner cannot be restarted: {e}")),
+            }
+        }
+        if let (Some(c), Some(t)) = (&mut chaos, t_ready) {
+            for kill in c.due(now.duration_since(t)) {
+                chaos_kill(kill, &mut slots, &learner);
+            }
         }
         if t_ready.is_none() && slots.iter().all(|s| s.proc.as_ref().is_some_and(|p| p.ready)) {
             t_ready = Some(now);
@@ -408,7 +526,7 @@ pub fn supervise_with(
             if slot.proc.is_none() && slot.restart_at.is_some_and(|t| now >= t) {
                 slot.incarnation += 1;
                 slot.restart_at = None;
-                match spawn_self(&(plan.actor_args)(id as u32, slot.incarnation), false) {
+                match spawn_self(&(plan.actor_args)(id as u32, slot.incarnation, generation), false) {
                     Ok(c) => {
                         let mut p = Proc::new(c, "actor", id as u32, slot.incarnation);
                         if t_cpu0.is_some() {
@@ -439,11 +557,15 @@ pub fn supervise_with(
                 restarts,
                 hung_killed,
                 crashed,
+                learner_restarts: generation,
             });
         }
         if now.duration_since(last_rss) >= Duration::from_secs(1) {
             last_rss = now;
             let mark = t_ready.is_some_and(|t| now.duration_since(t) >= plan.rss_mark);
+            if mark && usage_mark.is_none() {
+                usage_mark = Some(usage(&plan.run, &slots, &learner));
+            }
             let started = t_ready.is_some();
             for p in slots
                 .iter_mut()
@@ -456,6 +578,9 @@ pub fn supervise_with(
             }
         }
     };
+    if t_ready.is_some() {
+        usage_end = Some(usage(&plan.run, &slots, &learner));
+    }
     let run_s = t_ready.map_or(0.0, |t| t.elapsed().as_secs_f64());
     let cpu_window_s = t_cpu0.map_or(0.0, |t| t.elapsed().as_secs_f64());
     for p in slots
@@ -541,6 +666,9 @@ pub fn supervise_with(
         restarts,
         hung_killed,
         crashed,
+        learner_restarts: generation,
+        usage_mark,
+        usage_end,
         stale_cleanup,
         files_left,
         run_s,
@@ -548,6 +676,33 @@ pub fn supervise_with(
         cpu_s,
         cpu_window_s,
     })
+}
+
+/// SIGKILL what `kill` names: the learner, or one of the actors alive and connected now (none if
+/// there is none).
+fn chaos_kill(kill: crate::chaos::Kill, slots: &mut [Slot], learner: &Proc) {
+    match kill {
+        crate::chaos::Kill::Learner => {
+            if let Some(c) = &learner.child {
+                eprintln!("hive soak: killing the learner");
+                signal(c, libc::SIGKILL);
+            }
+        }
+        crate::chaos::Kill::Actor(draw) => {
+            let live: Vec<&Proc> = slots
+                .iter()
+                .filter_map(|s| s.proc.as_ref())
+                .filter(|p| p.ready && p.child.is_some())
+                .collect();
+            if let Some(c) = live
+                .get((draw % live.len().max(1) as u64) as usize)
+                .and_then(|p| p.child.as_ref().map(|c| (p.report.id, c)))
+            {
+                eprintln!("hive soak: killing actor {}", c.0);
+                signal(c.1, libc::SIGKILL);
+            }
+        }
+    }
 }
 
 /// The supervisor's own iceoryx2 objects: it reads the control channel for hellos and heartbeats.
@@ -560,9 +715,15 @@ struct Watch {
 }
 
 impl Watch {
-    fn open(plan: &Plan, stop: &dyn Fn() -> bool, learner: &mut Proc) -> Result<Self, String> {
-        let node = node(&plan.run, "supervisor").map_err(|e| e.to_string())?;
-        let names = ServiceNames::new(&plan.run);
+    /// Open the control channel of `run`'s learner (in its generation), waiting up to `timeout`.
+    fn open(
+        run: &RunId,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+        learner: &mut Proc,
+    ) -> Result<Self, String> {
+        let node = node(run, "supervisor").map_err(|e| e.to_string())?;
+        let names = ServiceNames::new(run);
         // the learner creates the services; stop waiting early if it died or a signal came
         let learner = std::cell::RefCell::new(learner);
         let give_up = || {
@@ -572,8 +733,7 @@ impl Watch {
                     .as_mut()
                     .is_some_and(|c| matches!(c.try_wait(), Ok(Some(_))))
         };
-        let (service, event) =
-            open_control(&node, &names, plan.connect_timeout, &give_up).map_err(|e| e.to_string())?;
+        let (service, event) = open_control(&node, &names, timeout, &give_up).map_err(|e| e.to_string())?;
         Ok(Watch {
             sub: service
                 .subscriber_builder()

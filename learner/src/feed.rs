@@ -174,6 +174,11 @@ impl<S: BatchSource> BatchFeed<'_, S> {
         (stats.lost(), self.stale + stats.stale())
     }
 
+    /// Rollouts received twice (counted, dropped).
+    pub fn duplicated(&self) -> u64 {
+        self.source.stats(false).duplicated()
+    }
+
     /// Why everything queued is taken before any is trained on: iceoryx2 serves a subscriber's
     /// publishers in a fixed order, so taking the first rollout to arrive would always favour the same
     /// actors and let the others' rollouts grow stale in their queues. Oldest first instead (which also

@@ -5,12 +5,17 @@
 //! files a run left in `/dev/shm` can be found (and checked to be gone) by name. The uid keeps users
 //! apart: `/dev/shm` and iceoryx2's root `/tmp/iceoryx2` are shared by every user of the host, and
 //! the stale cleanup only ever walks the files of the user running it.
+//!
+//! A run id also carries the learner's generation: a learner the supervisor restarted after it died
+//! creates its services under new names (`hive/<run>/g<N>/…`), so actors never reopen the dead one's
+//! (which live on while any actor still holds them); the files stay the run's, under its prefix.
 
 use iceoryx2::prelude::*;
 
-/// A run's id: 1..=24 characters of `[a-z0-9]` (it becomes part of file names).
+/// A run's id: 1..=24 characters of `[a-z0-9]` (it becomes part of file names), and the generation
+/// of its learner (0 until the supervisor restarted it; see the module comment).
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
-pub struct RunId(String);
+pub struct RunId(String, u32);
 
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BadRunId(pub String);
@@ -32,7 +37,7 @@ impl RunId {
         let ok =
             (1..=24).contains(&s.len()) && s.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit());
         if ok {
-            Ok(RunId(s.to_string()))
+            Ok(RunId(s.to_string(), 0))
         } else {
             Err(BadRunId(s.to_string()))
         }
@@ -43,11 +48,19 @@ impl RunId {
         let nanos = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
-        RunId(format!(
-            "{:x}{:x}",
-            std::process::id(),
-            (nanos as u64) & 0xffff_ffff_ffff
-        ))
+        RunId(
+            format!("{:x}{:x}", std::process::id(), (nanos as u64) & 0xffff_ffff_ffff),
+            0,
+        )
+    }
+
+    /// The same run with its learner in `generation` (the number of times it was restarted).
+    pub fn with_generation(&self, generation: u32) -> Self {
+        RunId(self.0.clone(), generation)
+    }
+
+    pub fn generation(&self) -> u32 {
+        self.1
     }
 
     pub fn as_str(&self) -> &str {
@@ -113,7 +126,10 @@ impl ServiceNames {
     }
 
     fn name(&self, tail: &str) -> Result<ServiceName, NameError> {
-        let s = format!("hive/{}/{tail}", self.run);
+        let s = match self.run.generation() {
+            0 => format!("hive/{}/{tail}", self.run),
+            g => format!("hive/{}/g{g}/{tail}", self.run),
+        };
         ServiceName::new(&s).map_err(|e| NameError(format!("service name `{s}`: {e:?}")))
     }
 
@@ -162,5 +178,13 @@ mod tests {
         assert_eq!(n.rollouts().unwrap().as_str(), "hive/r1/rollouts");
         assert_eq!(n.ack(3).unwrap().as_str(), "hive/r1/ack/3");
         assert!(iox_config(n.run()).is_ok());
+        // a restarted learner's services are new ones; its files stay the run's
+        let g = RunId::new("r1").unwrap().with_generation(2);
+        assert_eq!(
+            ServiceNames::new(&g).rollouts().unwrap().as_str(),
+            "hive/r1/g2/rollouts"
+        );
+        assert_eq!(g.file_prefix(), RunId::new("r1").unwrap().file_prefix());
+        assert_eq!(g.to_string(), "r1");
     }
 }

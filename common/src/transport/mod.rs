@@ -163,6 +163,11 @@ impl TransportStats {
         self.actors.iter().map(|a| a.lost).sum()
     }
 
+    /// Batches received again (a sequence number already seen).
+    pub fn duplicated(&self) -> u64 {
+        self.actors.iter().map(|a| a.duplicated).sum()
+    }
+
     /// Batches dropped for being older than `max_policy_lag`.
     pub fn stale(&self) -> u64 {
         self.actors.iter().map(|a| a.stale).sum()

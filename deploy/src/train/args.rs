@@ -24,7 +24,13 @@ pub struct TrainArgs {
     pub envs_per_actor: Option<usize>,
     /// `--resume RUN_DIR`: continue that run from its newest checkpoint.
     pub resume: Option<PathBuf>,
+    /// `--max-learner-restarts N` (over processes; default [`MAX_LEARNER_RESTARTS`], 0: a learner that
+    /// dies ends the run).
+    pub max_learner_restarts: Option<u32>,
 }
+
+/// How often a multi-process run's supervisor restarts a learner that died, as it does an actor.
+pub const MAX_LEARNER_RESTARTS: u32 = 5;
 
 /// Resolve the config a `hive train` would run: the file (or the built-in default), then `--set`,
 /// then `--seed` / `--steps`.

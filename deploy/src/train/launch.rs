@@ -1,6 +1,8 @@
 //! `hive train` with `transport = "processes"`: the shared memory planned before anything exists, one
 //! learner and `actors` actor processes spawned (the same binary, in the roles `train-learner` /
-//! `train-actor`) and supervised, and the learner's summary line as the run's result.
+//! `train-actor`) and supervised, a learner that died restarted from the newest checkpoint, and the
+//! learner's summary line (with the supervisor's restart counts) as the run's result. `hive soak`
+//! supervises the same processes with faults and a time limit ([`supervise_run`]).
 
 use std::path::Path;
 use std::time::Duration;
@@ -9,21 +11,93 @@ use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::shm::RunId;
 use hive_common::shm::resources::check_shm_space;
+use hive_learner::checkpoint;
 
 use super::exit::{resume_hint, stopped};
-use super::roles;
-use crate::supervisor::{Plan, RestartPolicy, StopReason, supervise};
+use super::{roles, summary};
+use crate::supervisor::{LearnerRestart, Plan, RestartPolicy, StopReason, SupervisorReport, supervise_with};
+
+/// An actor's or the learner's restarts: exponential back-off from 0.1 s to 5 s, up to 5 of them.
+const RESTARTS: RestartPolicy = RestartPolicy {
+    max_restarts: 5,
+    initial_backoff: Duration::from_millis(100),
+    max_backoff: Duration::from_secs(5),
+};
+
+/// How a launch is supervised beyond the defaults of `hive train`.
+pub(crate) struct Options {
+    /// Restarts of a learner that died (0: its death ends the run).
+    pub max_learner_restarts: u32,
+    /// Stop the run this long after every actor said hello (`None`: when the learner finishes).
+    pub run_for: Option<Duration>,
+    /// When to take the RSS mark that `hive soak` compares the end with.
+    pub rss_mark: Duration,
+    pub chaos: Option<crate::chaos::Schedule>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            max_learner_restarts: RESTARTS.max_restarts,
+            run_for: None,
+            rss_mark: Duration::from_secs(10),
+            chaos: None,
+        }
+    }
+}
 
 /// Run `cfg` (which runs `algorithm`) over processes in the run directory `dir` and return the
-/// learner's summary line. `resume`: the checkpoint the learner continues from (the actors read its
-/// update count, to seed their envs anew, and PPO actors its observation statistics).
+/// learner's summary line, with `learner_restarts` and `actor_restarts` added (also to
+/// `summary.json`). `resume`: the checkpoint the learner continues from (the actors read its update
+/// count, to seed their envs anew, and PPO actors its observation statistics).
 pub(super) fn launch(
     cfg: &Config,
     algorithm: Algorithm,
     dir: &Path,
     quiet: bool,
     resume: Option<&Path>,
+    max_learner_restarts: u32,
 ) -> Result<serde_json::Value, String> {
+    let options = Options {
+        max_learner_restarts,
+        ..Options::default()
+    };
+    let report = supervise_run(cfg, algorithm, dir, quiet, resume, options, &mut |_| {})?;
+    let summary = learner_line(&report);
+    match (&report.reason, summary) {
+        (StopReason::Finished, Some(mut s)) => {
+            s["learner_restarts"] = report.learner_restarts.into();
+            s["actor_restarts"] = report.restarts.into();
+            summary::save(&s, dir)?;
+            Ok(s)
+        }
+        (StopReason::Signal, _) => stopped("stopped by a signal; every process ended", dir),
+        (StopReason::Fatal(e), _) => Err(format!("the run failed: {e}; {}", resume_hint(dir))),
+        (StopReason::Finished, None) => Err("the learner finished without a summary line".into()),
+    }
+}
+
+/// The last JSON line the (last) learner printed: its summary, or the totals of a stopped one.
+pub(crate) fn learner_line(report: &SupervisorReport) -> Option<serde_json::Value> {
+    report
+        .learner_stdout
+        .lines()
+        .last()
+        .and_then(|l| serde_json::from_str(l).ok())
+}
+
+/// Plan the run's shared memory, then spawn and supervise its processes until the learner finishes,
+/// `options.run_for` passes, a signal comes or the run fails; `on_tick` as in
+/// [`supervise_with`].
+pub(crate) fn supervise_run(
+    cfg: &Config,
+    algorithm: Algorithm,
+    dir: &Path,
+    quiet: bool,
+    resume: Option<&Path>,
+    options: Options,
+    on_tick: &mut dyn FnMut(&crate::supervisor::Tick),
+) -> Result<SupervisorReport, String> {
     if !algorithm.runs_over_processes() {
         return Err(format!(
             "transport = \"processes\" does not run algo `{}` yet; run it with transport = \"threads\"",
@@ -39,33 +113,26 @@ pub(super) fn launch(
     let plan = Plan {
         learner_args: learner_args(&run, dir, quiet, resume),
         actor_args: actor_args(&run, dir, resume),
+        learner_restart: (options.max_learner_restarts > 0).then(|| LearnerRestart {
+            policy: RestartPolicy {
+                max_restarts: options.max_learner_restarts,
+                ..RESTARTS
+            },
+            args: restarted_learner_args(&run, dir, quiet),
+        }),
         run,
         actors: cfg.run.actors as u32,
-        restart: RestartPolicy {
-            max_restarts: 5,
-            initial_backoff: Duration::from_millis(100),
-            max_backoff: Duration::from_secs(5),
-        },
+        restart: RESTARTS,
         heartbeat_timeout: Duration::from_secs(5),
         connect_timeout: Duration::from_secs(10),
-        run_for: Duration::from_secs(365 * 86_400),
+        run_for: options.run_for.unwrap_or(Duration::from_secs(365 * 86_400)),
         learner_finishes: true,
-        rss_mark: Duration::from_secs(10),
+        rss_mark: options.rss_mark,
         cpu_from: Duration::ZERO,
         learner_grace: learner_grace(cfg, algorithm),
+        chaos: options.chaos,
     };
-    let report = supervise(plan, &crate::signals::stop_requested)?;
-    let summary = report
-        .learner_stdout
-        .lines()
-        .last()
-        .and_then(|l| serde_json::from_str(l).ok());
-    match (&report.reason, summary) {
-        (StopReason::Finished, Some(s)) => Ok(s),
-        (StopReason::Signal, _) => stopped("stopped by a signal; every process ended", dir),
-        (StopReason::Fatal(e), _) => Err(format!("the run failed: {e}; {}", resume_hint(dir))),
-        (StopReason::Finished, None) => Err("the learner finished without a summary line".into()),
-    }
+    supervise_with(plan, &crate::signals::stop_requested, on_tick)
 }
 
 /// The learner process's arguments (`hive train-learner …`).
@@ -86,13 +153,29 @@ fn learner_args(run: &RunId, dir: &Path, quiet: bool, resume: Option<&Path>) -> 
     args
 }
 
-/// The arguments of actor `id`'s `incarnation` (`hive train-actor …`), as the supervisor asks for them
-/// at every (re)start.
-fn actor_args(run: &RunId, dir: &Path, resume: Option<&Path>) -> Box<dyn Fn(u32, u64) -> Vec<String>> {
+/// The arguments of the learner the supervisor starts in `generation` after one died: the run's
+/// newest checkpoint resumed, in that generation's services.
+fn restarted_learner_args(
+    run: &RunId,
+    dir: &Path,
+    quiet: bool,
+) -> Box<dyn Fn(u32) -> Result<Vec<String>, String>> {
+    let (run, dir) = (run.clone(), dir.to_path_buf());
+    Box::new(move |generation: u32| {
+        let newest = checkpoint::latest(&dir).map_err(|e| format!("no checkpoint to restart from: {e}"))?;
+        let mut args = learner_args(&run, &dir, quiet, Some(&newest));
+        args.extend(["--generation".into(), generation.to_string()]);
+        Ok(args)
+    })
+}
+
+/// The arguments of actor `id`'s `incarnation` (`hive train-actor …`) connecting to the learner's
+/// `generation`, as the supervisor asks for them at every (re)start.
+fn actor_args(run: &RunId, dir: &Path, resume: Option<&Path>) -> Box<dyn Fn(u32, u64, u32) -> Vec<String>> {
     let d = dir.display().to_string();
     let run = run.to_string();
     let resumed_from = resume.map(|p| p.display().to_string());
-    Box::new(move |id: u32, incarnation: u64| {
+    Box::new(move |id: u32, incarnation: u64, generation: u32| {
         let mut v: Vec<String> = [
             "train-actor",
             "--run-dir",
@@ -106,6 +189,9 @@ fn actor_args(run: &RunId, dir: &Path, resume: Option<&Path>) -> Box<dyn Fn(u32,
         .map(|s| s.to_string())
         .collect();
         v.extend(["--incarnation".into(), incarnation.to_string()]);
+        if generation > 0 {
+            v.extend(["--generation".into(), generation.to_string()]);
+        }
         if let Some(p) = &resumed_from {
             v.extend(["--resume".into(), p.clone()]);
         }

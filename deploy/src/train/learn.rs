@@ -24,13 +24,15 @@ pub(super) type Trainer<'a> = dyn FnMut(
 
 /// Train `cfg` (which runs `algorithm`) with `train` in the run directory `dir`: metrics, progress,
 /// training, evaluation, and the summary (also written to `summary.json`). A resumed run appends to
-/// the run's metrics, cut back to the checkpoint's step.
+/// the run's metrics, cut back to the checkpoint's step. `learner_restarts`: how often the supervisor
+/// restarted this run's learner process before this one (0 in one process), shown in the progress.
 pub(super) fn train_in(
     cfg: &Config,
     algorithm: Algorithm,
     dir: &Path,
     quiet: bool,
     resume: Option<&Checkpoint>,
+    learner_restarts: u32,
     train: &mut Trainer<'_>,
 ) -> Result<serde_json::Value, String> {
     let (mut metrics, wall_offset) = if let Some(c) = resume {
@@ -63,6 +65,9 @@ pub(super) fn train_in(
             }
             if let Some(rejected) = scalar(names::REJECTED_BATCHES).filter(|&r| r > 0.0) {
                 msg.push_str(&format!(", rejected batches {rejected:.0}"));
+            }
+            if learner_restarts > 0 {
+                msg.push_str(&format!(", learner restarts {learner_restarts}"));
             }
             p.set(r.env_steps.min(r.total_steps), &msg);
         }

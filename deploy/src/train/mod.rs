@@ -6,7 +6,8 @@
 //!   the overrides).
 //! - here: [`run`] makes the run directory and writes its `config.toml`; `--resume` continues a run
 //!   directory instead; `start` trains in one process, or hands the run to [`launch`].
-//! - [`launch`]: over processes, the learner and actor processes spawned and supervised;
+//! - [`launch`]: over processes, the learner and actor processes spawned and supervised (a learner
+//!   that died restarted from the newest checkpoint);
 //!   [`roles`] are those processes (`hive train-learner` / `hive train-actor`), one file per algorithm.
 //! - [`learn`]: the learner's side of any run: metrics, progress, training, the final checkpoint.
 //! - [`summary`]: the summary line and `summary.json`; [`budget`]: what a run trains for;
@@ -28,7 +29,8 @@ use hive_common::algorithm::Algorithm;
 use hive_common::config::{self, Config};
 use hive_learner::checkpoint::{self, Checkpoint};
 
-pub use args::{DEFAULT_CONFIG, TrainArgs, resolve};
+pub use args::{DEFAULT_CONFIG, MAX_LEARNER_RESTARTS, TrainArgs, resolve};
+pub(crate) use launch::{Options as LaunchOptions, learner_line, supervise_run};
 pub use roles::{ActorRoleArgs, LearnerRoleArgs, actor_role, learner_role};
 
 use crate::run_dir;
@@ -78,7 +80,7 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
             Err(e) => eprintln!("doctor: not checked ({e})"),
         }
     }
-    let summary = start(&cfg, algorithm, &dir, args.quiet, None)?;
+    let summary = start(&cfg, algorithm, &dir, args, None)?;
     println!("{summary}");
     Ok(summary)
 }
@@ -119,7 +121,7 @@ fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
             cfg.run.transport
         );
     }
-    start(&cfg, algorithm, dir, args.quiet, Some((&path, &ckpt)))
+    start(&cfg, algorithm, dir, args, Some((&path, &ckpt)))
 }
 
 /// Train `cfg` (which runs `algorithm`) in the run directory `dir`, fresh or from `resume` (a
@@ -128,11 +130,13 @@ fn start(
     cfg: &Config,
     algorithm: Algorithm,
     dir: &Path,
-    quiet: bool,
+    args: &TrainArgs,
     resume: Option<(&Path, &Checkpoint)>,
 ) -> Result<serde_json::Value, String> {
+    let quiet = args.quiet;
     if cfg.run.transport == "processes" {
-        return launch::launch(cfg, algorithm, dir, quiet, resume.map(|(p, _)| p));
+        let restarts = args.max_learner_restarts.unwrap_or(MAX_LEARNER_RESTARTS);
+        return launch::launch(cfg, algorithm, dir, quiet, resume.map(|(p, _)| p), restarts);
     }
     // In one process a signal stops the run between updates (or drone episodes), after a checkpoint.
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
@@ -146,6 +150,7 @@ fn start(
         dir,
         quiet,
         resume.map(|r| r.1),
+        0,
         &mut |cfg, resume, saver, on_update| match algorithm {
             Algorithm::DroneDqn => {
                 let t = crate::in_process::train_drone(cfg, resume, saver, stop, on_update)?;

@@ -9,6 +9,10 @@
 //! Start-up is lossless because the actor only produces after the learner answered its hello (the
 //! learner's subscriber exists and is connected); shutdown is lossless because the actor keeps its
 //! publisher alive until the learner acknowledged the goodbye after releasing every batch.
+//!
+//! A learner that died shows as its rollout subscriber gone (once the supervisor cleaned up its node):
+//! the waits then end as they do on `stop()` and [`RolloutSink::learner_gone`] says why, so the actor
+//! can connect to the learner the supervisor starts in its place (`hive_actor::reconnect`).
 
 use crate::shm::messages::{ACK_GOODBYE, ACK_HELLO};
 use crate::shm::ports::*;
@@ -229,17 +233,22 @@ impl RolloutSink {
         Ok(())
     }
 
+    /// Whether the learner's rollout subscriber is gone: it exited, or died and its node was cleaned up.
+    pub fn learner_gone(&self) -> bool {
+        self._services.rollouts.dynamic_config().number_of_subscribers() == 0
+    }
+
     /// Batches sent but not yet released by the learner.
     pub fn in_flight(&self) -> u64 {
         self.sent - self.consumed
     }
 
     /// Wait for a credit, then loan a rollout buffer in shared memory. `None` when `stop()` became
-    /// true while waiting.
+    /// true (or the learner went) while waiting.
     pub fn loan(&mut self, stop: &dyn Fn() -> bool) -> Result<Option<LoanedRollout>, TransportError> {
         self.read_acks()?;
         while self.in_flight() >= self.cfg.credits as u64 {
-            if stop() {
+            if stop() || self.learner_gone() {
                 return Ok(None);
             }
             self.beat_if_due()?;
@@ -314,7 +323,8 @@ impl RolloutSink {
     }
 
     /// Wait until weights newer than `after` arrive (sync PPO: one rollout per weights version) and
-    /// return their version; `None` when `stop()` became true first. Heartbeats continue meanwhile.
+    /// return their version; `None` when `stop()` became true (or the learner went) first. Heartbeats
+    /// continue meanwhile.
     pub fn wait_weights(
         &mut self,
         after: u64,
@@ -326,7 +336,7 @@ impl RolloutSink {
             {
                 return Ok(Some(v));
             }
-            if stop() {
+            if stop() || self.learner_gone() {
                 return Ok(None);
             }
             self.beat_if_due()?;

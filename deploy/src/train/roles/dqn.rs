@@ -15,7 +15,7 @@ use hive_actor::dqn_actor::DqnActor;
 use hive_actor::transport::SinkConfig;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
-use hive_common::shm::{Qos, RunId};
+use hive_common::shm::Qos;
 use hive_learner::dqn_feed::ShmTransitions;
 use hive_learner::transport::{RolloutSource, SourceConfig};
 
@@ -48,10 +48,10 @@ pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
     Ok((qos(cfg).planned_bytes(payload, n_params), what))
 }
 
-/// The learner process: replay, training, weights, evaluation, summary line (with `lost_batches` and
-/// `stale_batches`) and final checkpoint, as the in-process run writes them.
+/// The learner process: replay, training, weights, evaluation, summary line (with the transport's
+/// totals: `lost_batches`, `stale_batches`, `rejected_batches`, `duplicated_batches`) and final checkpoint, as the in-process run writes them.
 pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) -> Result<(), String> {
-    let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
+    let run = a.run_id()?;
     let (spec, _) = hive_common::network::q_network(&cfg)?;
     let source = RolloutSource::create(SourceConfig {
         run,
@@ -64,12 +64,13 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
     let mut feed = ShmTransitions::new(source, spec.spec_hash(), Duration::from_secs(60), stop);
     let resume = a.checkpoint()?;
     let mut drone_test = None;
-    let mut summary = train_in(
+    let trained = train_in(
         &cfg,
         algorithm,
         &a.run_dir,
         a.quiet,
         resume.as_ref(),
+        a.generation,
         &mut |cfg, resume, saver, on_update| match algorithm {
             Algorithm::DroneDqn => {
                 let t = hive_learner::drone::train_on(cfg, &mut feed, resume, saver, on_update)?;
@@ -80,11 +81,18 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
                 hive_learner::dqn::train_on(cfg, &mut feed, resume, saver, on_update)
             }
         },
-    )?;
+    );
+    if trained.is_err() && !crate::signals::stop_requested() {
+        return trained.map(drop);
+    }
     let stats = feed.final_stats();
-    summary["lost_batches"] = stats.lost().into();
-    summary["stale_batches"] = stats.stale().into();
-    summary["rejected_batches"] = stats.rejected().into();
+    let totals = serde_json::json!({
+        "lost_batches": stats.lost(),
+        "stale_batches": stats.stale(),
+        "rejected_batches": stats.rejected(),
+        "duplicated_batches": stats.duplicated(),
+    });
+    let mut summary = super::with_totals(trained, totals)?;
     if let Some((eval, params)) = drone_test {
         // env_steps counts steps of the drone world, each a transition per acting drone.
         let rows = hive_learner::drone::rows_per_step(&cfg).map_err(|e| e.to_string())? as u64;
@@ -103,7 +111,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
 pub(super) fn actor(a: &ActorRoleArgs, cfg: Config) -> Result<(), String> {
     let (spec, _) = hive_common::network::q_network(&cfg)?;
     let sink = SinkConfig {
-        run: RunId::new(&a.run).map_err(|e| e.to_string())?,
+        run: a.run_id()?,
         actor_id: a.id,
         incarnation: a.incarnation,
         credits: qos(&cfg).credits,

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use hive_common::algorithm::Algorithm;
 use hive_common::config::{self, Config};
+use hive_common::shm::RunId;
 use hive_learner::checkpoint::{self, Checkpoint};
 
 use super::exit::{actor_exit, learner_exit};
@@ -26,6 +27,9 @@ pub struct LearnerRoleArgs {
     /// Continue from this checkpoint.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Times the learner was restarted before this one: its services are this generation's.
+    #[arg(long, default_value_t = 0)]
+    pub generation: u32,
 }
 
 /// `hive train-actor`: one actor process of a multi-process run.
@@ -43,6 +47,9 @@ pub struct ActorRoleArgs {
     /// or (without one) seeds its envs anew by the checkpoint's update count.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// The learner's generation this actor connects to first (see [`LearnerRoleArgs::generation`]).
+    #[arg(long, default_value_t = 0)]
+    pub generation: u32,
 }
 
 impl LearnerRoleArgs {
@@ -50,12 +57,53 @@ impl LearnerRoleArgs {
     fn checkpoint(&self) -> Result<Option<Checkpoint>, String> {
         read_checkpoint(self.resume.as_deref())
     }
+
+    /// The run's id, in this learner's generation.
+    fn run_id(&self) -> Result<RunId, String> {
+        run_id(&self.run, self.generation)
+    }
 }
 
 impl ActorRoleArgs {
     /// The resumed run's checkpoint, if this is one.
     fn checkpoint(&self) -> Result<Option<Checkpoint>, String> {
         read_checkpoint(self.resume.as_deref())
+    }
+
+    /// The run's id, in the learner's generation this actor connects to first.
+    fn run_id(&self) -> Result<RunId, String> {
+        run_id(&self.run, self.generation)
+    }
+}
+
+fn run_id(run: &str, generation: u32) -> Result<RunId, String> {
+    RunId::new(run)
+        .map(|r| r.with_generation(generation))
+        .map_err(|e| e.to_string())
+}
+
+/// A learner process's transport totals (`totals`, a JSON object) added to its summary; for a run
+/// stopped by a signal, which has no summary, printed as a line of their own with `"stopped": true`
+/// (what `hive soak` reads after it stopped the run).
+fn with_totals(
+    trained: Result<serde_json::Value, String>,
+    totals: serde_json::Value,
+) -> Result<serde_json::Value, String> {
+    match trained {
+        Ok(mut summary) => {
+            if let (Some(s), serde_json::Value::Object(t)) = (summary.as_object_mut(), totals) {
+                s.extend(t);
+            }
+            Ok(summary)
+        }
+        Err(e) => {
+            if crate::signals::stop_requested() {
+                let mut line = totals;
+                line["stopped"] = true.into();
+                println!("{line}");
+            }
+            Err(e)
+        }
     }
 }
 

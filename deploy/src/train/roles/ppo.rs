@@ -7,7 +7,7 @@ use hive_actor::ppo_actor::PpoActor;
 use hive_actor::transport::SinkConfig;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
-use hive_common::shm::{Qos, RunId};
+use hive_common::shm::Qos;
 use hive_learner::feed::{RolloutFeed, ShmFeed};
 use hive_learner::transport::{RolloutSource, SourceConfig};
 
@@ -39,10 +39,10 @@ pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
     Ok((qos(cfg).planned_bytes(payload, net.num_params()), what))
 }
 
-/// The learner process: PPO over the shared-memory feed; its summary line adds `lost_batches` and
-/// `stale_batches`.
+/// The learner process: PPO over the shared-memory feed; its summary line adds the transport's totals
+/// (`lost_batches`, `stale_batches`, `rejected_batches`, `duplicated_batches`).
 pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -> Result<(), String> {
-    let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
+    let run = a.run_id()?;
     let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
     let asynchronous = cfg.ppo.mode == "async";
     let source = RolloutSource::create(SourceConfig {
@@ -63,20 +63,28 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
         asynchronous.then_some(cfg.ppo.max_policy_lag),
     );
     let resume = a.checkpoint()?;
-    let mut summary = train_in(
+    let trained = train_in(
         cfg,
         algorithm,
         &a.run_dir,
         a.quiet,
         resume.as_ref(),
+        a.generation,
         &mut |cfg, resume, saver, on_update| {
             crate::in_process::learn_from_rollouts(cfg, &net, &mut feed, resume, saver, on_update)
         },
-    )?;
+    );
+    if trained.is_err() && !crate::signals::stop_requested() {
+        return trained.map(drop);
+    }
     let (lost, stale) = feed.final_lost_and_stale();
-    summary["lost_batches"] = lost.into();
-    summary["stale_batches"] = stale.into();
-    summary["rejected_batches"] = feed.rejected().into();
+    let totals = serde_json::json!({
+        "lost_batches": lost,
+        "stale_batches": stale,
+        "rejected_batches": feed.rejected(),
+        "duplicated_batches": feed.duplicated(),
+    });
+    let summary = super::with_totals(trained, totals)?;
     // summary.json says what the line says.
     crate::train::summary::save(&summary, &a.run_dir)?;
     println!("{summary}");
@@ -87,7 +95,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
 pub(super) fn actor(a: &ActorRoleArgs, cfg: &Config) -> Result<(), String> {
     let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
     let sink = SinkConfig {
-        run: RunId::new(&a.run).map_err(|e| e.to_string())?,
+        run: a.run_id()?,
         actor_id: a.id,
         incarnation: a.incarnation,
         credits: qos(cfg).credits,
