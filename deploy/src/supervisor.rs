@@ -448,11 +448,6 @@ pub fn supervise_with(
                 Err(e) => break StopReason::Fatal(format!("the learner cannot be restarted: {e}")),
             }
         }
-        if let (Some(c), Some(t)) = (&mut chaos, t_ready) {
-            for kill in c.due(now.duration_since(t)) {
-                chaos_kill(kill, &mut slots, &learner);
-            }
-        }
         if t_ready.is_none() && slots.iter().all(|s| s.proc.as_ref().is_some_and(|p| p.ready)) {
             t_ready = Some(now);
             learner.ready = true;
@@ -470,6 +465,11 @@ pub fn supervise_with(
         }
         if t_ready.is_some_and(|t| now.duration_since(t) >= plan.run_for) {
             break StopReason::Finished;
+        }
+        if let (Some(c), Some(t)) = (&mut chaos, t_ready) {
+            for kill in c.due(now.duration_since(t)) {
+                chaos_kill(kill, &mut slots, &learner);
+            }
         }
         if t_ready.is_none() && now.duration_since(t_spawn) > plan.connect_timeout + Duration::from_secs(5) {
             break StopReason::Fatal(format!(

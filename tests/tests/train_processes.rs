@@ -324,8 +324,9 @@ fn killed_actor_is_restarted_and_training_finishes() {
     assert!(highest <= 500.0, "an episode of return {highest} > 500");
 }
 
-/// A learner that dies (here SIGKILL) ends the run with a non-zero status and a message naming the
-/// checkpoint to resume from; nothing of the run stays in /dev/shm.
+/// A learner that dies (here SIGKILL) and may not be restarted (`--max-learner-restarts 0`; by
+/// default the supervisor restarts it, deploy/tests/faults.rs) ends the run with a non-zero status and
+/// a message naming the checkpoint to resume from; nothing of the run stays in /dev/shm.
 #[test]
 fn a_learner_crash_names_the_checkpoint_to_resume_from() {
     let _serial = serial();
@@ -334,6 +335,8 @@ fn a_learner_crash_names_the_checkpoint_to_resume_from() {
         &config("cartpole-ppo.toml"),
         "--actors",
         "2",
+        "--max-learner-restarts",
+        "0",
         "--steps",
         "100000000",
         "--set",
@@ -388,7 +391,8 @@ fn checkpoint_step(path: &str) -> u64 {
 
 /// Issue 15: a learner killed after a periodic checkpoint, while metrics.csv (and TensorBoard) already
 /// hold updates past it, then `--resume`d: the record goes on from the checkpoint's step, every step
-/// once, in order (the rows after the checkpoint are the ones the resumed run trains again).
+/// once, in order (the rows after the checkpoint are the ones the resumed run trains again). The
+/// supervisor may not restart the learner here (`--max-learner-restarts 0`): the resume is by hand.
 #[test]
 fn a_run_resumed_after_a_learner_crash_logs_every_step_once() {
     let _serial = serial();
@@ -397,6 +401,8 @@ fn a_run_resumed_after_a_learner_crash_logs_every_step_once() {
         &config("cartpole-ppo.toml"),
         "--actors",
         "2",
+        "--max-learner-restarts",
+        "0",
         "--steps",
         "100000000",
         "--set",
