@@ -361,8 +361,9 @@ pub fn supervise_with(
     let mut sup = Watch::open(&plan.run, plan.connect_timeout, stop, &mut learner);
     let (mut restarts, mut hung_killed, mut crashed) = (0, 0, 0);
     let mut chaos = plan.chaos.take();
-    // The learner's generation (its restarts so far), and when a dead one is to be started again.
-    let (mut generation, mut learner_restart_at) = (0u32, None::<Instant>);
+    // The learner's generation (how often it died), when a dead one is to be started again, and how
+    // often one was.
+    let (mut generation, mut learner_restart_at, mut learner_restarts) = (0u32, None::<Instant>, 0u32);
     let (mut usage_mark, mut usage_end) = (None, None);
     let t_spawn = Instant::now();
     let mut t_ready: Option<Instant> = None;
@@ -428,6 +429,7 @@ pub fn supervise_with(
             match spawned {
                 Ok(c) => {
                     learner = Proc::new(c, "learner", 0, generation as u64);
+                    learner_restarts += 1;
                     learner.ready = t_ready.is_some();
                     if t_cpu0.is_some() {
                         learner.cpu_start = Some(0);
@@ -468,7 +470,7 @@ pub fn supervise_with(
         }
         if let (Some(c), Some(t)) = (&mut chaos, t_ready) {
             for kill in c.due(now.duration_since(t)) {
-                chaos_kill(kill, &mut slots, &learner);
+                chaos_kill(kill, &slots, &learner);
             }
         }
         if t_ready.is_none() && now.duration_since(t_spawn) > plan.connect_timeout + Duration::from_secs(5) {
@@ -557,7 +559,7 @@ pub fn supervise_with(
                 restarts,
                 hung_killed,
                 crashed,
-                learner_restarts: generation,
+                learner_restarts,
             });
         }
         if now.duration_since(last_rss) >= Duration::from_secs(1) {
@@ -666,7 +668,7 @@ pub fn supervise_with(
         restarts,
         hung_killed,
         crashed,
-        learner_restarts: generation,
+        learner_restarts,
         usage_mark,
         usage_end,
         stale_cleanup,
@@ -680,7 +682,7 @@ pub fn supervise_with(
 
 /// SIGKILL what `kill` names: the learner, or one of the actors alive and connected now (none if
 /// there is none).
-fn chaos_kill(kill: crate::chaos::Kill, slots: &mut [Slot], learner: &Proc) {
+fn chaos_kill(kill: crate::chaos::Kill, slots: &[Slot], learner: &Proc) {
     match kill {
         crate::chaos::Kill::Learner => {
             if let Some(c) = &learner.child {
