@@ -468,10 +468,11 @@ fn a_run_resumed_after_a_learner_crash_logs_every_step_once() {
 }
 
 /// Issue 15: the learner's time between SIGTERM and SIGKILL is sized from its checkpoint. A DQN run
-/// with a 3M-transition replay (~140 MB checkpointed) stopped by SIGTERM leaves a complete stop
-/// checkpoint (before, a fixed 1.5 s killed the learner mid-write and left none).
+/// with a 3M-transition replay (115 MB checkpointed) stopped by SIGTERM leaves a complete stop
+/// checkpoint (before, a fixed 1.5 s killed the learner mid-write and left none). The grace assumes
+/// 5 MB/s (29 s here); measured at load 12 on 2 cores, the 115 MB stop checkpoint took 4.1-5.3 s
+/// from SIGTERM to the exit: a 5x margin.
 #[test]
-#[ignore = "not yet green: at 20 MB/s the learner was killed after 8.5 s; the grace now assumes 5 MB/s, unverified"]
 fn sigterm_leaves_a_complete_checkpoint_of_a_big_replay() {
     let _serial = serial();
     let dir = tmp("big-replay");

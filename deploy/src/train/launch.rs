@@ -204,7 +204,9 @@ fn actor_args(run: &RunId, dir: &Path, resume: Option<&Path>) -> Box<dyn Fn(u32,
 /// fsync on a loaded host: 20 MB/s, 8.5 s for a 3M-transition replay, was too little on 2 busy cores). The
 /// checkpoint is the network's four vectors (weights, Adam's two moments, DQN's target) and, with
 /// `dqn.checkpoint_replay`, the replay, which for a large buffer is nearly all of it: 1M CartPole
-/// transitions are 45 MB, 9 s more. A config that does not build is refused later; 1.5 s then.
+/// transitions are 45 MB, 9 s more. Measured (issue 15): a 3M-transition CartPole replay's 115 MB stop
+/// checkpoint took 4.1-5.3 s from SIGTERM to the exit at load 12 on 2 cores, against the 29 s given
+/// (tests/tests/train_processes.rs checks it). A config that does not build is refused later; 1.5 s then.
 pub(super) fn learner_grace(cfg: &Config, algorithm: Algorithm) -> Duration {
     let net = hive_learner::network::id_for(cfg).map_or(0, |n| n.num_params as u64 * 16);
     let replay = match algorithm {
