@@ -50,6 +50,7 @@ pub struct SoakArgs {
     pub run_dir: Option<PathBuf>,
 }
 
+/// A command-line number of seconds, refused (naming the option) if negative or not finite.
 fn seconds(what: &str, s: f64) -> Result<Duration, String> {
     Duration::try_from_secs_f64(s).map_err(|_| format!("{what} {s}: expected a number of seconds >= 0"))
 }

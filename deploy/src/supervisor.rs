@@ -100,6 +100,7 @@ pub struct SupervisorReport {
     pub restarts: u32,
     pub hung_killed: u32,
     pub crashed: u32,
+    /// Learners started again after one died.
     pub learner_restarts: u32,
     /// The processes' memory and the run's shared memory at the RSS mark and when the run ended.
     pub usage_mark: Option<Usage>,
@@ -129,6 +130,7 @@ pub struct Tick {
     pub restarts: u32,
     pub hung_killed: u32,
     pub crashed: u32,
+    /// Learners started again after one died.
     pub learner_restarts: u32,
 }
 
