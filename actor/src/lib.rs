@@ -8,6 +8,8 @@
 //! - [`dqn_process`]: `hive train-actor` for DQN: transitions over the shared-memory sink, weights
 //!   refreshed every M steps, never waiting for training; its loop also runs actor threads in
 //!   lockstep (what the learner asks for, on the newest weights).
+//! - [`cmaes_actor`]: `hive train-actor` for CMA-ES: score each generation's candidates in
+//!   evaluation episodes, its share first, then the others' (so a killed actor's are not missing).
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSink`]): credits, heartbeats, weights,
 //!   goodbye.
 //! - [`bench`]: `hive actor` for the bench (random policy over the sink).
@@ -18,6 +20,7 @@
 //! composition of actor threads with the learner is `hive_deploy::in_process`.
 
 pub mod bench;
+pub mod cmaes_actor;
 pub mod dqn_actor;
 pub mod dqn_process;
 pub mod exploration;

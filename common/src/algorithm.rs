@@ -21,6 +21,9 @@ pub enum Algorithm {
     /// PPO-CMA (Hämäläinen et al. 2018) on a continuous-action env: PPO's actors, with a variance
     /// network beside the policy's mean.
     PpoCma,
+    /// CMA-ES on the parameters of a deterministic policy: the learner publishes each generation's
+    /// candidates, the actors score them in evaluation episodes.
+    CmaEs,
 }
 
 /// What a run's budget counts.
@@ -42,6 +45,7 @@ impl Algorithm {
             "dqn" if DRONE_ENV_IDS.contains(&cfg.run.env.as_str()) => Ok(Algorithm::DroneDqn),
             "dqn" => Ok(Algorithm::Dqn),
             "ppo_cma" => Ok(Algorithm::PpoCma),
+            "cmaes" => Ok(Algorithm::CmaEs),
             other => Err(ConfigError::OutOfRange {
                 key: "algo".into(),
                 value: toml::Value::String(other.into()).to_string(),
@@ -64,13 +68,14 @@ impl Algorithm {
             Algorithm::Ppo => "ppo",
             Algorithm::Dqn | Algorithm::DroneDqn => "dqn",
             Algorithm::PpoCma => "ppo_cma",
+            Algorithm::CmaEs => "cmaes",
         }
     }
 
     /// What its budget counts.
     pub fn budget(self) -> Budget {
         match self {
-            Algorithm::Ppo | Algorithm::Dqn | Algorithm::PpoCma => Budget::EnvSteps,
+            Algorithm::Ppo | Algorithm::Dqn | Algorithm::PpoCma | Algorithm::CmaEs => Budget::EnvSteps,
             Algorithm::DroneDqn => Budget::Episodes,
         }
     }
@@ -78,7 +83,9 @@ impl Algorithm {
     /// Whether it also runs with `transport = "processes"` (a learner process and actor processes).
     pub fn runs_over_processes(self) -> bool {
         match self {
-            Algorithm::Ppo | Algorithm::Dqn | Algorithm::DroneDqn | Algorithm::PpoCma => true,
+            Algorithm::Ppo | Algorithm::Dqn | Algorithm::DroneDqn | Algorithm::PpoCma | Algorithm::CmaEs => {
+                true
+            }
         }
     }
 }

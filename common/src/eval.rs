@@ -1,7 +1,11 @@
 //! Evaluation episodes on a fresh env: the policy's action function (greedy, argmax or Gaussian mean, or
 //! sampled) for a number of episodes, optionally shown step by step to an observer (rendering).
 
-use crate::env::{Action, Env, UnknownEnv, make};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::env::{Action, Env, Space, UnknownEnv, make};
+use crate::nn::{ActorCritic, ActorCriticWorkspace, categorical, gaussian};
 use crate::normalize::RunningMeanStd;
 
 /// Returns and lengths of the evaluation episodes.
@@ -157,4 +161,69 @@ pub fn evaluate_env(
         result.lengths.push(len);
     }
     result
+}
+
+/// [`evaluate_env`] of an actor-critic's policy (PPO's, PPO-CMA's, a CMA-ES candidate's): greedy
+/// (argmax, or the Gaussian mean) or, with `stochastic`, sampled from a generator seeded with `seed`;
+/// continuous actions are clipped to the action bounds. The learner's evaluations and the CMA-ES
+/// actors' fitness episodes are this one function, so a candidate scores as its evaluation would.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_actor_critic(
+    env: Box<dyn Env>,
+    net: &ActorCritic,
+    params: &[f32],
+    obs_stats: Option<&RunningMeanStd>,
+    episodes: usize,
+    seed: u64,
+    stochastic: bool,
+    observer: &mut dyn FnMut(&EvalStep<'_>),
+) -> EvalResult {
+    let mut ws = ActorCriticWorkspace::new(net);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    match env.action_space() {
+        Space::Box { low, high, .. } => {
+            let log_std = net.log_std(params);
+            // A variance network (PPO-CMA) gives each observation its own std.
+            let mut rows = vec![0.0; low.len()];
+            let mut f = |obs: &[f32], out: &mut [f32]| {
+                let per_row = stochastic
+                    && net.variance().is_some()
+                    && ws.log_std_rows(net, params, obs, 1, &mut rows).is_ok();
+                if let Ok((mean, _)) = ws.forward(net, params, obs, 1) {
+                    out.copy_from_slice(mean);
+                    if per_row {
+                        let _ = gaussian::sample_per_row(mean, &rows, rows.len(), &mut rng, out);
+                    } else if stochastic {
+                        let _ = gaussian::sample(mean, log_std, &mut rng, out);
+                    }
+                    for j in 0..out.len() {
+                        out[j] = out[j].clamp(low[j], high[j]);
+                    }
+                }
+            };
+            evaluate_env(
+                env,
+                episodes,
+                seed,
+                obs_stats,
+                Greedy::Continuous(&mut f),
+                observer,
+            )
+        }
+        _ => {
+            let (n, mut best) = (net.head().size(), [0usize]);
+            let mut f = |obs: &[f32]| {
+                let Ok((logits, _)) = ws.forward(net, params, obs, 1) else {
+                    return 0;
+                };
+                let chosen = if stochastic {
+                    categorical::sample(logits, n, &mut rng, &mut best)
+                } else {
+                    categorical::argmax(logits, n, &mut best)
+                };
+                if chosen.is_ok() { best[0] } else { 0 }
+            };
+            evaluate_env(env, episodes, seed, obs_stats, Greedy::Discrete(&mut f), observer)
+        }
+    }
 }

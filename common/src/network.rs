@@ -45,8 +45,10 @@ pub fn activation(name: &str) -> Activation {
 /// means (plus a learned log-std) for a Box; for PPO-CMA, [`ppo_cma_network`].
 pub fn actor_critic(cfg: &Config) -> Result<ActorCritic, String> {
     let env = env_of(cfg)?;
-    if Algorithm::of(cfg) == Ok(Algorithm::PpoCma) {
-        return ppo_cma_network(cfg, &env.observation_space(), &env.action_space());
+    match Algorithm::of(cfg) {
+        Ok(Algorithm::PpoCma) => return ppo_cma_network(cfg, &env.observation_space(), &env.action_space()),
+        Ok(Algorithm::CmaEs) => return cmaes_network(cfg, &env.observation_space(), &env.action_space()),
+        _ => {}
     }
     let head = match env.action_space() {
         Space::Discrete(n) => PolicyHead::Categorical { actions: n },
@@ -100,6 +102,25 @@ fn ppo_cma_network(cfg: &Config, obs: &Space, action: &Space) -> Result<ActorCri
         .with_variance(variance)
     };
     net().map_err(|e| format!("PPO-CMA's networks: {e}"))
+}
+
+/// CMA-ES's policy: an MLP of `cmaes.hidden` from the observation to the action's logits (argmax) or
+/// mean (clipped to the bounds), as the policy head of an actor-critic, so evaluation, checkpoints and
+/// rendering are PPO's. The search is over [`ActorCritic::policy_params`] alone (no trunk); the value
+/// head is one linear layer that nothing trains, kept only so the network is an actor-critic.
+fn cmaes_network(cfg: &Config, obs: &Space, action: &Space) -> Result<ActorCritic, String> {
+    let head = match action {
+        Space::Discrete(n) => PolicyHead::Categorical { actions: *n },
+        Space::Box { low, .. } => PolicyHead::Gaussian { dims: low.len() },
+        other => return Err(format!("CMA-ES does not handle the action space {other}")),
+    };
+    let act = activation(&cfg.cmaes.activation);
+    let net = || -> Result<ActorCritic, NnError> {
+        let policy = Spec::mlp(obs.flat_len(), &cfg.cmaes.hidden, head.size(), act)?;
+        let value = Spec::mlp(obs.flat_len(), &[], 1, act)?;
+        ActorCritic::separate(policy, value, head)
+    };
+    net().map_err(|e| format!("CMA-ES's policy network: {e}"))
 }
 
 /// The Nature-DQN CNN as CleanRL's Atari PPO shares it: conv 32 8x8 stride 4, conv 64 4x4 stride 2,

@@ -8,3 +8,12 @@
 pub fn actor_seed(seed: u64, actor: u32, incarnation: u64, resumed_updates: u64) -> u64 {
     seed + 1000 * actor as u64 + 7919 * incarnation + 1_000_003 * resumed_updates
 }
+
+/// The seed of CMA-ES generation `generation`'s evaluation episodes: every candidate of the generation
+/// plays the same episodes (common random numbers, so the ranking compares policies, not luck), a
+/// fitness is a pure function of candidate and generation whichever actor scores it, and no
+/// generation's episodes are the final evaluation's (`seed + 100_000`).
+pub fn fitness_seed(seed: u64, generation: u64) -> u64 {
+    seed.wrapping_add(200_000)
+        .wrapping_add(1_000_003u64.wrapping_mul(generation))
+}

@@ -11,21 +11,23 @@ use hive_actor::Resume;
 use hive_actor::dqn_actor::DqnActor;
 use hive_actor::exploration::Exploration;
 use hive_actor::ppo_actor::PpoActor;
-use hive_actor::{dqn_process, ppo_process};
+use hive_actor::{cmaes_actor, dqn_process, ppo_process};
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::exploration::{env_steps_per_vector_step, round_steps};
 use hive_common::nn::ActorCritic;
+use hive_common::shm::RolloutLayout;
 use hive_common::transport::BatchSink;
 use hive_common::transport::channels::{self, ChannelSink};
 use hive_learner::checkpoint::{Checkpoint, Saver};
 use hive_learner::curriculum::Progress;
 use hive_learner::dqn_feed::{ThreadTransitions, TransitionFeed};
 use hive_learner::feed::{RolloutFeed, ThreadFeed};
-use hive_learner::{LearnError, Outcome, UpdateReport, dqn, drone, ppo, ppo_cma};
+use hive_learner::population_feed::PopulationFeed;
+use hive_learner::{LearnError, Outcome, UpdateReport, cmaes_policy, dqn, drone, ppo, ppo_cma};
 
-/// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO, DQN and the
-/// drone DQN with `cfg.run.actors` actor threads.
+/// Train with the algorithm `cfg.run.algo` names, in one process with no checkpoints: PPO, DQN, the
+/// drone DQN and CMA-ES with `cfg.run.actors` actor threads.
 pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<Outcome, LearnError> {
     match Algorithm::of(cfg).map_err(|e| LearnError::Unsupported(e.to_string()))? {
         Algorithm::DroneDqn => {
@@ -35,6 +37,7 @@ pub fn train(cfg: &Config, on_update: &mut dyn FnMut(&UpdateReport)) -> Result<O
         Algorithm::Ppo | Algorithm::PpoCma => {
             train_ppo(cfg, None, &mut Saver::disabled(), &|| false, on_update)
         }
+        Algorithm::CmaEs => train_cmaes(cfg, None, &mut Saver::disabled(), &|| false, on_update),
     }
 }
 
@@ -92,6 +95,39 @@ fn run_ppo_actor(cfg: &Config, actor: &mut PpoActor, mut sink: ChannelSink) {
         Ok(()) => drop(sink.goodbye(Duration::ZERO)),
         Err(e) => sink.fail(e),
     }
+}
+
+/// CMA-ES with `cfg.run.actors` actor threads scoring each generation's candidates (the actor
+/// process's loop, [`cmaes_actor::score_loop`], over channel sinks), otherwise as [`train_ppo`]. The
+/// strategy sees every candidate's score once, in candidate order, whichever thread scored it: the run
+/// is the same as over actor processes.
+pub fn train_cmaes(
+    cfg: &Config,
+    resume: Option<&Checkpoint>,
+    saver: &mut Saver,
+    stop: &dyn Fn() -> bool,
+    on_update: &mut dyn FnMut(&UpdateReport),
+) -> Result<Outcome, LearnError> {
+    let net = cmaes_policy::network(cfg)?;
+    let layouts = vec![RolloutLayout::fitness(cfg.cmaes.episodes); cfg.run.actors];
+    let (source, sinks) = channels::connect(&layouts, 2, None);
+    let net = &net;
+    crossbeam::scope(|scope| {
+        for mut sink in sinks {
+            scope.spawn(move |_| {
+                let (id, actors) = (sink.actor_id(), cfg.run.actors);
+                match cmaes_actor::score_loop(cfg, net, id, actors, &mut sink, &|| false) {
+                    Ok(()) => drop(sink.goodbye(Duration::ZERO)),
+                    Err(e) => sink.fail(e),
+                }
+            });
+        }
+        let dim = net.policy_params().len();
+        let mut feed = PopulationFeed::new(source, cfg.run.actors, net.spec_hash(), dim, Duration::MAX, stop);
+        cmaes_policy::train_on(cfg, net, &mut feed, resume, saver, on_update)
+        // dropping the feed closes the transport: the actor threads end
+    })
+    .map_err(|_| LearnError::ActorPanicked)?
 }
 
 /// DQN with `cfg.run.actors` actor threads in lockstep (SB3's loop: collect `train_freq` env steps,

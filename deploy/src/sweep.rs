@@ -291,7 +291,7 @@ pub fn run(args: &SweepArgs) -> Result<String, String> {
     // The drone DQN's summary carries its drone test; every run's has the test episodes' return.
     let metric = args.metric.clone().unwrap_or_else(|| match algorithm {
         Algorithm::DroneDqn => "mean_reward_per_step".into(),
-        Algorithm::Ppo | Algorithm::Dqn | Algorithm::PpoCma => "eval_return_mean".into(),
+        Algorithm::Ppo | Algorithm::Dqn | Algorithm::PpoCma | Algorithm::CmaEs => "eval_return_mean".into(),
     });
     let dir = match &args.dir {
         Some(d) => d.clone(),

@@ -12,10 +12,10 @@ use rand_chacha::ChaCha8Rng;
 
 use hive_common::config::Config;
 use hive_common::env::drone::View;
-use hive_common::env::{Space, registry};
-use hive_common::eval::{EvalResult, EvalStep, Greedy, evaluate_env};
+use hive_common::env::registry;
+use hive_common::eval::{EvalResult, EvalStep, Greedy, evaluate_actor_critic, evaluate_env};
 use hive_common::network::{actor_critic, drone_cnn, q_network};
-use hive_common::nn::{ActorCritic, ActorCriticWorkspace, Spec, Workspace, categorical, gaussian};
+use hive_common::nn::{ActorCritic, Spec, Workspace, categorical};
 use hive_common::normalize::RunningMeanStd;
 
 use crate::LearnError;
@@ -44,7 +44,8 @@ impl EvalOptions {
     }
 }
 
-/// Evaluate PPO weights; the Gaussian policy's actions are clipped to the action bounds.
+/// Evaluate PPO weights; the Gaussian policy's actions are clipped to the action bounds
+/// ([`evaluate_actor_critic`]).
 pub fn evaluate_ppo_with(
     cfg: &Config,
     net: &ActorCritic,
@@ -53,63 +54,16 @@ pub fn evaluate_ppo_with(
     opts: &EvalOptions,
     observer: &mut dyn FnMut(&EvalStep<'_>),
 ) -> Result<EvalResult, LearnError> {
-    let mut ws = ActorCriticWorkspace::new(net);
-    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let stochastic = opts.stochastic;
-    let result = match env_of(cfg)?.action_space() {
-        Space::Box { low, high, .. } => {
-            let log_std = net.log_std(params);
-            // A variance network (PPO-CMA) gives each observation its own std.
-            let mut rows = vec![0.0; low.len()];
-            let mut f = |obs: &[f32], out: &mut [f32]| {
-                let per_row = stochastic
-                    && net.variance().is_some()
-                    && ws.log_std_rows(net, params, obs, 1, &mut rows).is_ok();
-                if let Ok((mean, _)) = ws.forward(net, params, obs, 1) {
-                    out.copy_from_slice(mean);
-                    if per_row {
-                        let _ = gaussian::sample_per_row(mean, &rows, rows.len(), &mut rng, out);
-                    } else if stochastic {
-                        let _ = gaussian::sample(mean, log_std, &mut rng, out);
-                    }
-                    for j in 0..out.len() {
-                        out[j] = out[j].clamp(low[j], high[j]);
-                    }
-                }
-            };
-            evaluate_env(
-                env_of(cfg)?,
-                opts.episodes,
-                opts.seed,
-                obs_stats,
-                Greedy::Continuous(&mut f),
-                observer,
-            )
-        }
-        _ => {
-            let (n, mut best) = (net.head().size(), [0usize]);
-            let mut f = |obs: &[f32]| {
-                let Ok((logits, _)) = ws.forward(net, params, obs, 1) else {
-                    return 0;
-                };
-                let chosen = if stochastic {
-                    categorical::sample(logits, n, &mut rng, &mut best)
-                } else {
-                    categorical::argmax(logits, n, &mut best)
-                };
-                if chosen.is_ok() { best[0] } else { 0 }
-            };
-            evaluate_env(
-                env_of(cfg)?,
-                opts.episodes,
-                opts.seed,
-                obs_stats,
-                Greedy::Discrete(&mut f),
-                observer,
-            )
-        }
-    };
-    Ok(result)
+    Ok(evaluate_actor_critic(
+        env_of(cfg)?,
+        net,
+        params,
+        obs_stats,
+        opts.episodes,
+        opts.seed,
+        opts.stochastic,
+        observer,
+    ))
 }
 
 /// Evaluate a Q-network: argmax, or ε-greedy with `dqn.exploration_final_eps` when stochastic.

@@ -6,6 +6,9 @@
 //! - [`dqn`]: double DQN with a target network and replay.
 //! - [`cmaes`]: CMA-ES (ask / tell over a flat parameter vector, IPOP restarts, exact resume) and the
 //!   test functions of `hive cmaes`.
+//! - [`cmaes_policy`]: `algo = "cmaes"`, CMA-ES on a policy's parameters; [`population_feed`]: where
+//!   its fitnesses come from (each generation's candidates published, scored by actor threads or
+//!   processes, every candidate once).
 //! - [`feed`]: where PPO's rollouts come from: actor threads or actor processes over shared memory.
 //! - [`dqn_feed`]: where DQN's transitions come from: actor threads in lockstep, or actor processes
 //!   over shared memory that never wait for training.
@@ -39,6 +42,7 @@ pub mod algorithm;
 pub mod bench;
 pub mod checkpoint;
 pub mod cmaes;
+pub mod cmaes_policy;
 pub mod curriculum;
 pub mod dqn;
 pub mod dqn_feed;
@@ -52,6 +56,7 @@ pub mod memory;
 #[cfg(test)]
 mod mutate;
 pub mod network;
+pub mod population_feed;
 pub mod ppo;
 pub mod ppo_cma;
 pub mod replay;

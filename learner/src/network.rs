@@ -15,7 +15,7 @@ pub fn id_for(cfg: &Config) -> Result<NetworkId, CheckpointError> {
     let id = match Algorithm::of(cfg).map_err(|e| e.to_string()) {
         Ok(Algorithm::DroneDqn) => network::drone_cnn(cfg).map(|(spec, _)| NetworkId::drone_q_network(&spec)),
         Ok(Algorithm::Dqn) => network::q_network(cfg).map(|(spec, _)| NetworkId::q_network(&spec)),
-        Ok(Algorithm::Ppo | Algorithm::PpoCma) => {
+        Ok(Algorithm::Ppo | Algorithm::PpoCma | Algorithm::CmaEs) => {
             network::actor_critic(cfg).map(|net| NetworkId::actor_critic(&net))
         }
         Err(e) => Err(e),

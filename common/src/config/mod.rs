@@ -18,7 +18,7 @@ use crate::config_section;
 use schema::{Check, ConfigError, Flat, KeyDoc};
 
 /// The values of `algo`; [`crate::algorithm::Algorithm::of`] says what each one runs.
-pub const ALGOS: &[&str] = &["ppo", "dqn", "ppo_cma"];
+pub const ALGOS: &[&str] = &["ppo", "dqn", "ppo_cma", "cmaes"];
 const ACTIVATIONS: &[&str] = &["tanh", "relu", "elu"];
 /// The values of `ppo.network`; [`crate::network::actor_critic`] builds each.
 pub const PPO_NETWORKS: &[&str] = &["mlp", "nature_cnn"];
@@ -154,6 +154,24 @@ config_section! {
         mirror: bool = true, Check::Any;
         /// Width of the mirroring's kernel, in policy stds: a mirrored action is weighted by the mean over dimensions of exp(-(a - mean)^2 / (2 (w std)^2)) (policy.py negativeAdvantageAvoidanceSigma=1).
         mirror_kernel: f64 = 1.0, Check::AboveRange(0.0, 1e6);
+    }
+}
+
+config_section! {
+    /// CMA-ES (`algo = "cmaes"`, Hansen's tutorial / pycma) on the flat parameters of a deterministic policy: the mean head of an MLP actor-critic (`cmaes.hidden`; its value head is a single linear layer nobody trains). Each generation's candidates are scored by the actors, `cmaes.episodes` greedy episodes each from seeds of the generation; the fitness is their mean return. `total_steps` counts the env steps of those episodes.
+    pub struct CmaesConfig in "cmaes" {
+        /// λ, candidates per generation; 0: pycma's default 4 + floor(3 ln n) for the policy's n parameters.
+        popsize: usize = 0, Check::Range(0.0, 1e6);
+        /// Initial step size σ0, in parameter units (the search starts at the network's initial weights).
+        sigma0: f64 = 0.1, Check::AboveRange(0.0, 1e6);
+        /// Evaluation episodes per candidate; all candidates of a generation play the same seeds.
+        episodes: usize = 4, Check::Range(1.0, 1e6);
+        /// Hidden layers of the policy MLP (the covariance is n x n over its parameters: keep it small).
+        hidden: Vec<usize> = vec![16], Check::Any;
+        /// Hidden activation of the policy MLP.
+        activation: String = "tanh".into(), Check::OneOf(ACTIVATIONS);
+        /// Active CMA (pycma's default): the worse half of each generation shrinks the covariance along its steps.
+        active: bool = true, Check::Any;
     }
 }
 
@@ -410,6 +428,7 @@ pub struct Config {
     pub run: RunConfig,
     pub ppo: PpoConfig,
     pub ppo_cma: PpoCmaConfig,
+    pub cmaes: CmaesConfig,
     pub dqn: DqnConfig,
     pub drone: DroneConfig,
     pub drone_train: DroneTrainConfig,
@@ -425,6 +444,7 @@ pub fn all_keys() -> Vec<KeyDoc> {
     let mut keys = RunConfig::keys();
     keys.extend(PpoConfig::keys());
     keys.extend(PpoCmaConfig::keys());
+    keys.extend(CmaesConfig::keys());
     keys.extend(DqnConfig::keys());
     keys.extend(DroneConfig::keys());
     keys.extend(DroneTrainConfig::keys());
@@ -442,6 +462,7 @@ impl Config {
             run: RunConfig::default(),
             ppo: PpoConfig::default(),
             ppo_cma: PpoCmaConfig::default(),
+            cmaes: CmaesConfig::default(),
             dqn: DqnConfig::default(),
             drone: DroneConfig::default(),
             drone_train: DroneTrainConfig::default(),
@@ -476,7 +497,7 @@ impl Config {
                     .collect();
                 if section_keys.is_empty() {
                     section_keys = vec![
-                        "sections: (top level), ppo, ppo_cma, dqn, drone, drone_train, replay, double_pendulum, fps, [[curriculum.stage]]"
+                        "sections: (top level), ppo, ppo_cma, cmaes, dqn, drone, drone_train, replay, double_pendulum, fps, [[curriculum.stage]]"
                             .into(),
                     ];
                 }
@@ -491,6 +512,7 @@ impl Config {
             run: RunConfig::from_flat(flat)?,
             ppo: PpoConfig::from_flat(flat)?,
             ppo_cma: PpoCmaConfig::from_flat(flat)?,
+            cmaes: CmaesConfig::from_flat(flat)?,
             dqn: DqnConfig::from_flat(flat)?,
             drone: DroneConfig::from_flat(flat)?,
             drone_train: DroneTrainConfig::from_flat(flat)?,
@@ -629,6 +651,7 @@ impl Config {
         for (key, hidden) in [
             ("ppo.hidden", &self.ppo.hidden),
             ("ppo_cma.hidden", &self.ppo_cma.hidden),
+            ("cmaes.hidden", &self.cmaes.hidden),
             ("dqn.hidden", &self.dqn.hidden),
         ] {
             if hidden.iter().any(|&h| h == 0 || h > 65536) {
@@ -830,6 +853,7 @@ impl Config {
         let mut top = self.run.to_table();
         top.insert("ppo".into(), toml::Value::Table(self.ppo.to_table()));
         top.insert("ppo_cma".into(), toml::Value::Table(self.ppo_cma.to_table()));
+        top.insert("cmaes".into(), toml::Value::Table(self.cmaes.to_table()));
         top.insert("dqn".into(), toml::Value::Table(self.dqn.to_table()));
         top.insert("drone".into(), toml::Value::Table(self.drone.to_table()));
         top.insert(

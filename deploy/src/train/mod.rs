@@ -153,6 +153,7 @@ fn start(
                 Ok(t.outcome)
             }
             Algorithm::Dqn => crate::in_process::train_dqn(cfg, resume, saver, stop, on_update),
+            Algorithm::CmaEs => crate::in_process::train_cmaes(cfg, resume, saver, stop, on_update),
             Algorithm::Ppo | Algorithm::PpoCma => {
                 crate::in_process::train_ppo(cfg, resume, saver, stop, on_update)
             }

@@ -56,6 +56,9 @@ pub enum ColumnKind {
     /// them from the env's own (`f64`) rewards, so the learner reports episodes without rebuilding
     /// them from the reward column; `rows` = episodes used.
     Episodes = 15,
+    /// `u32`, one row per candidate the batch scores (CMA-ES): its index in the generation the
+    /// batch's weights version published; [`ColumnKind::Episodes`] holds its episodes, one per row.
+    Candidate = 16,
 }
 
 /// Values per row of the [`ColumnKind::Episodes`] column.
@@ -83,7 +86,7 @@ impl EpisodeRecord {
 }
 
 impl ColumnKind {
-    pub const ALL: [ColumnKind; 15] = [
+    pub const ALL: [ColumnKind; 16] = [
         ColumnKind::Obs,
         ColumnKind::Actions,
         ColumnKind::Rewards,
@@ -99,6 +102,7 @@ impl ColumnKind {
         ColumnKind::ActorState,
         ColumnKind::Priorities,
         ColumnKind::Episodes,
+        ColumnKind::Candidate,
     ];
 
     pub fn from_u32(v: u32) -> Option<Self> {
@@ -312,6 +316,14 @@ impl RolloutLayout {
     pub fn with_episodes(self) -> Self {
         let n = self.n_steps as usize * self.n_envs as usize;
         self.push(ColumnKind::Episodes, DType::F64, n, EPISODE_ROW_LEN, 0)
+    }
+
+    /// One candidate's score (CMA-ES): its index ([`ColumnKind::Candidate`]) and its `episodes`
+    /// evaluation episodes ([`ColumnKind::Episodes`], episode k on row k; none used yet).
+    pub fn fitness(episodes: usize) -> Self {
+        Self::empty(episodes, 1)
+            .push(ColumnKind::Candidate, DType::U32, 1, 1, 1)
+            .push(ColumnKind::Episodes, DType::F64, episodes, EPISODE_ROW_LEN, 0)
     }
 
     /// Bytes to loan for one message of this layout.

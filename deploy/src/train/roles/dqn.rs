@@ -76,7 +76,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: Config, algorithm: Algorithm) ->
                 drone_test = Some((t.eval, t.outcome.final_params.clone()));
                 Ok(t.outcome)
             }
-            Algorithm::Dqn | Algorithm::Ppo | Algorithm::PpoCma => {
+            Algorithm::Dqn | Algorithm::Ppo | Algorithm::PpoCma | Algorithm::CmaEs => {
                 hive_learner::dqn::train_on(cfg, &mut feed, resume, saver, on_update)
             }
         },

@@ -1,7 +1,8 @@
 //! The processes of a multi-process run, which the launcher spawns from its own executable:
 //! `hive train-learner` and `hive train-actor`. Each reads the run's config once and runs its
-//! algorithm's role: [`ppo`] or [`dqn`] (the drone DQN included).
+//! algorithm's role: [`ppo`], [`dqn`] (the drone DQN included) or [`cmaes`].
 
+mod cmaes;
 mod dqn;
 mod ppo;
 
@@ -77,6 +78,7 @@ pub(super) fn planned_shm(cfg: &Config, algorithm: Algorithm) -> Result<(u64, St
     match algorithm {
         Algorithm::Ppo | Algorithm::PpoCma => ppo::planned_shm(cfg),
         Algorithm::Dqn | Algorithm::DroneDqn => dqn::planned_shm(cfg),
+        Algorithm::CmaEs => cmaes::planned_shm(cfg),
     }
 }
 
@@ -87,6 +89,7 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         match run_config(&a.run_dir)? {
             (cfg, algorithm @ (Algorithm::Ppo | Algorithm::PpoCma)) => ppo::learner(a, &cfg, algorithm),
             (cfg, algorithm @ (Algorithm::Dqn | Algorithm::DroneDqn)) => dqn::learner(a, cfg, algorithm),
+            (cfg, Algorithm::CmaEs) => cmaes::learner(a, &cfg, Algorithm::CmaEs),
         }
     })();
     learner_exit(res)
@@ -99,6 +102,7 @@ pub fn actor_role(a: &ActorRoleArgs) -> i32 {
         match run_config(&a.run_dir)? {
             (cfg, Algorithm::Ppo | Algorithm::PpoCma) => ppo::actor(a, &cfg),
             (cfg, Algorithm::Dqn | Algorithm::DroneDqn) => dqn::actor(a, cfg),
+            (cfg, Algorithm::CmaEs) => cmaes::actor(a, &cfg),
         }
     })();
     actor_exit(a.id, res)
