@@ -57,7 +57,7 @@ pub fn score_loop<S: BatchSink>(
     'generations: while let Some(v) = sink.wait_weights(generation, stop).map_err(|e| e.to_string())? {
         generation = v;
         let lambda = match sink.current_weights() {
-            Some((_, block)) if !block.is_empty() && block.len() % dim == 0 => block.len() / dim,
+            Some((_, block)) if !block.is_empty() && block.len().is_multiple_of(dim) => block.len() / dim,
             Some((_, block)) => {
                 return Err(format!(
                     "generation {generation}: a candidate block of {} values is not a whole number of \

@@ -79,7 +79,7 @@ fn candidate_of(view: &RolloutView<'_>) -> Result<usize, String> {
 
 impl<S: BatchSource> Feed for PopulationFeed<'_, S> {
     fn publish(&mut self, params: &[f32], version: u64) -> Result<(), LearnError> {
-        if params.is_empty() || params.len() % self.dim != 0 {
+        if params.is_empty() || !params.len().is_multiple_of(self.dim) {
             return Err(LearnError::Unsupported(format!(
                 "a candidate block of {} values is not a whole number of candidates of {}",
                 params.len(),

@@ -18,7 +18,10 @@ const SETS: &[&str] = &[
 fn train(dir: &str, extra: &[&str]) -> Command {
     let mut c = Command::new(hive_bin());
     c.arg("train")
-        .arg(format!("{}/../configs/pendulum-cmaes.toml", env!("CARGO_MANIFEST_DIR")))
+        .arg(format!(
+            "{}/../configs/pendulum-cmaes.toml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
         .args(["-q", "--run-dir", dir])
         .args(extra)
         .stdout(Stdio::piped())
