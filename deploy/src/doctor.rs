@@ -290,9 +290,11 @@ pub fn findings(cfg: &Config, r: &Rollout) -> Vec<Finding> {
     // 4: the reward range, as the learner sees it.
     let normalised = ppo && cfg.ppo.norm_reward;
     let bounded = cfg.run.algo == "dqn" && cfg.dqn.loss == "huber";
+    // CMA-ES uses only the ranks of its fitnesses: the rewards' scale does not reach it.
+    let ranked = cfg.run.algo == "cmaes";
     let abs: Vec<f64> = r.rewards.iter().map(|x| x.abs()).collect();
     let p99 = quantile(abs, 0.99);
-    if !normalised && !bounded && (p99 > 10.0 || (p99 > 0.0 && p99 < 0.01)) {
+    if !normalised && !bounded && !ranked && (p99 > 10.0 || (p99 > 0.0 && p99 < 0.01)) {
         out.push(Finding {
             item: 4,
             check: "rewards in a reasonable range, e.g. -1...1",
