@@ -9,6 +9,8 @@
 //!   refreshed every M steps, never waiting for training; its loop also runs actor threads in
 //!   lockstep (what the learner asks for, on the newest weights).
 //! - [`reconnect`]: an actor process that outlives its learner connects to the restarted one.
+//! - [`cmaes_actor`]: `hive train-actor` for CMA-ES: score each generation's candidates in
+//!   evaluation episodes, its share first, then the others' (so a killed actor's are not missing).
 //! - [`transport`]: the shared-memory end ([`transport::RolloutSink`]): credits, heartbeats, weights,
 //!   goodbye.
 //! - [`bench`]: `hive actor` for the bench (random policy over the sink).
@@ -19,6 +21,7 @@
 //! composition of actor threads with the learner is `hive_deploy::in_process`.
 
 pub mod bench;
+pub mod cmaes_actor;
 pub mod dqn_actor;
 pub mod dqn_process;
 pub mod exploration;
