@@ -20,6 +20,7 @@ use hive_common::nn::{Spec, Workspace, categorical};
 use hive_common::seed::actor_seed;
 use hive_common::shm::{DType, EpisodeRecord, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
+use hive_common::transport::Beat;
 
 use crate::{ActorError, Resume};
 
@@ -208,6 +209,19 @@ impl DqnActor {
         epsilon: impl Fn(usize) -> f64,
         w: &mut RolloutWriter<'_>,
     ) -> Result<(), ActorError> {
+        self.collect_beating(params, steps, epsilon, w, &|| Ok(()))
+    }
+
+    /// [`Self::collect`], calling `beat` before every vector step (a long batch, e.g. of a drone
+    /// world, must not outlast the supervisor's heartbeat deadline).
+    pub fn collect_beating(
+        &mut self,
+        params: &[f32],
+        steps: usize,
+        epsilon: impl Fn(usize) -> f64,
+        w: &mut RolloutWriter<'_>,
+        beat: Beat<'_>,
+    ) -> Result<(), ActorError> {
         let k = self.rows;
         let d = self.q.input_size();
         w.set_steps(steps);
@@ -258,6 +272,7 @@ impl DqnActor {
         // |r + gamma max_a' Q(s', a') - Q(s, a)|, with Q(s, a) held in the priority slot until now.
         let td = |q_sa: f32, r: f32, bootstrap: f32| (r + bootstrap - q_sa).abs();
         for i in 0..steps {
+            beat()?;
             let eps = epsilon(i);
             let rows = i * k..(i + 1) * k;
             match envs {

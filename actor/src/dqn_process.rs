@@ -83,12 +83,40 @@ pub fn collect_loop<S: BatchSink>(
                 (own_steps * actors).max(steps_at_version(cfg, version)),
             ),
         };
+        let epsilon = explore.over_batch(at, k * actors);
         actor
-            .collect(params, steps, explore.over_batch(at, k * actors), &mut r.writer())
+            .collect_beating(params, steps, epsilon, &mut r.writer(), &|| sink.beat_if_due())
             .map_err(|e| e.to_string())?;
         sink.send(r, version).map_err(|e| e.to_string())?;
         own_steps += steps as u64 * k;
         since_refresh += steps as u64 * k;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_sink::CountingSink;
+    use hive_common::config;
+    use hive_common::network::q_network;
+    use hive_common::nn::Gains;
+
+    /// Every vector step of a batch beats, as a PPO rollout's does (a drone world's batch is long).
+    #[test]
+    fn a_batch_calls_the_heartbeat_at_every_vector_step() {
+        let sets = [
+            "algo=\"dqn\"".to_string(),
+            "dqn.actor_batch_steps=8".to_string(),
+            "dqn.actor_refresh_steps=4".to_string(),
+        ];
+        let cfg = config::from_str("env = \"CartPole-v1\"", "test", &sets).unwrap();
+        let (spec, _) = q_network(&cfg).unwrap();
+        let (mut actor, _) = DqnActor::for_run(&cfg, 0, 0, Resume::default()).unwrap();
+        let explore = Exploration::for_actor(&cfg, 0, 1);
+        let layout = actor.layout(cfg.dqn.actor_batch_steps);
+        let mut sink = CountingSink::new(layout, spec.init(1, Gains::VALUE), 2);
+        collect_loop(&cfg, &mut actor, &explore, &mut sink, &|| false).unwrap();
+        assert_eq!(sink.beats_per_batch, vec![8, 8]);
+    }
 }

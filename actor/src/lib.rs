@@ -24,11 +24,13 @@ pub mod exploration;
 pub mod ppo_actor;
 pub mod ppo_process;
 pub mod random_policy;
+#[cfg(test)]
+mod test_sink;
 pub mod transport;
 
 use hive_common::env::{VecEnv, VecStepError};
 use hive_common::nn::NnError;
-use hive_common::shm::{EpisodeRecord, RolloutWriter};
+use hive_common::shm::{EpisodeRecord, RolloutWriter, TransportError};
 
 /// Why an actor could not step: a network shape mismatch or an action the env refused.
 #[derive(Debug)]
@@ -42,6 +44,8 @@ pub enum ActorError {
     /// The batch had no room for the episodes that ended in it (a layout without
     /// `RolloutLayout::with_episodes`).
     Episodes(String),
+    /// A heartbeat during the rollout failed (the transport is gone).
+    Heartbeat(TransportError),
 }
 
 /// What an actor of a resumed run starts from, out of the run's checkpoint.
@@ -107,6 +111,7 @@ impl std::fmt::Display for ActorError {
             ActorError::Drone(e) => write!(f, "actor drone step: {e}"),
             ActorError::State(e) => write!(f, "actor state: {e}"),
             ActorError::Episodes(e) => write!(f, "actor episodes: {e}"),
+            ActorError::Heartbeat(e) => write!(f, "actor heartbeat: {e}"),
         }
     }
 }
@@ -116,6 +121,12 @@ impl std::error::Error for ActorError {}
 impl From<NnError> for ActorError {
     fn from(e: NnError) -> Self {
         ActorError::Network(e)
+    }
+}
+
+impl From<TransportError> for ActorError {
+    fn from(e: TransportError) -> Self {
+        ActorError::Heartbeat(e)
     }
 }
 

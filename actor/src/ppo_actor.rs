@@ -20,6 +20,7 @@ use hive_common::normalize::RunningMeanStd;
 use hive_common::seed::actor_seed;
 use hive_common::shm::{ColumnKind, EpisodeRecord, ObsFormat, RolloutLayout, RolloutWriter};
 use hive_common::state::{self, StateError};
+use hive_common::transport::Beat;
 
 use crate::{ActorError, Resume};
 
@@ -260,18 +261,31 @@ impl PpoActor {
         n_steps: usize,
         w: &mut RolloutWriter<'_>,
     ) -> Result<(), ActorError> {
+        self.collect_beating(params, n_steps, w, &|| Ok(()))
+    }
+
+    /// [`Self::collect`], calling `beat` before every step: a pixel rollout can take longer than the
+    /// supervisor's heartbeat deadline.
+    pub fn collect_beating(
+        &mut self,
+        params: &[f32],
+        n_steps: usize,
+        w: &mut RolloutWriter<'_>,
+        beat: Beat<'_>,
+    ) -> Result<(), ActorError> {
         match self.envs.obs_dtype() {
-            ObsDtype::F32 => self.collect_of::<f32>(params, n_steps, w),
-            ObsDtype::U8 => self.collect_of::<u8>(params, n_steps, w),
+            ObsDtype::F32 => self.collect_of::<f32>(params, n_steps, w, beat),
+            ObsDtype::U8 => self.collect_of::<u8>(params, n_steps, w, beat),
         }
     }
 
-    /// [`Self::collect`] for envs whose observations are `O`.
+    /// [`Self::collect_beating`] for envs whose observations are `O`.
     fn collect_of<O: ObsElem>(
         &mut self,
         params: &[f32],
         n_steps: usize,
         w: &mut RolloutWriter<'_>,
+        beat: Beat<'_>,
     ) -> Result<(), ActorError> {
         let k = self.envs.num_envs();
         let d = self.net.obs_size();
@@ -279,6 +293,7 @@ impl PpoActor {
         let c = w.ppo_mut_of::<O>();
         let mut n_final = 0;
         for t in 0..n_steps {
+            beat()?;
             let row = t * k;
             let obs = &mut c.obs[row * d..(row + k) * d];
             obs.copy_from_slice(Self::current(&self.obs, &self.envs));

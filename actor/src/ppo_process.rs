@@ -75,10 +75,32 @@ pub fn collect_loop<S: BatchSink>(
             break;
         };
         version = v;
+        // The sink lends the weights and beats meanwhile: a rollout may outlast the heartbeat deadline.
         actor
-            .collect(params, cfg.ppo.n_steps, &mut r.writer())
+            .collect_beating(params, cfg.ppo.n_steps, &mut r.writer(), &|| sink.beat_if_due())
             .map_err(|e| e.to_string())?;
         sink.send(r, version).map_err(|e| e.to_string())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_sink::CountingSink;
+    use hive_common::config;
+
+    /// A rollout beats at every step: the sink (here counting, in a process rate-limited by time)
+    /// keeps the supervisor's deadline however long the rollout takes.
+    #[test]
+    fn a_rollout_calls_the_heartbeat_at_every_step() {
+        let sets = ["ppo.n_steps=16", "num_envs=2", "ppo.minibatch_size=8"].map(String::from);
+        let cfg = config::from_str("env = \"CartPole-v1\"", "test", &sets).unwrap();
+        let net = actor_critic(&cfg).unwrap();
+        let params = net.init(1);
+        let (mut actor, _) = PpoActor::for_run(&cfg, net, 0, 0, Resume::default()).unwrap();
+        let mut sink = CountingSink::new(actor.layout(cfg.ppo.n_steps), params, 1);
+        collect_loop(&cfg, &mut actor, &mut sink, &|| false).unwrap();
+        assert_eq!(sink.beats_per_batch, vec![16]);
+    }
 }

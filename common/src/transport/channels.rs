@@ -503,7 +503,7 @@ impl BatchSink for ChannelSink {
         }
     }
 
-    fn beat_if_due(&mut self) -> Result<(), TransportError> {
+    fn beat_if_due(&self) -> Result<(), TransportError> {
         Ok(()) // a thread's liveness is its channel
     }
 

@@ -118,13 +118,19 @@ pub trait BatchSink {
     /// Wait until weights newer than `after` arrive and return their version; `None` when `stop()`
     /// became true (or the learner closed the transport) first.
     fn wait_weights(&mut self, after: u64, stop: &dyn Fn() -> bool) -> Result<Option<u64>, TransportError>;
-    /// Send a heartbeat if one is due.
-    fn beat_if_due(&mut self) -> Result<(), TransportError>;
+    /// Send a heartbeat if one is due. Rate-limited by time inside the sink, so an actor calls it
+    /// freely (every step of a long rollout: a [`Beat`]); `&self`, so it can while the policy reads
+    /// the weights the sink lends ([`BatchSink::current_weights`]).
+    fn beat_if_due(&self) -> Result<(), TransportError>;
     /// Tell the learner this actor stops and wait (up to `timeout`) until it released every batch.
     fn goodbye(self, timeout: Duration) -> Result<Goodbye, TransportError>
     where
         Self: Sized;
 }
+
+/// What a long rollout calls every step so the supervisor does not take a busy actor for a hung
+/// one: usually `&|| sink.beat_if_due()`; `&|| Ok(())` where nothing watches (tests, evaluation).
+pub type Beat<'a> = &'a dyn Fn() -> Result<(), TransportError>;
 
 /// What the goodbye handshake achieved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

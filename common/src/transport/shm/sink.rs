@@ -18,6 +18,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
+use std::cell::Cell;
 use std::time::{Duration, Instant};
 
 /// How an actor connects.
@@ -76,7 +77,8 @@ pub struct RolloutSink {
     /// Why the newest refused weights sample was refused (e.g. another network's spec hash), so an
     /// actor that waits for weights in vain can say why.
     pub weights_refusal: Option<LayoutError>,
-    last_beat: Instant,
+    /// A cell: heartbeats go out through `&self`, while the actor's policy reads the weights in place.
+    last_beat: Cell<Instant>,
 }
 
 impl RolloutSink {
@@ -147,7 +149,7 @@ impl RolloutSink {
             undelivered: 0,
             weights_refused: 0,
             weights_refusal: None,
-            last_beat: Instant::now(),
+            last_beat: Cell::new(Instant::now()),
             cfg,
         };
         sink.handshake(stop)?;
@@ -188,7 +190,7 @@ impl RolloutSink {
         Ok(())
     }
 
-    fn control_msg(&mut self, kind: ControlKind) -> Result<(), TransportError> {
+    fn control_msg(&self, kind: ControlKind) -> Result<(), TransportError> {
         let m = ControlMsg::new(kind, self.cfg.actor_id, self.cfg.incarnation, self.sent, now_ns());
         self.control
             .send_copy(m)
@@ -199,7 +201,7 @@ impl RolloutSink {
             .notify()
             .map_err(ctx("notifying the learner"))?;
         if kind == ControlKind::Heartbeat || kind == ControlKind::Hello {
-            self.last_beat = Instant::now();
+            self.last_beat.set(Instant::now());
         }
         Ok(())
     }
@@ -221,9 +223,10 @@ impl RolloutSink {
         Ok(())
     }
 
-    /// Send a heartbeat if one is due (the supervisor kills an actor whose heartbeats stop).
-    pub fn beat_if_due(&mut self) -> Result<(), TransportError> {
-        if self.last_beat.elapsed() >= self.cfg.heartbeat_every {
+    /// Send a heartbeat if one is due (the supervisor kills an actor whose heartbeats stop). It is
+    /// rate-limited here, by time, so a rollout may call it every step (one clock read when not due).
+    pub fn beat_if_due(&self) -> Result<(), TransportError> {
+        if self.last_beat.get().elapsed() >= self.cfg.heartbeat_every {
             self.control_msg(ControlKind::Heartbeat)?;
         }
         Ok(())
@@ -332,7 +335,10 @@ impl RolloutSink {
             self.beat_if_due()?;
             // Block until the learner's weights event, the next heartbeat, or 50 ms at most: a late
             // joiner's history sample arrives without an event, and the signal flags need a look.
-            let until_beat = self.cfg.heartbeat_every.saturating_sub(self.last_beat.elapsed());
+            let until_beat = self
+                .cfg
+                .heartbeat_every
+                .saturating_sub(self.last_beat.get().elapsed());
             wait(
                 &self.weights_listener,
                 until_beat.clamp(Duration::from_millis(1), Duration::from_millis(50)),
@@ -398,7 +404,7 @@ impl BatchSink for RolloutSink {
         RolloutSink::wait_weights(self, after, stop)
     }
 
-    fn beat_if_due(&mut self) -> Result<(), TransportError> {
+    fn beat_if_due(&self) -> Result<(), TransportError> {
         RolloutSink::beat_if_due(self)
     }
 
