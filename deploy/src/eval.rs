@@ -5,6 +5,10 @@
 //! With `--env ID --policy random|scripted` it plays a policy that needs no checkpoint
 //! ([`crate::eval_policy`]) and prints the same line (with `policy` named and no checkpoint).
 //!
+//! With `--record FILE` it also writes the episodes' actions (and what decides what they do:
+//! [`crate::recording`]); `hive eval --replay FILE` plays such a file again, checks it ends as
+//! recorded, and prints the same line (and draws it with `--render`).
+//!
 //! On an FPS level the line also has `kills` and `ammo_used` (means per episode) and, in Deadly
 //! Corridor, `flag_reached` (the rate).
 //!
@@ -14,7 +18,7 @@
 
 use std::path::{Path, PathBuf};
 
-use hive_common::config;
+use hive_common::config::{self, Config};
 use hive_common::env::scene::{self, Scene};
 use hive_common::env::{Action, UnknownEnv, registry};
 use hive_common::eval::{EvalResult, EvalStep};
@@ -23,6 +27,7 @@ use hive_learner::eval::{EvalOptions, evaluate_checkpoint};
 
 use crate::eval_policy::{self, BuiltinPolicy, Counters};
 use crate::progress::Progress;
+use crate::recording::{self, ActionRecorder};
 use crate::render::{Frame, GifWriter, rasterize, write_png};
 
 /// Evaluate a saved policy, and watch it.
@@ -32,17 +37,19 @@ use crate::render::{Frame, GifWriter, rasterize, write_png};
   hive eval runs/cartpole-ppo-20261215-051000/checkpoints/final.ckpt --episodes 100 --stochastic
   hive eval runs/cartpole-ppo-20261215-051000 --episodes 1 --render frames/   # frames/episode-1.gif
   hive eval --env Fps-Basic-v0 --policy scripted --episodes 20 --seed 1
-  hive eval --env Fps-DeadlyCorridor-v0 --policy random --episodes 20 --set fps.difficulty=easy")]
+  hive eval --env Fps-DeadlyCorridor-v0 --policy random --episodes 20 --set fps.difficulty=easy
+  hive eval runs/fps-basic-fast-20261218-051000 --episodes 1 --record basic.json
+  hive eval --replay basic.json --render frames/        # frames/episode-1.gif")]
 pub struct EvalArgs {
     /// A run directory (its newest checkpoint is used) or a checkpoint file.
     #[arg(
         value_name = "RUN_DIR|CHECKPOINT",
-        required_unless_present = "env",
-        conflicts_with = "env"
+        required_unless_present_any = ["env", "replay"],
+        conflicts_with_all = ["env", "replay"]
     )]
     pub target: Option<PathBuf>,
     /// Play --policy on this env instead of a checkpoint's policy.
-    #[arg(long, value_name = "ID", requires = "policy")]
+    #[arg(long, value_name = "ID", requires = "policy", conflicts_with = "replay")]
     pub env: Option<String>,
     /// With --env: uniform random actions (every env), or the level's scripted policy (the FPS levels).
     #[arg(long, value_enum, requires = "env")]
@@ -69,6 +76,13 @@ pub struct EvalArgs {
     /// How many episodes, from the first, --render draws.
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub render_episodes: usize,
+    /// Write the episodes' actions (with the env, its config and the seed) to FILE, for --replay.
+    #[arg(long, value_name = "FILE", conflicts_with = "replay")]
+    pub record: Option<PathBuf>,
+    /// Play the episodes recorded in FILE (by --record or `hive play --record`) again, checking that
+    /// each ends with the recorded return and final state.
+    #[arg(long, value_name = "FILE")]
+    pub replay: Option<PathBuf>,
     /// Print only the JSON line.
     #[arg(long, short)]
     pub quiet: bool,
@@ -174,6 +188,8 @@ pub fn mean_std(xs: &[f64]) -> Option<(f64, f64)> {
 /// rate and the FPS counters.
 struct Watch {
     recorder: Option<Recorder>,
+    /// `--record`: the file, and the episodes' actions so far.
+    record: Option<(PathBuf, ActionRecorder)>,
     progress: Option<Progress>,
     successes: usize,
     judged: usize,
@@ -198,6 +214,7 @@ impl Watch {
         };
         Ok(Watch {
             recorder,
+            record: None,
             progress: (!args.quiet).then(|| Progress::new(episodes as u64, "eval")),
             successes: 0,
             judged: 0,
@@ -205,7 +222,20 @@ impl Watch {
         })
     }
 
+    /// With `--record`, note the actions of the episodes of `env_id` (built from `cfg`, the first
+    /// reset seeded with `seed`).
+    fn recording(mut self, args: &EvalArgs, env_id: &str, cfg: &Config, seed: u64) -> Watch {
+        self.record = args
+            .record
+            .clone()
+            .map(|path| (path, ActionRecorder::new(env_id, cfg, seed)));
+        self
+    }
+
     fn observe(&mut self, step: &EvalStep<'_>) {
+        if let Some((_, r)) = &mut self.record {
+            r.observe(step);
+        }
         if let Some(r) = &mut self.recorder {
             r.observe(step);
             // Drawing takes milliseconds a frame: show where it is within the episode too.
@@ -244,6 +274,9 @@ impl Watch {
         if let Some(Recorder { error: Some(e), .. }) = &self.recorder {
             return Err(format!("rendering failed: {e}"));
         }
+        if let Some((path, r)) = &self.record {
+            r.write(path).map_err(|e| e.to_string())?;
+        }
         let (mean, std) = mean_std(&result.returns).unwrap_or((f64::NAN, f64::NAN));
         let fold = |f: fn(f64, f64) -> f64, init| result.returns.iter().copied().fold(init, f);
         let mut summary = header;
@@ -260,6 +293,7 @@ impl Watch {
             "lengths": result.lengths,
             "render_dir": args.render.as_deref().map(|d: &Path| d.display().to_string()),
             "frames": self.recorder.as_ref().map(|r| r.frames),
+            "record": self.record.as_ref().map(|(p, _)| p.display().to_string()),
         });
         if let (Some(s), serde_json::Value::Object(e)) = (summary.as_object_mut(), episodes) {
             s.extend(e);
@@ -272,6 +306,7 @@ impl Watch {
 /// Run `hive eval`; returns the summary JSON line that was printed.
 pub fn run(args: &EvalArgs) -> Result<serde_json::Value, String> {
     let summary = match (&args.target, &args.env, args.policy) {
+        _ if args.replay.is_some() => run_replay(args)?,
         (Some(target), _, _) => run_checkpoint(args, target)?,
         (None, Some(env), Some(policy)) => run_policy(args, env, policy)?,
         _ => return Err("give a run directory or checkpoint, or --env ID --policy random|scripted".into()),
@@ -296,7 +331,8 @@ fn run_checkpoint(args: &EvalArgs, target: &Path) -> Result<serde_json::Value, S
     if opts.episodes == 0 {
         return Err("--episodes must be at least 1".into());
     }
-    let mut watch = Watch::new(args, &cfg.run.env, opts.episodes)?;
+    let mut watch =
+        Watch::new(args, &cfg.run.env, opts.episodes)?.recording(args, &cfg.run.env, &cfg, opts.seed);
     if !args.quiet {
         eprintln!(
             "hive eval: {} on {} ({} env steps trained), {} {} episodes from seed {}",
@@ -332,7 +368,7 @@ fn run_policy(args: &EvalArgs, env_id: &str, policy: BuiltinPolicy) -> Result<se
     if episodes == 0 {
         return Err("--episodes must be at least 1".into());
     }
-    let mut watch = Watch::new(args, env_id, episodes)?;
+    let mut watch = Watch::new(args, env_id, episodes)?.recording(args, env_id, &cfg, seed);
     if !args.quiet {
         eprintln!(
             "hive eval: the {} policy on {env_id}, {episodes} episodes from seed {seed}",
@@ -349,6 +385,36 @@ fn run_policy(args: &EvalArgs, env_id: &str, policy: BuiltinPolicy) -> Result<se
         "seed": seed,
         // The script is a function of the state; the random policy draws its actions.
         "deterministic": policy == BuiltinPolicy::Scripted,
+    });
+    watch.summary(header, args, &result)
+}
+
+/// `hive eval --replay FILE`: the recorded episodes again, on the env the recording names.
+fn run_replay(args: &EvalArgs) -> Result<serde_json::Value, String> {
+    let Some(path) = &args.replay else {
+        return Err("--replay needs a FILE".into());
+    };
+    let rec = recording::read(path).map_err(|e| e.to_string())?;
+    let mut watch = Watch::new(args, &rec.env, rec.episodes.len())?;
+    if !args.quiet {
+        eprintln!(
+            "hive eval: replaying {} episodes of {} from {} (seed {})",
+            rec.episodes.len(),
+            rec.env,
+            path.display(),
+            rec.seed
+        );
+    }
+    let result = recording::replay(&rec, path, &mut |s| watch.observe(s)).map_err(|e| e.to_string())?;
+    let header = serde_json::json!({
+        "replay": path.display().to_string(),
+        "checkpoint": null,
+        "algo": null,
+        "env": rec.env,
+        "trained_env_steps": null,
+        "seed": rec.seed,
+        "frame_skip": rec.frame_skip,
+        "deterministic": true,
     });
     watch.summary(header, args, &result)
 }

@@ -9,6 +9,7 @@
 //!   [`env_render`]: an FPS level's person view as a PNG.
 //! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`;
 //!   [`eval_policy`]: the random and scripted policies it plays with `--env ID --policy`.
+//! - [`recording`]: recorded episodes (`--record FILE`, `hive eval --replay FILE`), checked on read.
 //! - [`render`]: scenes rasterised into PNG frames and animated GIFs.
 //! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
 //! - [`typeset`]: text in plots and frames, glyphs placed where the font says.
@@ -36,6 +37,7 @@ pub mod eval_policy;
 pub mod in_process;
 pub mod plot;
 pub mod progress;
+pub mod recording;
 pub mod render;
 pub mod roles;
 pub mod run_dir;
