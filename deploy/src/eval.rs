@@ -19,8 +19,9 @@
 use std::path::{Path, PathBuf};
 
 use hive_common::config::{self, Config};
+use hive_common::env::fps::render::View;
 use hive_common::env::scene::{self, Scene};
-use hive_common::env::{Action, UnknownEnv, registry};
+use hive_common::env::{Action, Env, UnknownEnv, registry};
 use hive_common::eval::{EvalResult, EvalStep};
 use hive_learner::checkpoint;
 use hive_learner::eval::{EvalOptions, evaluate_checkpoint};
@@ -90,6 +91,9 @@ pub struct EvalArgs {
 
 /// Draws episodes as they are evaluated; the first error stops the drawing and is reported at the end.
 struct Recorder {
+    /// An FPS level's copy, put into each step's state to draw the person's view (320x200 RGB),
+    /// and the GIF's frames per second (35 tics a second, as ViZDoom's, over the frame skip).
+    person: Option<(Box<dyn Env>, u32)>,
     dir: PathBuf,
     episodes: usize,
     gif: Option<GifWriter>,
@@ -108,24 +112,29 @@ impl Recorder {
     }
 
     fn draw(&mut self, step: &EvalStep<'_>) -> Result<(), String> {
-        let Some(scene) = scene_of(step) else {
-            return Err(format!("{} stopped drawing itself mid-episode", step.env.id()));
+        let (frame, fps) = match &mut self.person {
+            Some((level, fps)) => (person_view(&mut **level, step.env)?, *fps),
+            None => {
+                let Some(scene) = scene_of(step) else {
+                    return Err(format!("{} stopped drawing itself mid-episode", step.env.id()));
+                };
+                let text = format!(
+                    "{}   episode {}   step {}   return {:.2}\n{}",
+                    step.env.id(),
+                    step.episode + 1,
+                    step.step,
+                    step.episode_return,
+                    scene.caption
+                );
+                (rasterize(&scene, &text)?, scene.fps)
+            }
         };
-        let text = format!(
-            "{}   episode {}   step {}   return {:.2}\n{}",
-            step.env.id(),
-            step.episode + 1,
-            step.step,
-            step.episode_return,
-            scene.caption
-        );
-        let frame: Frame = rasterize(&scene, &text)?;
         let ep_dir = self.dir.join(format!("episode-{}", step.episode + 1));
         if step.step == 0 {
             std::fs::create_dir_all(&ep_dir)
                 .map_err(|e| format!("cannot create {}: {e}", ep_dir.display()))?;
             let gif = self.dir.join(format!("episode-{}.gif", step.episode + 1));
-            self.gif = Some(GifWriter::create(&gif, frame.width, frame.height, scene.fps)?);
+            self.gif = Some(GifWriter::create(&gif, frame.width, frame.height, fps)?);
         }
         write_png(&ep_dir.join(format!("frame-{:04}.png", step.step)), &frame)?;
         if let Some(gif) = &mut self.gif {
@@ -140,6 +149,23 @@ impl Recorder {
     }
 }
 
+/// What a person sees of the FPS level `env` is in, drawn by `level` (a copy of it) put into its state.
+fn person_view(level: &mut dyn Env, env: &dyn Env) -> Result<Frame, String> {
+    let mut state = Vec::new();
+    env.save_state(&mut state);
+    level.load_state(&state).map_err(|e| e.to_string())?;
+    let (width, height) = View::PERSON;
+    let mut rgb = vec![0u8; width * height * 3];
+    if let Some(g) = level.as_game_mut() {
+        g.person_view(&mut rgb);
+    }
+    Ok(Frame {
+        width: width as u32,
+        height: height as u32,
+        rgb,
+    })
+}
+
 /// The env's own scene, or one drawn from its observation.
 fn scene_of(step: &EvalStep<'_>) -> Option<Scene> {
     step.env.scene().or_else(|| {
@@ -151,8 +177,13 @@ fn scene_of(step: &EvalStep<'_>) -> Option<Scene> {
     })
 }
 
-/// Refuse `--render` early for an env that cannot draw itself (the registry says which can).
+/// Refuse `--render` early for an env that cannot draw itself (the registry says which can; the FPS
+/// levels draw the person's view).
 fn check_drawable(env_id: &str) -> Result<(), String> {
+    let levels = registry::game_ids();
+    if levels.contains(&env_id) {
+        return Ok(());
+    }
     let entry = registry::entry(env_id).ok_or_else(|| {
         UnknownEnv {
             id: env_id.to_string(),
@@ -166,6 +197,7 @@ fn check_drawable(env_id: &str) -> Result<(), String> {
         .iter()
         .filter(|e| e.scene)
         .map(|e| e.id)
+        .chain(levels)
         .collect();
     Err(format!(
         "--render: {env_id} cannot draw itself; envs that can: {}",
@@ -197,12 +229,16 @@ struct Watch {
 }
 
 impl Watch {
-    fn new(args: &EvalArgs, env_id: &str, episodes: usize) -> Result<Watch, String> {
+    /// For `episodes` episodes of `env_id`, built from `cfg` (as [`recording::make_env`] builds it).
+    fn new(args: &EvalArgs, env_id: &str, cfg: &Config, episodes: usize) -> Result<Watch, String> {
         let recorder = match &args.render {
             Some(dir) => {
                 check_drawable(env_id)?;
                 std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+                let level = recording::make_env(env_id, cfg)?;
+                let fps = (35 / cfg.fps.frame_skip).max(1);
                 Some(Recorder {
+                    person: level.as_game().is_some().then_some((level, fps)),
                     dir: dir.clone(),
                     episodes: args.render_episodes,
                     gif: None,
@@ -332,7 +368,7 @@ fn run_checkpoint(args: &EvalArgs, target: &Path) -> Result<serde_json::Value, S
         return Err("--episodes must be at least 1".into());
     }
     let mut watch =
-        Watch::new(args, &cfg.run.env, opts.episodes)?.recording(args, &cfg.run.env, &cfg, opts.seed);
+        Watch::new(args, &cfg.run.env, &cfg, opts.episodes)?.recording(args, &cfg.run.env, &cfg, opts.seed);
     if !args.quiet {
         eprintln!(
             "hive eval: {} on {} ({} env steps trained), {} {} episodes from seed {}",
@@ -368,7 +404,7 @@ fn run_policy(args: &EvalArgs, env_id: &str, policy: BuiltinPolicy) -> Result<se
     if episodes == 0 {
         return Err("--episodes must be at least 1".into());
     }
-    let mut watch = Watch::new(args, env_id, episodes)?.recording(args, env_id, &cfg, seed);
+    let mut watch = Watch::new(args, env_id, &cfg, episodes)?.recording(args, env_id, &cfg, seed);
     if !args.quiet {
         eprintln!(
             "hive eval: the {} policy on {env_id}, {episodes} episodes from seed {seed}",
@@ -395,7 +431,8 @@ fn run_replay(args: &EvalArgs) -> Result<serde_json::Value, String> {
         return Err("--replay needs a FILE".into());
     };
     let rec = recording::read(path).map_err(|e| e.to_string())?;
-    let mut watch = Watch::new(args, &rec.env, rec.episodes.len())?;
+    let (cfg, _) = rec.check().map_err(|e| e.to_string())?;
+    let mut watch = Watch::new(args, &rec.env, &cfg, rec.episodes.len())?;
     if !args.quiet {
         eprintln!(
             "hive eval: replaying {} episodes of {} from {} (seed {})",

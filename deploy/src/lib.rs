@@ -9,6 +9,7 @@
 //!   [`env_render`]: an FPS level's person view as a PNG.
 //! - [`eval`]: `hive eval` — evaluate a checkpoint, print a JSON summary, draw frames with `--render`;
 //!   [`eval_policy`]: the random and scripted policies it plays with `--env ID --policy`.
+//! - [`play`]: `hive play` — a person plays an FPS level in a window (minifb), `--record` for replays.
 //! - [`recording`]: recorded episodes (`--record FILE`, `hive eval --replay FILE`), checked on read.
 //! - [`render`]: scenes rasterised into PNG frames and animated GIFs.
 //! - [`plot`]: `hive plot` — learning curves of run directories as a PNG.
@@ -35,6 +36,7 @@ pub mod env_render;
 pub mod eval;
 pub mod eval_policy;
 pub mod in_process;
+pub mod play;
 pub mod plot;
 pub mod progress;
 pub mod recording;

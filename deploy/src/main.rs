@@ -89,6 +89,9 @@ enum Command {
     /// Evaluate a saved policy and watch it: `hive eval runs/cartpole-ppo-* --episodes 3 --render frames/`.
     /// Prints one JSON summary line.
     Eval(hive_deploy::eval::EvalArgs),
+    /// Play an FPS level in a window (arrows, space): `hive play Fps-Basic-v0 --record basic.json`,
+    /// then `hive eval --replay basic.json`. Prints one JSON line.
+    Play(hive_deploy::play::PlayArgs),
     /// Inspect configs: `hive config keys`, `hive config show configs/cartpole-dqn.toml`.
     Config {
         #[command(subcommand)]
@@ -148,6 +151,7 @@ fn main() -> ExitCode {
         Command::TrainLearner(a) => std::process::exit(train::learner_role(&a)),
         Command::TrainActor(a) => std::process::exit(train::actor_role(&a)),
         Command::Eval(args) => hive_deploy::eval::run(&args).map(|_| ()),
+        Command::Play(args) => hive_deploy::play::run(&args).map(|_| ()),
         // These three own their exit status (130 after SIGINT, 1 on error).
         Command::Bench(a) => std::process::exit(hive_deploy::bench::run_cli(&a)),
         Command::Actor(a) => std::process::exit(hive_deploy::roles::actor(a)),

@@ -145,6 +145,8 @@ pub struct ActionRecorder {
     recording: Recording,
     /// The config's `fps.frame_skip`, recorded if the env turns out to be an FPS level.
     frame_skip: u32,
+    /// The last episode has ended.
+    sealed: bool,
     /// The first step that could not be recorded (an action space recordings do not hold).
     error: Option<String>,
 }
@@ -154,6 +156,7 @@ impl ActionRecorder {
     pub fn new(env: &str, cfg: &Config, seed: u64) -> ActionRecorder {
         ActionRecorder {
             frame_skip: cfg.fps.frame_skip,
+            sealed: true,
             recording: Recording {
                 format: FORMAT.into(),
                 version: VERSION,
@@ -181,6 +184,7 @@ impl ActionRecorder {
                 ret: 0.0,
                 final_state: 0,
             });
+            self.sealed = false;
         }
         let Some(ep) = episodes.last_mut() else {
             return;
@@ -197,6 +201,16 @@ impl ActionRecorder {
         if step.done {
             ep.ret = step.episode_return;
             ep.final_state = state_fingerprint(step.env);
+            self.sealed = true;
+        }
+    }
+
+    /// Forget the last episode if it has not ended (`hive play`'s window closed during it): a
+    /// replay could not check where it ends.
+    pub fn drop_unfinished(&mut self) {
+        if !self.sealed {
+            self.recording.episodes.pop();
+            self.sealed = true;
         }
     }
 

@@ -87,6 +87,20 @@ fn a_recorded_evaluation_replays_with_the_same_returns_and_final_states() {
         serde_json::Value::Null
     );
 
+    // A replay draws as an evaluation does: an FPS level's person view, one frame after the reset
+    // and one per step, and the GIF.
+    let drawn = json(&hive(
+        &["eval", "-q", "--replay", "basic.json", "--render", "frames"],
+        &dir.0,
+    ));
+    let steps = drawn["lengths"][0].as_u64().unwrap() as usize;
+    assert_eq!(drawn["frames"], steps + 1);
+    let first = std::fs::read(dir.0.join("frames/episode-1/frame-0000.png")).unwrap();
+    assert_eq!(&first[1..4], b"PNG");
+    let gif = std::fs::read(dir.0.join("frames/episode-1.gif")).unwrap();
+    assert_eq!(&gif[..6], b"GIF89a");
+    assert_eq!((gif[6], gif[8]), (64, 200), "320x200, little-endian");
+
     // Replaying checks the final state too: one recorded with another fingerprint is refused.
     let path = dir.0.join("basic.json");
     let mut rec = recording::read(&path).unwrap();
@@ -209,7 +223,11 @@ fn a_damaged_or_foreign_recording_is_refused_with_what_is_wrong() {
             edited(&|v| v["extra"] = 1.into()),
             "unknown field",
         ),
-        ("a negative seed", edited(&|v| v["seed"] = (-1).into()), "expected u64"),
+        (
+            "a negative seed",
+            edited(&|v| v["seed"] = (-1).into()),
+            "expected u64",
+        ),
     ];
     for (what, text, expected) in cases {
         let path = write("bad.json", &text);

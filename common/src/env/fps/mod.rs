@@ -45,6 +45,8 @@ pub trait Game: super::Env {
     fn stats(&self) -> world::Stats;
     /// Whether the level has a flag to reach (Deadly Corridor), so `stats().flag_reached` means something.
     fn has_flag(&self) -> bool;
+    /// The action names, in the order of the discrete action indices (`hive play` maps keys to them).
+    fn action_names(&self) -> &'static [&'static str];
 }
 
 impl<L: Level> Game for Fps<L> {
@@ -59,6 +61,9 @@ impl<L: Level> Game for Fps<L> {
     }
     fn has_flag(&self) -> bool {
         self.world.flag.is_some()
+    }
+    fn action_names(&self) -> &'static [&'static str] {
+        L::ACTIONS
     }
 }
 
