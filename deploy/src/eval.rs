@@ -81,8 +81,8 @@ pub struct EvalArgs {
     #[arg(long, value_name = "FILE", conflicts_with = "replay")]
     pub record: Option<PathBuf>,
     /// Play the episodes recorded in FILE (by --record or `hive play --record`) again, checking that
-    /// each ends with the recorded return and final state.
-    #[arg(long, value_name = "FILE")]
+    /// each ends with the recorded return and final state (the file says the env, seed and episodes).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["episodes", "seed", "stochastic"])]
     pub replay: Option<PathBuf>,
     /// Print only the JSON line.
     #[arg(long, short)]
