@@ -6,7 +6,7 @@ use std::time::Duration;
 use hive_actor::transport::SinkConfig;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
-use hive_common::shm::{Qos, RolloutLayout, RunId};
+use hive_common::shm::{Qos, RolloutLayout};
 use hive_learner::cmaes_policy::{self, popsize};
 use hive_learner::population_feed::PopulationFeed;
 use hive_learner::transport::{RolloutSource, SourceConfig};
@@ -42,7 +42,7 @@ pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
 /// `stale_batches` (scores dropped: a candidate scored twice, or after its generation was told) and
 /// `rejected_batches`.
 pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -> Result<(), String> {
-    let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
+    let run = a.run_id()?;
     let net = cmaes_policy::network(cfg).map_err(|e| e.to_string())?;
     let dim = net.policy_params().len();
     let source = RolloutSource::create(SourceConfig {
@@ -68,6 +68,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
         &a.run_dir,
         a.quiet,
         resume.as_ref(),
+        a.generation,
         &mut |cfg, resume, saver, on_update| {
             cmaes_policy::train_on(cfg, &net, &mut feed, resume, saver, on_update)
         },
@@ -86,7 +87,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
 pub(super) fn actor(a: &ActorRoleArgs, cfg: &Config) -> Result<(), String> {
     let net = cmaes_policy::network(cfg).map_err(|e| e.to_string())?;
     let sink = SinkConfig {
-        run: RunId::new(&a.run).map_err(|e| e.to_string())?,
+        run: a.run_id()?,
         actor_id: a.id,
         incarnation: a.incarnation,
         credits: qos(cfg).credits,
