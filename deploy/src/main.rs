@@ -106,6 +106,19 @@ enum ConfigCommand {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// The free /dev/shm bytes `hive train` with these arguments needs, alone on stdout (what they are
+    /// on stderr): `docker run --shm-size=$(hive config shm CONFIG --actors 2) …`.
+    Shm {
+        config: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// As `hive train --actors N`: N actor processes.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+        actors: Option<u64>,
+        /// As `hive train --envs-per-actor K`.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=65536))]
+        envs_per_actor: Option<u64>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -180,6 +193,26 @@ fn main() -> ExitCode {
             ..Default::default()
         })
         .map(|c| print!("{}", c.to_toml())),
+        Command::Config {
+            what:
+                ConfigCommand::Shm {
+                    config,
+                    sets,
+                    actors,
+                    envs_per_actor,
+                },
+        } => train::resolve(&train::TrainArgs {
+            config,
+            sets,
+            actor_processes: actors.map(|n| n as usize),
+            envs_per_actor: envs_per_actor.map(|k| k as usize),
+            ..Default::default()
+        })
+        .and_then(|c| config_cmd::shm(&c))
+        .map(|(bytes, what)| {
+            eprintln!("{what}");
+            println!("{bytes}");
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

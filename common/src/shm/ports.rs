@@ -82,10 +82,16 @@ impl Qos {
         2 * self.actors + 4
     }
 
+    /// Rollout samples each actor's publisher preallocates: its credits, those the learner may hold,
+    /// and the one it has on loan.
+    pub fn samples_per_actor(&self) -> usize {
+        self.credits + self.max_held + 1
+    }
+
     /// Shared memory a run with these sizes maps, for the `/dev/shm` check (iceoryx2 preallocates
     /// `subscribers × (buffer + borrowed) + history + loaned` samples per publisher).
     pub fn planned_bytes(&self, rollout_payload_bytes: usize, weights_params: usize) -> u64 {
-        let per_actor = (self.credits + self.max_held + 1) as u64 * rollout_payload_bytes as u64;
+        let per_actor = self.samples_per_actor() as u64 * rollout_payload_bytes as u64;
         let weights = (self.ports() * 3 + 2) as u64 * (weights_params as u64 * 4);
         per_actor * self.actors as u64 + weights + (1 << 20)
     }

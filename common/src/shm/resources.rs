@@ -154,15 +154,29 @@ pub struct ShmSpaceError {
     pub what: String,
 }
 
+impl ShmSpaceError {
+    /// What the check asks to be free: [`shm_needed`] of the plan.
+    pub fn needed_bytes(&self) -> u64 {
+        shm_needed(self.planned_bytes)
+    }
+}
+
 impl std::fmt::Display for ShmSpaceError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mib = |b: u64| b as f64 / 1048576.0;
         write!(
             f,
-            "{SHM_DIR} has {:.1} MiB free but this run plans {:.1} MiB of shared memory ({}); \
-             enlarge {SHM_DIR} (e.g. `docker run --shm-size=1g`) or plan smaller batches / fewer actors",
-            self.free_bytes as f64 / 1048576.0,
-            self.planned_bytes as f64 / 1048576.0,
-            self.what
+            "{SHM_DIR} has {} bytes ({:.1} MiB) free but this run needs {} bytes ({:.1} MiB): it plans \
+             {:.1} MiB of shared memory ({}) and 10% for iceoryx2's management; enlarge {SHM_DIR} \
+             (`docker run --shm-size={}`, a Kubernetes emptyDir with medium Memory and that sizeLimit; \
+             `hive config shm CONFIG` prints it) or plan smaller batches / fewer actors",
+            self.free_bytes,
+            mib(self.free_bytes),
+            self.needed_bytes(),
+            mib(self.needed_bytes()),
+            mib(self.planned_bytes),
+            self.what,
+            self.needed_bytes()
         )
     }
 }
@@ -178,13 +192,19 @@ pub fn free_bytes(dir: &str) -> Option<u64> {
     (rc == 0).then_some(st.f_bavail as u64 * st.f_frsize as u64)
 }
 
-/// Refuse a plan that does not fit into free `/dev/shm` (with 10% head-room for iceoryx2's own management
-/// segments). Where `/dev/shm` cannot be read the check passes: there is nothing better to say.
+/// The free `/dev/shm` a plan of `planned_bytes` needs: the plan and 10% head-room for iceoryx2's own
+/// management segments. The one number both the check and `hive config shm` (deploy files) use.
+pub fn shm_needed(planned_bytes: u64) -> u64 {
+    planned_bytes.saturating_add(planned_bytes / 10)
+}
+
+/// Refuse a plan that does not fit into free `/dev/shm` ([`shm_needed`]). Where `/dev/shm` cannot be
+/// read the check passes: there is nothing better to say.
 pub fn check_shm_space(planned_bytes: u64, what: &str) -> Result<(), ShmSpaceError> {
     let Some(free) = free_bytes(SHM_DIR) else {
         return Ok(());
     };
-    if planned_bytes.saturating_add(planned_bytes / 10) > free {
+    if shm_needed(planned_bytes) > free {
         return Err(ShmSpaceError {
             free_bytes: free,
             planned_bytes,
@@ -205,7 +225,10 @@ mod tests {
             let e = check_shm_space(u64::MAX / 2, "a test plan").unwrap_err();
             let s = e.to_string();
             assert!(
-                s.contains("MiB free") && s.contains("a test plan") && s.contains("--shm-size"),
+                s.contains("MiB) free")
+                    && s.contains(&format!("needs {} bytes", shm_needed(u64::MAX / 2)))
+                    && s.contains("a test plan")
+                    && s.contains("--shm-size"),
                 "{s}"
             );
         }

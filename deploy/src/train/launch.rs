@@ -8,7 +8,7 @@ use std::time::Duration;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::shm::RunId;
-use hive_common::shm::resources::check_shm_space;
+use hive_common::shm::resources::{check_shm_space, shm_needed};
 
 use super::exit::{resume_hint, stopped};
 use super::roles;
@@ -30,9 +30,6 @@ pub(super) fn launch(
             algorithm.name()
         ));
     }
-    // Size check before anything is created: a full /dev/shm kills with SIGBUS instead of an error.
-    let (planned, what) = roles::planned_shm(cfg, algorithm)?;
-    check_shm_space(planned, &what).map_err(|e| e.to_string())?;
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
 
     let run = RunId::generate();
@@ -65,6 +62,31 @@ pub(super) fn launch(
         (StopReason::Signal, _) => stopped("stopped by a signal; every process ended", dir),
         (StopReason::Fatal(e), _) => Err(format!("the run failed: {e}; {}", resume_hint(dir))),
         (StopReason::Finished, None) => Err("the learner finished without a summary line".into()),
+    }
+}
+
+/// The shared memory `cfg` plans to map (bytes, what they are) when it runs over processes; `None`
+/// when it maps none (over threads, or an algorithm that runs only there).
+pub fn planned_shm(cfg: &Config) -> Result<Option<(u64, String)>, String> {
+    let algorithm = Algorithm::of(cfg).map_err(|e| e.to_string())?;
+    if cfg.run.transport != "processes" || !algorithm.runs_over_processes() {
+        return Ok(None);
+    }
+    roles::planned_shm(cfg, algorithm).map(Some)
+}
+
+/// The free `/dev/shm` bytes `hive train` asks of `cfg` before it starts: what `hive config shm`
+/// prints and the deploy files size `/dev/shm` by (0 for a run that maps none).
+pub fn shm_bytes_needed(cfg: &Config) -> Result<u64, String> {
+    Ok(planned_shm(cfg)?.map_or(0, |(planned, _)| shm_needed(planned)))
+}
+
+/// Refuse a run whose shared memory does not fit into free `/dev/shm`, before anything of it exists
+/// (run directory, processes, shared memory): a full `/dev/shm` kills with SIGBUS instead of an error.
+pub(super) fn check_shm(cfg: &Config) -> Result<(), String> {
+    match planned_shm(cfg)? {
+        Some((planned, what)) => check_shm_space(planned, &what).map_err(|e| e.to_string()),
+        None => Ok(()),
     }
 }
 

@@ -29,6 +29,7 @@ use hive_common::config::{self, Config};
 use hive_learner::checkpoint::{self, Checkpoint};
 
 pub use args::{DEFAULT_CONFIG, TrainArgs, resolve};
+pub use launch::{planned_shm, shm_bytes_needed};
 pub use roles::{ActorRoleArgs, LearnerRoleArgs, actor_role, learner_role};
 
 use crate::run_dir;
@@ -50,6 +51,7 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         }
         .to_string());
     }
+    launch::check_shm(&cfg)?;
     let dir = run_dir::create(args.run_dir.as_deref(), &cfg.run.name)
         .map_err(|e| format!("cannot create the run directory: {e}"))?;
     summary::write(&dir.join("config.toml"), &cfg.to_toml())?;
@@ -107,6 +109,7 @@ fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
             ckpt.env_steps,
         ));
     }
+    launch::check_shm(&cfg)?;
     summary::write(&dir.join("config.toml"), &cfg.to_toml())?;
     if !args.quiet {
         eprintln!(

@@ -41,9 +41,10 @@ pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
     let actor = DqnActor::for_config(cfg, 0)?;
     let payload = actor.layout(cfg.dqn.actor_batch_steps).payload_bytes();
     let what = format!(
-        "{} actors x {:.2} MiB transition batches",
+        "{} actors x {} samples x {:.1} KiB transition batches, and weights",
         cfg.run.actors,
-        payload as f64 / 1048576.0
+        qos(cfg).samples_per_actor(),
+        payload as f64 / 1024.0
     );
     Ok((qos(cfg).planned_bytes(payload, n_params), what))
 }

@@ -32,9 +32,10 @@ pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
         .map_err(|e| e.to_string())?;
     let payload = actor.layout(cfg.ppo.n_steps).payload_bytes();
     let what = format!(
-        "{} actors x {:.1} MiB rollouts",
+        "{} actors x {} samples x {:.1} KiB rollouts, and weights",
         cfg.run.actors,
-        payload as f64 / 1048576.0
+        qos(cfg).samples_per_actor(),
+        payload as f64 / 1024.0
     );
     Ok((qos(cfg).planned_bytes(payload, net.num_params()), what))
 }
