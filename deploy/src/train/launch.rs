@@ -8,7 +8,7 @@ use std::time::Duration;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::shm::RunId;
-use hive_common::shm::resources::{check_shm_space, shm_needed};
+use hive_common::shm::resources::check_shm_space;
 
 use super::exit::{resume_hint, stopped};
 use super::roles;
@@ -66,19 +66,14 @@ pub(super) fn launch(
 }
 
 /// The shared memory `cfg` plans to map (bytes, what they are) when it runs over processes; `None`
-/// when it maps none (over threads, or an algorithm that runs only there).
+/// when it maps none (over threads, or an algorithm that runs only there). `hive config shm` prints
+/// what the check asks of it, and the deploy files size `/dev/shm` by that.
 pub fn planned_shm(cfg: &Config) -> Result<Option<(u64, String)>, String> {
     let algorithm = Algorithm::of(cfg).map_err(|e| e.to_string())?;
     if cfg.run.transport != "processes" || !algorithm.runs_over_processes() {
         return Ok(None);
     }
     roles::planned_shm(cfg, algorithm).map(Some)
-}
-
-/// The free `/dev/shm` bytes `hive train` asks of `cfg` before it starts: what `hive config shm`
-/// prints and the deploy files size `/dev/shm` by (0 for a run that maps none).
-pub fn shm_bytes_needed(cfg: &Config) -> Result<u64, String> {
-    Ok(planned_shm(cfg)?.map_or(0, |(planned, _)| shm_needed(planned)))
 }
 
 /// Refuse a run whose shared memory does not fit into free `/dev/shm`, before anything of it exists

@@ -29,7 +29,7 @@ use hive_common::config::{self, Config};
 use hive_learner::checkpoint::{self, Checkpoint};
 
 pub use args::{DEFAULT_CONFIG, TrainArgs, resolve};
-pub use launch::{planned_shm, shm_bytes_needed};
+pub use launch::planned_shm;
 pub use roles::{ActorRoleArgs, LearnerRoleArgs, actor_role, learner_role};
 
 use crate::run_dir;
