@@ -23,6 +23,12 @@ spec:
       # `hive actors` fails within seconds while no run is there; the pod restarts (with back-off) and
       # joins when the learner is up, or rejoins after it came back.
       restartPolicy: Always
+      # the image's `hive` user; fsGroup makes the volumes writable for it
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
       terminationGracePeriodSeconds: 30
       containers:
         - name: actors

@@ -50,6 +50,12 @@ spec:
         app.kubernetes.io/component: learner
     spec:
       restartPolicy: Never
+      # the image's `hive` user; fsGroup makes the volumes writable for it
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
       # SIGTERM first: the learner writes a stop checkpoint before it exits.
       terminationGracePeriodSeconds: 120
       containers:

@@ -526,6 +526,21 @@ fn volumes_are_where_the_binary_writes_and_dev_shm_fits_the_run() {
         "runs outlive the pod"
     );
 
+    // The pods run as the image's user, and their volumes are its group's.
+    let uid = container_one("RUN")
+        .iter()
+        .find_map(|r| {
+            r.split_once("--uid ")
+                .and_then(|(_, t)| t.split_whitespace().next())
+        })
+        .map(|u| u.parse::<i64>().expect("a numeric uid"))
+        .expect("the image makes its user with --uid");
+    for w in [k8s.learner(), k8s.actors()] {
+        let sc = &pod(w).0["securityContext"];
+        assert_eq!(sc["runAsUser"].as_i64(), Some(uid), "{sc:?}");
+        assert_eq!(sc["fsGroup"].as_i64(), Some(uid), "{sc:?}");
+    }
+
     // /dev/shm (the binary's own constant) is memory, at least what `hive train` checks for.
     let actors_cmd = k8s.command(k8s.actors(), "deploy/k8s/actors.yaml");
     let actors_count = actors_cmd.value("--count").expect("--count");
