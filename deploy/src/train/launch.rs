@@ -104,9 +104,6 @@ pub(crate) fn supervise_run(
             algorithm.name()
         ));
     }
-    // Size check before anything is created: a full /dev/shm kills with SIGBUS instead of an error.
-    let (planned, what) = roles::planned_shm(cfg, algorithm)?;
-    check_shm_space(planned, &what).map_err(|e| e.to_string())?;
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
 
     let run = RunId::generate();
@@ -133,6 +130,26 @@ pub(crate) fn supervise_run(
         chaos: options.chaos,
     };
     supervise_with(plan, &crate::signals::stop_requested, on_tick)
+}
+
+/// The shared memory `cfg` plans to map (bytes, what they are) when it runs over processes; `None`
+/// when it maps none (over threads, or an algorithm that runs only there). `hive config shm` prints
+/// what the check asks of it, and the deploy files size `/dev/shm` by that.
+pub fn planned_shm(cfg: &Config) -> Result<Option<(u64, String)>, String> {
+    let algorithm = Algorithm::of(cfg).map_err(|e| e.to_string())?;
+    if cfg.run.transport != "processes" || !algorithm.runs_over_processes() {
+        return Ok(None);
+    }
+    roles::planned_shm(cfg, algorithm).map(Some)
+}
+
+/// Refuse a run whose shared memory does not fit into free `/dev/shm`, before anything of it exists
+/// (run directory, processes, shared memory): a full `/dev/shm` kills with SIGBUS instead of an error.
+pub(super) fn check_shm(cfg: &Config) -> Result<(), String> {
+    match planned_shm(cfg)? {
+        Some((planned, what)) => check_shm_space(planned, &what).map_err(|e| e.to_string()),
+        None => Ok(()),
+    }
 }
 
 /// The learner process's arguments (`hive train-learner …`).
