@@ -934,6 +934,7 @@ mod tests {
         let sets: Vec<String> = [
             "ppo.gamma=0.5",
             "ppo_cma.history=3",
+            "cmaes.sigma0=0.3",
             "dqn.gamma=0.5",
             "drone.grid=7",
             "drone_train.eps_final=0.5",
@@ -946,7 +947,7 @@ mod tests {
         let c = from_str("", "c.toml", &sets).unwrap();
         assert_eq!(from_str(&c.to_toml(), "x.toml", &[]).unwrap(), c);
         let sections = c.to_toml().lines().filter(|l| l.starts_with('[')).count();
-        assert_eq!(sections, 8, "{}", c.to_toml());
+        assert_eq!(sections, 9, "{}", c.to_toml());
     }
 
     #[test]
