@@ -74,9 +74,8 @@ fn ppo_learns_from_u8_frames_with_the_nature_cnn_in_process_and_over_two_actor_p
 /// A short PPO run on an FPS level (configs/fps-basic.toml, two frames stacked, frame skip 4) in-process
 /// and over two actor processes: the (100, 160, 2) u8 frames go through the rollout columns and the
 /// Nature CNN's packing, both transports train alike, nothing is lost, and the numbers are Basic's.
-/// Not a learning threshold: 512 steps are far too few. (Rollouts of 32 steps: an actor process
-/// beats its heartbeat between rollouts, and a long Nature-CNN rollout on a loaded machine can take
-/// longer than the deadline.)
+/// Not a learning threshold: 512 steps are far too few. (Rollouts of 32 steps keep it short; the
+/// actors beat their heartbeat during a rollout too, so a longer one would not be taken for hung.)
 #[test]
 fn ppo_runs_on_an_fps_level_with_a_frame_stack_in_process_and_over_two_actor_processes() {
     let cfg = format!("{}/../configs/fps-basic.toml", env!("CARGO_MANIFEST_DIR"));
