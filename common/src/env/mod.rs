@@ -45,7 +45,7 @@ pub use obs::{Obs, ObsDtype, ObsElem, ObsVec};
 pub use pendulum::Pendulum;
 pub use registry::{EnvError, EnvParams, UnknownEnv};
 pub use space::{ActionError, Space};
-pub use vec_env::{EpisodeStats, VecEnv, VecStepError};
+pub use vec_env::{Autoreset, EpisodeStats, VecEnv, VecStepError};
 
 use numpy_rng::NumpyRng;
 

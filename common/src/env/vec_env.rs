@@ -9,6 +9,10 @@
 //!   episode is in [`VecEnv::final_obs`], so PPO can bootstrap a truncated episode from it.
 //! - Per-env return and length are accumulated (like `RecordEpisodeStatistics`) and reported in
 //!   [`VecEnv::finished_episodes`] for the episodes that ended in the last step.
+//! - [`Autoreset::NextStep`] (Gymnasium 1.x's default, for the Python bindings) instead leaves a finished
+//!   env's last observation in [`VecEnv::obs`] and resets it on the next step, which ignores its action
+//!   and reports reward 0, not terminated, not truncated. Each env draws from its own generator either
+//!   way, so the two modes see the same episodes; only when a reset is shown differs.
 //!
 //! All buffers are flat and allocated once; a step does not allocate. The envs are `Box<dyn Env>`:
 //! an earlier version dispatched on the concrete env types and measured no faster (the bench
@@ -127,10 +131,25 @@ impl AnyFrames {
     }
 }
 
+/// When a finished env starts its next episode (Gymnasium's `AutoresetMode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Autoreset {
+    /// In the step that ended the episode (SB3, CleanRL; what training uses).
+    #[default]
+    SameStep,
+    /// In the step after it, which ignores that env's action (Gymnasium 1.x's vector envs).
+    NextStep,
+}
+
 /// The per-step outputs and the episode bookkeeping, all flat.
 struct Buffers {
     obs_dim: usize,
+    autoreset: Autoreset,
+    /// Envs whose episode ended in the last step and that reset in the next ([`Autoreset::NextStep`]).
+    pending_reset: Vec<bool>,
     rewards: Vec<f32>,
+    /// The rewards as the envs gave them (Gymnasium's vector envs return `float64`).
+    rewards_f64: Vec<f64>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
     has_final: Vec<bool>,
@@ -168,8 +187,19 @@ impl Buffers {
         self.finished_success.clear();
         for (i, env) in envs.iter_mut().enumerate() {
             let obs = &mut f.obs[i * d..(i + 1) * d];
+            if self.pending_reset[i] {
+                self.pending_reset[i] = false;
+                T::reset(env.as_mut(), None, obs);
+                self.rewards[i] = 0.0;
+                self.rewards_f64[i] = 0.0;
+                self.terminated[i] = false;
+                self.truncated[i] = false;
+                self.has_final[i] = false;
+                continue;
+            }
             let step = T::step(env.as_mut(), action(i), obs);
             self.rewards[i] = step.reward as f32;
+            self.rewards_f64[i] = step.reward;
             self.terminated[i] = step.terminated;
             self.truncated[i] = step.truncated;
             self.ep_ret[i] += step.reward;
@@ -185,18 +215,21 @@ impl Buffers {
                 self.finished_success.push(env.success());
                 self.ep_ret[i] = 0.0;
                 self.ep_len[i] = 0;
-                T::reset(env.as_mut(), None, obs);
+                match self.autoreset {
+                    Autoreset::SameStep => T::reset(env.as_mut(), None, obs),
+                    Autoreset::NextStep => self.pending_reset[i] = true,
+                }
             }
         }
     }
 }
 
-/// Reset env `i` of `envs` with seed `seed + i` into its `d` values of `obs`.
-fn reset_frames<T: ObsElem>(envs: &mut [Box<dyn Env>], seed: u64, d: usize, obs: &mut [T]) {
+/// Reset env `i` of `envs` with seed `seed + i` (or with none) into its `d` values of `obs`.
+fn reset_frames<T: ObsElem>(envs: &mut [Box<dyn Env>], seed: Option<u64>, d: usize, obs: &mut [T]) {
     for (i, env) in envs.iter_mut().enumerate() {
         T::reset(
             env.as_mut(),
-            Some(seed.wrapping_add(i as u64)),
+            seed.map(|s| s.wrapping_add(i as u64)),
             &mut obs[i * d..(i + 1) * d],
         );
     }
@@ -280,7 +313,10 @@ impl VecEnv {
         };
         let buf = Buffers {
             obs_dim: d,
+            autoreset: Autoreset::SameStep,
+            pending_reset: vec![false; k],
             rewards: vec![0.0; k],
+            rewards_f64: vec![0.0; k],
             terminated: vec![false; k],
             truncated: vec![false; k],
             has_final: vec![false; k],
@@ -305,13 +341,21 @@ impl VecEnv {
 
     /// Reset every env, env `i` with seed `seed + i`, and clear the episode statistics.
     pub fn reset(&mut self, seed: u64) {
+        self.reset_with(Some(seed));
+    }
+
+    /// [`Self::reset`], or with `None` every env continues its own generator (Gymnasium's
+    /// `reset(seed=None)`).
+    pub fn reset_with(&mut self, seed: Option<u64>) {
         let b = &mut self.buf;
         let d = b.obs_dim;
         match &mut self.frames {
             AnyFrames::F32(f) => reset_frames(&mut self.envs, seed, d, &mut f.obs),
             AnyFrames::U8(f) => reset_frames(&mut self.envs, seed, d, &mut f.obs),
         }
+        b.pending_reset.fill(false);
         b.rewards.fill(0.0);
+        b.rewards_f64.fill(0.0);
         b.terminated.fill(false);
         b.truncated.fill(false);
         b.has_final.fill(false);
@@ -319,6 +363,14 @@ impl VecEnv {
         b.ep_len.fill(0);
         b.finished.clear();
         b.finished_success.clear();
+    }
+
+    /// Reset finished envs as `mode` says from now on ([`Autoreset::SameStep`] unless set).
+    /// [`Self::save_state`] does not keep a pending [`Autoreset::NextStep`] reset: checkpoints are
+    /// written by training, which resets in the same step.
+    pub fn with_autoreset(mut self, mode: Autoreset) -> VecEnv {
+        self.buf.autoreset = mode;
+        self
     }
 
     /// Step env `i` with the discrete action `actions[i]`.
@@ -458,6 +510,11 @@ impl VecEnv {
         &self.buf.rewards
     }
 
+    /// The last step's rewards exactly as the envs gave them.
+    pub fn rewards_f64(&self) -> &[f64] {
+        &self.buf.rewards_f64
+    }
+
     pub fn terminated(&self) -> &[bool] {
         &self.buf.terminated
     }
@@ -594,6 +651,33 @@ mod tests {
             episodes > 5,
             "the action pattern should end several episodes, ended {episodes}"
         );
+    }
+
+    #[test]
+    fn next_step_autoreset_shows_the_same_episodes_one_step_later() {
+        // One env, so that the step the next-step vector spends on a reset is a step the same-step
+        // vector skips: both then see the same observations, one step apart after each episode's end.
+        let mut same = VecEnv::new("CartPole-v1", 1, 5).unwrap();
+        let mut next = VecEnv::new("CartPole-v1", 1, 5)
+            .unwrap()
+            .with_autoreset(Autoreset::NextStep);
+        let mut ended = 0;
+        for t in 0..100 {
+            let pending = next.terminated()[0] || next.truncated()[0];
+            next.step_discrete(&[1]).unwrap();
+            if pending {
+                assert_eq!(next.rewards_f64(), [0.0]);
+                assert!(!next.terminated()[0] && !next.truncated()[0] && next.final_obs(0).is_none());
+                assert_eq!(next.obs(), same.obs(), "step {t}: the reset");
+                continue;
+            }
+            same.step_discrete(&[1]).unwrap();
+            assert_eq!(same.rewards_f64(), next.rewards_f64());
+            assert_eq!(same.finished_episodes(), next.finished_episodes());
+            assert_eq!(next.obs(), same.final_obs(0).unwrap_or(same.obs()), "step {t}");
+            ended += next.finished_episodes().len();
+        }
+        assert!(ended >= 2, "episodes ended: {ended}");
     }
 
     #[test]
