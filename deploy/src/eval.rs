@@ -18,8 +18,7 @@ use hive_common::config;
 use hive_common::env::scene::{self, Scene};
 use hive_common::env::{Action, UnknownEnv, registry};
 use hive_common::eval::{EvalResult, EvalStep};
-use hive_learner::checkpoint;
-use hive_learner::eval::{EvalOptions, evaluate_checkpoint};
+use hive_learner::eval::{EvalOptions, Loaded, evaluate_checkpoint, load_checkpoint};
 
 use crate::eval_policy::{self, BuiltinPolicy, Counters};
 use crate::progress::Progress;
@@ -282,12 +281,11 @@ pub fn run(args: &EvalArgs) -> Result<serde_json::Value, String> {
 
 /// `hive eval RUN_DIR|CHECKPOINT`: the checkpoint's policy on the env it was trained on.
 fn run_checkpoint(args: &EvalArgs, target: &Path) -> Result<serde_json::Value, String> {
-    let path = checkpoint::resolve(target).map_err(|e| e.to_string())?;
-    let ckpt = checkpoint::read(&path).map_err(|e| e.to_string())?;
-    let cfg = ckpt.config().map_err(|e| e.at(&path).to_string())?;
-    hive_learner::network::id_for(&cfg)
-        .and_then(|net| ckpt.check_network(&net))
-        .map_err(|e| e.at(&path).to_string())?;
+    let Loaded {
+        path,
+        checkpoint: ckpt,
+        config: cfg,
+    } = load_checkpoint(target).map_err(|e| e.to_string())?;
     let opts = EvalOptions {
         episodes: args.episodes.unwrap_or(cfg.run.eval_episodes),
         seed: args.seed.unwrap_or(cfg.run.seed + 100_000),

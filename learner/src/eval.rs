@@ -148,6 +148,31 @@ pub fn evaluate_dqn_with(
     ))
 }
 
+/// A checkpoint ready to act: where it was found, the record, and the config it was trained with.
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    pub path: std::path::PathBuf,
+    pub checkpoint: Checkpoint,
+    pub config: Config,
+}
+
+/// The checkpoint of a run directory (its newest) or a checkpoint file, read, its config parsed and its
+/// weights checked against the network that config builds: what `hive eval RUN` and the Python
+/// bindings' `hive_rl.load` act with. Every refusal names the file.
+pub fn load_checkpoint(target: &std::path::Path) -> Result<Loaded, crate::checkpoint::CheckpointError> {
+    let path = crate::checkpoint::resolve(target)?;
+    let checkpoint = crate::checkpoint::read(&path)?;
+    let config = checkpoint.config().map_err(|e| e.at(&path))?;
+    crate::network::id_for(&config)
+        .and_then(|net| checkpoint.check_network(&net))
+        .map_err(|e| e.at(&path))?;
+    Ok(Loaded {
+        path,
+        checkpoint,
+        config,
+    })
+}
+
 /// Evaluate a checkpoint's weights (and observation normaliser) with the network `cfg` builds
 /// (normally [`Checkpoint::config`]); refused unless the weights belong to that network
 /// ([`Checkpoint::check_network`]).
