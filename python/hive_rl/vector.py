@@ -16,10 +16,10 @@ from hive_rl.spaces import space_from
 class HiveVectorEnv(VectorEnv):
     """``num_envs`` envs of ``env_id``, next-step autoreset (Gymnasium 1.x's default), with
     ``info["episode"]`` / ``info["_episode"]`` as ``gymnasium.wrappers.vector.RecordEpisodeStatistics``
-    writes them. ``reset(seed=s)`` seeds env ``i`` with ``s + i``."""
+    writes them. ``reset(seed=s)`` seeds env ``i`` with ``s + i``; a first ``reset()`` without a seed
+    continues from seeds ``0 + i`` (Gymnasium's envs would draw theirs from the OS)."""
 
     def __init__(self, env_id: str, num_envs: int, **options: Any) -> None:
-        options.pop("max_episode_steps", None)  # gymnasium.make_vec's; each env has its own limit
         self._v = _hive.VecEnv(env_id, num_envs, options)
         self.num_envs = num_envs
         self.single_observation_space = space_from(self._v.observation_space())
