@@ -10,12 +10,18 @@
 //! - A lockstep learner (in-process DQN, SB3's pacing) also says with each credit what to collect
 //!   ([`Request`]); actors that run free (every other case) get none and choose for themselves.
 //!
-//! Two implementations: [`shm`] (iceoryx2 between processes) and [`channels`] (crossbeam channels
-//! between threads of one process). The learner's feeds and the actor loops are written once over the
-//! two traits, so a remote transport is one more file here that implements them.
+//! Three implementations: [`shm`] (iceoryx2 between processes), [`channels`] (crossbeam channels
+//! between threads of one process) and, with the `zenoh` feature, `zenoh` (actors on other hosts:
+//! the learner's source, and the bridge a remote host runs between its local actors and the learner).
+//! The learner's feeds and the actor loops are written once over the two traits; [`merge`] makes one
+//! source of two (local shared memory and remote Zenoh batches together).
 
+pub(crate) mod account;
 pub mod channels;
+pub mod merge;
 pub mod shm;
+#[cfg(feature = "zenoh")]
+pub mod zenoh;
 
 use std::time::Duration;
 

@@ -35,6 +35,11 @@ impl<'a> RolloutView<'a> {
         self.header
     }
 
+    /// The payload the header was validated against (a relay forwards it as it is).
+    pub fn payload(&self) -> &'a [u8] {
+        self.payload
+    }
+
     pub fn column(&self, kind: ColumnKind) -> Option<&'a Column> {
         find(self.header, kind).map(|i| &self.header.columns[i])
     }
