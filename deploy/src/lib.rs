@@ -14,6 +14,8 @@
 //! - [`typeset`]: text in plots and frames, glyphs placed where the font says.
 //! - [`bench`]: `hive bench`, the transport benchmark, and its in-process baseline.
 //! - [`roles`]: `hive actor …` / `hive learner …`, the processes the launcher spawns.
+//! - `remote` (the `zenoh` feature): `hive actors --connect`, a remote host's actors and relay, and
+//!   the learner's source of remote actors.
 //! - [`supervisor`]: spawning children (before any iceoryx2 object exists in the parent, and with
 //!   inherited descriptors closed), restarts with back-off, heartbeat deadlines, orderly shutdown.
 //! - [`signals`]: SIGINT / SIGTERM flags.
@@ -36,6 +38,8 @@ pub mod eval_policy;
 pub mod in_process;
 pub mod plot;
 pub mod progress;
+#[cfg(feature = "zenoh")]
+pub mod remote;
 pub mod render;
 pub mod roles;
 pub mod run_dir;

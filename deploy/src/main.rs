@@ -54,7 +54,26 @@ enum Command {
         /// count: `hive train --resume runs/cartpole-ppo-20261215-101500 --actors 4` (PPO).
         #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["config", "run_dir"])]
         resume: Option<PathBuf>,
+        /// Let remote actors join over Zenoh, listening here: `--listen tcp/0.0.0.0:7447` (PPO; a
+        /// hive built with `--features zenoh`). On the other hosts: `hive actors --connect ADDR`.
+        #[arg(long, value_name = "ADDR", requires_all = ["actors", "remote_actors"])]
+        listen: Option<String>,
+        /// With --listen: this many of the run's actors are remote (beside the --actors local ones).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256), requires = "listen")]
+        remote_actors: Option<u64>,
     },
+    /// Actor processes on this host for a run on another: `hive actors --connect tcp/LEARNER:7447
+    /// --count 4` (they get the run, its config and the weights from the learner).
+    #[cfg(feature = "zenoh")]
+    Actors(hive_deploy::remote::ActorsArgs),
+    /// Internal: the relay process of `hive actors`.
+    #[cfg(feature = "zenoh")]
+    #[command(hide = true)]
+    ActorsRelay(hive_deploy::remote::RelayArgs),
+    /// Internal: an actor process of `hive actors`.
+    #[cfg(feature = "zenoh")]
+    #[command(hide = true)]
+    ActorsActor(hive_deploy::remote::RemoteActorArgs),
     /// Internal: the learner process of `hive train --actors N`.
     #[command(hide = true)]
     TrainLearner(hive_deploy::train::LearnerRoleArgs),
@@ -120,6 +139,8 @@ fn main() -> ExitCode {
         actors: None,
         envs_per_actor: None,
         resume: None,
+        listen: None,
+        remote_actors: None,
     }) {
         Command::Train {
             config,
@@ -131,6 +152,8 @@ fn main() -> ExitCode {
             actors,
             envs_per_actor,
             resume,
+            listen,
+            remote_actors,
         } => {
             let args = train::TrainArgs {
                 config,
@@ -142,11 +165,19 @@ fn main() -> ExitCode {
                 actor_processes: actors.map(|n| n as usize),
                 envs_per_actor: envs_per_actor.map(|k| k as usize),
                 resume,
+                listen,
+                remote_actors: remote_actors.unwrap_or(0) as usize,
             };
             train::run(&args).map(|_| ())
         }
         Command::TrainLearner(a) => std::process::exit(train::learner_role(&a)),
         Command::TrainActor(a) => std::process::exit(train::actor_role(&a)),
+        #[cfg(feature = "zenoh")]
+        Command::Actors(a) => hive_deploy::remote::actors(&a),
+        #[cfg(feature = "zenoh")]
+        Command::ActorsRelay(a) => std::process::exit(hive_deploy::remote::relay_role(&a)),
+        #[cfg(feature = "zenoh")]
+        Command::ActorsActor(a) => std::process::exit(hive_deploy::remote::remote_actor(&a)),
         Command::Eval(args) => hive_deploy::eval::run(&args).map(|_| ()),
         // These three own their exit status (130 after SIGINT, 1 on error).
         Command::Bench(a) => std::process::exit(hive_deploy::bench::run_cli(&a)),

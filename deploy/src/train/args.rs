@@ -24,6 +24,10 @@ pub struct TrainArgs {
     pub envs_per_actor: Option<usize>,
     /// `--resume RUN_DIR`: continue that run from its newest checkpoint.
     pub resume: Option<PathBuf>,
+    /// `--listen ADDR`: remote actors (`hive actors --connect ADDR`) join the run there.
+    pub listen: Option<String>,
+    /// `--remote-actors N`: how many; they are the run's actors beside the `--actors` local ones.
+    pub remote_actors: usize,
 }
 
 /// Resolve the config a `hive train` would run: the file (or the built-in default), then `--set`,
@@ -46,7 +50,7 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
 }
 
 /// The command line's changes to a config, as `key=value` overrides: `--set`, `--seed`, `--steps`,
-/// `--actors`, `--envs-per-actor`.
+/// `--actors` (with `--remote-actors`: the run's actors are both), `--envs-per-actor`.
 pub(super) fn overrides(args: &TrainArgs) -> Vec<String> {
     let mut sets = args.sets.clone();
     if let Some(s) = args.seed {
@@ -56,7 +60,7 @@ pub(super) fn overrides(args: &TrainArgs) -> Vec<String> {
         sets.push(format!("total_steps={n}"));
     }
     if let Some(n) = args.actor_processes {
-        sets.push(format!("actors={n}"));
+        sets.push(format!("actors={}", n + args.remote_actors));
         sets.push("transport=\"processes\"".into());
     }
     if let Some(k) = args.envs_per_actor {

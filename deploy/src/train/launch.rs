@@ -16,13 +16,15 @@ use crate::supervisor::{Plan, RestartPolicy, StopReason, supervise};
 
 /// Run `cfg` (which runs `algorithm`) over processes in the run directory `dir` and return the
 /// learner's summary line. `resume`: the checkpoint the learner continues from (the actors read its
-/// update count, to seed their envs anew, and PPO actors its observation statistics).
+/// update count, to seed their envs anew, and PPO actors its observation statistics). `remote`:
+/// where the learner listens for how many remote actors (the last of the run's ids; not spawned here).
 pub(super) fn launch(
     cfg: &Config,
     algorithm: Algorithm,
     dir: &Path,
     quiet: bool,
     resume: Option<&Path>,
+    remote: Option<(&str, usize)>,
 ) -> Result<serde_json::Value, String> {
     if !algorithm.runs_over_processes() {
         return Err(format!(
@@ -36,11 +38,22 @@ pub(super) fn launch(
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
 
     let run = RunId::generate();
+    let mut learner_args = learner_args(&run, dir, quiet, resume);
+    let mut local = cfg.run.actors;
+    if let Some((listen, n)) = remote {
+        learner_args.extend([
+            "--listen".into(),
+            listen.into(),
+            "--remote-actors".into(),
+            n.to_string(),
+        ]);
+        local = local.saturating_sub(n);
+    }
     let plan = Plan {
-        learner_args: learner_args(&run, dir, quiet, resume),
+        learner_args,
         actor_args: actor_args(&run, dir, resume),
         run,
-        actors: cfg.run.actors as u32,
+        actors: local as u32,
         restart: RestartPolicy {
             max_restarts: 5,
             initial_backoff: Duration::from_millis(100),

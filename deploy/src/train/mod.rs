@@ -29,7 +29,13 @@ use hive_common::config::{self, Config};
 use hive_learner::checkpoint::{self, Checkpoint};
 
 pub use args::{DEFAULT_CONFIG, TrainArgs, resolve};
+#[cfg(feature = "zenoh")]
+pub(crate) use roles::ppo_qos;
 pub use roles::{ActorRoleArgs, LearnerRoleArgs, actor_role, learner_role};
+
+/// What `--listen` says in a `hive` built without the `zenoh` feature.
+pub const NO_ZENOH: &str =
+    "remote actors need a hive built with the zenoh feature: cargo build --release --features zenoh";
 
 use crate::run_dir;
 
@@ -39,6 +45,9 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         let summary = resume(args, dir)?;
         println!("{summary}");
         return Ok(summary);
+    }
+    if args.listen.is_some() && !cfg!(feature = "zenoh") {
+        return Err(NO_ZENOH.into());
     }
     let cfg = resolve(args)?;
     let algorithm = Algorithm::of(&cfg).map_err(|e| e.to_string())?;
@@ -78,7 +87,7 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
             Err(e) => eprintln!("doctor: not checked ({e})"),
         }
     }
-    let summary = start(&cfg, algorithm, &dir, args.quiet, None)?;
+    let summary = start(&cfg, algorithm, &dir, args, None)?;
     println!("{summary}");
     Ok(summary)
 }
@@ -119,20 +128,22 @@ fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
             cfg.run.transport
         );
     }
-    start(&cfg, algorithm, dir, args.quiet, Some((&path, &ckpt)))
+    start(&cfg, algorithm, dir, args, Some((&path, &ckpt)))
 }
 
 /// Train `cfg` (which runs `algorithm`) in the run directory `dir`, fresh or from `resume` (a
-/// checkpoint's path and contents).
+/// checkpoint's path and contents); `args` say whether quietly and whether remote actors join.
 fn start(
     cfg: &Config,
     algorithm: Algorithm,
     dir: &Path,
-    quiet: bool,
+    args: &TrainArgs,
     resume: Option<(&Path, &Checkpoint)>,
 ) -> Result<serde_json::Value, String> {
+    let quiet = args.quiet;
     if cfg.run.transport == "processes" {
-        return launch::launch(cfg, algorithm, dir, quiet, resume.map(|(p, _)| p));
+        let remote = args.listen.as_ref().map(|l| (l.as_str(), args.remote_actors));
+        return launch::launch(cfg, algorithm, dir, quiet, resume.map(|(p, _)| p), remote);
     }
     // In one process a signal stops the run between updates (or drone episodes), after a checkpoint.
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;

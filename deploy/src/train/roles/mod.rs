@@ -5,6 +5,9 @@
 mod dqn;
 mod ppo;
 
+#[cfg(feature = "zenoh")]
+pub(crate) use ppo::qos_of as ppo_qos;
+
 use std::path::{Path, PathBuf};
 
 use hive_common::algorithm::Algorithm;
@@ -26,6 +29,12 @@ pub struct LearnerRoleArgs {
     /// Continue from this checkpoint.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Take remote actors' batches over Zenoh, listening here (`hive train --listen`).
+    #[arg(long)]
+    pub listen: Option<String>,
+    /// Of the run's actors, this many are remote (the last ids).
+    #[arg(long, default_value_t = 0)]
+    pub remote_actors: usize,
 }
 
 /// `hive train-actor`: one actor process of a multi-process run.
@@ -86,6 +95,10 @@ pub fn learner_role(a: &LearnerRoleArgs) -> i32 {
         crate::roles::prologue()?;
         match run_config(&a.run_dir)? {
             (cfg, algorithm @ (Algorithm::Ppo | Algorithm::PpoCma)) => ppo::learner(a, &cfg, algorithm),
+            (_, algorithm) if a.listen.is_some() => Err(format!(
+                "remote actors (--listen) run PPO only so far; this run trains {}",
+                algorithm.name()
+            )),
             (cfg, algorithm @ (Algorithm::Dqn | Algorithm::DroneDqn)) => dqn::learner(a, cfg, algorithm),
         }
     })();

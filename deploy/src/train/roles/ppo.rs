@@ -8,7 +8,8 @@ use hive_actor::transport::SinkConfig;
 use hive_common::algorithm::Algorithm;
 use hive_common::config::Config;
 use hive_common::shm::{Qos, RunId};
-use hive_learner::feed::{RolloutFeed, ShmFeed};
+use hive_common::transport::BatchSource;
+use hive_learner::feed::{BatchFeed, RolloutFeed};
 use hive_learner::transport::{RolloutSource, SourceConfig};
 
 use super::{ActorRoleArgs, LearnerRoleArgs};
@@ -16,11 +17,16 @@ use crate::train::learn::train_in;
 
 /// Shared-memory sizes of a multi-process PPO run: credits per actor, samples the learner holds.
 fn qos(cfg: &Config) -> Qos {
+    qos_of(cfg, cfg.run.actors)
+}
+
+/// [`qos`] for `actors` actor processes on this host (a run with remote actors has fewer here).
+pub(crate) fn qos_of(_cfg: &Config, actors: usize) -> Qos {
     Qos {
-        actors: cfg.run.actors,
+        actors,
         credits: 2,
         // Sync holds one rollout per actor; async may hold every credit's rollout of one actor.
-        max_held: cfg.run.actors.max(2),
+        max_held: actors.max(2),
     }
 }
 
@@ -39,28 +45,70 @@ pub(super) fn planned_shm(cfg: &Config) -> Result<(u64, String), String> {
     Ok((qos(cfg).planned_bytes(payload, net.num_params()), what))
 }
 
-/// The learner process: PPO over the shared-memory feed; its summary line adds `lost_batches` and
-/// `stale_batches`.
+/// The learner process: PPO over the shared-memory feed (and, with `--listen`, remote actors over
+/// Zenoh beside it); its summary line adds `lost_batches`, `stale_batches` and `rejected_batches`,
+/// and with remote actors `remote_actors` and `remote_hosts`.
 pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -> Result<(), String> {
     let run = RunId::new(&a.run).map_err(|e| e.to_string())?;
     let net = hive_learner::ppo::network(cfg).map_err(|e| e.to_string())?;
-    let asynchronous = cfg.ppo.mode == "async";
+    let local = cfg
+        .run
+        .actors
+        .checked_sub(a.remote_actors)
+        .filter(|&n| n > 0)
+        .ok_or_else(|| {
+            format!(
+                "{} remote actors leave none of the run's {} actors on the learner's host",
+                a.remote_actors, cfg.run.actors
+            )
+        })?;
     let source = RolloutSource::create(SourceConfig {
-        run,
-        qos: qos(cfg),
+        run: run.clone(),
+        qos: qos_of(cfg, local),
         weights_params: net.num_params(),
         // the feed drops stale rollouts itself (the source would drop them unseen), so that their
         // episodes and rewards still count
         max_policy_lag: None,
     })
     .map_err(|e| e.to_string())?;
-    let mut feed = ShmFeed::new(
+    let summary = match &a.listen {
+        None => learn_over(a, cfg, algorithm, &net, source, |_, _| {})?,
+        #[cfg(feature = "zenoh")]
+        Some(addr) => {
+            let remote = crate::remote::listen(addr, &run, local, a.remote_actors, cfg)?;
+            let merged = hive_common::transport::merge::Merged::new(source, remote);
+            learn_over(a, cfg, algorithm, &net, merged, |m, summary| {
+                let (hosts, actors) = m.second.joined();
+                summary["remote_hosts"] = hosts.into();
+                summary["remote_actors"] = actors.into();
+            })?
+        }
+        #[cfg(not(feature = "zenoh"))]
+        Some(_) => return Err(crate::train::NO_ZENOH.into()),
+    };
+    // summary.json says what the line says.
+    crate::train::summary::save(&summary, &a.run_dir)?;
+    println!("{summary}");
+    Ok(())
+}
+
+/// Train over `source` (ids `0..cfg.run.actors`); the summary with the transport's counts, and what
+/// `extra` adds from the source.
+fn learn_over<S: BatchSource>(
+    a: &LearnerRoleArgs,
+    cfg: &Config,
+    algorithm: Algorithm,
+    net: &hive_common::nn::ActorCritic,
+    source: S,
+    extra: impl FnOnce(&S, &mut serde_json::Value),
+) -> Result<serde_json::Value, String> {
+    let mut feed = BatchFeed::new(
         source,
         cfg.run.actors,
         net.spec_hash(),
         Duration::from_secs(60),
         &crate::signals::stop_requested,
-        asynchronous.then_some(cfg.ppo.max_policy_lag),
+        (cfg.ppo.mode == "async").then_some(cfg.ppo.max_policy_lag),
     );
     let resume = a.checkpoint()?;
     let mut summary = train_in(
@@ -70,17 +118,15 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
         a.quiet,
         resume.as_ref(),
         &mut |cfg, resume, saver, on_update| {
-            crate::in_process::learn_from_rollouts(cfg, &net, &mut feed, resume, saver, on_update)
+            crate::in_process::learn_from_rollouts(cfg, net, &mut feed, resume, saver, on_update)
         },
     )?;
     let (lost, stale) = feed.final_lost_and_stale();
     summary["lost_batches"] = lost.into();
     summary["stale_batches"] = stale.into();
     summary["rejected_batches"] = feed.rejected().into();
-    // summary.json says what the line says.
-    crate::train::summary::save(&summary, &a.run_dir)?;
-    println!("{summary}");
-    Ok(())
+    extra(&feed.source, &mut summary);
+    Ok(summary)
 }
 
 /// One actor process: the PPO actor on the newest weights, rollouts straight into loaned samples.
