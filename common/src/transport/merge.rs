@@ -11,6 +11,9 @@ use crate::transport::{ActorStats, BatchSource, Received, TransportStats};
 /// idle partner while batches queue on the other side.
 const TURN: Duration = Duration::from_millis(5);
 
+/// A batch of a [`Merged`] source.
+pub type MergedBatch<A, B> = Either<<A as BatchSource>::Batch, <B as BatchSource>::Batch>;
+
 pub struct Merged<A, B> {
     pub first: A,
     pub second: B,
@@ -32,7 +35,7 @@ impl<A: BatchSource, B: BatchSource> Merged<A, B> {
         second: bool,
         wait: Duration,
         stop: &dyn Fn() -> bool,
-    ) -> Result<Option<Either<A::Batch, B::Batch>>, TransportError> {
+    ) -> Result<Option<MergedBatch<A, B>>, TransportError> {
         Ok(if second {
             self.second.recv(wait, stop)?.map(Either::Second)
         } else {
@@ -81,7 +84,7 @@ impl<X: Received, Y: Received> Received for Either<X, Y> {
 }
 
 impl<A: BatchSource, B: BatchSource> BatchSource for Merged<A, B> {
-    type Batch = Either<A::Batch, B::Batch>;
+    type Batch = MergedBatch<A, B>;
 
     fn recv(
         &mut self,
