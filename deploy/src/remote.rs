@@ -123,7 +123,7 @@ pub fn actors(a: &ActorsArgs) -> Result<(), String> {
         learner_args,
         actor_args: Box::new(move |id, incarnation| {
             [
-                "train-actor",
+                "actors-actor",
                 "--run-dir",
                 &d,
                 "--run",
@@ -179,7 +179,7 @@ pub fn relay_role(a: &RelayArgs) -> i32 {
         // host: the seed is moved by this host's first actor id, so no two hosts repeat episodes.
         let learner_cfg =
             config::from_str(&j.config, "the learner's config", &[]).map_err(|e| e.to_string())?;
-        let seed = learner_cfg.run.seed.wrapping_add(u64::from(j.first_actor) << 32);
+        let seed = (learner_cfg.run.seed + 7919 * u64::from(j.first_actor)) % (1 << 32);
         let cfg = config::from_str(
             &j.config,
             "the learner's config",
