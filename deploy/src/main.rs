@@ -58,7 +58,26 @@ enum Command {
         /// (default 5; 0: its death ends the run).
         #[arg(long, value_name = "N")]
         max_learner_restarts: Option<u32>,
+        /// Let remote actors join over Zenoh, listening here: `--listen tcp/0.0.0.0:7447` (PPO; a
+        /// hive built with `--features zenoh`). On the other hosts: `hive actors --connect ADDR`.
+        #[arg(long, value_name = "ADDR", requires_all = ["actors", "remote_actors"])]
+        listen: Option<String>,
+        /// With --listen: this many of the run's actors are remote (beside the --actors local ones).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256), requires = "listen")]
+        remote_actors: Option<u64>,
     },
+    /// Actor processes on this host for a run on another: `hive actors --connect tcp/LEARNER:7447
+    /// --count 4` (they get the run, its config and the weights from the learner).
+    #[cfg(feature = "zenoh")]
+    Actors(hive_deploy::remote::ActorsArgs),
+    /// Internal: the relay process of `hive actors`.
+    #[cfg(feature = "zenoh")]
+    #[command(hide = true)]
+    ActorsRelay(hive_deploy::remote::RelayArgs),
+    /// Internal: an actor process of `hive actors`.
+    #[cfg(feature = "zenoh")]
+    #[command(hide = true)]
+    ActorsActor(hive_deploy::remote::RemoteActorArgs),
     /// Internal: the learner process of `hive train --actors N`.
     #[command(hide = true)]
     TrainLearner(hive_deploy::train::LearnerRoleArgs),
@@ -144,6 +163,8 @@ fn main() -> ExitCode {
         envs_per_actor: None,
         resume: None,
         max_learner_restarts: None,
+        listen: None,
+        remote_actors: None,
     }) {
         Command::Train {
             config,
@@ -156,6 +177,8 @@ fn main() -> ExitCode {
             envs_per_actor,
             resume,
             max_learner_restarts,
+            listen,
+            remote_actors,
         } => {
             let args = train::TrainArgs {
                 config,
@@ -168,11 +191,19 @@ fn main() -> ExitCode {
                 envs_per_actor: envs_per_actor.map(|k| k as usize),
                 resume,
                 max_learner_restarts,
+                listen,
+                remote_actors: remote_actors.unwrap_or(0) as usize,
             };
             train::run(&args).map(|_| ())
         }
         Command::TrainLearner(a) => std::process::exit(train::learner_role(&a)),
         Command::TrainActor(a) => std::process::exit(train::actor_role(&a)),
+        #[cfg(feature = "zenoh")]
+        Command::Actors(a) => hive_deploy::remote::actors(&a),
+        #[cfg(feature = "zenoh")]
+        Command::ActorsRelay(a) => std::process::exit(hive_deploy::remote::relay_role(&a)),
+        #[cfg(feature = "zenoh")]
+        Command::ActorsActor(a) => std::process::exit(hive_deploy::remote::remote_actor(&a)),
         Command::Eval(args) => hive_deploy::eval::run(&args).map(|_| ()),
         Command::Soak(args) => hive_deploy::soak::run(&args).map(|line| println!("{line}")),
         Command::Play(args) => hive_deploy::play::run(&args).map(|_| ()),

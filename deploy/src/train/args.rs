@@ -27,6 +27,10 @@ pub struct TrainArgs {
     /// `--max-learner-restarts N` (over processes; default [`MAX_LEARNER_RESTARTS`], 0: a learner that
     /// dies ends the run).
     pub max_learner_restarts: Option<u32>,
+    /// `--listen ADDR`: remote actors (`hive actors --connect ADDR`) join the run there.
+    pub listen: Option<String>,
+    /// `--remote-actors N`: how many; they are the run's actors beside the `--actors` local ones.
+    pub remote_actors: usize,
 }
 
 /// How often a multi-process run's supervisor restarts a learner that died, as it does an actor.
@@ -52,7 +56,7 @@ pub fn resolve(args: &TrainArgs) -> Result<Config, String> {
 }
 
 /// The command line's changes to a config, as `key=value` overrides: `--set`, `--seed`, `--steps`,
-/// `--actors`, `--envs-per-actor`.
+/// `--actors` (with `--remote-actors`: the run's actors are both), `--envs-per-actor`.
 pub(super) fn overrides(args: &TrainArgs) -> Vec<String> {
     let mut sets = args.sets.clone();
     if let Some(s) = args.seed {
@@ -62,7 +66,7 @@ pub(super) fn overrides(args: &TrainArgs) -> Vec<String> {
         sets.push(format!("total_steps={n}"));
     }
     if let Some(n) = args.actor_processes {
-        sets.push(format!("actors={n}"));
+        sets.push(format!("actors={}", n + args.remote_actors));
         sets.push("transport=\"processes\"".into());
     }
     if let Some(k) = args.envs_per_actor {

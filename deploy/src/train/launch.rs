@@ -33,6 +33,8 @@ pub(crate) struct Options {
     /// When to take the RSS mark that `hive soak` compares the end with.
     pub rss_mark: Duration,
     pub chaos: Option<crate::chaos::Schedule>,
+    /// `--listen ADDR` with this many remote actors (the last of the run's ids; not spawned here).
+    pub remote: Option<(String, usize)>,
 }
 
 impl Default for Options {
@@ -42,6 +44,7 @@ impl Default for Options {
             run_for: None,
             rss_mark: Duration::from_secs(10),
             chaos: None,
+            remote: None,
         }
     }
 }
@@ -49,7 +52,8 @@ impl Default for Options {
 /// Run `cfg` (which runs `algorithm`) over processes in the run directory `dir` and return the
 /// learner's summary line, with `learner_restarts` and `actor_restarts` added (also to
 /// `summary.json`). `resume`: the checkpoint the learner continues from (the actors read its update
-/// count, to seed their envs anew, and PPO actors its observation statistics).
+/// count, to seed their envs anew, and PPO actors its observation statistics). `remote`: where the
+/// learner listens for how many remote actors (the last of the run's ids; not spawned here).
 pub(super) fn launch(
     cfg: &Config,
     algorithm: Algorithm,
@@ -57,9 +61,11 @@ pub(super) fn launch(
     quiet: bool,
     resume: Option<&Path>,
     max_learner_restarts: u32,
+    remote: Option<(&str, usize)>,
 ) -> Result<serde_json::Value, String> {
     let options = Options {
         max_learner_restarts,
+        remote: remote.map(|(addr, n)| (addr.to_string(), n)),
         ..Options::default()
     };
     let report = supervise_run(cfg, algorithm, dir, quiet, resume, options, &mut |_| {})?;
@@ -107,18 +113,24 @@ pub(crate) fn supervise_run(
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
 
     let run = RunId::generate();
+    let remote = options.remote.clone();
+    let learner_args = learner_args(&run, dir, quiet, resume, remote.as_ref());
+    let local = cfg
+        .run
+        .actors
+        .saturating_sub(remote.as_ref().map_or(0, |(_, n)| *n));
     let plan = Plan {
-        learner_args: learner_args(&run, dir, quiet, resume),
+        learner_args,
         actor_args: actor_args(&run, dir, resume),
         learner_restart: (options.max_learner_restarts > 0).then(|| LearnerRestart {
             policy: RestartPolicy {
                 max_restarts: options.max_learner_restarts,
                 ..RESTARTS
             },
-            args: restarted_learner_args(&run, dir, quiet),
+            args: restarted_learner_args(&run, dir, quiet, remote),
         }),
         run,
-        actors: cfg.run.actors as u32,
+        actors: local as u32,
         restart: RESTARTS,
         heartbeat_timeout: Duration::from_secs(5),
         connect_timeout: Duration::from_secs(10),
@@ -153,7 +165,13 @@ pub(super) fn check_shm(cfg: &Config) -> Result<(), String> {
 }
 
 /// The learner process's arguments (`hive train-learner …`).
-fn learner_args(run: &RunId, dir: &Path, quiet: bool, resume: Option<&Path>) -> Vec<String> {
+fn learner_args(
+    run: &RunId,
+    dir: &Path,
+    quiet: bool,
+    resume: Option<&Path>,
+    remote: Option<&(String, usize)>,
+) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "train-learner".into(),
         "--run-dir".into(),
@@ -167,6 +185,14 @@ fn learner_args(run: &RunId, dir: &Path, quiet: bool, resume: Option<&Path>) -> 
     if let Some(path) = resume {
         args.extend(["--resume".into(), path.display().to_string()]);
     }
+    if let Some((listen, n)) = remote {
+        args.extend([
+            "--listen".into(),
+            listen.clone(),
+            "--remote-actors".into(),
+            n.to_string(),
+        ]);
+    }
     args
 }
 
@@ -176,11 +202,12 @@ fn restarted_learner_args(
     run: &RunId,
     dir: &Path,
     quiet: bool,
+    remote: Option<(String, usize)>,
 ) -> Box<dyn Fn(u32) -> Result<Vec<String>, String>> {
     let (run, dir) = (run.clone(), dir.to_path_buf());
     Box::new(move |generation: u32| {
         let newest = checkpoint::latest(&dir).map_err(|e| format!("no checkpoint to restart from: {e}"))?;
-        let mut args = learner_args(&run, &dir, quiet, Some(&newest));
+        let mut args = learner_args(&run, &dir, quiet, Some(&newest), remote.as_ref());
         args.extend(["--generation".into(), generation.to_string()]);
         Ok(args)
     })

@@ -30,9 +30,15 @@ use hive_common::config::{self, Config};
 use hive_learner::checkpoint::{self, Checkpoint};
 
 pub use args::{DEFAULT_CONFIG, MAX_LEARNER_RESTARTS, TrainArgs, resolve};
-pub(crate) use launch::{Options as LaunchOptions, learner_line, supervise_run};
 pub use launch::planned_shm;
+pub(crate) use launch::{Options as LaunchOptions, learner_line, supervise_run};
+#[cfg(feature = "zenoh")]
+pub(crate) use roles::ppo_qos;
 pub use roles::{ActorRoleArgs, LearnerRoleArgs, actor_role, learner_role};
+
+/// What `--listen` says in a `hive` built without the `zenoh` feature.
+pub const NO_ZENOH: &str =
+    "remote actors need a hive built with the zenoh feature: cargo build --release --features zenoh";
 
 use crate::run_dir;
 
@@ -42,6 +48,9 @@ pub fn run(args: &TrainArgs) -> Result<serde_json::Value, String> {
         let summary = resume(args, dir)?;
         println!("{summary}");
         return Ok(summary);
+    }
+    if args.listen.is_some() && !cfg!(feature = "zenoh") {
+        return Err(NO_ZENOH.into());
     }
     let cfg = resolve(args)?;
     let algorithm = Algorithm::of(&cfg).map_err(|e| e.to_string())?;
@@ -128,7 +137,7 @@ fn resume(args: &TrainArgs, dir: &Path) -> Result<serde_json::Value, String> {
 }
 
 /// Train `cfg` (which runs `algorithm`) in the run directory `dir`, fresh or from `resume` (a
-/// checkpoint's path and contents).
+/// checkpoint's path and contents); `args` say whether quietly and whether remote actors join.
 fn start(
     cfg: &Config,
     algorithm: Algorithm,
@@ -139,7 +148,16 @@ fn start(
     let quiet = args.quiet;
     if cfg.run.transport == "processes" {
         let restarts = args.max_learner_restarts.unwrap_or(MAX_LEARNER_RESTARTS);
-        return launch::launch(cfg, algorithm, dir, quiet, resume.map(|(p, _)| p), restarts);
+        let remote = args.listen.as_ref().map(|l| (l.as_str(), args.remote_actors));
+        return launch::launch(
+            cfg,
+            algorithm,
+            dir,
+            quiet,
+            resume.map(|(p, _)| p),
+            restarts,
+            remote,
+        );
     }
     // In one process a signal stops the run between updates (or drone episodes), after a checkpoint.
     crate::signals::install().map_err(|e| format!("installing signal handlers: {e}"))?;
