@@ -121,7 +121,7 @@ pub fn actors(a: &ActorsArgs) -> Result<(), String> {
     let run_s = run.to_string();
     let plan = Plan {
         learner_args,
-        actor_args: Box::new(move |id, incarnation| {
+        actor_args: Box::new(move |id, incarnation, _generation| {
             [
                 "actors-actor",
                 "--run-dir",
@@ -150,6 +150,9 @@ pub fn actors(a: &ActorsArgs) -> Result<(), String> {
         rss_mark: Duration::from_secs(10),
         cpu_from: Duration::ZERO,
         learner_grace: Duration::from_secs(2),
+        // the relay is this host's "learner": when it goes, so does the host's part of the run
+        learner_restart: None,
+        chaos: None,
     };
     let report = supervise(plan, &crate::signals::stop_requested)?;
     let result = match report.reason {

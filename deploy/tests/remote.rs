@@ -190,9 +190,10 @@ fn port() -> u16 {
 /// The learner: `hive train` with `local` actor processes and `remote` remote slots.
 fn learner(h: &Hosts, dir: &str, local: &str, remote: &str, extra: &[&str]) -> Child {
     let listen = format!("tcp/0.0.0.0:{}", port());
+    let config = configs("cartpole-ppo.toml");
     let mut args = vec![
         "train",
-        &configs("cartpole-ppo.toml") as &str,
+        &config,
         "--actors",
         local,
         "--listen",

@@ -1040,7 +1040,7 @@ impl<S: BatchSource> Relay<S> {
         };
         let body = &w[size_of::<WeightsHeader>()..];
         if h.validate(body.len() / 4, 0).is_err()
-            || body.len() % 4 != 0
+            || !body.len().is_multiple_of(4)
             || h.version <= self.local.weights_version()
         {
             return Ok(()); // not weights, or not newer: the local actors keep theirs
