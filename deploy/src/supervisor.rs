@@ -326,7 +326,10 @@ impl Proc {
 
 struct Slot {
     proc: Option<Proc>,
+    /// Failures counted against the restart limit (a kill of `hive soak`'s schedule is none).
     restarts: u32,
+    /// Killed by the chaos schedule: its death is not a failure of the actor.
+    killed_on_purpose: bool,
     restart_at: Option<Instant>,
     incarnation: u64,
 }
@@ -355,6 +358,7 @@ pub fn supervise_with(
         slots.push(Slot {
             proc: Some(Proc::new(c, "actor", id, 0)),
             restarts: 0,
+            killed_on_purpose: false,
             restart_at: None,
             incarnation: 0,
         });
@@ -472,7 +476,7 @@ pub fn supervise_with(
         }
         if let (Some(c), Some(t)) = (&mut chaos, t_ready) {
             for kill in c.due(now.duration_since(t)) {
-                chaos_kill(kill, &slots, &learner);
+                chaos_kill(kill, &mut slots, &learner);
             }
         }
         if t_ready.is_none() && now.duration_since(t_spawn) > plan.connect_timeout + Duration::from_secs(5) {
@@ -506,7 +510,10 @@ pub fn supervise_with(
                     cpu_done += p.cpu_used();
                     finished.push(p.report.clone());
                     slot.proc = None;
-                    slot.restarts += 1;
+                    // the limit is for an actor that keeps failing, not for the soak's own kills
+                    if !std::mem::take(&mut slot.killed_on_purpose) {
+                        slot.restarts += 1;
+                    }
                     if slot.restarts > plan.restart.max_restarts {
                         fatal = Some(format!(
                             "actor {id} failed {} times (limit {}); giving up",
@@ -516,7 +523,7 @@ pub fn supervise_with(
                     }
                     let backoff = plan.restart.backoff(slot.restarts);
                     eprintln!(
-                        "hive: restarting actor {id} in {:.1} s (restart {}/{})",
+                        "hive: restarting actor {id} in {:.1} s (failures {}/{})",
                         backoff.as_secs_f64(),
                         slot.restarts,
                         plan.restart.max_restarts
@@ -684,7 +691,7 @@ pub fn supervise_with(
 
 /// SIGKILL what `kill` names: the learner, or one of the actors alive and connected now (none if
 /// there is none).
-fn chaos_kill(kill: crate::chaos::Kill, slots: &[Slot], learner: &Proc) {
+fn chaos_kill(kill: crate::chaos::Kill, slots: &mut [Slot], learner: &Proc) {
     match kill {
         crate::chaos::Kill::Learner => {
             if let Some(c) = &learner.child {
@@ -693,17 +700,25 @@ fn chaos_kill(kill: crate::chaos::Kill, slots: &[Slot], learner: &Proc) {
             }
         }
         crate::chaos::Kill::Actor(draw) => {
-            let live: Vec<&Proc> = slots
-                .iter()
-                .filter_map(|s| s.proc.as_ref())
-                .filter(|p| p.ready && p.child.is_some())
+            let live: Vec<usize> = (0..slots.len())
+                .filter(|&i| {
+                    slots[i]
+                        .proc
+                        .as_ref()
+                        .is_some_and(|p| p.ready && p.child.is_some())
+                })
                 .collect();
-            if let Some(c) = live
-                .get((draw % live.len().max(1) as u64) as usize)
-                .and_then(|p| p.child.as_ref().map(|c| (p.report.id, c)))
-            {
-                eprintln!("hive soak: killing actor {}", c.0);
-                signal(c.1, libc::SIGKILL);
+            if let Some(&i) = live.get((draw % live.len().max(1) as u64) as usize) {
+                let slot = &mut slots[i];
+                if let Some((id, c)) = slot
+                    .proc
+                    .as_ref()
+                    .and_then(|p| p.child.as_ref().map(|c| (p.report.id, c)))
+                {
+                    eprintln!("hive soak: killing actor {id}");
+                    signal(c, libc::SIGKILL);
+                    slot.killed_on_purpose = true;
+                }
             }
         }
     }

@@ -268,6 +268,8 @@ fn a_soak_kills_actors_and_the_learner_and_reports_what_held() {
     let child = hive(&[
         "soak",
         &configs("cartpole-ppo.toml"),
+        // an actor killed every 1.5 s: about 6 kills each, more than the restart limit (5) often,
+        // which counts failures, not the soak's own kills
         "--actors",
         "2",
         "--set",
@@ -279,7 +281,7 @@ fn a_soak_kills_actors_and_the_learner_and_reports_what_held() {
         "--duration",
         "20",
         "--kill-actor-every",
-        "6",
+        "1.5",
         "--kill-learner-at",
         "9",
         "--json",

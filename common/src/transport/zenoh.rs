@@ -737,6 +737,9 @@ pub struct HostLink {
     learner_present: Arc<AtomicBool>,
 }
 
+/// How long [`join`] keeps trying to reach the learner.
+pub const JOIN_PATIENCE: Duration = Duration::from_secs(8);
+
 /// Connect to the learner at `addr` and join its run with `count` actors as host `host`: the run's id,
 /// config and this host's actor ids. A wrong address or a run that ended fails within seconds,
 /// saying which.
@@ -746,11 +749,21 @@ pub fn join(addr: &str, host: &str, count: u32) -> Result<HostLink, TransportErr
         ("mode", "\"client\"".into()),
         ("connect/endpoints", format!("[\"{ep}\"]")),
     ])?;
-    let session = zenoh::open(zc).wait().map_err(|e| {
-        TransportError(format!(
-            "no learner answers at {ep} (is `hive train --listen` running there, and the address right?): {e}"
-        ))
-    })?;
+    // A learner host and its actor hosts are often started together (systemd, a test, k8s): keep
+    // trying for a few seconds before saying nobody listens there.
+    let t0 = Instant::now();
+    let session = loop {
+        match zenoh::open(zc.clone()).wait() {
+            Ok(s) => break s,
+            Err(_) if t0.elapsed() < JOIN_PATIENCE => std::thread::sleep(Duration::from_millis(250)),
+            Err(e) => {
+                return Err(TransportError(format!(
+                    "no learner answers at {ep} within {} s (is `hive train --listen` running there, and the address right?): {e}",
+                    JOIN_PATIENCE.as_secs()
+                )));
+            }
+        }
+    };
     let request = serde_json::json!({ "host": host, "count": count }).to_string();
     let replies = session
         .get("hive/join")
