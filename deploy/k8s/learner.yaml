@@ -63,7 +63,7 @@ spec:
           image: hive:latest
           # the image built by deploy/container/Containerfile; push it to your registry and name it here
           imagePullPolicy: IfNotPresent
-          args: ["train", "/opt/hive/configs/cartpole-ppo.toml", "--actors", "2", "--listen", "tcp/0.0.0.0:7447"]
+          args: ["train", "/opt/hive/configs/cartpole-ppo.toml", "--actors", "2", "--listen", "tcp/0.0.0.0:7447", "--remote-actors", "8"]
           ports:
             - name: zenoh
               containerPort: 7447
