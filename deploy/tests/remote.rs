@@ -222,7 +222,6 @@ fn actors(h: &Hosts, i: usize, name: &str, count: &str) -> Child {
 /// Issue 14: 1 local and 2 x 2 remote actors train CartPole to the end with nothing lost, every
 /// remote actor and host counted; once the run ended, `hive actors` at its address fails, saying so.
 #[test]
-#[ignore = "fails since the merge: an actor host that connects before the learner answers hive/join gets no answer (join retries only the connect); issue 14 note"]
 fn one_local_and_two_by_two_remote_actors_train_cartpole_with_nothing_lost() {
     let _serial = serial();
     if !can_make_hosts() {
@@ -278,7 +277,6 @@ fn a_wrong_address_fails_with_a_clear_message() {
 /// A link down for 3 s mid-run, then up: the remote actors carry on, nothing the learner
 /// acknowledged is lost and no batch is counted twice (repeats are counted apart, never used).
 #[test]
-#[ignore = "fails since the merge: an actor host that connects before the learner answers hive/join gets no answer (join retries only the connect); issue 14 note"]
 fn a_link_down_for_three_seconds_loses_nothing() {
     let _serial = serial();
     if !can_make_hosts() {

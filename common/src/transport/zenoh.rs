@@ -738,7 +738,7 @@ pub struct HostLink {
 }
 
 /// How long [`join`] keeps trying to reach the learner.
-pub const JOIN_PATIENCE: Duration = Duration::from_secs(8);
+pub const JOIN_PATIENCE: Duration = Duration::from_secs(10);
 
 /// Connect to the learner at `addr` and join its run with `count` actors as host `host`: the run's id,
 /// config and this host's actor ids. A wrong address or a run that ended fails within seconds,
@@ -765,21 +765,27 @@ pub fn join(addr: &str, host: &str, count: u32) -> Result<HostLink, TransportErr
         }
     };
     let request = serde_json::json!({ "host": host, "count": count }).to_string();
-    let replies = session
-        .get("hive/join")
-        .payload(request)
-        .timeout(Duration::from_secs(3))
-        .wait()
-        .map_err(zerr("asking to join"))?;
     let no_run = || {
         TransportError(format!(
             "{ep} answers but no run takes actors there (the run may have ended)"
         ))
     };
-    let reply = replies
-        .recv_timeout(Duration::from_secs(4))
-        .map_err(|e| TransportError(format!("zenoh: waiting for the join answer: {e}")))?
-        .ok_or_else(no_run)?;
+    // The learner listens before it answers joins (it declares that once its run is set up): ask
+    // again until the patience is spent. A join asked twice is answered with the same actor ids.
+    let reply = loop {
+        let replies = session
+            .get("hive/join")
+            .payload(request.clone())
+            .timeout(Duration::from_secs(3))
+            .wait()
+            .map_err(zerr("asking to join"))?;
+        match replies.recv_timeout(Duration::from_secs(4)) {
+            Ok(Some(reply)) => break reply,
+            _ if t0.elapsed() < JOIN_PATIENCE => std::thread::sleep(Duration::from_millis(250)),
+            Ok(None) => return Err(no_run()),
+            Err(e) => return Err(TransportError(format!("zenoh: waiting for the join answer: {e}"))),
+        }
+    };
     let sample = reply.result().map_err(|_| no_run())?;
     let answer: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes())
         .map_err(|e| TransportError(format!("the learner's join answer is not JSON: {e}")))?;
