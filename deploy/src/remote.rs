@@ -1,5 +1,6 @@
 //! Actors on other hosts (the `zenoh` feature): `hive actors --connect ADDR --count N` on a remote
-//! host, and the learner's end of `hive train --listen ADDR --remote-actors N`.
+//! host (the learner's end of `hive train --listen ADDR --remote-actors N` is in `train::roles::ppo`,
+//! which this module uses, not the other way round).
 //!
 //! `hive actors` is a local supervisor like `hive train`'s: its "learner" child is the host's relay
 //! (`hive actors-relay`), which joins the run at ADDR (run id, config, actor ids: nothing but the
@@ -12,10 +13,10 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use hive_common::algorithm::Algorithm;
-use hive_common::config::{self, Config};
+use hive_common::config;
 use hive_common::shm::RunId;
 use hive_common::transport::shm::{RolloutSource, SourceConfig};
-use hive_common::transport::zenoh::{self, Relay, ZenohSource, ZenohSourceConfig};
+use hive_common::transport::zenoh::{self, Relay};
 
 use crate::supervisor::{Plan, RestartPolicy, StopReason, supervise};
 
@@ -231,23 +232,4 @@ pub fn relay_role(a: &RelayArgs) -> i32 {
             1
         }
     }
-}
-
-/// The learner's source of remote actors: ids `local..local + remote`, listening at `listen`.
-pub(crate) fn listen(
-    listen: &str,
-    run: &RunId,
-    local: usize,
-    remote: usize,
-    cfg: &Config,
-) -> Result<ZenohSource, String> {
-    ZenohSource::listen(ZenohSourceConfig {
-        run: run.clone(),
-        listen: listen.to_string(),
-        first_remote: local as u32,
-        remote_actors: remote as u32,
-        config_toml: cfg.to_toml(),
-        max_policy_lag: None,
-    })
-    .map_err(|e| e.to_string())
 }

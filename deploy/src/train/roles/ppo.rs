@@ -76,7 +76,7 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
         None => learn_over(a, cfg, algorithm, &net, source, |_, _| {})?,
         #[cfg(feature = "zenoh")]
         Some(addr) => {
-            let remote = crate::remote::listen(addr, &run, local, a.remote_actors, cfg)?;
+            let remote = remote_source(addr, &run, local, a.remote_actors, cfg)?;
             let merged = hive_common::transport::merge::Merged::new(source, remote);
             learn_over(a, cfg, algorithm, &net, merged, |m, summary| {
                 let (hosts, actors) = m.second.joined();
@@ -91,6 +91,26 @@ pub(super) fn learner(a: &LearnerRoleArgs, cfg: &Config, algorithm: Algorithm) -
     crate::train::summary::save(&summary, &a.run_dir)?;
     println!("{summary}");
     Ok(())
+}
+
+/// The learner's source of remote actors: ids `local..local + remote`, listening at `listen`.
+#[cfg(feature = "zenoh")]
+fn remote_source(
+    listen: &str,
+    run: &hive_common::shm::RunId,
+    local: usize,
+    remote: usize,
+    cfg: &Config,
+) -> Result<hive_common::transport::zenoh::ZenohSource, String> {
+    hive_common::transport::zenoh::ZenohSource::listen(hive_common::transport::zenoh::ZenohSourceConfig {
+        run: run.clone(),
+        listen: listen.to_string(),
+        first_remote: local as u32,
+        remote_actors: remote as u32,
+        config_toml: cfg.to_toml(),
+        max_policy_lag: None,
+    })
+    .map_err(|e| e.to_string())
 }
 
 /// Train over `source` (ids `0..cfg.run.actors`); the summary with the transport's counts, and what
