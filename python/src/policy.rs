@@ -175,6 +175,11 @@ impl PyPolicy {
                 };
                 Net::Q { spec, ws, eps }
             }
+            Algorithm::CmaEs => {
+                let net = hive_learner::cmaes_policy::network(cfg).map_err(refused)?;
+                let ws = Box::new(ActorCriticWorkspace::new(&net));
+                Net::ActorCritic(net, ws)
+            }
             Algorithm::Ppo | Algorithm::PpoCma => {
                 let net = actor_critic(cfg).map_err(refused)?;
                 let ws = Box::new(ActorCriticWorkspace::new(&net));
